@@ -1,0 +1,8 @@
+//! RoDyMan's description and configuration: the URDF, the hardware map (buses, drives, gains),
+//! plate and camera geometry, the dough state convention, validation, and kinematic chains.
+//!
+//! This is the bottom layer of the workspace next to `ipc_schema`: every process reads its
+//! configuration through here, so a value has one definition and one validation.
+
+pub mod dough;
+pub mod plate;

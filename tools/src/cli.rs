@@ -1,0 +1,78 @@
+//! Subcommand dispatch of `rodyman`. Each subcommand lives in its own module under `cmd/` and
+//! parses its own arguments, so that they evolve independently.
+
+use crate::cmd;
+
+const USAGE: &str = "usage: rodyman SUBCOMMAND [ARGS...]
+
+subcommands:
+  kin        forward kinematics and Jacobian of a chain of a URDF
+  hwmap      validate a hardware map and print each bus's load
+  perceive   dough state from a camera image (and depth)
+  plan       action sequence from a LUT to a target
+  stretch    closed loop of planner and SPH dough plant, with figures
+  lutgen     SPH dough simulator: LUT generation, shards, merge, validation, info
+  drives     CiA 402 drive emulator for every drive of the hardware map
+  hil        run a command where the map's CAN interfaces exist as vcan
+  demo       the whole multi-process stack in simulation, with a report
+  bench      latency benchmarks
+
+`rodyman SUBCOMMAND --help` tells more.";
+
+/// Runs `rodyman` with `args` (without the program name); returns the exit code.
+pub fn main(args: &[String]) -> i32 {
+    let Some(sub) = args.first() else {
+        eprintln!("{USAGE}");
+        return 2;
+    };
+    let rest = &args[1..];
+    let result = match sub.as_str() {
+        "kin" => cmd::kin::run(rest),
+        "hwmap" => cmd::hwmap::run(rest),
+        "perceive" => cmd::perceive::run(rest),
+        "plan" => cmd::plan::run(rest),
+        "stretch" => cmd::stretch::run(rest),
+        "lutgen" => cmd::lutgen::run(rest),
+        "drives" => cmd::drives::run(rest),
+        "hil" => cmd::hil::run(rest),
+        "demo" => cmd::demo::run(rest),
+        "bench" => cmd::bench::run(rest),
+        "-h" | "--help" | "help" => {
+            println!("{USAGE}");
+            return 0;
+        }
+        other => {
+            eprintln!("rodyman: unknown subcommand `{other}`\n{USAGE}");
+            return 2;
+        }
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            // One line: the error and its causes, joined.
+            let mut line = format!("rodyman {sub}: {e}");
+            for cause in e.chain().skip(1) {
+                line.push_str(&format!(": {cause}"));
+            }
+            eprintln!("{line}");
+            1
+        }
+    }
+}
+
+/// Parses `args` with clap for subcommand `name`; `--help` prints and exits 0.
+pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> {
+    let argv = std::iter::once(format!("rodyman {name}")).chain(args.iter().cloned());
+    match P::try_parse_from(argv) {
+        Ok(p) => Ok(p),
+        Err(e) if matches!(e.kind(), clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion) => {
+            print!("{e}");
+            std::process::exit(0);
+        }
+        Err(e) => {
+            let msg = e.to_string();
+            let first = msg.lines().next().unwrap_or("bad arguments").trim_start_matches("error: ");
+            Err(anyhow::anyhow!("{first} (see --help)"))
+        }
+    }
+}

@@ -1,0 +1,6 @@
+//! `rodyman hil` (DESIGN.md section 9). Not implemented yet: owned by its issue.
+
+/// Entry point.
+pub fn run(_args: &[String]) -> anyhow::Result<()> {
+    anyhow::bail!("`hil` is not implemented yet")
+}

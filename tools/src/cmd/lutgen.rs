@@ -1,0 +1,6 @@
+//! `rodyman lutgen` (DESIGN.md section 9). Not implemented yet: owned by its issue.
+
+/// Entry point.
+pub fn run(_args: &[String]) -> anyhow::Result<()> {
+    anyhow::bail!("`lutgen` is not implemented yet")
+}

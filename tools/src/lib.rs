@@ -1,0 +1,6 @@
+//! The `rodyman` command-line tool and the offline/simulation pieces around the stack: LUT
+//! generation, the dough plant, the drive emulator, benchmarks and the report.
+
+pub mod cli;
+pub mod bench;
+pub mod cmd;
