@@ -16,6 +16,8 @@
 
 use iceoryx2::prelude::*;
 
+pub mod ports;
+
 /// Bumped whenever any payload's layout or meaning changes.
 pub const SCHEMA_VERSION: u32 = 1;
 
@@ -59,7 +61,7 @@ pub const ROBOT_JOINTS: usize = 18;
 pub const TOOL_PATH_CHUNK: usize = 250;
 
 /// Position + unit quaternion (x, y, z, w) of a frame, metres, in the robot base frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::Pose")]
 #[repr(C)]
 pub struct Pose {
@@ -81,7 +83,7 @@ impl Pose {
 ///
 /// About 6.1 MB: always loaned in shared memory (`loan_uninit`) and written in place, never built
 /// on a stack.
-#[derive(Debug, ZeroCopySend)]
+#[derive(Debug, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::RgbdFrame")]
 #[repr(C)]
 pub struct RgbdFrame {
@@ -129,7 +131,7 @@ pub enum PerceptionStatus {
 }
 
 /// The dough state C_Y of eq. 9.2 in the plate frame D, with perception quality.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::DoughState")]
 #[repr(C)]
 pub struct DoughState {
@@ -166,7 +168,7 @@ pub struct DoughState {
 }
 
 /// One 1 kHz reference sample of the rolling pin.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::PinSample")]
 #[repr(C)]
 pub struct PinSample {
@@ -195,7 +197,7 @@ pub enum PathPhase {
 /// `first_index` numbers samples since the start of the path `path_id`; rt_control appends chunks
 /// into a fixed ring and reports in [`RobotState::tool_path_index`] how far it has consumed, so the
 /// planner can keep a bounded look-ahead. A gap or a dry buffer is a stale ToolPath (DESIGN.md 3).
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::ToolPath")]
 #[repr(C)]
 pub struct ToolPath {
@@ -266,7 +268,7 @@ pub enum FaultCode {
 }
 
 /// Joint and pin state, published by rt_control every cycle.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::RobotState")]
 #[repr(C)]
 pub struct RobotState {
@@ -309,7 +311,7 @@ pub struct RobotState {
 }
 
 /// Percentiles over a statistics window, microseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::Percentiles")]
 #[repr(C)]
 pub struct Percentiles {
@@ -322,7 +324,7 @@ pub struct Percentiles {
 }
 
 /// Loop statistics, published at 10 Hz by rt_control.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::RtStats")]
 #[repr(C)]
 pub struct RtStats {
@@ -349,7 +351,7 @@ pub struct RtStats {
 }
 
 /// A fault raised by rt_control.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::FaultReport")]
 #[repr(C)]
 pub struct FaultReport {
@@ -368,7 +370,7 @@ pub struct FaultReport {
 }
 
 /// An e-stop request. Any process may publish one; rt_control stops within one cycle.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::EStop")]
 #[repr(C)]
 pub struct EStop {
@@ -401,7 +403,7 @@ pub enum RtCommandKind {
 }
 
 /// Operator command message.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::RtCommand")]
 #[repr(C)]
 pub struct RtCommand {
@@ -430,7 +432,7 @@ pub enum PlanPhase {
 }
 
 /// Planner progress.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::PlanStatus")]
 #[repr(C)]
 pub struct PlanStatus {
@@ -464,7 +466,7 @@ pub struct PlanStatus {
 pub const CAN_MAX_DATA: usize = 64;
 
 /// One CAN frame on the shared-memory stand-in bus (for kernels without CAN; DESIGN.md 5).
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::CanFrameMsg")]
 #[repr(C)]
 pub struct CanFrameMsg {
