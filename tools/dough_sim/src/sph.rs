@@ -1,0 +1,1004 @@
+//! The SPH solver: neighbour search on a uniform grid, implicit viscosity, IISPH pressure, and
+//! analytic walls (plate, rolling pin, squeeze plates). One [`Sim::step`] advances the dough by
+//! one CFL-bounded time step; [`crate::transition`] drives it through a rolling-pin pass.
+//!
+//! Per step (semi-implicit splitting, Ihmsen et al. 2014 section 3):
+//! 1. neighbours: counting sort of particles into cells of the support radius, fixed-stride lists;
+//! 2. density: kernel sum plus the walls' half-space integrals ([`crate::kernel::WallTables`]);
+//! 3. viscosity, implicit: `(I - dt nu L) v_adv = v + dt g`, `L` the Laplacian of Morris et al.
+//!    1997 (symmetric, so conjugate gradient with a Jacobi preconditioner applies; the walls add a
+//!    mirrored no-slip term scaled by the wall friction). Optional regularised Bingham yield
+//!    stress: `mu_eff = min(mu + tau_y / max(gamma_dot, eps), mu_max)` from the last velocity;
+//! 4. pressure, IISPH: relaxed Jacobi on `dt^2 sum m (a_i - a_j).gradW = rho0 - rho_adv`, the
+//!    walls mirroring the particle's pressure (Akinci et al. 2012), clamped at zero (free surface),
+//!    until the mean compression is below the tolerance;
+//! 5. integration: `v = v_adv + dt a_p`, `x += dt v` (symplectic Euler).
+//!
+//! Determinism: every per-particle pass is independent of the others, neighbour lists are in a
+//! fixed order, and every sum over particles is reduced in fixed chunks in a fixed order, so a run
+//! gives the same bits whatever the number of rayon threads.
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+use crate::kernel::{CubicKernel, WallTables};
+
+type V3 = Vector3<f64>;
+
+/// Most neighbours kept per particle (a particle at rest has about 33 with the support of two
+/// spacings; the rest is margin for compression).
+pub const MAX_NEIGHBOURS: usize = 96;
+/// Most walls a particle can be near at once (plate, pin, a second plate).
+const MAX_WALLS: usize = 3;
+/// Chunk of the fixed-order reductions.
+const CHUNK: usize = 1024;
+
+/// Physical and numerical parameters of the solver (SI units).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverParams {
+    /// Particle radius; the lattice spacing is twice it and the support radius four times it.
+    pub particle_radius: f64,
+    /// Rest density rho0, kg/m^3.
+    pub density: f64,
+    /// Dynamic viscosity mu, Pa s.
+    pub viscosity: f64,
+    /// Bingham yield stress tau_y, Pa (0: Newtonian).
+    pub yield_stress: f64,
+    /// Cap of the effective viscosity of the regularised Bingham model, Pa s.
+    pub max_viscosity: f64,
+    /// Strain rate below which the Bingham term is regularised, 1/s.
+    pub bingham_epsilon: f64,
+    /// Gravity along -z, m/s^2.
+    pub gravity: f64,
+    /// Wall friction in [0, 1]: 0 free slip, 1 no slip (mirrored velocity).
+    pub wall_friction: f64,
+    /// CFL number: dt <= cfl * spacing / v_max.
+    pub cfl: f64,
+    /// Smallest time step, s.
+    pub dt_min: f64,
+    /// Largest time step, s.
+    pub dt_max: f64,
+    /// IISPH stops when the mean compression is below this fraction.
+    pub pressure_tolerance: f64,
+    /// IISPH iteration cap.
+    pub pressure_max_iterations: usize,
+    /// Conjugate gradient stops at this relative residual.
+    pub viscosity_tolerance: f64,
+    /// Conjugate gradient iteration cap.
+    pub viscosity_max_iterations: usize,
+}
+
+impl Default for SolverParams {
+    /// The chapter's dough (section 9.8.2, DESIGN.md section 8): 1.25 mm particles, 1276 kg/m^3,
+    /// 250 Pa s, Newtonian, no-slip plate.
+    fn default() -> Self {
+        SolverParams {
+            particle_radius: 1.25e-3,
+            density: 1276.0,
+            viscosity: 250.0,
+            yield_stress: 0.0,
+            max_viscosity: 25_000.0,
+            bingham_epsilon: 1e-3,
+            gravity: 9.81,
+            wall_friction: 1.0,
+            cfl: 0.4,
+            dt_min: 1e-5,
+            dt_max: 4e-3,
+            pressure_tolerance: 1e-3,
+            pressure_max_iterations: 100,
+            viscosity_tolerance: 1e-5,
+            viscosity_max_iterations: 400,
+        }
+    }
+}
+
+/// Errors of a solver set-up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SolverError {
+    /// A parameter out of its range.
+    #[error("solver parameter `{name}` = {value} is out of range ({why})")]
+    BadParam {
+        /// Parameter.
+        name: &'static str,
+        /// Value.
+        value: f64,
+        /// Range.
+        why: &'static str,
+    },
+    /// No particles.
+    #[error("the dough has no particles (shape smaller than one particle?)")]
+    NoParticles,
+    /// The state diverged (NaN or particles flying off).
+    #[error("the simulation diverged at t = {time:.4} s ({what})")]
+    Diverged {
+        /// Simulated time.
+        time: f64,
+        /// What was seen.
+        what: &'static str,
+    },
+}
+
+impl SolverParams {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), SolverError> {
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(SolverError::BadParam {
+                    name,
+                    value: v,
+                    why: "finite and > 0",
+                })
+            }
+        };
+        let nonneg = |name: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(SolverError::BadParam {
+                    name,
+                    value: v,
+                    why: "finite and >= 0",
+                })
+            }
+        };
+        pos("particle_radius", self.particle_radius)?;
+        pos("density", self.density)?;
+        pos("viscosity", self.viscosity)?;
+        nonneg("yield_stress", self.yield_stress)?;
+        pos("max_viscosity", self.max_viscosity)?;
+        pos("bingham_epsilon", self.bingham_epsilon)?;
+        nonneg("gravity", self.gravity)?;
+        pos("cfl", self.cfl)?;
+        pos("dt_min", self.dt_min)?;
+        pos("dt_max", self.dt_max)?;
+        pos("pressure_tolerance", self.pressure_tolerance)?;
+        pos("viscosity_tolerance", self.viscosity_tolerance)?;
+        if !(0.0..=1.0).contains(&self.wall_friction) {
+            return Err(SolverError::BadParam {
+                name: "wall_friction",
+                value: self.wall_friction,
+                why: "in [0, 1]",
+            });
+        }
+        if self.dt_min > self.dt_max {
+            return Err(SolverError::BadParam {
+                name: "dt_min",
+                value: self.dt_min,
+                why: "<= dt_max",
+            });
+        }
+        if self.pressure_max_iterations == 0 || self.viscosity_max_iterations == 0 {
+            return Err(SolverError::BadParam {
+                name: "max_iterations",
+                value: 0.0,
+                why: ">= 1",
+            });
+        }
+        Ok(())
+    }
+
+    /// Lattice spacing (twice the particle radius).
+    pub fn spacing(&self) -> f64 {
+        2.0 * self.particle_radius
+    }
+}
+
+/// A rigid wall seen by the particles through its signed distance.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Wall {
+    /// The half-space behind a plane; `normal` points into the fluid.
+    Plane {
+        /// A point of the plane.
+        point: V3,
+        /// Unit normal toward the fluid.
+        normal: V3,
+        /// Velocity of the plane.
+        velocity: V3,
+    },
+    /// A solid cylinder (the rolling pin), infinitely long along `axis`.
+    Cylinder {
+        /// A point of the axis.
+        center: V3,
+        /// Unit axis.
+        axis: V3,
+        /// Radius.
+        radius: f64,
+        /// Velocity of the axis.
+        velocity: V3,
+        /// Angular velocity about the axis, rad/s (the pin rolls when it equals speed / radius).
+        spin: f64,
+    },
+}
+
+impl Wall {
+    /// Signed distance from `x` (positive outside the solid), the unit normal toward the fluid,
+    /// and the wall's velocity at the closest point.
+    #[inline]
+    pub fn query(&self, x: &V3) -> (f64, V3, V3) {
+        match self {
+            Wall::Plane {
+                point,
+                normal,
+                velocity,
+            } => ((x - point).dot(normal), *normal, *velocity),
+            Wall::Cylinder {
+                center,
+                axis,
+                radius,
+                velocity,
+                spin,
+            } => {
+                let r = x - center;
+                let radial = r - axis * r.dot(axis);
+                let len = radial.norm();
+                let n = if len > 1e-12 {
+                    radial / len
+                } else {
+                    V3::new(0.0, 0.0, 1.0)
+                };
+                let v = velocity + axis.cross(&n) * (spin * radius);
+                (len - radius, n, v)
+            }
+        }
+    }
+
+    /// Moves the wall by its velocity for `dt`.
+    pub fn advance(&mut self, dt: f64) {
+        match self {
+            Wall::Plane {
+                point, velocity, ..
+            } => *point += *velocity * dt,
+            Wall::Cylinder {
+                center, velocity, ..
+            } => *center += *velocity * dt,
+        }
+    }
+
+    /// Speed of the fastest point of the wall that can touch the fluid.
+    pub fn max_speed(&self) -> f64 {
+        match self {
+            Wall::Plane { velocity, .. } => velocity.norm(),
+            Wall::Cylinder {
+                velocity,
+                spin,
+                radius,
+                ..
+            } => velocity.norm() + (spin * radius).abs(),
+        }
+    }
+}
+
+/// Counters of the work done, for benchmarks and logs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct SimStats {
+    /// Time steps taken.
+    pub steps: u64,
+    /// Sum over steps of the particle count (particle-steps).
+    pub particle_steps: u64,
+    /// IISPH iterations, all steps.
+    pub pressure_iterations: u64,
+    /// Conjugate gradient iterations, all steps.
+    pub viscosity_iterations: u64,
+    /// Steps whose pressure solve hit the iteration cap.
+    pub pressure_unconverged: u64,
+    /// Steps whose viscosity solve hit the iteration cap.
+    pub viscosity_unconverged: u64,
+    /// Largest mean compression left by a pressure solve.
+    pub max_density_error: f64,
+    /// Particles pushed back out of a wall by the safety projection.
+    pub wall_projections: u64,
+    /// Neighbours dropped because a list was full.
+    pub neighbour_overflows: u64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct WallHit {
+    d: f64,
+    n: V3,
+    v: V3,
+}
+
+/// The particle dough and its walls.
+#[derive(Debug, Clone)]
+pub struct Sim {
+    /// Parameters.
+    pub params: SolverParams,
+    kernel: CubicKernel,
+    tables: WallTables,
+    /// Mass of one particle in the SPH sums, kg: the dough's mass per particle times the lattice
+    /// normalisation (so that a particle inside a cubic lattice of the spacing reads rho0).
+    pub mass: f64,
+    /// Total dough mass, kg.
+    pub mass_total: f64,
+    /// Positions.
+    pub x: Vec<V3>,
+    /// Velocities.
+    pub v: Vec<V3>,
+    /// Pressures (kept as the next solve's warm start).
+    pub p: Vec<f64>,
+    /// Densities of the last step.
+    pub rho: Vec<f64>,
+    /// The walls.
+    pub walls: Vec<Wall>,
+    /// Simulated time, s.
+    pub time: f64,
+    /// Work counters.
+    pub stats: SimStats,
+    // Scratch, sized once per particle count.
+    nb_count: Vec<u16>,
+    nb_j: Vec<u32>,
+    nb_grad: Vec<V3>,
+    nb_lap: Vec<f64>,
+    hits: Vec<[WallHit; MAX_WALLS]>,
+    hit_count: Vec<u8>,
+    mu: Vec<f64>,
+}
+
+/// Fixed-order sum of `f(i)` over `0..n` (deterministic whatever the thread count).
+fn det_sum(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    let parts: Vec<f64> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let lo = c * CHUNK;
+            let hi = (lo + CHUNK).min(n);
+            (lo..hi).map(&f).sum::<f64>()
+        })
+        .collect();
+    parts.iter().sum()
+}
+
+impl Sim {
+    /// A dough of particles at `positions`, at rest, with total `mass_total` kg, and `walls`.
+    pub fn new(
+        params: SolverParams,
+        positions: Vec<V3>,
+        mass_total: f64,
+        walls: Vec<Wall>,
+    ) -> Result<Sim, SolverError> {
+        params.validate()?;
+        if positions.is_empty() {
+            return Err(SolverError::NoParticles);
+        }
+        let n = positions.len();
+        let h = 2.0 * params.spacing();
+        let kernel = CubicKernel::new(h);
+        let tables = WallTables::new(&kernel);
+        let s = params.spacing();
+        let reach = (h / s).ceil() as i64;
+        let mut lattice_sum = 0.0;
+        for i in -reach..=reach {
+            for j in -reach..=reach {
+                for k in -reach..=reach {
+                    lattice_sum += kernel.w(s * ((i * i + j * j + k * k) as f64).sqrt());
+                }
+            }
+        }
+        let kappa = 1.0 / (s * s * s * lattice_sum);
+        let mut sim = Sim {
+            kernel,
+            tables,
+            mass: kappa * mass_total / n as f64,
+            mass_total,
+            v: vec![V3::zeros(); n],
+            p: vec![0.0; n],
+            rho: vec![params.density; n],
+            x: positions,
+            walls,
+            time: 0.0,
+            stats: SimStats::default(),
+            nb_count: vec![0; n],
+            nb_j: vec![0; n * MAX_NEIGHBOURS],
+            nb_grad: vec![V3::zeros(); n * MAX_NEIGHBOURS],
+            nb_lap: vec![0.0; n * MAX_NEIGHBOURS],
+            hits: vec![[WallHit::default(); MAX_WALLS]; n],
+            hit_count: vec![0; n],
+            mu: vec![params.viscosity; n],
+            params,
+        };
+        sim.update_neighbours();
+        sim.update_density();
+        Ok(sim)
+    }
+
+    /// Particle count.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether there are no particles (never true for a built simulation).
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Support radius of the kernel.
+    pub fn support(&self) -> f64 {
+        self.kernel.h
+    }
+
+    /// Volume of the dough at rest density (mass / rho0): what incompressibility preserves.
+    pub fn rest_volume(&self) -> f64 {
+        self.mass_total / self.params.density
+    }
+
+    /// Volume measured from the densities: total mass over the mean density of the denser half
+    /// of the particles. Free-surface particles miss neighbours and read low whatever the
+    /// compression, so they are left out; in a body a few particles thick the denser half is its
+    /// interior, which is where compression shows.
+    pub fn measured_volume(&self) -> f64 {
+        let mut r = self.rho.clone();
+        r.sort_by(f64::total_cmp);
+        let upper = &r[r.len() / 2..];
+        let mean = upper.iter().sum::<f64>() / upper.len() as f64;
+        self.rest_volume() * self.params.density / mean
+    }
+
+    fn update_neighbours(&mut self) {
+        let n = self.len();
+        let h = self.kernel.h;
+        let (mut lo, mut hi) = (V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY));
+        for x in &self.x {
+            lo = lo.inf(x);
+            hi = hi.sup(x);
+        }
+        let dims = ((hi - lo) / h).map(|d| d.floor() as usize + 1);
+        let cell_of = |x: &V3| -> [usize; 3] {
+            let c = (x - lo) / h;
+            [
+                (c.x.floor() as usize).min(dims.x - 1),
+                (c.y.floor() as usize).min(dims.y - 1),
+                (c.z.floor() as usize).min(dims.z - 1),
+            ]
+        };
+        let lin = |c: [usize; 3]| (c[2] * dims.y + c[1]) * dims.x + c[0];
+        let ncell = dims.x * dims.y * dims.z;
+        // Counting sort of particle indices by cell.
+        let mut start = vec![0u32; ncell + 1];
+        let cells: Vec<usize> = self.x.iter().map(|x| lin(cell_of(x))).collect();
+        for &c in &cells {
+            start[c + 1] += 1;
+        }
+        for c in 0..ncell {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut sorted = vec![0u32; n];
+        for (i, &c) in cells.iter().enumerate() {
+            sorted[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        let kernel = self.kernel;
+        let eta2 = 0.01 * h * h;
+        let x = &self.x;
+        let overflow: u64 = self
+            .nb_count
+            .par_iter_mut()
+            .zip(self.nb_j.par_chunks_mut(MAX_NEIGHBOURS))
+            .zip(self.nb_grad.par_chunks_mut(MAX_NEIGHBOURS))
+            .zip(self.nb_lap.par_chunks_mut(MAX_NEIGHBOURS))
+            .enumerate()
+            .map(|(i, (((cnt, js), gs), ls))| {
+                let xi = x[i];
+                let c = cell_of(&xi);
+                let mut k = 0usize;
+                let mut over = 0u64;
+                for dz in -1i64..=1 {
+                    let cz = c[2] as i64 + dz;
+                    if cz < 0 || cz >= dims.z as i64 {
+                        continue;
+                    }
+                    for dy in -1i64..=1 {
+                        let cy = c[1] as i64 + dy;
+                        if cy < 0 || cy >= dims.y as i64 {
+                            continue;
+                        }
+                        for dx in -1i64..=1 {
+                            let cx = c[0] as i64 + dx;
+                            if cx < 0 || cx >= dims.x as i64 {
+                                continue;
+                            }
+                            let cl = lin([cx as usize, cy as usize, cz as usize]);
+                            for &j in &sorted[start[cl] as usize..start[cl + 1] as usize] {
+                                if j as usize == i {
+                                    continue;
+                                }
+                                let r = xi - x[j as usize];
+                                let d2 = r.norm_squared();
+                                if d2 >= h * h {
+                                    continue;
+                                }
+                                if k == MAX_NEIGHBOURS {
+                                    over += 1;
+                                    continue;
+                                }
+                                let d = d2.sqrt();
+                                let dw = kernel.dw(d);
+                                js[k] = j;
+                                gs[k] = if d > 1e-12 { r * (dw / d) } else { V3::zeros() };
+                                ls[k] = 2.0 * (-d * dw) / (d2 + eta2);
+                                k += 1;
+                            }
+                        }
+                    }
+                }
+                *cnt = k as u16;
+                over
+            })
+            .sum();
+        self.stats.neighbour_overflows += overflow;
+        // Walls within the support.
+        let walls = &self.walls;
+        self.hits
+            .par_iter_mut()
+            .zip(self.hit_count.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (hs, hc))| {
+                let mut k = 0;
+                for w in walls {
+                    let (d, nrm, vw) = w.query(&x[i]);
+                    if d < h && k < MAX_WALLS {
+                        hs[k] = WallHit { d, n: nrm, v: vw };
+                        k += 1;
+                    }
+                }
+                *hc = k as u8;
+            });
+    }
+
+    fn update_density(&mut self) {
+        let m = self.mass;
+        let rho0 = self.params.density;
+        let w0 = self.kernel.w(0.0);
+        let kernel = self.kernel;
+        let (x, nb_count, nb_j, hits, hit_count, tables) = (
+            &self.x,
+            &self.nb_count,
+            &self.nb_j,
+            &self.hits,
+            &self.hit_count,
+            &self.tables,
+        );
+        self.rho.par_iter_mut().enumerate().for_each(|(i, r)| {
+            let mut s = m * w0;
+            let base = i * MAX_NEIGHBOURS;
+            for k in 0..nb_count[i] as usize {
+                let j = nb_j[base + k] as usize;
+                s += m * kernel.w((x[i] - x[j]).norm());
+            }
+            for hh in &hits[i][..hit_count[i] as usize] {
+                s += rho0 * tables.phi(hh.d);
+            }
+            *r = s;
+        });
+    }
+
+    /// Time step for the current velocities (CFL on particles and walls, within the bounds).
+    pub fn next_dt(&self) -> f64 {
+        let vmax = self
+            .v
+            .iter()
+            .map(|v| v.norm_squared())
+            .fold(0.0f64, f64::max)
+            .sqrt();
+        let wmax = self.walls.iter().map(Wall::max_speed).fold(0.0, f64::max);
+        let vm = vmax.max(wmax);
+        let dt = if vm > 0.0 {
+            self.params.cfl * self.params.spacing() / vm
+        } else {
+            self.params.dt_max
+        };
+        dt.clamp(self.params.dt_min, self.params.dt_max)
+    }
+
+    fn update_viscosity(&mut self) {
+        let p = &self.params;
+        let nu_mu = p.viscosity;
+        if p.yield_stress <= 0.0 {
+            self.mu.iter_mut().for_each(|m| *m = nu_mu);
+            return;
+        }
+        let vol = self.mass / p.density;
+        let (v, nb_count, nb_j, nb_grad) = (&self.v, &self.nb_count, &self.nb_j, &self.nb_grad);
+        let (tau, eps, cap) = (p.yield_stress, p.bingham_epsilon, p.max_viscosity);
+        self.mu.par_iter_mut().enumerate().for_each(|(i, mu)| {
+            let base = i * MAX_NEIGHBOURS;
+            let mut g = nalgebra::Matrix3::<f64>::zeros();
+            for k in 0..nb_count[i] as usize {
+                let j = nb_j[base + k] as usize;
+                g += (v[j] - v[i]) * nb_grad[base + k].transpose() * vol;
+            }
+            let d = (g + g.transpose()) * 0.5;
+            let gamma = (2.0 * d.component_mul(&d).sum()).sqrt();
+            *mu = (nu_mu + tau / gamma.max(eps)).min(cap);
+        });
+    }
+
+    /// Advances by one time step; returns the step taken.
+    pub fn step(&mut self) -> Result<f64, SolverError> {
+        let dt = self.next_dt();
+        self.step_dt(dt)?;
+        Ok(dt)
+    }
+
+    /// Advances by exactly `dt`.
+    pub fn step_dt(&mut self, dt: f64) -> Result<(), SolverError> {
+        self.update_neighbours();
+        self.update_density();
+        self.update_viscosity();
+        let vadv = self.solve_viscosity(dt);
+        let vnew = self.solve_pressure(dt, vadv);
+        self.v = vnew;
+        let (v, walls) = (&mut self.v, &self.walls);
+        let dmin = 0.25 * self.params.spacing();
+        let projections: u64 = self
+            .x
+            .par_iter_mut()
+            .zip(v.par_iter_mut())
+            .map(|(x, v)| {
+                *x += *v * dt;
+                let mut c = 0;
+                for w in walls {
+                    let (d, n, vw) = w.query(x);
+                    if d < dmin {
+                        *x += n * (dmin - d);
+                        let vn = (*v - vw).dot(&n);
+                        if vn < 0.0 {
+                            *v -= n * vn;
+                        }
+                        c += 1;
+                    }
+                }
+                c
+            })
+            .sum();
+        self.stats.wall_projections += projections;
+        for w in &mut self.walls {
+            w.advance(dt);
+        }
+        self.time += dt;
+        self.stats.steps += 1;
+        self.stats.particle_steps += self.len() as u64;
+        if self.x.iter().any(|x| !x.iter().all(|c| c.is_finite())) {
+            return Err(SolverError::Diverged {
+                time: self.time,
+                what: "non-finite position",
+            });
+        }
+        Ok(())
+    }
+
+    /// Implicit viscosity: solves `(I - dt nu L) v_adv = v + dt g` by preconditioned CG.
+    fn solve_viscosity(&mut self, dt: f64) -> Vec<V3> {
+        let n = self.len();
+        let p = &self.params;
+        let vol = self.mass / p.density;
+        let rho0 = p.density;
+        let wall_k = 2.0 * p.wall_friction;
+        let g = V3::new(0.0, 0.0, -p.gravity);
+        let (mu, nb_count, nb_j, hits, hit_count, tables) = (
+            &self.mu,
+            &self.nb_count,
+            &self.nb_j,
+            &self.hits,
+            &self.hit_count,
+            &self.tables,
+        );
+        // Off-diagonal coefficients dt nu_ij V c_ij, the diagonal and the right-hand side.
+        let mut coef = vec![0.0; n * MAX_NEIGHBOURS];
+        coef.par_chunks_mut(MAX_NEIGHBOURS)
+            .enumerate()
+            .for_each(|(i, cs)| {
+                let base = i * MAX_NEIGHBOURS;
+                for k in 0..nb_count[i] as usize {
+                    let j = nb_j[base + k] as usize;
+                    let nu = 0.5 * (mu[i] + mu[j]) / rho0;
+                    cs[k] = dt * nu * vol * self.nb_lap[base + k];
+                }
+            });
+        let (diag, b): (Vec<f64>, Vec<V3>) = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let base = i * MAX_NEIGHBOURS;
+                let mut dg = 1.0;
+                for k in 0..nb_count[i] as usize {
+                    dg += coef[base + k];
+                }
+                let mut rhs = self.v[i] + g * dt;
+                let nu_i = mu[i] / rho0;
+                for hh in &hits[i][..hit_count[i] as usize] {
+                    let c = dt * nu_i * wall_k * tables.visc(hh.d);
+                    dg += c;
+                    rhs += hh.v * c;
+                }
+                (dg, rhs)
+            })
+            .unzip();
+        let apply = |x: &[V3], out: &mut [V3]| {
+            out.par_iter_mut().enumerate().for_each(|(i, o)| {
+                let base = i * MAX_NEIGHBOURS;
+                let mut s = x[i] * diag[i];
+                for k in 0..nb_count[i] as usize {
+                    s -= x[nb_j[base + k] as usize] * coef[base + k];
+                }
+                *o = s;
+            });
+        };
+        // Warm start from the explicit prediction.
+        let mut x: Vec<V3> = b.clone();
+        let mut ax = vec![V3::zeros(); n];
+        apply(&x, &mut ax);
+        let mut r: Vec<V3> = b.par_iter().zip(&ax).map(|(b, a)| b - a).collect();
+        let bnorm = det_sum(n, |i| b[i].norm_squared()).sqrt().max(1e-30);
+        let mut z: Vec<V3> = r.par_iter().zip(&diag).map(|(r, d)| r / *d).collect();
+        let mut pdir = z.clone();
+        let mut rz = det_sum(n, |i| r[i].dot(&z[i]));
+        let mut it = 0;
+        let tol = p.viscosity_tolerance;
+        let mut converged = det_sum(n, |i| r[i].norm_squared()).sqrt() <= tol * bnorm;
+        while !converged && it < p.viscosity_max_iterations {
+            apply(&pdir, &mut ax);
+            let pap = det_sum(n, |i| pdir[i].dot(&ax[i]));
+            if pap <= 0.0 {
+                break;
+            }
+            let alpha = rz / pap;
+            x.par_iter_mut()
+                .zip(r.par_iter_mut())
+                .zip(pdir.par_iter().zip(ax.par_iter()))
+                .for_each(|((x, r), (pd, a))| {
+                    *x += pd * alpha;
+                    *r -= a * alpha;
+                });
+            it += 1;
+            if det_sum(n, |i| r[i].norm_squared()).sqrt() <= tol * bnorm {
+                converged = true;
+                break;
+            }
+            z.par_iter_mut()
+                .zip(r.par_iter().zip(diag.par_iter()))
+                .for_each(|(z, (r, d))| *z = r / *d);
+            let rz_new = det_sum(n, |i| r[i].dot(&z[i]));
+            let beta = rz_new / rz;
+            rz = rz_new;
+            pdir.par_iter_mut()
+                .zip(z.par_iter())
+                .for_each(|(pd, z)| *pd = z + *pd * beta);
+        }
+        self.stats.viscosity_iterations += it as u64;
+        if !converged {
+            self.stats.viscosity_unconverged += 1;
+        }
+        x
+    }
+
+    /// IISPH: pressures that make the predicted density the rest density; returns the new
+    /// velocities.
+    fn solve_pressure(&mut self, dt: f64, vadv: Vec<V3>) -> Vec<V3> {
+        let n = self.len();
+        let m = self.mass;
+        let rho0 = self.params.density;
+        let dt2 = dt * dt;
+        let omega = 0.5;
+        let (rho, nb_count, nb_j, nb_grad, hits, hit_count, tables) = (
+            &self.rho,
+            &self.nb_count,
+            &self.nb_j,
+            &self.nb_grad,
+            &self.hits,
+            &self.hit_count,
+            &self.tables,
+        );
+        // Wall gradient g_i (points into the walls), advected density, diagonal a_ii.
+        let pre: Vec<(V3, f64, f64)> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let base = i * MAX_NEIGHBOURS;
+                let mut gw = V3::zeros();
+                let mut div = 0.0;
+                for hh in &hits[i][..hit_count[i] as usize] {
+                    let gi = -hh.n * tables.grad(hh.d);
+                    gw += gi;
+                    div += rho0 * (vadv[i] - hh.v).dot(&gi);
+                }
+                let mut gsum = V3::zeros();
+                let mut g2 = 0.0;
+                for k in 0..nb_count[i] as usize {
+                    let j = nb_j[base + k] as usize;
+                    let gr = nb_grad[base + k];
+                    gsum += gr;
+                    g2 += gr.norm_squared();
+                    div += m * (vadv[i] - vadv[j]).dot(&gr);
+                }
+                let big_g = gsum * m + gw * rho0;
+                let aii = -dt2 * (big_g.norm_squared() + m * m * g2) / (rho[i] * rho[i]);
+                (gw, rho[i] + dt * div, aii)
+            })
+            .collect();
+        let mut p: Vec<f64> = self.p.iter().map(|p| 0.5 * p).collect();
+        let mut acc = vec![V3::zeros(); n];
+        let compute_acc = |p: &[f64], acc: &mut [V3]| {
+            acc.par_iter_mut().enumerate().for_each(|(i, a)| {
+                let base = i * MAX_NEIGHBOURS;
+                let pi = p[i] / (rho[i] * rho[i]);
+                let mut s = -pre[i].0 * (rho0 * pi);
+                for k in 0..nb_count[i] as usize {
+                    let j = nb_j[base + k] as usize;
+                    s -= nb_grad[base + k] * (m * (pi + p[j] / (rho[j] * rho[j])));
+                }
+                *a = s;
+            });
+        };
+        let mut it = 0;
+        let mut err = f64::INFINITY;
+        let tol = self.params.pressure_tolerance;
+        while it < self.params.pressure_max_iterations {
+            compute_acc(&p, &mut acc);
+            let acc_r = &acc;
+            let ap: Vec<f64> = (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let base = i * MAX_NEIGHBOURS;
+                    let mut s = rho0 * acc_r[i].dot(&pre[i].0);
+                    for k in 0..nb_count[i] as usize {
+                        let j = nb_j[base + k] as usize;
+                        s += m * (acc_r[i] - acc_r[j]).dot(&nb_grad[base + k]);
+                    }
+                    dt2 * s
+                })
+                .collect();
+            err = det_sum(n, |i| (pre[i].1 + ap[i] - rho0).max(0.0)) / (n as f64 * rho0);
+            it += 1;
+            if err <= tol && it >= 2 {
+                break;
+            }
+            p.par_iter_mut().enumerate().for_each(|(i, pi)| {
+                let (_, radv, aii) = pre[i];
+                *pi = if aii.abs() > 1e-30 {
+                    (*pi + omega * (rho0 - radv - ap[i]) / aii).max(0.0)
+                } else {
+                    0.0
+                };
+            });
+        }
+        self.stats.pressure_iterations += it as u64;
+        if err > tol {
+            self.stats.pressure_unconverged += 1;
+        }
+        self.stats.max_density_error = self.stats.max_density_error.max(err);
+        compute_acc(&p, &mut acc);
+        self.p = p;
+        vadv.par_iter()
+            .zip(acc.par_iter())
+            .map(|(v, a)| v + a * dt)
+            .collect()
+    }
+
+    /// Force the fluid exerts on wall `w` (pressure and viscous traction), newtons, from the
+    /// last step's pressures and the current velocities.
+    pub fn wall_force(&self, w: usize) -> V3 {
+        let wall = &self.walls[w];
+        let h = self.kernel.h;
+        let rho0 = self.params.density;
+        let m = self.mass;
+        let wall_k = 2.0 * self.params.wall_friction;
+        let mut f = V3::zeros();
+        for i in 0..self.len() {
+            let (d, n, vw) = wall.query(&self.x[i]);
+            if d >= h {
+                continue;
+            }
+            let rho = self.rho[i];
+            // Pressure: the reaction of the particle's acceleration -rho0 p/rho^2 g_i.
+            let gi = -n * self.tables.grad(d);
+            f += gi * (m * rho0 * self.p[i] / (rho * rho));
+            // Viscous traction: the reaction of the wall term of the Laplacian.
+            let nu = self.mu[i] / rho0;
+            f += (self.v[i] - vw) * (m * nu * wall_k * self.tables.visc(d));
+        }
+        f
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn block(params: &SolverParams, nx: usize, ny: usize, nz: usize) -> Vec<V3> {
+        let s = params.spacing();
+        let mut v = Vec::new();
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    v.push(V3::new(
+                        (i as f64 - 0.5 * nx as f64) * s,
+                        (j as f64 - 0.5 * ny as f64) * s,
+                        (k as f64 + 0.5) * s,
+                    ));
+                }
+            }
+        }
+        v
+    }
+
+    fn plate() -> Wall {
+        Wall::Plane {
+            point: V3::zeros(),
+            normal: V3::new(0.0, 0.0, 1.0),
+            velocity: V3::zeros(),
+        }
+    }
+
+    #[test]
+    fn a_block_resting_on_the_plate_keeps_its_volume_and_stays_above_it() {
+        let params = SolverParams {
+            particle_radius: 2e-3,
+            ..SolverParams::default()
+        };
+        let s = params.spacing();
+        let pos = block(&params, 10, 10, 5);
+        let vol = pos.len() as f64 * s * s * s;
+        let mut sim = Sim::new(params.clone(), pos, vol * params.density, vec![plate()]).unwrap();
+        for _ in 0..50 {
+            sim.step().unwrap();
+        }
+        let v = sim.measured_volume();
+        assert!((v - vol).abs() / vol < 0.01, "volume {v} vs {vol}");
+        assert!(sim.x.iter().all(|x| x.z > 0.0));
+        assert_eq!(sim.stats.neighbour_overflows, 0);
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let params = SolverParams {
+            particle_radius: 2.5e-3,
+            ..SolverParams::default()
+        };
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let pos = block(&params, 8, 8, 4);
+                let mut sim = Sim::new(params.clone(), pos, 0.01, vec![plate()]).unwrap();
+                for _ in 0..10 {
+                    sim.step().unwrap();
+                }
+                sim.x
+            })
+        };
+        assert_eq!(run(1), run(2));
+    }
+
+    #[test]
+    fn out_of_range_parameters_are_refused_by_name() {
+        let p = SolverParams {
+            viscosity: -1.0,
+            ..SolverParams::default()
+        };
+        assert!(matches!(
+            p.validate(),
+            Err(SolverError::BadParam {
+                name: "viscosity",
+                ..
+            })
+        ));
+        let p = SolverParams {
+            wall_friction: 2.0,
+            ..SolverParams::default()
+        };
+        assert!(matches!(
+            p.validate(),
+            Err(SolverError::BadParam {
+                name: "wall_friction",
+                ..
+            })
+        ));
+        assert!(matches!(
+            Sim::new(SolverParams::default(), vec![], 1.0, vec![]),
+            Err(SolverError::NoParticles)
+        ));
+    }
+}
