@@ -2,4 +2,6 @@
 //! cost, kernel interpolation of transitions, action search, the replanning monitor and the
 //! rolling-pin path. It sits between perception (DoughState in) and rt_control (ToolPath out).
 
+pub mod cost;
 pub mod lut;
+pub mod state;

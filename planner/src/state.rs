@@ -1,0 +1,152 @@
+//! The configuration spaces C_X and C_Y (eq. 9.1/9.2) and the change of frame of eq. 9.10.
+//!
+//! The LUT knows only chi, the shape seen from its own centroid with its longest ray on +x (the
+//! local frame). A prediction for a state y of C_Y and an action phi in the plate frame D is made
+//! in that local frame (projection: drop centre and theta, turn phi into phi - theta) and carried
+//! back to D (extension: rotate the predicted centre offset by theta, add the centre, add theta to
+//! the predicted angle, and re-canonicalise so radii[0] stays the longest ray).
+
+use std::f64::consts::PI;
+
+use hw_config::dough::{wrap_angle, DoughShape};
+
+/// A rolling action of eq. 9.8 in the plate frame D: the pin at `height` above the plate travels
+/// in direction `angle` (radians from +x of D) through the dough's area centroid, its axis
+/// perpendicular to that direction, so the dough is stretched along `angle`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Action {
+    /// Pin height delta above the plate, metres.
+    pub height: f64,
+    /// Direction of travel phi, radians in D.
+    pub angle: f64,
+}
+
+/// The local action angle of eq. 9.10, phi - theta, in [0, 2 pi).
+pub fn local_angle(phi: f64, theta: f64) -> f64 {
+    (phi - theta).rem_euclid(2.0 * PI)
+}
+
+/// Rotates the radii so that `radii[0]` is the longest, moving theta with them (a state that came
+/// out of an average or a simulation keeps the C_Y convention). Ties keep the lowest index.
+pub fn canonicalize(mut s: DoughShape) -> DoughShape {
+    let n = s.radii.len();
+    if n == 0 {
+        return s;
+    }
+    let (k, _) =
+        s.radii.iter().enumerate().fold(
+            (0, f64::NEG_INFINITY),
+            |b, (i, &r)| if r > b.1 { (i, r) } else { b },
+        );
+    if k != 0 {
+        s.radii.rotate_left(k);
+        s.theta -= k as f64 * 2.0 * PI / n as f64;
+    }
+    s.theta = wrap_angle(s.theta);
+    s
+}
+
+/// Extension of eq. 9.10: the result `local` of a transition computed in the local frame of `y`,
+/// expressed in D.
+pub fn extend(y: &DoughShape, local: &DoughShape) -> DoughShape {
+    let (s, c) = y.theta.sin_cos();
+    let [ox, oy] = local.center;
+    canonicalize(DoughShape {
+        center: [y.center[0] + c * ox - s * oy, y.center[1] + s * ox + c * oy],
+        theta: y.theta + local.theta,
+        radii: local.radii.clone(),
+        thickness: local.thickness,
+    })
+}
+
+/// The inverse of [`extend`]: `y_next` (in D) seen from the local frame of `y`. The SPH generator
+/// uses it to store a simulated result as a LUT transition.
+pub fn to_local(y: &DoughShape, y_next: &DoughShape) -> DoughShape {
+    let (s, c) = y.theta.sin_cos();
+    let d = [
+        y_next.center[0] - y.center[0],
+        y_next.center[1] - y.center[1],
+    ];
+    DoughShape {
+        center: [c * d[0] + s * d[1], -s * d[0] + c * d[1]],
+        theta: wrap_angle(y_next.theta - y.theta),
+        radii: y_next.radii.clone(),
+        thickness: y_next.thickness,
+    }
+}
+
+/// Radii of `s` resampled along the rays of a state with angle `theta0` (`n` rays, clockwise from
+/// `theta0`): the same boundary described in another frame.
+pub fn resample(s: &DoughShape, theta0: f64, n: usize) -> Vec<f64> {
+    let dt = 2.0 * PI / n as f64;
+    (0..n)
+        .map(|k| s.radius_at(theta0 - k as f64 * dt))
+        .collect()
+}
+
+/// Elongation of a shape: the longest ray over the ray perpendicular to it (1 for a disk). The
+/// direction theta of a nearly round dough means little; the monitor and the figures use this to
+/// tell.
+pub fn elongation(s: &DoughShape) -> f64 {
+    let across = s
+        .radius_at(s.theta + PI / 2.0)
+        .max(s.radius_at(s.theta - PI / 2.0));
+    if across <= 0.0 {
+        return f64::INFINITY;
+    }
+    s.radii[0] / across
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn canonicalising_puts_the_longest_ray_first_and_keeps_the_boundary() {
+        let e = DoughShape::ellipse([0.01, 0.02], 0.09, 0.05, 0.7, 36, 0.01);
+        let mut rolled = e.clone();
+        rolled.radii.rotate_right(5);
+        rolled.theta += 5.0 * 2.0 * PI / 36.0;
+        let back = canonicalize(rolled);
+        assert!((back.theta - e.theta).abs() < 1e-12);
+        for (a, b) in back.radii.iter().zip(&e.radii) {
+            assert!((a - b).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn extension_undoes_projection_for_any_pose() {
+        // A result stored in the local frame of y, carried back to D, seen again from y's frame,
+        // is the stored result (eq. 9.10 both ways).
+        let y = DoughShape::ellipse([0.03, -0.02], 0.08, 0.05, 2.5, 36, 0.02);
+        let local = DoughShape::ellipse([0.006, 0.002], 0.10, 0.06, 0.3, 36, 0.012);
+        let d = extend(&y, &local);
+        let back = to_local(&y, &d);
+        assert!((back.center[0] - 0.006).abs() < 1e-12 && (back.center[1] - 0.002).abs() < 1e-12);
+        assert!((back.theta - 0.3).abs() < 1e-12);
+        // The boundary point along the local long axis lands at the rotated place in D.
+        let tip = d.ray_tip(0);
+        let expect = {
+            let a: f64 = 2.5 + 0.3;
+            let (ox, oy) = (
+                0.006 * 2.5f64.cos() - 0.002 * 2.5f64.sin(),
+                0.006 * 2.5f64.sin() + 0.002 * 2.5f64.cos(),
+            );
+            [0.03 + ox + 0.10 * a.cos(), -0.02 + oy + 0.10 * a.sin()]
+        };
+        assert!((tip[0] - expect[0]).abs() < 1e-12 && (tip[1] - expect[1]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn local_angle_is_phi_minus_theta_wrapped_to_a_turn() {
+        assert!((local_angle(0.5, 0.2) - 0.3).abs() < 1e-12);
+        assert!((local_angle(0.0, 0.5) - (2.0 * PI - 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_disk_has_elongation_one_and_an_ellipse_its_axis_ratio() {
+        assert!((elongation(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.01)) - 1.0).abs() < 1e-12);
+        let e = DoughShape::ellipse([0.0, 0.0], 0.09, 0.06, 1.0, 36, 0.01);
+        assert!((elongation(&e) - 1.5).abs() < 1e-9);
+    }
+}
