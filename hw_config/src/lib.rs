@@ -5,4 +5,10 @@
 //! configuration through here, so a value has one definition and one validation.
 
 pub mod dough;
+pub mod error;
+pub mod kinematics;
+pub mod map;
+pub mod model;
 pub mod plate;
+
+pub use error::ConfigError;
