@@ -3,5 +3,6 @@
 //! rolling-pin path. It sits between perception (DoughState in) and rt_control (ToolPath out).
 
 pub mod cost;
+pub mod interp;
 pub mod lut;
 pub mod state;

@@ -1,0 +1,455 @@
+//! Similarities of eq. 9.11/9.12 and the kernel interpolation of eq. 9.13/9.14: the planner's
+//! transition model T-bar, built on the LUT.
+//!
+//! Reading of eq. 9.11: `sim_X = sqrt(||chi_1 - chi_2||_{S_X^-1})` with the norm the diagonal
+//! Mahalanobis norm `||v||_{S^-1} = sqrt(v^T S^-1 v)`. So the similarity is the square root of a
+//! distance, `(sum_k (r1_k - r2_k)^2 + beta (h1 - h2)^2)^(1/4)` with `S_X = diag(1, 1/beta)` over
+//! (radius, thickness) and the thickness counted once (it is one number of the state). This is
+//! also what the SPH generator uses to decide whether a simulated result is a new LUT state
+//! (`dough_sim::scenario::similarity_x`), so one kernel range means the same thing in both. The
+//! square root is monotone, so it only changes the kernel's profile over the distance (a range
+//! `h` over sim is a range `h^2` over the Mahalanobis distance); ranges are in sqrt-metres.
+//! Likewise `sim_A = (gamma (delta_1 - delta_2)^2 + wrap(phi_1 - phi_2)^2)^(1/4)` with
+//! `S_A = diag(1/gamma, 1)`, heights in metres and angles in radians.
+//!
+//! The kernel is Wendland's C2 function, smooth and zero beyond its range. A query with no LUT
+//! state within `h_y`, or with no transition within `h_a` of the action on the states that are,
+//! is an error that says so: the model never extrapolates silently.
+//!
+//! Results are averaged as boundaries: each neighbour's resulting shape is resampled along the
+//! same fixed directions of the local frame before the weighted sum, and the sum re-canonicalised.
+//! Averaging raw C_Y vectors would average theta, and theta of a nearly symmetric shape flips by
+//! pi between neighbours (either end of the long axis), which would rotate the prediction.
+
+use std::f64::consts::PI;
+
+use hw_config::dough::{wrap_angle, DoughShape};
+
+use crate::lut::Lut;
+use crate::state::{canonicalize, extend, local_angle, resample, Action};
+
+/// Weights and kernel ranges of the interpolation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InterpConfig {
+    /// beta of S_X (weight of the thickness against the radii), > 1.
+    pub beta: f64,
+    /// gamma of S_A (weight of the height, m^-2, against the angle, rad), > 1.
+    pub gamma: f64,
+    /// Kernel range h_y over sim_X, sqrt-metres.
+    pub h_y: f64,
+    /// Kernel range h_a over sim_A.
+    pub h_a: f64,
+}
+
+impl Default for InterpConfig {
+    fn default() -> Self {
+        // gamma makes one 2 mm height step as far as one 45 degree angle step; h_a is that step,
+        // so an action on the grid uses exactly its own transition (the neighbours' weights are
+        // zero at the edge of the kernel) and an action between grid points blends the two.
+        let step = PI / 4.0;
+        InterpConfig {
+            beta: 10.0,
+            gamma: (step / 0.002).powi(2),
+            h_y: 0.35,
+            h_a: step.sqrt() * 1.0001,
+        }
+    }
+}
+
+/// Why a prediction could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InterpError {
+    /// No LUT state within the kernel range of the query.
+    #[error("state outside the LUT's support: nearest LUT state at similarity {nearest:.3}, kernel range {range:.3}")]
+    OutOfSupport {
+        /// Similarity of the nearest LUT state.
+        nearest: f64,
+        /// The kernel range h_y.
+        range: f64,
+    },
+    /// The neighbour states have no transition near this action.
+    #[error("no LUT transition near action (height {height:.4} m, local angle {angle_deg:.1} deg) on the {states} neighbouring states")]
+    NoTransition {
+        /// Height of the action.
+        height: f64,
+        /// Local angle of the action, degrees.
+        angle_deg: f64,
+        /// Neighbouring states searched.
+        states: usize,
+    },
+    /// The query has another radius count than the LUT.
+    #[error("state has {got} radii, the LUT {expected}")]
+    RadiusCount {
+        /// Radii of the query.
+        got: usize,
+        /// Radii of the LUT.
+        expected: usize,
+    },
+}
+
+/// Wendland C2 kernel (unnormalised: the sums of eq. 9.13/9.14 normalise it).
+pub fn wendland(s: f64, h: f64) -> f64 {
+    let q = s / h;
+    if !(0.0..1.0).contains(&q) {
+        return 0.0;
+    }
+    (1.0 - q).powi(4) * (4.0 * q + 1.0)
+}
+
+/// Eq. 9.11 (reading in the module docs).
+pub fn sim_x(a: &DoughShape, b: &DoughShape, beta: f64) -> f64 {
+    let r2: f64 = a
+        .radii
+        .iter()
+        .zip(&b.radii)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum();
+    let h = a.thickness - b.thickness;
+    (r2 + beta * h * h).sqrt().sqrt()
+}
+
+/// Eq. 9.12 for actions (height m, angle rad).
+pub fn sim_a(a: (f64, f64), b: (f64, f64), gamma: f64) -> f64 {
+    let dh = a.0 - b.0;
+    let da = wrap_angle(a.1 - b.1);
+    (gamma * dh * dh + da * da).sqrt().sqrt()
+}
+
+/// LUT states near a query, with their kernel weights (eq. 9.13's W terms).
+#[derive(Debug, Clone)]
+pub struct Neighbours {
+    /// (state index, weight), weights > 0.
+    pub states: Vec<(usize, f64)>,
+}
+
+/// The interpolated transition model T-bar over a LUT.
+#[derive(Debug, Clone)]
+pub struct Predictor {
+    lut: Lut,
+    config: InterpConfig,
+    /// `table[state][action]`: index of the transition, if simulated.
+    table: Vec<Vec<Option<usize>>>,
+    /// Per transition: boundary radii along the local directions -k 2pi/N around its centre.
+    profiles: Vec<Vec<f64>>,
+    /// Grid actions as (height, local angle rad).
+    actions: Vec<(f64, f64)>,
+}
+
+impl Predictor {
+    /// Indexes `lut` for queries.
+    pub fn new(lut: Lut, config: InterpConfig) -> Self {
+        let na = lut.header.grid.len();
+        let mut table = vec![vec![None; na]; lut.states.len()];
+        let n = lut.header.n_radii;
+        let mut profiles = Vec::with_capacity(lut.transitions.len());
+        for (i, t) in lut.transitions.iter().enumerate() {
+            table[t.state][t.action] = Some(i);
+            let mut r = t.result.clone();
+            r.center = [0.0, 0.0];
+            profiles.push(resample(&r, 0.0, n));
+        }
+        let actions = (0..na)
+            .map(|a| {
+                let (h, deg) = lut.header.grid.action(a);
+                (h, deg.to_radians())
+            })
+            .collect();
+        Predictor {
+            lut,
+            config,
+            table,
+            profiles,
+            actions,
+        }
+    }
+
+    /// The table.
+    pub fn lut(&self) -> &Lut {
+        &self.lut
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &InterpConfig {
+        &self.config
+    }
+
+    /// LUT states within `h_y` of chi (the local part of `y`), or why there are none.
+    pub fn neighbours(&self, y: &DoughShape) -> Result<Neighbours, InterpError> {
+        let n = self.lut.header.n_radii;
+        if y.radii.len() != n {
+            return Err(InterpError::RadiusCount {
+                got: y.radii.len(),
+                expected: n,
+            });
+        }
+        let mut states = Vec::new();
+        let mut nearest = f64::INFINITY;
+        for (i, s) in self.lut.states.iter().enumerate() {
+            let d = sim_x(y, s, self.config.beta);
+            nearest = nearest.min(d);
+            let w = wendland(d, self.config.h_y);
+            if w > 0.0 {
+                states.push((i, w));
+            }
+        }
+        if states.is_empty() {
+            return Err(InterpError::OutOfSupport {
+                nearest,
+                range: self.config.h_y,
+            });
+        }
+        Ok(Neighbours { states })
+    }
+
+    /// Eq. 9.13/9.14 in the local frame: the result of the action (height, local angle rad) on
+    /// the state whose neighbours are `nb`, relative to that state's local frame.
+    pub fn predict_local(
+        &self,
+        nb: &Neighbours,
+        height: f64,
+        angle: f64,
+    ) -> Result<DoughShape, InterpError> {
+        let n = self.lut.header.n_radii;
+        let mut profile = vec![0.0; n];
+        let (mut cx, mut cy, mut h, mut wsum) = (0.0, 0.0, 0.0, 0.0);
+        for &(s, wy) in &nb.states {
+            // Eq. 9.14: T_a(y_i, alpha), the action-kernel average on state i.
+            let mut wa_sum = 0.0;
+            let mut acc = vec![0.0; n];
+            let (mut ax, mut ay, mut ah) = (0.0, 0.0, 0.0);
+            for (a, &t) in self.table[s].iter().enumerate() {
+                let Some(t) = t else { continue };
+                let wa = wendland(
+                    sim_a((height, angle), self.actions[a], self.config.gamma),
+                    self.config.h_a,
+                );
+                if wa <= 0.0 {
+                    continue;
+                }
+                wa_sum += wa;
+                let r = &self.lut.transitions[t].result;
+                for (x, p) in acc.iter_mut().zip(&self.profiles[t]) {
+                    *x += wa * p;
+                }
+                ax += wa * r.center[0];
+                ay += wa * r.center[1];
+                ah += wa * r.thickness;
+            }
+            if wa_sum <= 0.0 {
+                continue;
+            }
+            // Eq. 9.13: weight the state's average by its similarity kernel.
+            let k = wy / wa_sum;
+            for (x, p) in profile.iter_mut().zip(&acc) {
+                *x += k * p;
+            }
+            cx += k * ax;
+            cy += k * ay;
+            h += k * ah;
+            wsum += wy;
+        }
+        if wsum <= 0.0 {
+            return Err(InterpError::NoTransition {
+                height,
+                angle_deg: angle.to_degrees(),
+                states: nb.states.len(),
+            });
+        }
+        let inv = 1.0 / wsum;
+        Ok(canonicalize(DoughShape {
+            center: [cx * inv, cy * inv],
+            theta: 0.0,
+            radii: profile.into_iter().map(|x| x * inv).collect(),
+            thickness: h * inv,
+        }))
+    }
+
+    /// T-bar(y, alpha) in D (eq. 9.10 around eq. 9.13): project y, interpolate, extend.
+    pub fn predict(&self, y: &DoughShape, action: Action) -> Result<DoughShape, InterpError> {
+        let nb = self.neighbours(y)?;
+        let local = self.predict_local(&nb, action.height, local_angle(action.angle, y.theta))?;
+        Ok(extend(y, &local))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lut::{ActionGrid, LutBuilder, LutHeader};
+
+    fn header(n: usize) -> LutHeader {
+        LutHeader {
+            n_radii: n,
+            grid: ActionGrid::default(),
+            sim_params: "test".into(),
+        }
+    }
+
+    #[test]
+    fn the_kernel_is_one_at_zero_zero_at_its_range_and_decreasing() {
+        assert_eq!(wendland(0.0, 1.0), 1.0);
+        assert_eq!(wendland(1.0, 1.0), 0.0);
+        assert_eq!(wendland(2.0, 1.0), 0.0);
+        let mut last = 1.0;
+        for i in 1..100 {
+            let w = wendland(i as f64 / 100.0, 1.0);
+            assert!(w < last && w > 0.0);
+            last = w;
+        }
+    }
+
+    #[test]
+    fn similarity_is_the_square_root_of_the_weighted_distance() {
+        let a = DoughShape::disk([0.0, 0.0], 0.05, 4, 0.02);
+        let b = DoughShape::disk([0.3, 0.1], 0.06, 4, 0.01);
+        // 4 rays 0.01 apart: 4e-4; thickness 0.01 weighted 10: 1e-3; total 1.4e-3.
+        let expect = 1.4e-3f64.sqrt().sqrt();
+        assert!((sim_x(&a, &b, 10.0) - expect).abs() < 1e-12);
+        assert_eq!(sim_x(&a, &a, 10.0), 0.0);
+        // Angles wrap: 350 and 10 degrees are 20 degrees apart.
+        let d = sim_a((0.01, 350f64.to_radians()), (0.01, 10f64.to_radians()), 1.0);
+        assert!((d - 20f64.to_radians().sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_query_on_a_table_entry_returns_that_entry() {
+        let mut b = LutBuilder::new(header(36)).unwrap();
+        let s = b
+            .add_state(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.03))
+            .unwrap();
+        let r = DoughShape::ellipse([0.004, 0.0], 0.09, 0.06, 0.2, 36, 0.015);
+        let grid = ActionGrid::default();
+        b.add_transition(s, grid.index(2, 1), &r).unwrap();
+        // A neighbouring action with another result must not leak into an on-grid query.
+        b.add_transition(
+            s,
+            grid.index(2, 2),
+            &DoughShape::disk([0.0, 0.0], 0.07, 36, 0.02),
+        )
+        .unwrap();
+        let p = Predictor::new(b.build(), InterpConfig::default());
+        let nb = p
+            .neighbours(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.03))
+            .unwrap();
+        let out = p.predict_local(&nb, 0.012, 45f64.to_radians()).unwrap();
+        // Either end of the long axis may come out as the longest ray, on the 10 degree rays.
+        let dth = wrap_angle(out.theta - 0.2).abs();
+        assert!(dth.min(PI - dth) < 0.09, "theta {}", out.theta);
+        for k in 0..36 {
+            let a = out.ray_angle(k);
+            assert!((out.radius_at(a) - r.radius_at(a)).abs() < 1e-9);
+        }
+        assert!((out.center[0] - 0.004).abs() < 1e-12);
+    }
+
+    #[test]
+    fn between_two_states_the_prediction_blends_their_results() {
+        let mut b = LutBuilder::new(header(36)).unwrap();
+        let s0 = b
+            .add_state(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.03))
+            .unwrap();
+        let s1 = b
+            .add_state(&DoughShape::disk([0.0, 0.0], 0.06, 36, 0.03))
+            .unwrap();
+        b.add_transition(s0, 0, &DoughShape::disk([0.0, 0.0], 0.07, 36, 0.02))
+            .unwrap();
+        b.add_transition(s1, 0, &DoughShape::disk([0.0, 0.0], 0.09, 36, 0.02))
+            .unwrap();
+        let p = Predictor::new(b.build(), InterpConfig::default());
+        // Equidistant from both: the mean of the two results.
+        let q = DoughShape::disk([0.1, 0.0], 0.055, 36, 0.03);
+        let out = p
+            .predict(
+                &q,
+                Action {
+                    height: 0.008,
+                    angle: q.theta,
+                },
+            )
+            .unwrap();
+        assert!((out.radii[10] - 0.08).abs() < 1e-9, "{}", out.radii[10]);
+        // Nearer s0: nearer its result, and never beyond the range of the two.
+        let q = DoughShape::disk([0.0, 0.0], 0.052, 36, 0.03);
+        let out = p
+            .predict(
+                &q,
+                Action {
+                    height: 0.008,
+                    angle: 0.0,
+                },
+            )
+            .unwrap();
+        assert!(
+            out.radii[3] > 0.07 && out.radii[3] < 0.08,
+            "{}",
+            out.radii[3]
+        );
+        assert!((out.center[0] - 0.0).abs() < 1e-12 && (out.center[1] - 0.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_state_far_from_every_table_entry_is_out_of_support() {
+        let mut b = LutBuilder::new(header(36)).unwrap();
+        let s = b
+            .add_state(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.03))
+            .unwrap();
+        b.add_transition(s, 0, &DoughShape::disk([0.0, 0.0], 0.07, 36, 0.02))
+            .unwrap();
+        let p = Predictor::new(b.build(), InterpConfig::default());
+        let far = DoughShape::disk([0.0, 0.0], 0.15, 36, 0.005);
+        assert!(matches!(
+            p.neighbours(&far),
+            Err(InterpError::OutOfSupport { .. })
+        ));
+        let near = DoughShape::disk([0.0, 0.0], 0.05, 36, 0.03);
+        let e = p
+            .predict(
+                &near,
+                Action {
+                    height: 0.02,
+                    angle: 2.0,
+                },
+            )
+            .unwrap_err();
+        assert!(matches!(e, InterpError::NoTransition { .. }), "{e}");
+        let wrong = DoughShape::disk([0.0, 0.0], 0.05, 12, 0.03);
+        assert!(matches!(
+            p.neighbours(&wrong),
+            Err(InterpError::RadiusCount {
+                got: 12,
+                expected: 36
+            })
+        ));
+    }
+
+    #[test]
+    fn the_prediction_turns_and_moves_with_the_state_in_the_plate_frame() {
+        // Eq. 9.10: the same chi at another pose and the same local action give the same local
+        // result, carried to the new pose.
+        let mut b = LutBuilder::new(header(36)).unwrap();
+        let e = DoughShape::ellipse([0.0, 0.0], 0.07, 0.05, 0.0, 36, 0.02);
+        let s = b.add_state(&e).unwrap();
+        let res = DoughShape::ellipse([0.01, 0.002], 0.10, 0.05, 0.0, 36, 0.012);
+        b.add_transition(s, ActionGrid::default().index(0, 0), &res)
+            .unwrap();
+        let p = Predictor::new(b.build(), InterpConfig::default());
+        let mut y = e.clone();
+        y.center = [0.05, -0.03];
+        y.theta = 1.0;
+        let out = p
+            .predict(
+                &y,
+                Action {
+                    height: 0.008,
+                    angle: 1.0,
+                },
+            )
+            .unwrap();
+        let (s1, c1) = 1.0f64.sin_cos();
+        assert!((out.center[0] - (0.05 + 0.01 * c1 - 0.002 * s1)).abs() < 1e-9);
+        assert!((out.center[1] - (-0.03 + 0.01 * s1 + 0.002 * c1)).abs() < 1e-9);
+        let dth = wrap_angle(out.theta - 1.0).abs();
+        assert!(dth.min(PI - dth) < 1e-9, "theta {}", out.theta);
+        assert!((out.radii[0] - 0.10).abs() < 1e-9);
+    }
+}
