@@ -1,6 +1,561 @@
-//! `rodyman bench` kind `ipc`. Not implemented yet: owned by its issue.
+//! `rodyman bench ipc`: publish-to-receive latency of iceoryx2 between two processes, against a
+//! Unix-domain socket carrying the same number of bytes, measured in the same run.
+//!
+//! The figure that matters for the stack is how long a RobotState (rt_control -> planner, plant)
+//! and an RgbdFrame (camera -> perception) take from "ready in the producer" to "readable in the
+//! consumer". Method, per payload kind, `warmup + samples` iterations, the two transports
+//! interleaved sample by sample so that both see the same machine load:
+//!
+//! - iceoryx2: the producer loans the sample in shared memory and fills it (not timed; a camera
+//!   or the 1 kHz loop writes its data anyway), writes `monotonic_ns()` into `timestamp_ns` and
+//!   sends. The consumer (a second process: this executable with the hidden `--peer` flag) polls
+//!   `receive()` and subtracts the timestamp from its own `monotonic_ns()` on arrival. One clock
+//!   (CLOCK_MONOTONIC) serves both processes, so no round-trip halving is needed.
+//! - socket: the same bytes in a preallocated buffer, the timestamp at the same offset, written
+//!   with `write_all` to a connected `UnixStream`; the consumer polls non-blocking reads until the
+//!   last byte is in and takes its time then. Polling on both sides keeps scheduler wake-up out of
+//!   both figures, which favours the socket.
+//!
+//! After each sample the consumer acknowledges over the same transport (not timed), so there is
+//! never more than one sample in flight and no queueing in the figures.
+
+use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
+use std::mem::{offset_of, size_of};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context, Result};
+use ipc_schema::ports::{self, Message, Publisher, Qos, Subscriber};
+use ipc_schema::{monotonic_ns, RgbdFrame, RobotState};
+use serde::Serialize;
+
+use crate::bench::stats::{summarize, Summary};
+
+/// `rodyman bench ipc` arguments.
+#[derive(Debug, clap::Parser)]
+#[command(about = "iceoryx2 publish-to-receive latency against a Unix-domain socket, two processes")]
+struct Args {
+    /// Print JSON (default: a markdown table).
+    #[arg(long)]
+    json: bool,
+    /// Timed RobotState samples per transport.
+    #[arg(long, default_value_t = 20_000)]
+    samples: usize,
+    /// Timed RgbdFrame samples per transport (default: min(samples, 500); each costs a 6.1 MB
+    /// socket transfer).
+    #[arg(long)]
+    frame_samples: Option<usize>,
+    /// Untimed samples first, per kind and transport (connection set-up, page faults).
+    #[arg(long, default_value_t = 200)]
+    warmup: usize,
+    /// SCHED_FIFO priority of both processes (0: normal scheduling). On a loaded machine a polling
+    /// consumer under normal scheduling is preempted for milliseconds; where SCHED_FIFO is not
+    /// permitted the benchmark warns and runs with normal scheduling.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u8).range(0..=99))]
+    rt_priority: u8,
+    /// Internal: run as the consumer process on this service prefix.
+    #[arg(long, hide = true)]
+    peer: Option<String>,
+    /// Internal: the consumer's socket path.
+    #[arg(long, hide = true)]
+    uds: Option<PathBuf>,
+}
+
+/// A consumer that makes no progress for this long has failed (a crashed peer, a lost sample).
+const STALL: Duration = Duration::from_secs(20);
+
+/// A payload kind of the benchmark: where its sequence number and timestamp live, so that the
+/// socket carries them at the same offsets as the shared-memory sample.
+trait Kind: Message {
+    const NAME: &'static str;
+    const SEQ_OFFSET: usize;
+    const TS_OFFSET: usize;
+    fn seq_ts(&self) -> (u64, u64);
+    fn set_seq_ts(&mut self, seq: u64, ts: u64);
+}
+
+impl Kind for RobotState {
+    const NAME: &'static str = "robot_state";
+    const SEQ_OFFSET: usize = offset_of!(RobotState, cycle);
+    const TS_OFFSET: usize = offset_of!(RobotState, timestamp_ns);
+    fn seq_ts(&self) -> (u64, u64) {
+        (self.cycle, self.timestamp_ns)
+    }
+    fn set_seq_ts(&mut self, seq: u64, ts: u64) {
+        self.cycle = seq;
+        self.timestamp_ns = ts;
+    }
+}
+
+impl Kind for RgbdFrame {
+    const NAME: &'static str = "rgbd_frame";
+    const SEQ_OFFSET: usize = offset_of!(RgbdFrame, seq);
+    const TS_OFFSET: usize = offset_of!(RgbdFrame, timestamp_ns);
+    fn seq_ts(&self) -> (u64, u64) {
+        (self.seq, self.timestamp_ns)
+    }
+    fn set_seq_ts(&mut self, seq: u64, ts: u64) {
+        self.seq = seq;
+        self.timestamp_ns = ts;
+    }
+}
+
+/// Acknowledgements: one u64 (the measured latency in ns) per sample, never more than one queued.
+const ACK_QOS: Qos = Qos {
+    history_size: 0,
+    subscriber_buffer_size: 2,
+    subscriber_max_borrowed_samples: 1,
+    max_publishers: 1,
+    max_subscribers: 1,
+    max_nodes: 2,
+    safe_overflow: false,
+    publisher_max_loans: 1,
+};
+
+/// Frames are slow over the socket: fewer warm-up rounds, enough to touch every chunk once.
+fn frame_warmup(warmup: usize) -> usize {
+    warmup.min(50)
+}
+
+fn service(prefix: &str, kind: &str) -> String {
+    format!("{prefix}/{kind}")
+}
 
 /// Entry point.
-pub fn run(_args: &[String]) -> anyhow::Result<()> {
-    anyhow::bail!("benchmark `ipc` is not implemented yet")
+pub fn run(args: &[String]) -> Result<()> {
+    let args: Args = crate::cli::parse("bench ipc", args)?;
+    let frame_samples = args.frame_samples.unwrap_or(args.samples.min(500));
+    if args.samples == 0 || frame_samples == 0 {
+        bail!("--samples and --frame-samples must be at least 1");
+    }
+    match (&args.peer, &args.uds) {
+        (Some(prefix), Some(uds)) => {
+            set_fifo(args.rt_priority);
+            consumer(prefix, uds, args.samples, frame_samples, args.warmup)
+        }
+        (None, None) => producer(&args, frame_samples),
+        _ => bail!("--peer and --uds go together (internal flags)"),
+    }
+}
+
+/// Everything measured for one payload kind.
+#[derive(Debug, Serialize)]
+struct KindReport {
+    payload_bytes: usize,
+    iceoryx2_us: Summary,
+    uds_us: Summary,
+    /// Socket p50 over iceoryx2 p50.
+    ratio_p50: f64,
+    /// Socket p99 over iceoryx2 p99.
+    ratio_p99: f64,
+    /// Time to loan and zero-initialise one sample in place (`ports::loan_default`), not part of
+    /// the latency.
+    loan_default_us: Summary,
+}
+
+#[derive(Debug, Serialize)]
+struct Goals {
+    iceoryx2_p50_le_1us_robot_state: bool,
+    iceoryx2_p50_le_1us_rgbd_frame: bool,
+    rgbd_frame_ratio_p50_ge_10: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct Machine {
+    kernel: String,
+    cpu: String,
+    cpus: usize,
+    scheduling: String,
+    loadavg_1m_at_start: f64,
+    loadavg_1m_at_end: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    robot_state: KindReport,
+    rgbd_frame: KindReport,
+    goals: Goals,
+    method: &'static str,
+    machine: Machine,
+}
+
+/// Removes the socket file and kills the consumer if the producer leaves early.
+struct Session {
+    child: Option<Child>,
+    socket: PathBuf,
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        if let Some(child) = self.child.as_mut() {
+            if let Ok(None) = child.try_wait() {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+        }
+        let _ = std::fs::remove_file(&self.socket);
+    }
+}
+
+/// Switches the calling thread to SCHED_FIFO at `priority` (0: leave it); returns the policy in
+/// effect, for the report.
+fn set_fifo(priority: u8) -> String {
+    if priority == 0 {
+        return "SCHED_OTHER".to_owned();
+    }
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread; the call only changes
+    // scheduling attributes.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        format!("SCHED_FIFO {priority}")
+    } else {
+        eprintln!(
+            "bench ipc: SCHED_FIFO {priority} not permitted ({}); measuring with normal scheduling",
+            std::io::Error::last_os_error()
+        );
+        "SCHED_OTHER".to_owned()
+    }
+}
+
+fn producer(args: &Args, frame_samples: usize) -> Result<()> {
+    let load_start = loadavg();
+    let pid = std::process::id();
+    let prefix = format!("rodyman/bench/ipc/{pid}");
+    let socket = std::env::temp_dir().join(format!("rodyman-bench-ipc-{pid}.sock"));
+    let _ = std::fs::remove_file(&socket);
+    let mut session = Session {
+        child: None,
+        socket: socket.clone(),
+    };
+    let listener = UnixListener::bind(&socket)
+        .with_context(|| format!("cannot bind the baseline socket {}", socket.display()))?;
+
+    let node = ports::open_node("rodyman_bench_ipc")?;
+    let state_pub = ports::publisher::<RobotState>(&node, &service(&prefix, RobotState::NAME))?;
+    let frame_pub = ports::publisher::<RgbdFrame>(&node, &service(&prefix, RgbdFrame::NAME))?;
+    let acks = ports::subscriber_with::<u64>(&node, &service(&prefix, "ack"), &ACK_QOS)?;
+
+    let exe = std::env::current_exe().context("cannot find the rodyman executable")?;
+    let mut child = Command::new(exe)
+        .args(["bench", "ipc", "--peer", &prefix, "--uds"])
+        .arg(&socket)
+        .args(["--samples", &args.samples.to_string()])
+        .args(["--frame-samples", &frame_samples.to_string()])
+        .args(["--warmup", &args.warmup.to_string()])
+        .args(["--rt-priority", &args.rt_priority.to_string()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("cannot start the consumer process")?;
+    let child_out = child.stdout.take().context("consumer stdout")?;
+    session.child = Some(child);
+    let mut line = String::new();
+    BufReader::new(child_out).read_line(&mut line).context("consumer stdout")?;
+    if line.trim() != "ready" {
+        bail!("the consumer process did not start (see its error above)");
+    }
+    let (mut stream, _) = listener.accept().context("consumer did not connect")?;
+    let scheduling = set_fifo(args.rt_priority);
+
+    eprintln!(
+        "bench ipc: {} RobotState and {} RgbdFrame samples per transport (+{} warm-up), two processes",
+        args.samples, frame_samples, args.warmup
+    );
+    let robot_state = measure(&state_pub, &acks, &mut stream, args.samples, args.warmup)?;
+    let rgbd_frame = measure(&frame_pub, &acks, &mut stream, frame_samples, frame_warmup(args.warmup))?;
+
+    let status = session
+        .child
+        .as_mut()
+        .map(|c| c.wait())
+        .transpose()
+        .context("consumer process")?;
+    if let Some(status) = status.filter(|s| !s.success()) {
+        bail!("the consumer process failed ({status})");
+    }
+
+    let goals = Goals {
+        iceoryx2_p50_le_1us_robot_state: robot_state.iceoryx2_us.p50 <= 1.0,
+        iceoryx2_p50_le_1us_rgbd_frame: rgbd_frame.iceoryx2_us.p50 <= 1.0,
+        rgbd_frame_ratio_p50_ge_10: rgbd_frame.ratio_p50 >= 10.0,
+    };
+    let report = Report {
+        robot_state,
+        rgbd_frame,
+        goals,
+        method: "two processes on one machine; one-way latency from the producer's CLOCK_MONOTONIC \
+                 stamp before send to the consumer's on arrival, consumer polling; iceoryx2 zero-copy \
+                 samples vs the same byte count over a Unix stream socket, interleaved sample by sample",
+        machine: Machine {
+            kernel: read_trim("/proc/sys/kernel/osrelease"),
+            cpu: cpu_model(),
+            cpus: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            scheduling,
+            loadavg_1m_at_start: load_start,
+            loadavg_1m_at_end: loadavg(),
+        },
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_table(&report);
+    }
+    Ok(())
+}
+
+/// Producer side for one kind: `warmup + samples` iterations, iceoryx2 then socket each time.
+fn measure<T: Kind>(
+    publisher: &Publisher<T>,
+    acks: &Subscriber<u64>,
+    stream: &mut UnixStream,
+    samples: usize,
+    warmup: usize,
+) -> Result<KindReport> {
+    let bytes = size_of::<T>();
+    let mut buffer = vec![0u8; bytes];
+    let mut ack = [0u8; 8];
+    let mut iox = Vec::with_capacity(samples);
+    let mut uds = Vec::with_capacity(samples);
+    let mut loan = Vec::with_capacity(samples);
+    for i in 0..(warmup + samples) {
+        let seq = i as u64;
+
+        let loan_start = monotonic_ns();
+        let mut sample = ports::loan_default(publisher)?;
+        let loaned = monotonic_ns();
+        sample.payload_mut().set_seq_ts(seq, monotonic_ns());
+        sample.send().map_err(ports::IpcError::Send)?;
+        let latency = wait_sample(acks, "acknowledgement")?;
+
+        buffer[T::SEQ_OFFSET..T::SEQ_OFFSET + 8].copy_from_slice(&seq.to_ne_bytes());
+        buffer[T::TS_OFFSET..T::TS_OFFSET + 8].copy_from_slice(&monotonic_ns().to_ne_bytes());
+        stream.write_all(&buffer).context("baseline socket write")?;
+        stream.read_exact(&mut ack).context("baseline socket acknowledgement")?;
+
+        if i >= warmup {
+            loan.push((loaned - loan_start) as f64 / 1e3);
+            iox.push(latency as f64 / 1e3);
+            uds.push(u64::from_ne_bytes(ack) as f64 / 1e3);
+        }
+    }
+    let iceoryx2_us = summarize(&iox);
+    let uds_us = summarize(&uds);
+    Ok(KindReport {
+        payload_bytes: bytes,
+        ratio_p50: uds_us.p50 / iceoryx2_us.p50,
+        ratio_p99: uds_us.p99 / iceoryx2_us.p99,
+        iceoryx2_us,
+        uds_us,
+        loan_default_us: summarize(&loan),
+    })
+}
+
+/// Polls `subscriber` until a sample arrives and returns its payload value.
+fn wait_sample(subscriber: &Subscriber<u64>, what: &str) -> Result<u64> {
+    let start = Instant::now();
+    let mut spins = 0u32;
+    loop {
+        if let Some(s) = subscriber.receive().map_err(ports::IpcError::Receive)? {
+            return Ok(*s.payload());
+        }
+        std::hint::spin_loop();
+        spins = spins.wrapping_add(1);
+        if spins % 4096 == 0 && start.elapsed() > STALL {
+            bail!("no {what} within {STALL:?}: the other process stopped");
+        }
+    }
+}
+
+/// The consumer process: receives every sample of both kinds in the producer's order and
+/// acknowledges each with its measured latency.
+fn consumer(prefix: &str, socket: &Path, samples: usize, frame_samples: usize, warmup: usize) -> Result<()> {
+    let mut stream = UnixStream::connect(socket)
+        .with_context(|| format!("cannot connect to {}", socket.display()))?;
+    stream.set_nonblocking(true).context("baseline socket")?;
+    let node = ports::open_node("rodyman_bench_ipc_peer")?;
+    let states = ports::subscriber::<RobotState>(&node, &service(prefix, RobotState::NAME))?;
+    let frames = ports::subscriber::<RgbdFrame>(&node, &service(prefix, RgbdFrame::NAME))?;
+    let acks = ports::publisher_with::<u64>(&node, &service(prefix, "ack"), &ACK_QOS)?;
+    println!("ready");
+    std::io::stdout().flush()?;
+    consume(&states, &acks, &mut stream, warmup + samples)?;
+    consume(&frames, &acks, &mut stream, frame_warmup(warmup) + frame_samples)?;
+    // Ports go before the node.
+    drop((states, frames, acks));
+    drop(node);
+    Ok(())
+}
+
+fn consume<T: Kind>(
+    subscriber: &Subscriber<T>,
+    acks: &Publisher<u64>,
+    stream: &mut UnixStream,
+    count: usize,
+) -> Result<()> {
+    let mut buffer = vec![0u8; size_of::<T>()];
+    for i in 0..count as u64 {
+        let start = Instant::now();
+        let mut spins = 0u32;
+        let latency = loop {
+            if let Some(sample) = subscriber.receive().map_err(ports::IpcError::Receive)? {
+                let now = monotonic_ns();
+                let (seq, ts) = sample.payload().seq_ts();
+                if seq != i {
+                    bail!("{}: expected sample {i}, got {seq} (lost or reordered)", T::NAME);
+                }
+                break now.saturating_sub(ts);
+            }
+            std::hint::spin_loop();
+            spins = spins.wrapping_add(1);
+            if spins % 4096 == 0 && start.elapsed() > STALL {
+                bail!("{}: no sample {i} within {STALL:?}", T::NAME);
+            }
+        };
+        acks.send_copy(latency).map_err(ports::IpcError::Send)?;
+
+        read_exact_polling(stream, &mut buffer)?;
+        let now = monotonic_ns();
+        let field = |at: usize| {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(&buffer[at..at + 8]);
+            u64::from_ne_bytes(b)
+        };
+        if field(T::SEQ_OFFSET) != i {
+            bail!("{}: socket carried sample {} instead of {i}", T::NAME, field(T::SEQ_OFFSET));
+        }
+        let latency = now.saturating_sub(field(T::TS_OFFSET));
+        write_all_polling(stream, &latency.to_ne_bytes())?;
+    }
+    Ok(())
+}
+
+fn read_exact_polling(stream: &mut UnixStream, buf: &mut [u8]) -> Result<()> {
+    let mut filled = 0;
+    let start = Instant::now();
+    while filled < buf.len() {
+        match stream.read(&mut buf[filled..]) {
+            Ok(0) => bail!("the producer closed the baseline socket"),
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                std::hint::spin_loop();
+                if start.elapsed() > STALL {
+                    bail!("no socket data within {STALL:?}");
+                }
+            }
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) => return Err(anyhow!(e).context("baseline socket read")),
+        }
+    }
+    Ok(())
+}
+
+fn write_all_polling(stream: &mut UnixStream, mut buf: &[u8]) -> Result<()> {
+    let start = Instant::now();
+    while !buf.is_empty() {
+        match stream.write(buf) {
+            Ok(0) => bail!("the baseline socket refused data"),
+            Ok(n) => buf = &buf[n..],
+            Err(e) if e.kind() == ErrorKind::WouldBlock || e.kind() == ErrorKind::Interrupted => {
+                if start.elapsed() > STALL {
+                    bail!("socket write stalled for {STALL:?}");
+                }
+            }
+            Err(e) => return Err(anyhow!(e).context("baseline socket write")),
+        }
+    }
+    Ok(())
+}
+
+fn print_table(r: &Report) {
+    println!("| payload | bytes | transport | p50 us | p99 us | max us | socket/iceoryx2 p50 |");
+    println!("| --- | ---: | --- | ---: | ---: | ---: | ---: |");
+    for (name, k) in [("RobotState", &r.robot_state), ("RgbdFrame", &r.rgbd_frame)] {
+        println!(
+            "| {name} | {} | iceoryx2 | {:.2} | {:.2} | {:.2} | {:.1} |",
+            k.payload_bytes, k.iceoryx2_us.p50, k.iceoryx2_us.p99, k.iceoryx2_us.max, k.ratio_p50
+        );
+        println!(
+            "| {name} | {} | Unix socket | {:.2} | {:.2} | {:.2} | |",
+            k.payload_bytes, k.uds_us.p50, k.uds_us.p99, k.uds_us.max
+        );
+    }
+    println!(
+        "\n{} samples (RobotState), {} (RgbdFrame); {} ({} CPUs, kernel {}), {}, load {:.2} -> {:.2}",
+        r.robot_state.iceoryx2_us.n,
+        r.rgbd_frame.iceoryx2_us.n,
+        r.machine.cpu,
+        r.machine.cpus,
+        r.machine.kernel,
+        r.machine.scheduling,
+        r.machine.loadavg_1m_at_start,
+        r.machine.loadavg_1m_at_end
+    );
+}
+
+fn read_trim(path: &str) -> String {
+    std::fs::read_to_string(path)
+        .map(|s| s.trim().to_owned())
+        .unwrap_or_else(|_| "unknown".to_owned())
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown".to_owned())
+}
+
+fn loadavg() -> f64 {
+    read_trim("/proc/loadavg")
+        .split_whitespace()
+        .next()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn zero_samples_is_refused_with_a_clear_message() {
+        let err = run(&args(&["--samples", "0"])).unwrap_err();
+        assert!(err.to_string().contains("at least 1"), "{err}");
+        let err = run(&args(&["--frame-samples", "0"])).unwrap_err();
+        assert!(err.to_string().contains("at least 1"), "{err}");
+    }
+
+    #[test]
+    fn a_non_numeric_sample_count_is_refused() {
+        let err = run(&args(&["--samples", "many"])).unwrap_err();
+        assert!(err.to_string().contains("--samples"), "{err}");
+    }
+
+    #[test]
+    fn the_internal_peer_flags_are_refused_alone() {
+        let err = run(&args(&["--peer", "rodyman/bench/x"])).unwrap_err();
+        assert!(err.to_string().contains("go together"), "{err}");
+    }
+
+    #[test]
+    fn a_consumer_without_a_producer_fails_naming_the_socket() {
+        let path = std::env::temp_dir().join(format!("rodyman-no-such-{}.sock", std::process::id()));
+        let err = run(&args(&["--peer", "rodyman/bench/none", "--uds", path.to_str().unwrap()])).unwrap_err();
+        assert!(err.to_string().contains("cannot connect"), "{err}");
+    }
 }
