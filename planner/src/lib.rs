@@ -5,4 +5,7 @@
 pub mod cost;
 pub mod interp;
 pub mod lut;
+pub mod search;
+#[cfg(any(test, feature = "test-fixture"))]
+pub mod standin;
 pub mod state;

@@ -1,0 +1,565 @@
+//! Action search (chapter 9.5): the chapter's greedy choice of the best-scoring action, with the
+//! full score table of each decision (Fig. 9.16), and a beam search over predicted states that
+//! reaches the target in fewer actions. Both return the predicted state after every action.
+//!
+//! Candidate actions are the LUT grid's actions in the local frame of the current state (phi =
+//! theta + local angle), so every prediction uses simulated transitions directly. An action is
+//! feasible when its predicted dough stays on the plate and the pin's holding points at both ends
+//! of the pass stay inside the robot's reach; the target itself is checked once (on the plate,
+//! coverable by the dough's volume at the lowest pin height) before any search.
+
+use hw_config::dough::{wrap_angle, DoughShape};
+use hw_config::plate::PlateConfig;
+
+use crate::cost::{Cost, CostModel};
+use crate::interp::{sim_x, InterpError, Predictor};
+use crate::state::Action;
+
+/// Why no plan could be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    /// The target cannot be reached whatever the actions.
+    #[error("infeasible target: {0}")]
+    Infeasible(String),
+    /// The start state has no LUT support or another radius count.
+    #[error("start state: {0}")]
+    Start(#[from] InterpError),
+    /// A state from outside is malformed.
+    #[error("bad state: {0}")]
+    BadState(String),
+}
+
+/// Limits that make an action or a target feasible.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Bounds {
+    /// Plate half extents (x, y) in D, metres.
+    pub plate_half: [f64; 2],
+    /// The dough must keep this far from the plate edge (perception needs to see it whole).
+    pub plate_margin: f64,
+    /// Region of D the pin's holding points can reach: [x_min, y_min, x_max, y_max].
+    pub reach: [f64; 4],
+    /// Distance between the holding points along the pin axis, metres.
+    pub grip_separation: f64,
+    /// How far beyond the dough edge a pass starts and ends, metres.
+    pub pass_margin: f64,
+    /// Thickness of the sheet the lowest pin height leaves, metres (DESIGN.md 6: about 10 mm).
+    pub sheet_thickness: f64,
+}
+
+impl Bounds {
+    /// Bounds from the plate and the pin; the reach defaults to the plate enlarged by 0.25 m on
+    /// each side (hw_config has no reachable-region model; a map can override this).
+    pub fn new(plate: &PlateConfig, grip_separation: f64, pass_margin: f64) -> Self {
+        let (hx, hy) = (0.5 * plate.width, 0.5 * plate.height);
+        Bounds {
+            plate_half: [hx, hy],
+            plate_margin: 0.005,
+            reach: [-hx - 0.25, -hy - 0.25, hx + 0.25, hy + 0.25],
+            grip_separation,
+            pass_margin,
+            sheet_thickness: 0.010,
+        }
+    }
+
+    fn on_plate(&self, s: &DoughShape) -> bool {
+        let (hx, hy) = (
+            self.plate_half[0] - self.plate_margin,
+            self.plate_half[1] - self.plate_margin,
+        );
+        s.boundary()
+            .iter()
+            .all(|p| p[0].abs() <= hx && p[1].abs() <= hy)
+    }
+
+    fn reachable(&self, p: [f64; 2]) -> bool {
+        p[0] >= self.reach[0]
+            && p[1] >= self.reach[1]
+            && p[0] <= self.reach[2]
+            && p[1] <= self.reach[3]
+    }
+
+    /// Start and end of the pass of `action` on `s` (pin midpoint in D, xy).
+    pub fn pass_ends(&self, s: &DoughShape, action: Action) -> ([f64; 2], [f64; 2]) {
+        let (sn, cs) = action.angle.sin_cos();
+        let back = s.radius_at(action.angle + std::f64::consts::PI) + self.pass_margin;
+        let fwd = s.radius_at(action.angle) + self.pass_margin;
+        (
+            [s.center[0] - back * cs, s.center[1] - back * sn],
+            [s.center[0] + fwd * cs, s.center[1] + fwd * sn],
+        )
+    }
+
+    /// Whether the pin's holding points stay in reach at both ends of the pass.
+    pub fn pass_reachable(&self, s: &DoughShape, action: Action) -> bool {
+        let (a, b) = self.pass_ends(s, action);
+        let (sn, cs) = action.angle.sin_cos();
+        // Pin axis perpendicular to the travel.
+        let half = [
+            -sn * 0.5 * self.grip_separation,
+            cs * 0.5 * self.grip_separation,
+        ];
+        [a, b].iter().all(|p| {
+            self.reachable([p[0] + half[0], p[1] + half[1]])
+                && self.reachable([p[0] - half[0], p[1] - half[1]])
+        })
+    }
+
+    /// Refuses a target that is off the plate or larger than the dough can cover.
+    pub fn check_target(
+        &self,
+        target: &DoughShape,
+        dough_volume: f64,
+        saturation: f64,
+    ) -> Result<(), PlanError> {
+        target
+            .validate()
+            .map_err(|e| PlanError::BadState(format!("target: {e}")))?;
+        if !self.on_plate(target) {
+            return Err(PlanError::Infeasible(format!(
+                "the target does not fit on the {:.2} x {:.2} m plate with a {:.3} m margin",
+                2.0 * self.plate_half[0],
+                2.0 * self.plate_half[1],
+                self.plate_margin
+            )));
+        }
+        let max_area = dough_volume / self.sheet_thickness;
+        let need = (1.0 - saturation) * target.area();
+        if need > max_area {
+            return Err(PlanError::Infeasible(format!(
+                "the target's area {:.0} cm^2 needs {:.0} cm^2 covered, but {:.0} cm^3 of dough \
+                 covers at most {:.0} cm^2 at a {:.0} mm sheet",
+                target.area() * 1e4,
+                need * 1e4,
+                dough_volume * 1e6,
+                max_area * 1e4,
+                self.sheet_thickness * 1e3
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Search settings.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SearchConfig {
+    /// Most actions in a plan.
+    pub max_actions: usize,
+    /// States kept per depth by the beam search.
+    pub beam_width: usize,
+    /// Smallest predicted cost decrease for greedy to take an action.
+    pub min_gain: f64,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        SearchConfig {
+            max_actions: 12,
+            beam_width: 6,
+            min_gain: 1e-3,
+        }
+    }
+}
+
+/// The score table of one decision (Fig. 9.16): predicted cost of every grid action.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ScoreTable {
+    /// Rows: pin heights, metres.
+    pub heights_m: Vec<f64>,
+    /// Columns: local angles (relative to the longest ray), degrees.
+    pub angles_deg: Vec<f64>,
+    /// theta of the state decided on: column `j` is phi = theta + angles_deg[j] in D.
+    pub theta: f64,
+    /// Cost (raw) before the action.
+    pub cost_before: f64,
+    /// `cost[i][j]`: predicted raw cost after (height i, angle j); None when not predictable or
+    /// infeasible.
+    pub cost: Vec<Vec<Option<f64>>>,
+}
+
+impl ScoreTable {
+    /// Score of a cell: the predicted cost decrease (higher is better).
+    pub fn score(&self, i: usize, j: usize) -> Option<f64> {
+        self.cost[i][j].map(|c| self.cost_before - c)
+    }
+}
+
+/// One planned action with its prediction.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Step {
+    /// The action in D.
+    pub action: Action,
+    /// Grid indices (height, local angle) of the action.
+    pub cell: (usize, usize),
+    /// Predicted state after the action, in D.
+    pub predicted: DoughShape,
+    /// Predicted cost after the action.
+    pub cost: Cost,
+    /// The score table of the decision that chose this action.
+    pub table: ScoreTable,
+}
+
+/// A plan: actions with the predicted state after each.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Plan {
+    /// Which search made it.
+    pub search: String,
+    /// Cost of the start state.
+    pub start_cost: Cost,
+    /// The actions.
+    pub steps: Vec<Step>,
+    /// Whether the last predicted cost is at or below the saturation threshold.
+    pub reached: bool,
+    /// Why the search stopped.
+    pub stop_reason: String,
+}
+
+impl Plan {
+    /// Predicted cost at the end (the start cost for an empty plan).
+    pub fn final_cost(&self) -> Cost {
+        self.steps.last().map(|s| s.cost).unwrap_or(self.start_cost)
+    }
+}
+
+/// The search problem: a transition model, a cost, and bounds.
+#[derive(Debug, Clone, Copy)]
+pub struct Problem<'a> {
+    /// T-bar.
+    pub predictor: &'a Predictor,
+    /// Cost against the target.
+    pub cost: &'a CostModel,
+    /// Feasibility.
+    pub bounds: &'a Bounds,
+}
+
+struct Child {
+    action: Action,
+    cell: (usize, usize),
+    state: DoughShape,
+    cost: Cost,
+}
+
+impl Problem<'_> {
+    /// Every feasible, predictable grid action on `y`, with the score table.
+    fn expand(
+        &self,
+        y: &DoughShape,
+        cost_y: &Cost,
+    ) -> Result<(Vec<Child>, ScoreTable), InterpError> {
+        let grid = &self.predictor.lut().header.grid;
+        let nb = self.predictor.neighbours(y)?;
+        let (nh, na) = (grid.heights_m.len(), grid.angles_deg.len());
+        let mut table = ScoreTable {
+            heights_m: grid.heights_m.clone(),
+            angles_deg: grid.angles_deg.clone(),
+            theta: y.theta,
+            cost_before: cost_y.raw,
+            cost: vec![vec![None; na]; nh],
+        };
+        let mut children = Vec::with_capacity(nh * na);
+        for i in 0..nh {
+            for j in 0..na {
+                let height = grid.heights_m[i];
+                let local = grid.angles_deg[j].to_radians();
+                let action = Action {
+                    height,
+                    angle: wrap_angle(y.theta + local),
+                };
+                if !self.bounds.pass_reachable(y, action) {
+                    continue;
+                }
+                let Ok(l) = self.predictor.predict_local(&nb, height, local) else {
+                    continue;
+                };
+                let state = crate::state::extend(y, &l);
+                if !self.bounds.on_plate(&state) {
+                    continue;
+                }
+                let cost = self.cost.cost(&state);
+                table.cost[i][j] = Some(cost.raw);
+                children.push(Child {
+                    action,
+                    cell: (i, j),
+                    state,
+                    cost,
+                });
+            }
+        }
+        Ok((children, table))
+    }
+
+    fn check_start(&self, start: &DoughShape) -> Result<Cost, PlanError> {
+        start
+            .validate()
+            .map_err(|e| PlanError::BadState(format!("start: {e}")))?;
+        self.predictor.neighbours(start)?;
+        Ok(self.cost.cost(start))
+    }
+
+    /// One greedy decision on `y`: the best-scoring action (lowest predicted cost) and the table.
+    pub fn decide(&self, y: &DoughShape) -> Result<(Option<Step>, ScoreTable), InterpError> {
+        let c = self.cost.cost(y);
+        let (children, table) = self.expand(y, &c)?;
+        let best = children
+            .into_iter()
+            .min_by(|a, b| a.cost.raw.total_cmp(&b.cost.raw))
+            .map(|ch| Step {
+                action: ch.action,
+                cell: ch.cell,
+                predicted: ch.state,
+                cost: ch.cost,
+                table: table.clone(),
+            });
+        Ok((best, table))
+    }
+
+    /// The chapter's greedy planner: take the best-scoring action until the target is reached,
+    /// no action improves the cost by `min_gain`, or `max_actions` are planned.
+    pub fn greedy(&self, start: &DoughShape, cfg: &SearchConfig) -> Result<Plan, PlanError> {
+        let start_cost = self.check_start(start)?;
+        let mut plan = Plan {
+            search: "greedy".into(),
+            start_cost,
+            steps: Vec::new(),
+            reached: start_cost.value == 0.0,
+            stop_reason: String::new(),
+        };
+        let mut y = start.clone();
+        let mut c = start_cost;
+        while !plan.reached && plan.steps.len() < cfg.max_actions {
+            let (best, _) = match self.decide(&y) {
+                Ok(d) => d,
+                Err(e) => {
+                    plan.stop_reason = format!("predicted state left the LUT: {e}");
+                    return Ok(plan);
+                }
+            };
+            let Some(step) = best.filter(|s| s.cost.raw <= c.raw - cfg.min_gain) else {
+                plan.stop_reason = "no action improves the predicted cost".into();
+                return Ok(plan);
+            };
+            y = step.predicted.clone();
+            c = step.cost;
+            plan.reached = c.value == 0.0;
+            plan.steps.push(step);
+        }
+        plan.stop_reason = if plan.reached {
+            "target reached".into()
+        } else {
+            format!("action budget of {} spent", cfg.max_actions)
+        };
+        Ok(plan)
+    }
+
+    /// Beam search over predicted states: keeps the `beam_width` lowest-cost distinct states per
+    /// depth and stops at the first depth where one reaches the target, so it finds plans of
+    /// fewer actions than greedy where greedy's early choices are short-sighted. The greedy plan
+    /// is computed too and returned instead when it is shorter, or cheaper when neither reaches
+    /// the target, so the result is never worse than greedy (`search` says which one won).
+    pub fn beam(&self, start: &DoughShape, cfg: &SearchConfig) -> Result<Plan, PlanError> {
+        let start_cost = self.check_start(start)?;
+        let greedy = self.greedy(start, cfg)?;
+        #[derive(Clone)]
+        struct Node {
+            state: DoughShape,
+            cost: Cost,
+            steps: Vec<Step>,
+        }
+        let mut beam = vec![Node {
+            state: start.clone(),
+            cost: start_cost,
+            steps: Vec::new(),
+        }];
+        let mut best = beam[0].clone();
+        let mut found: Option<Node> = None;
+        let beta = self.predictor.config().beta;
+        if start_cost.value > 0.0 {
+            'depth: for _ in 0..cfg.max_actions {
+                let mut next: Vec<Node> = Vec::new();
+                for node in &beam {
+                    let Ok((children, table)) = self.expand(&node.state, &node.cost) else {
+                        continue;
+                    };
+                    for ch in children {
+                        let mut steps = node.steps.clone();
+                        steps.push(Step {
+                            action: ch.action,
+                            cell: ch.cell,
+                            predicted: ch.state.clone(),
+                            cost: ch.cost,
+                            table: table.clone(),
+                        });
+                        next.push(Node {
+                            state: ch.state,
+                            cost: ch.cost,
+                            steps,
+                        });
+                    }
+                }
+                if next.is_empty() {
+                    break;
+                }
+                next.sort_by(|a, b| a.cost.raw.total_cmp(&b.cost.raw));
+                if next[0].cost.value == 0.0 {
+                    found = Some(next.swap_remove(0));
+                    break 'depth;
+                }
+                let mut kept: Vec<Node> = Vec::with_capacity(cfg.beam_width);
+                for n in next {
+                    if kept.len() >= cfg.beam_width.max(1) {
+                        break;
+                    }
+                    let dup = kept.iter().any(|k| {
+                        sim_x(&k.state, &n.state, beta) < 0.05
+                            && (k.state.center[0] - n.state.center[0])
+                                .hypot(k.state.center[1] - n.state.center[1])
+                                < 0.003
+                    });
+                    if !dup {
+                        kept.push(n);
+                    }
+                }
+                if kept[0].cost.raw < best.cost.raw {
+                    best = kept[0].clone();
+                }
+                beam = kept;
+            }
+        }
+        let (node, reached) = match found {
+            Some(n) => (n, true),
+            None => (best, start_cost.value == 0.0),
+        };
+        let beam_plan = Plan {
+            search: "beam".into(),
+            start_cost,
+            reached,
+            stop_reason: if reached {
+                "target reached".into()
+            } else {
+                "no beam state reached the target".into()
+            },
+            steps: node.steps,
+        };
+        let greedy_better = match (greedy.reached, beam_plan.reached) {
+            (true, true) => greedy.steps.len() < beam_plan.steps.len(),
+            (true, false) => true,
+            (false, true) => false,
+            (false, false) => greedy.final_cost().raw < beam_plan.final_cost().raw,
+        };
+        Ok(if greedy_better {
+            Plan {
+                search: "beam (greedy plan kept: it was better)".into(),
+                ..greedy
+            }
+        } else {
+            beam_plan
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cost::CostConfig;
+    use crate::interp::InterpConfig;
+    use crate::lut::ActionGrid;
+
+    fn setup(target: &DoughShape) -> (Predictor, CostModel, Bounds) {
+        let ball = DoughShape::ball(300e-6, 36);
+        let lut = crate::standin::lut(&ball, 400, &ActionGrid::default());
+        let plate = PlateConfig::default();
+        (
+            Predictor::new(lut, InterpConfig::default()),
+            CostModel::new(&plate, target, CostConfig::default()).unwrap(),
+            Bounds::new(&plate, 0.30, 0.03),
+        )
+    }
+
+    #[test]
+    fn greedy_and_beam_plans_reach_a_coverable_disk_and_beam_is_not_longer() {
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let (p, c, b) = setup(&target);
+        let pr = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+        };
+        let ball = DoughShape::ball(300e-6, 36);
+        let g = pr.greedy(&ball, &SearchConfig::default()).unwrap();
+        let bm = pr.beam(&ball, &SearchConfig::default()).unwrap();
+        assert!(bm.reached, "beam: {}", bm.stop_reason);
+        if g.reached {
+            assert!(bm.steps.len() <= g.steps.len());
+        }
+        // Each step's prediction is the model's prediction of the previous state.
+        let mut y = ball.clone();
+        for s in &bm.steps {
+            let again = p.predict(&y, s.action).unwrap();
+            assert!(sim_x(&again, &s.predicted, 10.0) < 1e-6);
+            y = s.predicted.clone();
+        }
+        assert!(bm.final_cost().raw <= 0.1);
+    }
+
+    #[test]
+    fn a_target_larger_than_the_dough_can_cover_is_infeasible() {
+        let target = DoughShape::ellipse([0.0, 0.0], 0.14, 0.12, 0.0, 36, 0.01);
+        let (_, _, b) = setup(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.01));
+        let e = b.check_target(&target, 300e-6, 0.1).unwrap_err();
+        assert!(matches!(e, PlanError::Infeasible(_)), "{e}");
+        assert!(e.to_string().contains("cm^2"), "{e}");
+        let off = DoughShape::disk([0.18, 0.0], 0.05, 36, 0.01);
+        assert!(matches!(
+            b.check_target(&off, 300e-6, 0.1),
+            Err(PlanError::Infeasible(_))
+        ));
+        let ok = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        assert!(b.check_target(&ok, 300e-6, 0.1).is_ok());
+    }
+
+    #[test]
+    fn a_start_state_with_the_wrong_radius_count_is_refused() {
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let (p, c, b) = setup(&target);
+        let pr = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+        };
+        let e = pr
+            .greedy(&DoughShape::ball(300e-6, 24), &SearchConfig::default())
+            .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                PlanError::Start(InterpError::RadiusCount {
+                    got: 24,
+                    expected: 36
+                })
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_score_table_has_every_grid_cell_and_the_choice_is_its_best() {
+        let target = DoughShape::ellipse([0.0, 0.0], 0.11, 0.07, 0.5, 36, 0.01);
+        let (p, c, b) = setup(&target);
+        let pr = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+        };
+        let (best, table) = pr.decide(&DoughShape::ball(300e-6, 36)).unwrap();
+        let best = best.unwrap();
+        assert_eq!(table.cost.len(), 7);
+        assert!(table.cost.iter().all(|r| r.len() == 8));
+        let min = table
+            .cost
+            .iter()
+            .flatten()
+            .flatten()
+            .cloned()
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(table.cost[best.cell.0][best.cell.1], Some(min));
+    }
+}
