@@ -1,1 +1,135 @@
-//! placeholder
+//! Plate and dough recognition (chapter section 9.4, DESIGN.md section 6): from one camera frame
+//! (colour, optionally depth) to the dough state C_Y of eq. 9.1/9.2 in the plate frame D.
+//!
+//! Data flow: camera (V4L2, files, or `RgbdFrame` from the simulated camera) -> [`Perception`]
+//! -> [`Observation`] (a `hw_config::dough::DoughShape` plus quality) -> `ipc_schema::DoughState`
+//! for the planner. A frame that cannot give a trustworthy state returns a [`PerceptionError`]
+//! whose [`PerceptionError::status`] is published instead: the planner waits, it never acts on a
+//! guess.
+//!
+//! The pipeline ([`pipeline`]): ArUco markers -> image-to-plate homography -> metric top view ->
+//! HSV segmentation -> one plausible blob -> parallax correction of the dough's height -> radii
+//! ([`describe`]) -> thickness from depth ([`depth`]) or volume / area.
+
+pub mod debug;
+pub mod depth;
+pub mod describe;
+pub mod pipeline;
+pub mod source;
+
+pub use pipeline::{ChannelOrder, FrameView, Observation, Perception, PerceptionConfig, Quality};
+
+use ipc_schema::PerceptionStatus;
+
+/// Why a frame gave no state. Each variant maps to the status code published in its place.
+#[derive(Debug, thiserror::Error)]
+pub enum PerceptionError {
+    /// No plate marker in view.
+    #[error("no plate: none of the plate's ArUco markers was found")]
+    NoPlate,
+    /// Some markers, not enough for a trustworthy homography.
+    #[error("too few plate markers: found {found} (ids {ids:?}), need {need}")]
+    TooFewMarkers {
+        /// Markers found.
+        found: usize,
+        /// Their ids.
+        ids: Vec<u32>,
+        /// Markers needed.
+        need: usize,
+    },
+    /// No dough-coloured blob of plausible size on the plate.
+    #[error("no dough: no dough-coloured blob of at least {min_area_cm2:.1} cm^2 on the plate")]
+    NoDough {
+        /// Smallest blob area accepted, cm^2.
+        min_area_cm2: f64,
+    },
+    /// More than one plausible blob: which one is the dough is a guess.
+    #[error("several dough blobs: {count} blobs of at least {min_area_cm2:.1} cm^2")]
+    SeveralBlobs {
+        /// Blobs found.
+        count: usize,
+        /// Smallest blob area counted, cm^2.
+        min_area_cm2: f64,
+    },
+    /// The dough reaches the plate edge or a marker: part of its outline is not seen.
+    #[error("the dough touches the plate edge or a marker (within {margin_mm:.1} mm)")]
+    TouchesEdge {
+        /// Margin of the edge zone, mm.
+        margin_mm: f64,
+    },
+    /// Too much of the frame is clipped white to trust the colours.
+    #[error("overexposed frame: {percent:.0} % of the pixels are saturated (limit {limit:.0} %)")]
+    Overexposed {
+        /// Saturated share of the pixels, percent.
+        percent: f64,
+        /// Limit, percent.
+        limit: f64,
+    },
+    /// The frame itself is unusable (size, buffer lengths, format).
+    #[error("bad frame: {0}")]
+    BadFrame(String),
+    /// An OpenCV call failed (a bug or an exotic input, reported as a bad frame).
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+impl PerceptionError {
+    /// The status code published for this failure.
+    pub fn status(&self) -> PerceptionStatus {
+        match self {
+            PerceptionError::NoPlate => PerceptionStatus::NoPlate,
+            PerceptionError::TooFewMarkers { .. } => PerceptionStatus::TooFewMarkers,
+            PerceptionError::NoDough { .. } => PerceptionStatus::NoDough,
+            PerceptionError::SeveralBlobs { .. } => PerceptionStatus::SeveralBlobs,
+            PerceptionError::TouchesEdge { .. } => PerceptionStatus::TouchesEdge,
+            PerceptionError::Overexposed { .. } => PerceptionStatus::Overexposed,
+            PerceptionError::BadFrame(_) | PerceptionError::OpenCv(_) => PerceptionStatus::BadFrame,
+        }
+    }
+}
+
+/// Fills a `DoughState` payload from a perception result (a failure publishes only its status,
+/// the state fields zeroed, so nobody can read a stale shape as current).
+pub fn fill_dough_state(
+    out: &mut ipc_schema::DoughState,
+    result: &Result<Observation, PerceptionError>,
+    seq: u64,
+    frame_timestamp_ns: u64,
+) {
+    out.version = ipc_schema::SCHEMA_VERSION;
+    out.seq = seq;
+    out.frame_timestamp_ns = frame_timestamp_ns;
+    out.radii = [0.0; ipc_schema::MAX_RADII];
+    out.center = [0.0; 2];
+    out.theta = 0.0;
+    out.thickness = 0.0;
+    out.area = 0.0;
+    out.n_radii = 0;
+    out.markers_used = 0;
+    out.reprojection_error_px = 0.0;
+    out.mask_area_px = 0.0;
+    out.convexity = 0.0;
+    match result {
+        Ok(obs) => {
+            out.status = PerceptionStatus::Ok.code();
+            let n = obs.shape.radii.len().min(ipc_schema::MAX_RADII);
+            out.n_radii = n as u32;
+            out.radii[..n].copy_from_slice(&obs.shape.radii[..n]);
+            out.center = obs.shape.center;
+            out.theta = obs.shape.theta;
+            out.thickness = obs.shape.thickness;
+            out.area = obs.area;
+            out.markers_used = obs.quality.markers_used as u32;
+            out.reprojection_error_px = obs.quality.reprojection_error_px;
+            out.mask_area_px = obs.quality.mask_area_px;
+            out.convexity = obs.quality.convexity;
+        }
+        Err(e) => {
+            out.status = e.status().code();
+            if let PerceptionError::TooFewMarkers { found, .. } = e {
+                out.markers_used = *found as u32;
+            }
+        }
+    }
+    out.timestamp_ns = ipc_schema::monotonic_ns();
+}

@@ -1,0 +1,965 @@
+//! The per-frame pipeline: colour (+ depth) frame -> dough state in D, or a typed failure.
+//!
+//! 1. Overexposure: too many clipped pixels and the colours cannot be trusted.
+//! 2. ArUco `DICT_4X4_50` markers, detected on a half-size image (4x fewer pixels, the markers are
+//!    still ~30 px wide) and their corners refined on the full image.
+//! 3. Homography image -> plate from all corners found (>= 3 markers = 12 points), with its
+//!    reprojection error; the camera pose follows from it and the intrinsics.
+//! 4. Warp to the metric top view of the plate (plate frame D, `top_view_resolution` m/px).
+//! 5. HSV segmentation, opening + closing, outer contours; exactly one blob of plausible size.
+//! 6. Parallax: the homography is exact on the plate (z = 0) only. Seen from a tilted camera the
+//!    top face of a dough of thickness h lands farther out than its base; the silhouette mapped to
+//!    z = 0 contains the base outline, mapped to z = h it contains the top outline. For a slab both
+//!    are the outline S, so S = (silhouette at z = 0) AND (silhouette at z = h); between the two
+//!    planes a pinhole view is a scaling about the camera's nadir by Z / (Z - h), one `warpAffine`.
+//! 7. Describe: centroid, theta, radii ([`crate::describe`]); thickness from depth
+//!    ([`crate::depth`]) or dough volume / area, iterated with step 6.
+//!
+//! Buffers are kept across frames, so the steady state re-allocates only OpenCV's small vectors.
+
+use crate::depth::{fit_plane, median, DepthView, Pinhole};
+use crate::describe::{describe, MaskView, TopView};
+use crate::PerceptionError;
+use hw_config::dough::DoughShape;
+use hw_config::plate::{CameraConfig, DoughConfig, PlateConfig};
+use nalgebra::{Matrix3, Vector3};
+use opencv::core::{self as cvcore, Mat, Point, Point2f, Scalar, Size, Vector};
+use opencv::prelude::*;
+use opencv::{aruco, calib3d, imgproc};
+
+/// Settings of the pipeline.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PerceptionConfig {
+    /// Plate, markers, colours, top-view resolution, edge margin.
+    pub plate: PlateConfig,
+    /// Dough volume (thickness without depth) and N.
+    pub dough: DoughConfig,
+    /// Radii N of the state.
+    pub n_radii: usize,
+    /// Fewest markers for a homography.
+    pub min_markers: usize,
+    /// Largest share of clipped-white pixels in a usable frame.
+    pub max_saturated_fraction: f64,
+    /// Smallest blob counted as dough, m^2 (crumbs and specks are smaller).
+    pub min_blob_area: f64,
+    /// Image scale at which markers are searched (1 = full size).
+    pub marker_search_scale: f64,
+    /// Intrinsics assumed for frames that carry none, at `default_size` (scaled to the frame).
+    pub default_intrinsics: [f64; 4],
+    /// Image size `default_intrinsics` belongs to.
+    pub default_size: [u32; 2],
+}
+
+impl Default for PerceptionConfig {
+    fn default() -> Self {
+        let cam = CameraConfig::default();
+        let dough = DoughConfig::default();
+        PerceptionConfig {
+            plate: PlateConfig::default(),
+            n_radii: dough.n_radii,
+            dough,
+            min_markers: 3,
+            max_saturated_fraction: 0.25,
+            min_blob_area: 4e-4,
+            marker_search_scale: 0.5,
+            default_intrinsics: cam.intrinsics,
+            default_size: [cam.width, cam.height],
+        }
+    }
+}
+
+/// Byte order of a colour frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChannelOrder {
+    /// R, G, B (iceoryx2 frames, PNG decoded by the `png` crate).
+    Rgb,
+    /// B, G, R (OpenCV's imread and VideoCapture).
+    Bgr,
+}
+
+/// One borrowed camera frame.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameView<'a> {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Interleaved 8-bit colour, `width * height * 3` bytes.
+    pub color: &'a [u8],
+    /// Channel order of `color`.
+    pub order: ChannelOrder,
+    /// Depth along the optical axis in mm (0 = none), `width * height`.
+    pub depth_mm: Option<&'a [u16]>,
+    /// fx, fy, cx, cy of this frame, when known.
+    pub intrinsics: Option<[f64; 4]>,
+}
+
+/// How much to trust a state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Quality {
+    /// Markers used for the homography.
+    pub markers_used: usize,
+    /// Their ids.
+    pub marker_ids: Vec<u32>,
+    /// RMS distance of the detected corners from the homography's reprojection, pixels.
+    pub reprojection_error_px: f64,
+    /// Dough mask area, top-view pixels.
+    pub mask_area_px: f64,
+    /// Blob area over its convex hull's area (1 for a convex blob).
+    pub convexity: f64,
+    /// Whether the thickness came from depth (else volume / area).
+    pub thickness_from_depth: bool,
+}
+
+/// A perceived dough.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// The state C_Y in D.
+    pub shape: DoughShape,
+    /// Dough area, m^2 (mask area).
+    pub area: f64,
+    /// Quality.
+    pub quality: Quality,
+}
+
+/// What the last frame went through, for the debug picture.
+#[derive(Debug, Default)]
+pub struct Trace {
+    /// Detected marker corners (full image) and ids.
+    pub markers: Vec<(u32, [[f64; 2]; 4])>,
+    /// Top-view contour of the final blob, pixels.
+    pub contour: Vec<[f64; 2]>,
+}
+
+/// Camera pose from the homography: rotation plate -> camera and translation (X_c = R X_d + t).
+#[derive(Debug, Clone, Copy)]
+struct Pose {
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+    k: Pinhole,
+}
+
+impl Pose {
+    fn project(&self, p: Vector3<f64>) -> Option<[f64; 2]> {
+        let c = self.r * p + self.t;
+        (c.z > 1e-6).then(|| {
+            [
+                self.k.fx * c.x / c.z + self.k.cx,
+                self.k.fy * c.y / c.z + self.k.cy,
+            ]
+        })
+    }
+    /// Camera centre in D.
+    fn centre(&self) -> Vector3<f64> {
+        -(self.r.transpose() * self.t)
+    }
+}
+
+/// The pipeline with its reusable buffers. One per camera stream.
+pub struct Perception {
+    cfg: PerceptionConfig,
+    view: TopView,
+    dict: cvcore::Ptr<aruco::Dictionary>,
+    params: cvcore::Ptr<aruco::DetectorParameters>,
+    kernel: Mat,
+    /// Top-view pixels where dough means "touches the edge": the border band and the markers.
+    edge_zone: Mat,
+    gray: Mat,
+    small: Mat,
+    top: Mat,
+    hsv: Mat,
+    raw_mask: Mat,
+    mask0: Mat,
+    blob0: Mat,
+    blob_h: Mat,
+    final_mask: Mat,
+    tmp: Mat,
+    trace: Trace,
+}
+
+impl std::fmt::Debug for Perception {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Perception")
+            .field("cfg", &self.cfg)
+            .field("view", &self.view)
+            .finish_non_exhaustive()
+    }
+}
+
+fn dictionary(name: &str) -> Result<cvcore::Ptr<aruco::Dictionary>, PerceptionError> {
+    use aruco::PREDEFINED_DICTIONARY_NAME as D;
+    let d = match name {
+        "DICT_4X4_50" => D::DICT_4X4_50,
+        "DICT_4X4_100" => D::DICT_4X4_100,
+        "DICT_4X4_250" => D::DICT_4X4_250,
+        "DICT_5X5_50" => D::DICT_5X5_50,
+        "DICT_5X5_100" => D::DICT_5X5_100,
+        "DICT_6X6_50" => D::DICT_6X6_50,
+        "DICT_6X6_100" => D::DICT_6X6_100,
+        "DICT_ARUCO_ORIGINAL" => D::DICT_ARUCO_ORIGINAL,
+        other => {
+            return Err(PerceptionError::BadFrame(format!(
+                "plate marker dictionary `{other}` is not supported"
+            )))
+        }
+    };
+    Ok(aruco::get_predefined_dictionary(d)?)
+}
+
+impl Perception {
+    /// Builds the pipeline; refuses a config it cannot run (bad resolution, dictionary, N).
+    pub fn new(cfg: PerceptionConfig) -> Result<Perception, PerceptionError> {
+        let p = &cfg.plate;
+        if !(p.top_view_resolution > 0.0 && p.width > 0.0 && p.height > 0.0)
+            || p.width / p.top_view_resolution > 8000.0
+            || p.height / p.top_view_resolution > 8000.0
+        {
+            return Err(PerceptionError::BadFrame(format!(
+                "plate {} x {} m at {} m/px is not a usable top view",
+                p.width, p.height, p.top_view_resolution
+            )));
+        }
+        if !(3..=hw_config::dough::MAX_RADII).contains(&cfg.n_radii) {
+            return Err(PerceptionError::BadFrame(format!(
+                "{} radii requested, a state has 3 to {}",
+                cfg.n_radii,
+                hw_config::dough::MAX_RADII
+            )));
+        }
+        let dict = dictionary(&p.marker_dictionary)?;
+        let mut params = aruco::DetectorParameters::create()?;
+        // Two threshold scales cover the marker sizes this camera sees at half resolution.
+        params.set_adaptive_thresh_win_size_min(5);
+        params.set_adaptive_thresh_win_size_max(15);
+        params.set_adaptive_thresh_win_size_step(10);
+        params.set_min_marker_perimeter_rate(0.02);
+        let view = TopView::of_plate(p.width, p.height, p.top_view_resolution);
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_ELLIPSE,
+            Size::new(3, 3),
+            Point::new(-1, -1),
+        )?;
+        let mut edge_zone = Mat::new_rows_cols_with_default(
+            view.ny as i32,
+            view.nx as i32,
+            cvcore::CV_8UC1,
+            Scalar::all(0.0),
+        )?;
+        let m = (p.edge_margin / p.top_view_resolution).ceil().max(1.0) as i32;
+        let (w, h) = (view.nx as i32, view.ny as i32);
+        let white = Scalar::all(255.0);
+        for r in [
+            cvcore::Rect::new(0, 0, w, m),
+            cvcore::Rect::new(0, h - m, w, m),
+            cvcore::Rect::new(0, 0, m, h),
+            cvcore::Rect::new(w - m, 0, m, h),
+        ] {
+            imgproc::rectangle(&mut edge_zone, r, white, -1, imgproc::LINE_8, 0)?;
+        }
+        for mk in &p.markers {
+            let c = p.marker_corners(mk);
+            let a = view.to_px(c[0][0] - p.edge_margin, c[0][1] + p.edge_margin);
+            let b = view.to_px(c[2][0] + p.edge_margin, c[2][1] - p.edge_margin);
+            let r = cvcore::Rect::new(
+                a[0].floor() as i32,
+                a[1].floor() as i32,
+                (b[0] - a[0]).ceil() as i32 + 1,
+                (b[1] - a[1]).ceil() as i32 + 1,
+            );
+            imgproc::rectangle(&mut edge_zone, r, white, -1, imgproc::LINE_8, 0)?;
+        }
+        Ok(Perception {
+            cfg,
+            view,
+            dict,
+            params,
+            kernel,
+            edge_zone,
+            gray: Mat::default(),
+            small: Mat::default(),
+            top: Mat::default(),
+            hsv: Mat::default(),
+            raw_mask: Mat::default(),
+            mask0: Mat::default(),
+            blob0: Mat::default(),
+            blob_h: Mat::default(),
+            final_mask: Mat::default(),
+            tmp: Mat::default(),
+            trace: Trace::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PerceptionConfig {
+        &self.cfg
+    }
+
+    /// The top-view geometry.
+    pub fn top_view(&self) -> &TopView {
+        &self.view
+    }
+
+    /// The last frame's top view (in the frame's channel order) and final dough mask.
+    pub fn last_top_view(&self) -> (&Mat, &Mat) {
+        (&self.top, &self.final_mask)
+    }
+
+    /// The last frame's markers and contour.
+    pub fn trace(&self) -> &Trace {
+        &self.trace
+    }
+
+    /// Runs the pipeline on one frame.
+    pub fn process(&mut self, f: &FrameView) -> Result<Observation, PerceptionError> {
+        self.trace = Trace::default();
+        let (w, h) = (f.width, f.height);
+        if w < 16 || h < 16 || w > 16384 || h > 16384 {
+            return Err(PerceptionError::BadFrame(format!("image size {w}x{h}")));
+        }
+        if f.color.len() < w * h * 3 {
+            return Err(PerceptionError::BadFrame(format!(
+                "colour buffer has {} bytes, a {w}x{h} RGB image needs {}",
+                f.color.len(),
+                w * h * 3
+            )));
+        }
+        if let Some(d) = f.depth_mm {
+            if d.len() < w * h {
+                return Err(PerceptionError::BadFrame(format!(
+                    "depth buffer has {} samples, a {w}x{h} image needs {}",
+                    d.len(),
+                    w * h
+                )));
+            }
+        }
+        let k = match f.intrinsics {
+            Some(k) => {
+                if !(k.iter().all(|v| v.is_finite()) && k[0] > 0.0 && k[1] > 0.0) {
+                    return Err(PerceptionError::BadFrame(format!("intrinsics {k:?}")));
+                }
+                Pinhole::new(k)
+            }
+            None => {
+                let s = w as f64 / self.cfg.default_size[0] as f64;
+                let d = self.cfg.default_intrinsics;
+                Pinhole::new([d[0] * s, d[1] * s, d[2] * s, d[3] * s])
+            }
+        };
+        let flat = Mat::new_rows_cols_with_data(h as i32, (w * 3) as i32, &f.color[..w * h * 3])?;
+        let color = flat.reshape(3, h as i32)?;
+        let (gray_code, hsv_code) = match f.order {
+            ChannelOrder::Rgb => (imgproc::COLOR_RGB2GRAY, imgproc::COLOR_RGB2HSV),
+            ChannelOrder::Bgr => (imgproc::COLOR_BGR2GRAY, imgproc::COLOR_BGR2HSV),
+        };
+        imgproc::cvt_color(&color, &mut self.gray, gray_code, 0)?;
+
+        // 1. Overexposure, counted on the half-size image (same share, a quarter of the work).
+        let scale = self.cfg.marker_search_scale.clamp(0.2, 1.0);
+        if scale < 1.0 {
+            imgproc::resize(
+                &self.gray,
+                &mut self.small,
+                Size::new(0, 0),
+                scale,
+                scale,
+                imgproc::INTER_AREA,
+            )?;
+        } else {
+            self.gray.copy_to(&mut self.small)?;
+        }
+        imgproc::threshold(
+            &self.small,
+            &mut self.tmp,
+            249.0,
+            255.0,
+            imgproc::THRESH_BINARY,
+        )?;
+        let sat = cvcore::count_non_zero(&self.tmp)? as f64 / self.small.total() as f64;
+        if sat > self.cfg.max_saturated_fraction {
+            return Err(PerceptionError::Overexposed {
+                percent: 100.0 * sat,
+                limit: 100.0 * self.cfg.max_saturated_fraction,
+            });
+        }
+
+        // 2. Markers.
+        let markers = self.detect_markers(scale)?;
+        self.trace.markers = markers.clone();
+        if markers.is_empty() {
+            return Err(PerceptionError::NoPlate);
+        }
+        if markers.len() < self.cfg.min_markers {
+            return Err(PerceptionError::TooFewMarkers {
+                found: markers.len(),
+                ids: markers.iter().map(|m| m.0).collect(),
+                need: self.cfg.min_markers,
+            });
+        }
+
+        // 3. Homography and pose.
+        let (h_ip, reproj) = self.homography(&markers)?;
+        let pose = pose_from_homography(&h_ip, k);
+
+        // 4. Top view (image -> top-view pixels = plate_to_px * H_ip).
+        let a = Matrix3::from_fn(|r, c| self.view.plate_to_px()[r][c]);
+        let t = a * h_ip;
+        let t_mat = mat3(&t)?;
+        imgproc::warp_perspective(
+            &color,
+            &mut self.top,
+            &t_mat,
+            Size::new(self.view.nx as i32, self.view.ny as i32),
+            imgproc::INTER_LINEAR,
+            cvcore::BORDER_CONSTANT,
+            Scalar::all(0.0),
+        )?;
+
+        // 5. Segmentation.
+        imgproc::cvt_color(&self.top, &mut self.hsv, hsv_code, 0)?;
+        let hsv = &self.cfg.plate.dough_hsv;
+        let lo = Scalar::new(hsv.low[0] as f64, hsv.low[1] as f64, hsv.low[2] as f64, 0.0);
+        let hi = Scalar::new(
+            hsv.high[0] as f64,
+            hsv.high[1] as f64,
+            hsv.high[2] as f64,
+            0.0,
+        );
+        cvcore::in_range(&self.hsv, &lo, &hi, &mut self.raw_mask)?;
+        let border = imgproc::morphology_default_border_value()?;
+        imgproc::morphology_ex(
+            &self.raw_mask,
+            &mut self.tmp,
+            imgproc::MORPH_OPEN,
+            &self.kernel,
+            Point::new(-1, -1),
+            1,
+            cvcore::BORDER_CONSTANT,
+            border,
+        )?;
+        imgproc::morphology_ex(
+            &self.tmp,
+            &mut self.mask0,
+            imgproc::MORPH_CLOSE,
+            &self.kernel,
+            Point::new(-1, -1),
+            1,
+            cvcore::BORDER_CONSTANT,
+            border,
+        )?;
+        let contour0 = self.one_blob(&self.mask0.clone())?;
+        self.blob0 = Mat::new_rows_cols_with_default(
+            self.view.ny as i32,
+            self.view.nx as i32,
+            cvcore::CV_8UC1,
+            Scalar::all(0.0),
+        )?;
+        fill_contour(&mut self.blob0, &contour0)?;
+
+        // 6./7. Thickness and parallax, two rounds: each thickness estimate sharpens the outline,
+        // the sharper outline the next estimate.
+        let depth = f.depth_mm.map(|mm| DepthView {
+            mm,
+            width: w,
+            height: h,
+        });
+        let plane = match (&depth, &pose) {
+            (Some(d), Some(p)) => self.plate_plane(d, p, &k)?,
+            _ => None,
+        };
+        let mut thickness = match (&depth, &plane, &pose) {
+            (Some(d), Some(pl), Some(p)) => {
+                dough_height(&self.blob0, &self.view, d, p, &k, pl, 0.0)?
+            }
+            _ => None,
+        };
+        let from_depth = thickness.is_some();
+        let volume = self.cfg.dough.volume;
+        let px_area = self.view.res * self.view.res;
+        if thickness.is_none() {
+            thickness = Some(volume / (cvcore::count_non_zero(&self.blob0)? as f64 * px_area));
+        }
+        let mut contour = contour0;
+        for round in 0..2 {
+            let hh = thickness.unwrap_or(0.0);
+            self.correct_parallax(pose.as_ref(), hh)?;
+            contour = largest_contour(&self.final_mask)?.ok_or(PerceptionError::NoDough {
+                min_area_cm2: self.cfg.min_blob_area * 1e4,
+            })?;
+            let area = cvcore::count_non_zero(&self.final_mask)? as f64 * px_area;
+            thickness = match (&depth, &plane, &pose) {
+                (Some(d), Some(pl), Some(p)) if round == 0 => {
+                    dough_height(&self.final_mask, &self.view, d, p, &k, pl, hh)?.or(thickness)
+                }
+                (Some(_), Some(_), Some(_)) => thickness,
+                _ => Some(volume / area),
+            };
+        }
+        let thickness = thickness.unwrap_or(0.0);
+
+        // Edge check on the corrected outline: the parallax of a thick dough must not make a dough
+        // 5 mm from the edge look like it touches it.
+        cvcore::bitwise_and(
+            &self.final_mask,
+            &self.edge_zone,
+            &mut self.tmp,
+            &cvcore::no_array(),
+        )?;
+        if cvcore::count_non_zero(&self.tmp)? > 0 {
+            return Err(PerceptionError::TouchesEdge {
+                margin_mm: self.cfg.plate.edge_margin * 1e3,
+            });
+        }
+
+        let pts: Vec<[f64; 2]> = contour.iter().map(|p| [p.x as f64, p.y as f64]).collect();
+        let area_px = cvcore::count_non_zero(&self.final_mask)? as f64;
+        let mask = MaskView {
+            data: self.final_mask.data_bytes()?,
+            width: self.view.nx,
+            height: self.view.ny,
+            stride: self.final_mask.step1(0)?,
+        };
+        let shape = describe(&mask, &self.view, &pts, self.cfg.n_radii, thickness)
+            .map_err(|e| PerceptionError::BadFrame(format!("describing the dough: {e}")))?;
+        let mut hull = Vector::<Point>::new();
+        imgproc::convex_hull(&contour, &mut hull, false, true)?;
+        let hull_area = imgproc::contour_area(&hull, false)?;
+        let convexity = if hull_area > 0.0 {
+            (imgproc::contour_area(&contour, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        };
+        self.trace.contour = pts;
+        Ok(Observation {
+            shape,
+            area: area_px * px_area,
+            quality: Quality {
+                markers_used: markers.len(),
+                marker_ids: markers.iter().map(|m| m.0).collect(),
+                reprojection_error_px: reproj,
+                mask_area_px: area_px,
+                convexity,
+                thickness_from_depth: from_depth,
+            },
+        })
+    }
+
+    /// Plate markers found in the frame: id and the four corners (ArUco order) on the full image.
+    fn detect_markers(&mut self, scale: f64) -> Result<Vec<(u32, [[f64; 2]; 4])>, PerceptionError> {
+        let mut corners = Vector::<Vector<Point2f>>::new();
+        let mut ids = Vector::<i32>::new();
+        let mut rejected = Vector::<Vector<Point2f>>::new();
+        aruco::detect_markers(
+            &self.small,
+            &self.dict,
+            &mut corners,
+            &mut ids,
+            &self.params,
+            &mut rejected,
+        )?;
+        let mut out: Vec<(u32, [[f64; 2]; 4])> = Vec::new();
+        let mut seen = std::collections::HashMap::<u32, usize>::new();
+        for (i, id) in ids.iter().enumerate() {
+            if id < 0 || !self.cfg.plate.markers.iter().any(|m| m.id == id as u32) {
+                continue;
+            }
+            *seen.entry(id as u32).or_default() += 1;
+            let c = corners.get(i)?;
+            let mut pts = Vector::<Point2f>::new();
+            for p in c.iter() {
+                // Corner coordinates scale about pixel centres: (x + 0.5) / s - 0.5.
+                pts.push(Point2f::new(
+                    ((p.x as f64 + 0.5) / scale - 0.5) as f32,
+                    ((p.y as f64 + 0.5) / scale - 0.5) as f32,
+                ));
+            }
+            imgproc::corner_sub_pix(
+                &self.gray,
+                &mut pts,
+                Size::new(4, 4),
+                Size::new(-1, -1),
+                cvcore::TermCriteria::new(
+                    cvcore::TermCriteria_COUNT + cvcore::TermCriteria_EPS,
+                    30,
+                    0.01,
+                )?,
+            )?;
+            let mut q = [[0.0; 2]; 4];
+            for (j, p) in pts.iter().take(4).enumerate() {
+                q[j] = [p.x as f64, p.y as f64];
+            }
+            out.push((id as u32, q));
+        }
+        // A marker id seen twice is a reflection or a second plate: neither copy can be trusted.
+        out.retain(|m| seen[&m.0] == 1);
+        out.sort_by_key(|m| m.0);
+        Ok(out)
+    }
+
+    /// Least-squares homography image -> plate over all corners, and its RMS reprojection error
+    /// in image pixels.
+    fn homography(
+        &self,
+        markers: &[(u32, [[f64; 2]; 4])],
+    ) -> Result<(Matrix3<f64>, f64), PerceptionError> {
+        let mut img = Vector::<cvcore::Point2d>::new();
+        let mut plate = Vector::<cvcore::Point2d>::new();
+        for (id, c) in markers {
+            let Some(m) = self.cfg.plate.markers.iter().find(|m| m.id == *id) else {
+                continue;
+            };
+            let pc = self.cfg.plate.marker_corners(m);
+            for j in 0..4 {
+                img.push(cvcore::Point2d::new(c[j][0], c[j][1]));
+                plate.push(cvcore::Point2d::new(pc[j][0], pc[j][1]));
+            }
+        }
+        let hm = calib3d::find_homography(&img, &plate, &mut cvcore::no_array(), 0, 3.0)?;
+        if hm.rows() != 3 || hm.cols() != 3 {
+            return Err(PerceptionError::BadFrame(
+                "the marker corners give no homography (degenerate layout)".into(),
+            ));
+        }
+        let h = Matrix3::from_fn(|r, c| *hm.at_2d::<f64>(r as i32, c as i32).unwrap_or(&f64::NAN));
+        let Some(hinv) = h.try_inverse() else {
+            return Err(PerceptionError::BadFrame("singular homography".into()));
+        };
+        let mut sum = 0.0;
+        for i in 0..img.len() {
+            let p = plate.get(i)?;
+            let q = img.get(i)?;
+            let v = hinv * Vector3::new(p.x, p.y, 1.0);
+            sum += (v.x / v.z - q.x).powi(2) + (v.y / v.z - q.y).powi(2);
+        }
+        Ok((h, (sum / img.len() as f64).sqrt()))
+    }
+
+    /// Exactly one plausible blob in `mask`: its contour, or the failure.
+    fn one_blob(&self, mask: &Mat) -> Result<Vector<Point>, PerceptionError> {
+        let mut contours = Vector::<Vector<Point>>::new();
+        imgproc::find_contours(
+            mask,
+            &mut contours,
+            imgproc::RETR_EXTERNAL,
+            imgproc::CHAIN_APPROX_NONE,
+            Point::new(0, 0),
+        )?;
+        let min_px = self.cfg.min_blob_area / (self.view.res * self.view.res);
+        let mut blobs = Vec::new();
+        for c in contours.iter() {
+            if imgproc::contour_area(&c, false)? >= min_px {
+                blobs.push(c);
+            }
+        }
+        let min_area_cm2 = self.cfg.min_blob_area * 1e4;
+        match blobs.len() {
+            0 => Err(PerceptionError::NoDough { min_area_cm2 }),
+            1 => Ok(blobs.pop().unwrap_or_default()),
+            count => Err(PerceptionError::SeveralBlobs {
+                count,
+                min_area_cm2,
+            }),
+        }
+    }
+
+    /// final_mask = blob0 AND (blob0 mapped from z = 0 to z = h).
+    fn correct_parallax(&mut self, pose: Option<&Pose>, h: f64) -> Result<(), PerceptionError> {
+        let Some(p) = pose else {
+            self.blob0.copy_to(&mut self.final_mask)?;
+            return Ok(());
+        };
+        let c = p.centre();
+        if !(h > 0.0 && c.z > h * 1.5) {
+            self.blob0.copy_to(&mut self.final_mask)?;
+            return Ok(());
+        }
+        // A point at height h seen at top-view pixel q on the plate really lies above
+        // n + (q - n) (Z - h) / Z; the top-h mask at pixel x reads blob0 at n + (x - n) Z / (Z - h).
+        let kk = c.z / (c.z - h);
+        let n = self.view.to_px(c.x, c.y);
+        let m = Mat::from_slice_2d(&[[kk, 0.0, (1.0 - kk) * n[0]], [0.0, kk, (1.0 - kk) * n[1]]])?;
+        imgproc::warp_affine(
+            &self.blob0,
+            &mut self.blob_h,
+            &m,
+            Size::new(self.view.nx as i32, self.view.ny as i32),
+            imgproc::INTER_NEAREST | imgproc::WARP_INVERSE_MAP,
+            cvcore::BORDER_CONSTANT,
+            Scalar::all(0.0),
+        )?;
+        cvcore::bitwise_and(
+            &self.blob0,
+            &self.blob_h,
+            &mut self.final_mask,
+            &cvcore::no_array(),
+        )?;
+        Ok(())
+    }
+
+    /// The plate plane from depth at bare-plate top-view pixels (not dough, not markers, not the
+    /// edge band), every 4 mm.
+    fn plate_plane(
+        &self,
+        d: &DepthView,
+        pose: &Pose,
+        k: &Pinhole,
+    ) -> Result<Option<crate::depth::Plane>, PerceptionError> {
+        let step = ((0.004 / self.view.res).round() as usize).max(1);
+        let guard = ((0.01 / self.view.res).round() as i64).max(1);
+        let mask = self.mask0.data_bytes()?;
+        let zone = self.edge_zone.data_bytes()?;
+        let (nx, ny) = (self.view.nx, self.view.ny);
+        let near_dough = |i: usize, j: usize| {
+            for (di, dj) in [(0, 0), (guard, 0), (-guard, 0), (0, guard), (0, -guard)] {
+                let (a, b) = (i as i64 + di, j as i64 + dj);
+                if a >= 0
+                    && b >= 0
+                    && (a as usize) < nx
+                    && (b as usize) < ny
+                    && mask[b as usize * nx + a as usize] != 0
+                {
+                    return true;
+                }
+            }
+            false
+        };
+        let mut pts = Vec::new();
+        for j in (0..ny).step_by(step) {
+            for i in (0..nx).step_by(step) {
+                if zone[j * nx + i] != 0 || near_dough(i, j) {
+                    continue;
+                }
+                let p = self.view.to_plate(i as f64, j as f64);
+                let Some(uv) = pose.project(Vector3::new(p[0], p[1], 0.0)) else {
+                    continue;
+                };
+                if let Some(z) = d.at(uv[0], uv[1]) {
+                    pts.push(k.backproject(uv[0], uv[1], z));
+                }
+            }
+        }
+        Ok(if pts.len() >= 50 {
+            fit_plane(&pts)
+        } else {
+            None
+        })
+    }
+}
+
+/// Median height above the plate plane of the dough's top face: top-view pixels of `mask` at
+/// least 3 mm inside its outline, looked up in the image where a point at height `h_prior` above
+/// them projects.
+fn dough_height(
+    mask: &Mat,
+    view: &TopView,
+    d: &DepthView,
+    pose: &Pose,
+    k: &Pinhole,
+    plane: &crate::depth::Plane,
+    h_prior: f64,
+) -> Result<Option<f64>, PerceptionError> {
+    let data = mask.data_bytes()?;
+    let (nx, ny) = (view.nx, view.ny);
+    let step = ((0.002 / view.res).round() as usize).max(1);
+    let inset = ((0.003 / view.res).round() as i64).max(1);
+    let inside = |i: i64, j: i64| {
+        i >= 0
+            && j >= 0
+            && (i as usize) < nx
+            && (j as usize) < ny
+            && data[j as usize * nx + i as usize] != 0
+    };
+    let mut heights = Vec::new();
+    for j in (0..ny).step_by(step) {
+        for i in (0..nx).step_by(step) {
+            let (a, b) = (i as i64, j as i64);
+            if !(inside(a, b)
+                && inside(a + inset, b)
+                && inside(a - inset, b)
+                && inside(a, b + inset)
+                && inside(a, b - inset))
+            {
+                continue;
+            }
+            let p = view.to_plate(i as f64, j as f64);
+            let Some(uv) = pose.project(Vector3::new(p[0], p[1], h_prior)) else {
+                continue;
+            };
+            if let Some(z) = d.at(uv[0], uv[1]) {
+                heights.push(plane.height(&k.backproject(uv[0], uv[1], z)));
+            }
+        }
+    }
+    Ok(if heights.len() >= 20 {
+        Some(median(&mut heights).max(0.0))
+    } else {
+        None
+    })
+}
+
+/// The outer contour of the largest blob of `mask`.
+fn largest_contour(mask: &Mat) -> Result<Option<Vector<Point>>, PerceptionError> {
+    let mut contours = Vector::<Vector<Point>>::new();
+    imgproc::find_contours(
+        mask,
+        &mut contours,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_NONE,
+        Point::new(0, 0),
+    )?;
+    let mut best: Option<(f64, Vector<Point>)> = None;
+    for c in contours.iter() {
+        let a = imgproc::contour_area(&c, false)?;
+        if best.as_ref().is_none_or(|b| a > b.0) {
+            best = Some((a, c));
+        }
+    }
+    Ok(best.map(|b| b.1))
+}
+
+fn fill_contour(dst: &mut Mat, c: &Vector<Point>) -> Result<(), PerceptionError> {
+    let mut cs = Vector::<Vector<Point>>::new();
+    cs.push(c.clone());
+    imgproc::draw_contours(
+        dst,
+        &cs,
+        0,
+        Scalar::all(255.0),
+        -1,
+        imgproc::LINE_8,
+        &cvcore::no_array(),
+        i32::MAX,
+        Point::new(0, 0),
+    )?;
+    Ok(())
+}
+
+fn mat3(m: &Matrix3<f64>) -> Result<Mat, PerceptionError> {
+    Ok(Mat::from_slice_2d(&[
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+    ])?)
+}
+
+/// Camera pose from the image -> plate homography and the intrinsics (Zhang's decomposition of
+/// the plate -> image homography K [r1 r2 t], re-orthonormalised). `None` when degenerate.
+fn pose_from_homography(h_ip: &Matrix3<f64>, k: Pinhole) -> Option<Pose> {
+    let h_pi = h_ip.try_inverse()?;
+    let kmat = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
+    let m = kmat.try_inverse()? * h_pi;
+    let (m1, m2, m3) = (
+        m.column(0).into_owned(),
+        m.column(1).into_owned(),
+        m.column(2).into_owned(),
+    );
+    let mut lambda = 2.0 / (m1.norm() + m2.norm());
+    // The plate origin must be in front of the camera.
+    if m3.z * lambda < 0.0 {
+        lambda = -lambda;
+    }
+    let r1 = m1 * lambda;
+    let r2 = m2 * lambda;
+    let t = m3 * lambda;
+    let r3 = r1.cross(&r2);
+    let raw = Matrix3::from_columns(&[r1, r2, r3]);
+    let svd = raw.svd(true, true);
+    let r = svd.u? * svd.v_t?;
+    if !(r.determinant() > 0.0 && t.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    Some(Pose { r, t, k })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pose_of_a_synthetic_homography_is_recovered() {
+        // Camera 0.6 m above the plate centre, tilted 30 degrees about x.
+        let k = Pinhole::new([1000.0, 1000.0, 640.0, 480.0]);
+        let a = 30f64.to_radians();
+        // Rows: camera axes in D (x right = +x, y down, z forward toward the plate).
+        let r = Matrix3::new(
+            1.0,
+            0.0,
+            0.0,
+            0.0,
+            -a.cos(),
+            -a.sin(),
+            0.0,
+            a.sin(),
+            -a.cos(),
+        );
+        let c = Vector3::new(0.0, -0.6 * a.sin(), 0.6 * a.cos());
+        let t = -(r * c);
+        let kmat = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
+        let h_pi =
+            kmat * Matrix3::from_columns(&[r.column(0).into_owned(), r.column(1).into_owned(), t]);
+        let h_ip = h_pi.try_inverse().unwrap() * 3.7; // any scale
+        let p = pose_from_homography(&h_ip, k).unwrap();
+        assert!((p.centre() - c).norm() < 1e-9, "{:?}", p.centre());
+        let uv = p.project(Vector3::new(0.0, 0.0, 0.0)).unwrap();
+        assert!((uv[0] - 640.0).abs() < 1e-6 && (uv[1] - 480.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_config_with_an_unknown_dictionary_or_bad_resolution_is_refused() {
+        let mut cfg = PerceptionConfig::default();
+        cfg.plate.marker_dictionary = "DICT_NOPE".into();
+        let e = Perception::new(cfg).unwrap_err();
+        assert!(e.to_string().contains("DICT_NOPE"), "{e}");
+        let mut cfg = PerceptionConfig::default();
+        cfg.plate.top_view_resolution = 0.0;
+        assert!(Perception::new(cfg).is_err());
+        let cfg = PerceptionConfig {
+            n_radii: 200,
+            ..PerceptionConfig::default()
+        };
+        assert!(Perception::new(cfg).is_err());
+    }
+
+    #[test]
+    fn a_frame_with_short_buffers_is_a_bad_frame() {
+        let mut p = Perception::new(PerceptionConfig::default()).unwrap();
+        let color = vec![0u8; 100];
+        let f = FrameView {
+            width: 64,
+            height: 48,
+            color: &color,
+            order: ChannelOrder::Rgb,
+            depth_mm: None,
+            intrinsics: None,
+        };
+        let e = p.process(&f).unwrap_err();
+        assert_eq!(e.status(), ipc_schema::PerceptionStatus::BadFrame);
+        assert!(e.to_string().contains("colour buffer has 100 bytes"), "{e}");
+        let color = vec![0u8; 64 * 48 * 3];
+        let depth = vec![0u16; 10];
+        let f = FrameView {
+            depth_mm: Some(&depth),
+            color: &color,
+            ..f
+        };
+        assert!(p
+            .process(&f)
+            .unwrap_err()
+            .to_string()
+            .contains("depth buffer"));
+    }
+
+    #[test]
+    fn a_blank_frame_has_no_plate() {
+        let mut p = Perception::new(PerceptionConfig::default()).unwrap();
+        let color = vec![128u8; 320 * 240 * 3];
+        let f = FrameView {
+            width: 320,
+            height: 240,
+            color: &color,
+            order: ChannelOrder::Rgb,
+            depth_mm: None,
+            intrinsics: None,
+        };
+        assert!(matches!(p.process(&f), Err(PerceptionError::NoPlate)));
+    }
+}

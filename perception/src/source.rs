@@ -1,0 +1,249 @@
+//! Camera sources other than iceoryx2: image files, video files and V4L2 cameras through
+//! OpenCV's `VideoCapture`, plus the 16-bit depth PNG reader used by `rodyman perceive`.
+//!
+//! Every reader checks what it got (size, channels, bit depth) and names the file in its error,
+//! so a wrong file is one clear line, not a panic deep in the pipeline.
+
+use opencv::core::{Mat, CV_16UC1, CV_8UC1, CV_8UC3};
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc, videoio};
+
+/// Errors reading a source.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// The file does not exist or cannot be decoded.
+    #[error("cannot read image `{0}` (missing, unreadable or not an image)")]
+    Unreadable(String),
+    /// The file decodes to an unexpected format.
+    #[error("`{path}`: {what}")]
+    Format {
+        /// File.
+        path: String,
+        /// What is wrong.
+        what: String,
+    },
+    /// A video file or camera that cannot be opened.
+    #[error("cannot open {0}")]
+    CannotOpen(String),
+    /// A source string that names no known source.
+    #[error("unknown source `{0}`: use iceoryx2, file:PATH, video:PATH or v4l2:/dev/videoN")]
+    UnknownSource(String),
+    /// OpenCV failed.
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+/// A colour frame owned by the reader, BGR as OpenCV decodes it.
+#[derive(Debug, Clone)]
+pub struct OwnedFrame {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Interleaved BGR.
+    pub bgr: Vec<u8>,
+}
+
+/// Where frames come from (the `--source` of the `perception` process).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SourceSpec {
+    /// `RgbdFrame` messages on iceoryx2 (the simulated camera / dough plant).
+    Iceoryx2,
+    /// One image file, repeated at the camera rate.
+    File(String),
+    /// A video file, frame by frame.
+    Video(String),
+    /// A V4L2 camera device.
+    V4l2(String),
+}
+
+impl std::str::FromStr for SourceSpec {
+    type Err = SourceError;
+    fn from_str(s: &str) -> Result<Self, SourceError> {
+        if s == "iceoryx2" {
+            return Ok(SourceSpec::Iceoryx2);
+        }
+        let nonempty = |p: &str| -> Result<String, SourceError> {
+            if p.is_empty() {
+                Err(SourceError::UnknownSource(s.to_string()))
+            } else {
+                Ok(p.to_string())
+            }
+        };
+        if let Some(p) = s.strip_prefix("file:") {
+            return Ok(SourceSpec::File(nonempty(p)?));
+        }
+        if let Some(p) = s.strip_prefix("video:") {
+            return Ok(SourceSpec::Video(nonempty(p)?));
+        }
+        if let Some(p) = s.strip_prefix("v4l2:") {
+            return Ok(SourceSpec::V4l2(nonempty(p)?));
+        }
+        Err(SourceError::UnknownSource(s.to_string()))
+    }
+}
+
+fn mat_to_frame(m: &Mat, path: &str) -> Result<OwnedFrame, SourceError> {
+    let bgr = match m.typ() {
+        t if t == CV_8UC3 => m.clone(),
+        t if t == CV_8UC1 => {
+            let mut o = Mat::default();
+            imgproc::cvt_color(m, &mut o, imgproc::COLOR_GRAY2BGR, 0)?;
+            o
+        }
+        _ => {
+            return Err(SourceError::Format {
+                path: path.into(),
+                what: format!(
+                    "expected an 8-bit colour image, got {} channel(s) of depth code {}",
+                    m.channels(),
+                    m.depth()
+                ),
+            })
+        }
+    };
+    let bgr = if bgr.is_continuous() {
+        bgr
+    } else {
+        bgr.try_clone()?
+    };
+    Ok(OwnedFrame {
+        width: bgr.cols() as usize,
+        height: bgr.rows() as usize,
+        bgr: bgr.data_bytes()?.to_vec(),
+    })
+}
+
+/// Reads an 8-bit colour image (PNG, JPEG, ...) as BGR.
+pub fn read_image(path: &str) -> Result<OwnedFrame, SourceError> {
+    let m = imgcodecs::imread(path, imgcodecs::IMREAD_COLOR)?;
+    if m.empty() {
+        return Err(SourceError::Unreadable(path.into()));
+    }
+    mat_to_frame(&m, path)
+}
+
+/// Reads a 16-bit single-channel depth PNG (millimetres) of the expected size.
+pub fn read_depth_png(path: &str, width: usize, height: usize) -> Result<Vec<u16>, SourceError> {
+    let m = imgcodecs::imread(path, imgcodecs::IMREAD_ANYDEPTH)?;
+    if m.empty() {
+        return Err(SourceError::Unreadable(path.into()));
+    }
+    if m.typ() != CV_16UC1 {
+        return Err(SourceError::Format {
+            path: path.into(),
+            what: "expected a 16-bit single-channel depth image in millimetres".into(),
+        });
+    }
+    if m.cols() as usize != width || m.rows() as usize != height {
+        return Err(SourceError::Format {
+            path: path.into(),
+            what: format!(
+                "depth is {}x{}, the colour image {width}x{height}",
+                m.cols(),
+                m.rows()
+            ),
+        });
+    }
+    let m = if m.is_continuous() { m } else { m.try_clone()? };
+    Ok(m.data_typed::<u16>()?.to_vec())
+}
+
+/// Frames from a video file or a V4L2 camera.
+#[derive(Debug)]
+pub struct Capture {
+    cap: videoio::VideoCapture,
+    name: String,
+    frame: Mat,
+}
+
+impl Capture {
+    /// Opens a video file.
+    pub fn video(path: &str) -> Result<Capture, SourceError> {
+        let cap = videoio::VideoCapture::from_file(path, videoio::CAP_ANY)?;
+        Capture::checked(cap, format!("video `{path}`"))
+    }
+
+    /// Opens a V4L2 device (`/dev/videoN`).
+    pub fn v4l2(device: &str) -> Result<Capture, SourceError> {
+        let cap = videoio::VideoCapture::from_file(device, videoio::CAP_V4L2)?;
+        Capture::checked(cap, format!("camera `{device}` (V4L2)"))
+    }
+
+    fn checked(cap: videoio::VideoCapture, name: String) -> Result<Capture, SourceError> {
+        if !cap.is_opened()? {
+            return Err(SourceError::CannotOpen(name));
+        }
+        Ok(Capture {
+            cap,
+            name,
+            frame: Mat::default(),
+        })
+    }
+
+    /// The next frame, `None` at the end of a video.
+    pub fn next(&mut self) -> Result<Option<OwnedFrame>, SourceError> {
+        if !self.cap.read(&mut self.frame)? || self.frame.empty() {
+            return Ok(None);
+        }
+        mat_to_frame(&self.frame, &self.name).map(Some)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn source_strings_parse_and_unknown_ones_are_refused() {
+        assert_eq!(
+            "iceoryx2".parse::<SourceSpec>().unwrap(),
+            SourceSpec::Iceoryx2
+        );
+        assert_eq!(
+            "file:/tmp/a.png".parse::<SourceSpec>().unwrap(),
+            SourceSpec::File("/tmp/a.png".into())
+        );
+        assert_eq!(
+            "v4l2:/dev/video0".parse::<SourceSpec>().unwrap(),
+            SourceSpec::V4l2("/dev/video0".into())
+        );
+        assert!("video:".parse::<SourceSpec>().is_err());
+        let e = "rtsp://cam".parse::<SourceSpec>().unwrap_err().to_string();
+        assert!(e.contains("unknown source `rtsp://cam`"), "{e}");
+    }
+
+    #[test]
+    fn missing_and_wrong_files_are_named_in_the_error() {
+        let e = read_image("/nonexistent/x.png").unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/x.png"), "{e}");
+        let dir = std::env::temp_dir().join(format!("perception-src-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let junk = dir.join("junk.png");
+        std::fs::write(&junk, b"not a png").unwrap();
+        assert!(read_image(junk.to_str().unwrap()).is_err());
+        // An 8-bit image is not a depth image.
+        let rgb = dir.join("rgb.png");
+        let m =
+            Mat::new_rows_cols_with_default(4, 4, CV_8UC3, opencv::core::Scalar::all(9.0)).unwrap();
+        imgcodecs::imwrite(rgb.to_str().unwrap(), &m, &opencv::core::Vector::new()).unwrap();
+        let e = read_depth_png(rgb.to_str().unwrap(), 4, 4)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("16-bit"), "{e}");
+        let d = dir.join("d.png");
+        let m = Mat::new_rows_cols_with_default(4, 5, CV_16UC1, opencv::core::Scalar::all(600.0))
+            .unwrap();
+        imgcodecs::imwrite(d.to_str().unwrap(), &m, &opencv::core::Vector::new()).unwrap();
+        let e = read_depth_png(d.to_str().unwrap(), 4, 4)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("depth is 5x4"), "{e}");
+        assert_eq!(
+            read_depth_png(d.to_str().unwrap(), 5, 4).unwrap(),
+            vec![600u16; 20]
+        );
+        assert!(Capture::video(dir.join("none.avi").to_str().unwrap()).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
