@@ -5,6 +5,8 @@
 pub mod cost;
 pub mod interp;
 pub mod lut;
+pub mod monitor;
+pub mod pinpath;
 pub mod search;
 #[cfg(any(test, feature = "test-fixture"))]
 pub mod standin;

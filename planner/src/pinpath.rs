@@ -1,0 +1,544 @@
+//! Rolling-pin path of chapter 9.6 (Fig. 9.8/9.9): for one action, the routine
+//! ready pose -> above the start of the primitive -> down to the pin height -> the primitive at
+//! constant height and angle through the dough centre -> up -> final pose -> ready pose,
+//! each move jerk-limited with the official `ruckig` crate and sampled at 1 kHz into
+//! `ipc_schema::ToolPath` chunks for rt_control, with the two holding points' paths.
+//!
+//! Every move is a straight line in (x, y, z, yaw) of the plate frame D, so one ruckig DoF is
+//! planned per move, the path parameter s in [0, 1], with its limits taken from the linear and
+//! angular limits over the move's length and turn: the pin then follows the line exactly and
+//! every coordinate inherits the jerk limit. Ruckig allocates on every call, which is why this
+//! runs in the planner and never in rt_control's 1 kHz loop (DESIGN.md section 3).
+//!
+//! Pin frame: x along the pin axis (horizontal, perpendicular to the travel phi), z up as D's.
+//! The axis direction is chosen in (-90, 90] degrees so that the hands never swap sides.
+
+use std::f64::consts::PI;
+
+use hw_config::dough::{wrap_angle, DoughShape};
+use hw_config::map::HardwareMap;
+use ipc_schema::{PathPhase, PinSample, Pose, ToolPath, TOOL_PATH_CHUNK};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+
+use crate::state::Action;
+
+/// Why a path could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PathError {
+    /// Limits that are zero, negative or not finite.
+    #[error("pin path limits: {0}")]
+    BadLimits(String),
+    /// Ruckig refused a move.
+    #[error("ruckig could not plan the {phase} move: {result}")]
+    Ruckig {
+        /// Which move.
+        phase: &'static str,
+        /// Ruckig's result code.
+        result: String,
+    },
+}
+
+/// Everything the path needs from the hardware map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PinPathParams {
+    /// Pin midpoint at the ready pose, in D.
+    pub ready: [f64; 3],
+    /// Pin midpoint after an action, in D.
+    pub final_pose: [f64; 3],
+    /// Height above the dough top for the moves above it.
+    pub clearance: f64,
+    /// Speed along the primitive, m/s.
+    pub primitive_speed: f64,
+    /// [linear m/s, angular rad/s].
+    pub max_velocity: [f64; 2],
+    /// [linear, angular].
+    pub max_acceleration: [f64; 2],
+    /// [linear, angular].
+    pub max_jerk: [f64; 2],
+    /// Start and end of the primitive beyond the dough edge, metres.
+    pub pass_margin: f64,
+    /// Pin radius (the height delta is from the plate to the pin surface).
+    pub pin_radius: f64,
+    /// Distance between the holding points.
+    pub grip_separation: f64,
+    /// Plate frame D in the robot base frame.
+    pub plate_in_base: Isometry3<f64>,
+    /// Sample period, seconds (rt_control's period).
+    pub dt: f64,
+}
+
+impl PinPathParams {
+    /// The parameters of a hardware map.
+    pub fn from_map(map: &HardwareMap) -> Self {
+        let p = &map.pin_path;
+        PinPathParams {
+            ready: p.ready_position_in_plate,
+            final_pose: p.final_position_in_plate,
+            clearance: p.clearance,
+            primitive_speed: p.primitive_speed,
+            max_velocity: p.max_velocity,
+            max_acceleration: p.max_acceleration,
+            max_jerk: p.max_jerk,
+            pass_margin: p.pass_margin,
+            pin_radius: map.rolling_pin.radius,
+            grip_separation: map.rolling_pin.grip_separation,
+            plate_in_base: map.plate_in_base(),
+            dt: map.period(),
+        }
+    }
+}
+
+/// One 1 kHz sample in D.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct PathPoint {
+    /// Time since the start of the path, s.
+    pub t: f64,
+    /// Which part of the routine.
+    #[serde(serialize_with = "phase_name")]
+    pub phase: PathPhase,
+    /// Pin midpoint in D.
+    pub position: [f64; 3],
+    /// Direction of the pin axis from +x of D, radians.
+    pub yaw: f64,
+    /// Midpoint velocity in D.
+    pub velocity: [f64; 3],
+    /// Yaw rate, rad/s.
+    pub yaw_rate: f64,
+}
+
+fn phase_name<S: serde::Serializer>(p: &PathPhase, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(match p {
+        PathPhase::Connecting => "connecting",
+        PathPhase::Primitive => "primitive",
+        PathPhase::Hold => "hold",
+    })
+}
+
+/// The sampled path of one action.
+#[derive(Debug, Clone)]
+pub struct PinPath {
+    /// Samples at the period, first at t = 0.
+    pub points: Vec<PathPoint>,
+    /// Plate frame in the base frame.
+    pub plate_in_base: Isometry3<f64>,
+    /// Distance between the holding points.
+    pub grip_separation: f64,
+}
+
+/// The pin axis direction for travel `phi`: perpendicular to it, folded into (-pi/2, pi/2].
+pub fn axis_yaw(phi: f64) -> f64 {
+    let mut a = wrap_angle(phi + PI / 2.0);
+    if a > PI / 2.0 {
+        a -= PI;
+    } else if a <= -PI / 2.0 {
+        a += PI;
+    }
+    a
+}
+
+type Waypoint = ([f64; 3], f64);
+
+/// Plans the routine of `action` on the dough `y` (in D), starting from `from` (pin midpoint and
+/// axis yaw in D; the ready pose between actions).
+pub fn plan(
+    params: &PinPathParams,
+    y: &DoughShape,
+    action: Action,
+    from: Option<Waypoint>,
+) -> Result<PinPath, PathError> {
+    let lim = |name: &str, v: [f64; 2]| {
+        if v.iter().all(|x| x.is_finite() && *x > 0.0) {
+            Ok(())
+        } else {
+            Err(PathError::BadLimits(format!("{name} {v:?}")))
+        }
+    };
+    lim("max_velocity", params.max_velocity)?;
+    lim("max_acceleration", params.max_acceleration)?;
+    lim("max_jerk", params.max_jerk)?;
+    if !(params.primitive_speed > 0.0 && params.dt > 0.0) {
+        return Err(PathError::BadLimits(format!(
+            "primitive_speed {} and period {} must be > 0",
+            params.primitive_speed, params.dt
+        )));
+    }
+    let yaw = axis_yaw(action.angle);
+    let (sn, cs) = action.angle.sin_cos();
+    let back = y.radius_at(action.angle + PI) + params.pass_margin;
+    let fwd = y.radius_at(action.angle) + params.pass_margin;
+    let start = [y.center[0] - back * cs, y.center[1] - back * sn];
+    let end = [y.center[0] + fwd * cs, y.center[1] + fwd * sn];
+    let z_roll = action.height + params.pin_radius;
+    let z_above = y.thickness.max(action.height) + params.clearance + params.pin_radius;
+    let ready: Waypoint = (params.ready, 0.0);
+    let moves: [(&'static str, PathPhase, Waypoint, bool); 6] = [
+        (
+            "approach",
+            PathPhase::Connecting,
+            ([start[0], start[1], z_above], yaw),
+            false,
+        ),
+        (
+            "descend",
+            PathPhase::Connecting,
+            ([start[0], start[1], z_roll], yaw),
+            false,
+        ),
+        (
+            "primitive",
+            PathPhase::Primitive,
+            ([end[0], end[1], z_roll], yaw),
+            true,
+        ),
+        (
+            "lift",
+            PathPhase::Connecting,
+            ([end[0], end[1], z_above], yaw),
+            false,
+        ),
+        (
+            "to final pose",
+            PathPhase::Connecting,
+            (params.final_pose, 0.0),
+            false,
+        ),
+        ("to ready pose", PathPhase::Connecting, ready, false),
+    ];
+    let mut points = Vec::new();
+    let mut at = from.unwrap_or(ready);
+    let mut t0 = 0.0;
+    points.push(PathPoint {
+        t: 0.0,
+        phase: PathPhase::Hold,
+        position: at.0,
+        yaw: at.1,
+        velocity: [0.0; 3],
+        yaw_rate: 0.0,
+    });
+    for (name, phase, to, primitive) in moves {
+        t0 = segment(params, name, phase, at, to, primitive, t0, &mut points)?;
+        at = to;
+    }
+    Ok(PinPath {
+        points,
+        plate_in_base: params.plate_in_base,
+        grip_separation: params.grip_separation,
+    })
+}
+
+/// Appends the samples of one straight move after time `t0`; returns the end time.
+#[allow(clippy::too_many_arguments)]
+fn segment(
+    params: &PinPathParams,
+    name: &'static str,
+    phase: PathPhase,
+    a: Waypoint,
+    b: Waypoint,
+    primitive: bool,
+    t0: f64,
+    out: &mut Vec<PathPoint>,
+) -> Result<f64, PathError> {
+    let d = [b.0[0] - a.0[0], b.0[1] - a.0[1], b.0[2] - a.0[2]];
+    let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let turn = wrap_angle(b.1 - a.1);
+    if len < 1e-9 && turn.abs() < 1e-9 {
+        return Ok(t0);
+    }
+    // Limits of s in [0, 1]: the tighter of the linear and the angular ones.
+    let scale = |lin: f64, ang: f64| {
+        let l = if len > 1e-9 { lin / len } else { f64::INFINITY };
+        let r = if turn.abs() > 1e-9 {
+            ang / turn.abs()
+        } else {
+            f64::INFINITY
+        };
+        l.min(r)
+    };
+    let vlin = if primitive {
+        params.primitive_speed.min(params.max_velocity[0])
+    } else {
+        params.max_velocity[0]
+    };
+    let mut input = ruckig::InputParameter::new(1);
+    input.current_position = vec![0.0];
+    input.target_position = vec![1.0];
+    input.max_velocity = vec![scale(vlin, params.max_velocity[1])];
+    input.max_acceleration = vec![scale(
+        params.max_acceleration[0],
+        params.max_acceleration[1],
+    )];
+    input.max_jerk = vec![scale(params.max_jerk[0], params.max_jerk[1])];
+    let mut rk = ruckig::Ruckig::new_direct_and_offline(1);
+    let mut traj = ruckig::Trajectory::new_direct(1);
+    let r = rk.calculate(&mut input, &mut traj);
+    if !matches!(r, ruckig::Result::Working | ruckig::Result::Finished) {
+        return Err(PathError::Ruckig {
+            phase: name,
+            result: format!("{r:?}"),
+        });
+    }
+    let dur = traj.get_duration();
+    // Samples continue the global 1 kHz grid: the first one after t0.
+    let k0 = out.len();
+    let mut k = k0;
+    loop {
+        let t = k as f64 * params.dt;
+        let local = (t - t0).min(dur);
+        let (p, v, _) = traj.at_time(local);
+        let (s, ds) = (p[0], v[0]);
+        out.push(PathPoint {
+            t,
+            phase,
+            position: [a.0[0] + s * d[0], a.0[1] + s * d[1], a.0[2] + s * d[2]],
+            yaw: a.1 + s * turn,
+            velocity: [ds * d[0], ds * d[1], ds * d[2]],
+            yaw_rate: ds * turn,
+        });
+        if t - t0 >= dur {
+            break;
+        }
+        k += 1;
+    }
+    Ok(k as f64 * params.dt)
+}
+
+impl PinPath {
+    /// Duration, seconds.
+    pub fn duration(&self) -> f64 {
+        self.points.last().map(|p| p.t).unwrap_or(0.0)
+    }
+
+    /// The two holding points (left = +axis/2, right = -axis/2) of sample `i`, in D.
+    pub fn holding_points(&self, i: usize) -> ([f64; 3], [f64; 3]) {
+        let p = &self.points[i];
+        let h = 0.5 * self.grip_separation;
+        let (s, c) = p.yaw.sin_cos();
+        (
+            [p.position[0] + h * c, p.position[1] + h * s, p.position[2]],
+            [p.position[0] - h * c, p.position[1] - h * s, p.position[2]],
+        )
+    }
+
+    /// Sample `i` as an rt_control reference in the robot base frame.
+    pub fn pin_sample(&self, i: usize) -> PinSample {
+        let p = &self.points[i];
+        let iso = &self.plate_in_base;
+        let pos = iso * Point3::from(p.position);
+        let rot = iso.rotation * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), p.yaw);
+        let q = rot.as_ref().coords; // x, y, z, w
+        let v = iso.rotation * Vector3::from(p.velocity);
+        let w = iso.rotation * Vector3::new(0.0, 0.0, p.yaw_rate);
+        PinSample {
+            pose: Pose {
+                position: [pos.x, pos.y, pos.z],
+                orientation_xyzw: [q[0], q[1], q[2], q[3]],
+            },
+            linear_velocity: [v.x, v.y, v.z],
+            angular_velocity: [w.x, w.y, w.z],
+        }
+    }
+
+    /// Number of ToolPath chunks.
+    pub fn n_chunks(&self) -> usize {
+        self.points.len().div_ceil(TOOL_PATH_CHUNK)
+    }
+
+    /// Writes chunk `chunk` of the path in place (the message may be a shared-memory loan).
+    pub fn fill_chunk(&self, chunk: usize, path_id: u64, action_index: u32, out: &mut ToolPath) {
+        let first = chunk * TOOL_PATH_CHUNK;
+        let n = TOOL_PATH_CHUNK.min(self.points.len().saturating_sub(first));
+        out.version = ipc_schema::SCHEMA_VERSION;
+        out.n_samples = n as u32;
+        out.path_id = path_id;
+        out.first_index = first as u64;
+        out.path_len = self.points.len() as u64;
+        out.action_index = action_index;
+        for k in 0..TOOL_PATH_CHUNK {
+            if k < n {
+                out.samples[k] = self.pin_sample(first + k);
+                out.phase[k] = self.points[first + k].phase.code();
+            } else {
+                out.samples[k] = PinSample::default();
+                out.phase[k] = PathPhase::Hold.code();
+            }
+        }
+        out.timestamp_ns = ipc_schema::monotonic_ns();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params() -> PinPathParams {
+        PinPathParams {
+            ready: [0.0, -0.10, 0.12],
+            final_pose: [0.0, -0.10, 0.12],
+            clearance: 0.03,
+            primitive_speed: 0.05,
+            max_velocity: [0.25, 1.0],
+            max_acceleration: [1.0, 3.0],
+            max_jerk: [10.0, 30.0],
+            pass_margin: 0.03,
+            pin_radius: 0.025,
+            grip_separation: 0.3,
+            plate_in_base: Isometry3::from_parts(
+                nalgebra::Translation3::new(0.6, 0.0, 0.8),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, 0.3),
+            ),
+            dt: 0.001,
+        }
+    }
+
+    fn dough() -> DoughShape {
+        DoughShape::ellipse([0.01, 0.02], 0.08, 0.06, 0.4, 36, 0.02)
+    }
+
+    #[test]
+    fn the_routine_goes_ready_start_primitive_end_final_ready_within_the_limits() {
+        let p = params();
+        let y = dough();
+        let a = Action {
+            height: 0.012,
+            angle: 60f64.to_radians(),
+        };
+        let path = plan(&p, &y, a, None).unwrap();
+        let pts = &path.points;
+        assert_eq!(pts[0].position, p.ready);
+        let last = pts.last().unwrap();
+        assert!((0..3).all(|i| (last.position[i] - p.ready[i]).abs() < 1e-9));
+        // Consecutive 1 ms samples: finite differences within the limits (a small margin for
+        // the sampling).
+        for w in pts.windows(3) {
+            let dt = w[1].t - w[0].t;
+            assert!((dt - 0.001).abs() < 1e-9);
+            let v: Vec<f64> = (0..3)
+                .map(|i| (w[1].position[i] - w[0].position[i]) / dt)
+                .collect();
+            let sp = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            assert!(sp <= 0.25 * 1.01, "speed {sp}");
+            let v2: Vec<f64> = (0..3)
+                .map(|i| (w[2].position[i] - w[1].position[i]) / dt)
+                .collect();
+            let acc = (0..3)
+                .map(|i| ((v2[i] - v[i]) / dt).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            assert!(acc <= 1.0 * 1.05, "acceleration {acc}");
+        }
+        // The primitive: constant height, constant yaw, straight through the centroid along phi,
+        // at the primitive speed in its middle.
+        let prim: Vec<&PathPoint> = pts
+            .iter()
+            .filter(|q| q.phase == PathPhase::Primitive)
+            .collect();
+        assert!(!prim.is_empty());
+        let z = 0.012 + 0.025;
+        assert!(prim.iter().all(|q| (q.position[2] - z).abs() < 1e-12));
+        let yaw = axis_yaw(a.angle);
+        assert!(prim.iter().all(|q| (q.yaw - yaw).abs() < 1e-12));
+        let mid = prim[prim.len() / 2];
+        let sp = mid.velocity.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!((sp - 0.05).abs() < 1e-6, "primitive speed {sp}");
+        for q in &prim {
+            let d = [q.position[0] - y.center[0], q.position[1] - y.center[1]];
+            // Perpendicular distance from the line through the centroid along phi.
+            let off = -d[0] * a.angle.sin() + d[1] * a.angle.cos();
+            assert!(off.abs() < 1e-12);
+        }
+        // It starts and ends pass_margin beyond the dough edge.
+        let first = prim[0].position;
+        let back = y.radius_at(a.angle + PI) + 0.03;
+        let dist = (first[0] - y.center[0]).hypot(first[1] - y.center[1]);
+        assert!((dist - back).abs() < 1e-3, "{dist} vs {back}");
+    }
+
+    #[test]
+    fn the_pin_axis_is_perpendicular_to_the_travel_and_the_hands_never_swap() {
+        for deg in [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0f64] {
+            let phi = deg.to_radians();
+            let y = axis_yaw(phi);
+            assert!(y > -PI / 2.0 - 1e-12 && y <= PI / 2.0 + 1e-12);
+            assert!(
+                (y - phi).cos().abs() < 1e-12,
+                "axis not perpendicular at {deg}"
+            );
+        }
+    }
+
+    #[test]
+    fn samples_in_the_base_frame_are_the_plate_samples_moved_by_plate_in_base() {
+        let p = params();
+        let path = plan(
+            &p,
+            &dough(),
+            Action {
+                height: 0.01,
+                angle: 0.0,
+            },
+            None,
+        )
+        .unwrap();
+        let i = path.points.len() / 2;
+        let s = path.pin_sample(i);
+        let expect = p.plate_in_base * Point3::from(path.points[i].position);
+        assert!((s.pose.position[0] - expect.x).abs() < 1e-12);
+        assert!((s.pose.position[2] - expect.z).abs() < 1e-12);
+        // Holding points are grip_separation apart along the axis.
+        let (l, r) = path.holding_points(i);
+        let d = ((l[0] - r[0]).powi(2) + (l[1] - r[1]).powi(2) + (l[2] - r[2]).powi(2)).sqrt();
+        assert!((d - 0.3).abs() < 1e-12);
+        // Chunks cover the path without gaps.
+        let mut tp = Box::new(empty_tool_path());
+        let mut total = 0;
+        for c in 0..path.n_chunks() {
+            path.fill_chunk(c, 7, 0, &mut tp);
+            assert_eq!(tp.first_index as usize, total);
+            total += tp.n_samples as usize;
+        }
+        assert_eq!(total, path.points.len());
+    }
+
+    #[test]
+    fn zero_or_infinite_limits_are_refused() {
+        let mut p = params();
+        p.max_jerk = [0.0, 30.0];
+        let e = plan(
+            &p,
+            &dough(),
+            Action {
+                height: 0.01,
+                angle: 0.0,
+            },
+            None,
+        )
+        .unwrap_err();
+        assert!(matches!(e, PathError::BadLimits(_)), "{e}");
+        let mut p = params();
+        p.max_velocity = [f64::INFINITY, 1.0];
+        assert!(plan(
+            &p,
+            &dough(),
+            Action {
+                height: 0.01,
+                angle: 0.0
+            },
+            None
+        )
+        .is_err());
+    }
+
+    fn empty_tool_path() -> ToolPath {
+        ToolPath {
+            version: 0,
+            n_samples: 0,
+            path_id: 0,
+            first_index: 0,
+            path_len: 0,
+            action_index: 0,
+            phase: [0; TOOL_PATH_CHUNK],
+            samples: [PinSample::default(); TOOL_PATH_CHUNK],
+            timestamp_ns: 0,
+        }
+    }
+}
