@@ -35,7 +35,7 @@ const CHUNK: usize = 1024;
 
 /// Physical and numerical parameters of the solver (SI units).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct SolverParams {
     /// Particle radius; the lattice spacing is twice it and the support radius four times it.
     pub particle_radius: f64,
@@ -84,7 +84,7 @@ impl Default for SolverParams {
             wall_friction: 1.0,
             cfl: 0.4,
             dt_min: 1e-5,
-            dt_max: 4e-3,
+            dt_max: 8e-3,
             pressure_tolerance: 1e-3,
             pressure_max_iterations: 100,
             viscosity_tolerance: 1e-5,
@@ -574,7 +574,9 @@ impl Sim {
         });
     }
 
-    /// Time step for the current velocities (CFL on particles and walls, within the bounds).
+    /// Time step for the current velocities (CFL on the particles and on the wall velocities
+    /// where particles touch a wall: the top of a rolling pin moves at twice its speed but never
+    /// touches the dough, so it must not shrink the step), within the bounds.
     pub fn next_dt(&self) -> f64 {
         let vmax = self
             .v
@@ -582,7 +584,12 @@ impl Sim {
             .map(|v| v.norm_squared())
             .fold(0.0f64, f64::max)
             .sqrt();
-        let wmax = self.walls.iter().map(Wall::max_speed).fold(0.0, f64::max);
+        let wmax = self
+            .hits
+            .iter()
+            .zip(&self.hit_count)
+            .flat_map(|(h, &c)| h[..c as usize].iter().map(|h| h.v.norm()))
+            .fold(0.0, f64::max);
         let vm = vmax.max(wmax);
         let dt = if vm > 0.0 {
             self.params.cfl * self.params.spacing() / vm

@@ -1,0 +1,463 @@
+//! LUT generation (chapter 9.5.4 and 9.8.2): which states, which transitions, in which shard,
+//! and the checkpoint that lets an interrupted run resume. The file format of the table lives in
+//! `planner::lut`; `rodyman lutgen` turns a [`ShardOutput`] into that file.
+//!
+//! States. The table starts from the default ball. New states are found breadth-first, as the
+//! chapter's Fig. 9.16 sequence does: the scenario's expansion actions (low passes along and
+//! across the longest ray first) are applied in order to each known state, and a result whose
+//! eq. 9.11 similarity to every known state exceeds `lut.min_similarity` becomes a new state in
+//! the local frame (centre 0, theta 0), until `lut.states` are known. This discovery is sequential
+//! and deterministic; every shard repeats it (about `states` transitions, cached in the
+//! checkpoint), so shards never need to talk to each other.
+//!
+//! Shards. Transition `k = state * n_actions + action` belongs to shard `k mod N` (round robin
+//! spreads cheap and expensive states evenly). A shard's output holds every state and its own
+//! transitions; `planner::lut::Lut::merge` joins the shards.
+//!
+//! Checkpoint. Every finished transition is appended as one JSON line (floats as their IEEE bits,
+//! so a resumed run is bit-identical to an uninterrupted one) to the checkpoint file, after a
+//! header line naming the scenario; a run finds the transitions already there and skips them. A
+//! torn last line (the process killed mid-write) is dropped; a checkpoint of another scenario or
+//! shard split is refused.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, Write};
+use std::path::Path;
+
+use hw_config::dough::DoughShape;
+
+use crate::scenario::{similarity_x, InitialShape, Scenario};
+use crate::transition::{simulate_transition, Action, TransitionError};
+
+/// Errors of a generation run.
+#[derive(Debug, thiserror::Error)]
+pub enum LutgenError {
+    /// Bad shard split.
+    #[error("shard {shard} of {shards}: need shards >= 1 and shard < shards")]
+    BadShard {
+        /// Index.
+        shard: usize,
+        /// Count.
+        shards: usize,
+    },
+    /// Checkpoint file error.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// File.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A transition failed.
+    #[error("transition (state {state}, action {action}): {source}")]
+    Transition {
+        /// State index.
+        state: usize,
+        /// Action index.
+        action: usize,
+        /// Cause.
+        source: TransitionError,
+    },
+    /// The expansion found fewer states than asked.
+    #[error("state discovery found only {found} distinct states of {wanted}: add expansion actions or lower lut.min_similarity")]
+    TooFewStates {
+        /// Found.
+        found: usize,
+        /// Wanted.
+        wanted: usize,
+    },
+}
+
+/// Which slice of the (state, action) grid a run computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ShardSpec {
+    /// Number of shards N.
+    pub shards: usize,
+    /// This shard I in 0..N.
+    pub shard: usize,
+}
+
+impl ShardSpec {
+    /// The whole grid in one run.
+    pub const ALL: ShardSpec = ShardSpec {
+        shards: 1,
+        shard: 0,
+    };
+
+    /// Checks the split.
+    pub fn validate(&self) -> Result<(), LutgenError> {
+        if self.shards == 0 || self.shard >= self.shards {
+            return Err(LutgenError::BadShard {
+                shard: self.shard,
+                shards: self.shards,
+            });
+        }
+        Ok(())
+    }
+
+    /// Whether transition `k` belongs to this shard.
+    pub fn owns(&self, k: usize) -> bool {
+        k % self.shards == self.shard
+    }
+}
+
+/// One finished transition.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Entry {
+    /// Start state index.
+    pub state: usize,
+    /// Action index (height index * n_angles + angle index).
+    pub action: usize,
+    /// Result in the start state's local frame.
+    pub result: DoughShape,
+    /// Wall-clock seconds it took (0 when read back from a checkpoint written by an older run).
+    pub wall_seconds: f64,
+    /// Particle-steps it took.
+    pub particle_steps: u64,
+}
+
+/// What a shard produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShardOutput {
+    /// All states chi (local frame), state 0 the ball.
+    pub states: Vec<DoughShape>,
+    /// This shard's transitions, ordered by (state, action).
+    pub entries: Vec<Entry>,
+    /// Transitions simulated by this run (the rest came from the checkpoint).
+    pub simulated: usize,
+}
+
+/// Progress of a run, for a progress bar.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    /// Transitions of this shard done (simulated or from the checkpoint).
+    pub done: usize,
+    /// Transitions of this shard in all.
+    pub total: usize,
+    /// Whether the state set is still being discovered (total not final yet).
+    pub discovering: bool,
+}
+
+/// The action of index `a` of the scenario's grid, in the local frame.
+pub fn action_of(scn: &Scenario, a: usize) -> Action {
+    let na = scn.lut.angles_deg.len();
+    Action {
+        height: scn.lut.heights_m[a / na],
+        angle: scn.lut.angles_deg[a % na].to_radians(),
+    }
+}
+
+/// Index of the grid action nearest to (height m, angle deg).
+fn action_index(scn: &Scenario, h: f64, ang: f64) -> usize {
+    let nearest = |v: &[f64], x: f64| {
+        v.iter()
+            .enumerate()
+            .min_by(|a, b| (a.1 - x).abs().total_cmp(&(b.1 - x).abs()))
+            .map(|(i, _)| i)
+            .unwrap_or(0)
+    };
+    nearest(&scn.lut.heights_m, h) * scn.lut.angles_deg.len() + nearest(&scn.lut.angles_deg, ang)
+}
+
+fn start_shape(scn: &Scenario, states: &[DoughShape], s: usize) -> InitialShape {
+    if s == 0 {
+        if let InitialShape::Ball { volume } = scn.dough {
+            return InitialShape::Ball { volume };
+        }
+        return scn.dough.clone();
+    }
+    InitialShape::State {
+        state: states[s].clone(),
+    }
+}
+
+struct Checkpoint {
+    path: String,
+    file: std::fs::File,
+    done: BTreeMap<(usize, usize), Entry>,
+}
+
+fn bits(v: &[f64]) -> Vec<String> {
+    v.iter().map(|x| format!("{:016x}", x.to_bits())).collect()
+}
+
+fn unbits(v: &serde_json::Value) -> Option<Vec<f64>> {
+    v.as_array()?
+        .iter()
+        .map(|s| {
+            u64::from_str_radix(s.as_str()?, 16)
+                .ok()
+                .map(f64::from_bits)
+        })
+        .collect()
+}
+
+fn header_line(scn: &Scenario) -> String {
+    serde_json::json!({"rodyman_lutgen_checkpoint": 1, "scenario": scn.to_toml()}).to_string()
+}
+
+impl Checkpoint {
+    fn open(path: &Path, scn: &Scenario) -> Result<Checkpoint, LutgenError> {
+        let ps = path.display().to_string();
+        let err = |m: String| LutgenError::Checkpoint {
+            path: ps.clone(),
+            message: m,
+        };
+        let header = header_line(scn);
+        let mut done = BTreeMap::new();
+        let mut valid_len = 0u64;
+        if path.exists() {
+            let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+            let mut r = std::io::BufReader::new(f);
+            let mut line = String::new();
+            let mut first = true;
+            loop {
+                line.clear();
+                let n = r.read_line(&mut line).map_err(|e| err(e.to_string()))?;
+                if n == 0 {
+                    break;
+                }
+                if !line.ends_with('\n') {
+                    // Torn last line of an interrupted write: dropped, overwritten below.
+                    break;
+                }
+                let text = line.trim_end();
+                if first {
+                    if text != header {
+                        return Err(err(
+                            "was written for another scenario (delete it or use the same scenario)"
+                                .into(),
+                        ));
+                    }
+                    first = false;
+                } else {
+                    let e = parse_entry(text).ok_or_else(|| {
+                        err(format!("line {} is not a transition record", done.len() + 2))
+                    })?;
+                    done.insert((e.state, e.action), e);
+                }
+                valid_len += n as u64;
+            }
+        }
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(false)
+            .write(true)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| err(e.to_string()))?;
+        file.set_len(valid_len).map_err(|e| err(e.to_string()))?;
+        use std::io::Seek;
+        file.seek(std::io::SeekFrom::End(0))
+            .map_err(|e| err(e.to_string()))?;
+        if valid_len == 0 {
+            writeln!(file, "{header}").map_err(|e| err(e.to_string()))?;
+        }
+        Ok(Checkpoint {
+            path: ps,
+            file,
+            done,
+        })
+    }
+
+    fn record(&mut self, e: &Entry) -> Result<(), LutgenError> {
+        let r = &e.result;
+        let line = serde_json::json!({
+            "state": e.state,
+            "action": e.action,
+            "radii": bits(&r.radii),
+            "pose": bits(&[r.center[0], r.center[1], r.theta, r.thickness]),
+            "wall_seconds": e.wall_seconds,
+            "particle_steps": e.particle_steps,
+        });
+        writeln!(self.file, "{line}")
+            .and_then(|_| self.file.flush())
+            .map_err(|x| LutgenError::Checkpoint {
+                path: self.path.clone(),
+                message: x.to_string(),
+            })?;
+        self.done.insert((e.state, e.action), e.clone());
+        Ok(())
+    }
+}
+
+fn parse_entry(text: &str) -> Option<Entry> {
+    let v: serde_json::Value = serde_json::from_str(text).ok()?;
+    let radii = unbits(v.get("radii")?)?;
+    let pose = unbits(v.get("pose")?)?;
+    if pose.len() != 4 || radii.len() < 3 {
+        return None;
+    }
+    Some(Entry {
+        state: v.get("state")?.as_u64()? as usize,
+        action: v.get("action")?.as_u64()? as usize,
+        result: DoughShape {
+            center: [pose[0], pose[1]],
+            theta: pose[2],
+            radii,
+            thickness: pose[3],
+        },
+        wall_seconds: v.get("wall_seconds")?.as_f64()?,
+        particle_steps: v.get("particle_steps")?.as_u64()?,
+    })
+}
+
+/// Runs (or resumes) one shard: discovers the `n_states` states, then simulates this shard's
+/// transitions not yet in `checkpoint`, reporting progress after each.
+pub fn run_shard(
+    scn: &Scenario,
+    spec: ShardSpec,
+    n_states: usize,
+    checkpoint: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<ShardOutput, LutgenError> {
+    spec.validate()?;
+    scn.validate().map_err(|e| LutgenError::Transition {
+        state: 0,
+        action: 0,
+        source: e.into(),
+    })?;
+    let mut ck = Checkpoint::open(checkpoint, scn)?;
+    let na = scn.lut.heights_m.len() * scn.lut.angles_deg.len();
+    let mut simulated = 0usize;
+    let run = |ck: &mut Checkpoint,
+                   states: &[DoughShape],
+                   s: usize,
+                   a: usize,
+                   simulated: &mut usize|
+     -> Result<Entry, LutgenError> {
+        if let Some(e) = ck.done.get(&(s, a)) {
+            return Ok(e.clone());
+        }
+        let out = simulate_transition(scn, &start_shape(scn, states, s), action_of(scn, a))
+            .map_err(|source| LutgenError::Transition {
+                state: s,
+                action: a,
+                source,
+            })?;
+        let e = Entry {
+            state: s,
+            action: a,
+            result: out.result,
+            wall_seconds: out.wall_seconds,
+            particle_steps: out.stats.particle_steps,
+        };
+        ck.record(&e)?;
+        *simulated += 1;
+        Ok(e)
+    };
+    // Discovery, breadth-first.
+    let mut states = vec![scn.dough.describe(scn.n_radii)];
+    let mut frontier = 0usize;
+    let mut tried = 0usize;
+    while states.len() < n_states && frontier < states.len() {
+        for &[h, ang] in &scn.lut.expansion {
+            if states.len() >= n_states {
+                break;
+            }
+            let a = action_index(scn, h, ang);
+            let e = run(&mut ck, &states, frontier, a, &mut simulated)?;
+            tried += 1;
+            progress(Progress {
+                done: tried,
+                total: n_states * na,
+                discovering: true,
+            });
+            let chi = e.result.local();
+            let novel = states
+                .iter()
+                .all(|s| similarity_x(s, &chi, scn.lut.beta) > scn.lut.min_similarity);
+            if novel {
+                states.push(chi);
+            }
+        }
+        frontier += 1;
+    }
+    if states.len() < n_states {
+        return Err(LutgenError::TooFewStates {
+            found: states.len(),
+            wanted: n_states,
+        });
+    }
+    // This shard's slice.
+    let mine: Vec<(usize, usize)> = (0..n_states * na)
+        .filter(|&k| spec.owns(k))
+        .map(|k| (k / na, k % na))
+        .collect();
+    let total = mine.len();
+    let mut entries = Vec::with_capacity(total);
+    for (i, &(s, a)) in mine.iter().enumerate() {
+        entries.push(run(&mut ck, &states, s, a, &mut simulated)?);
+        progress(Progress {
+            done: i + 1,
+            total,
+            discovering: false,
+        });
+    }
+    Ok(ShardOutput {
+        states,
+        entries,
+        simulated,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> Scenario {
+        let mut s = Scenario::default();
+        s.dough = InitialShape::Ball { volume: 20e-6 };
+        s.solver.particle_radius = 0.003;
+        s.pin.rest_time = 0.0;
+        s.pin.speed = 0.3;
+        s.lut.heights_m = vec![0.008, 0.012];
+        s.lut.angles_deg = vec![0.0, 90.0];
+        s.lut.states = 2;
+        s.lut.expansion = vec![[0.008, 0.0], [0.012, 90.0]];
+        s.lut.min_similarity = 0.0;
+        s
+    }
+
+    #[test]
+    fn a_bad_shard_split_is_refused() {
+        for (shards, shard) in [(0, 0), (2, 2)] {
+            assert!(matches!(
+                ShardSpec { shards, shard }.validate(),
+                Err(LutgenError::BadShard { .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn an_interrupted_shard_resumes_from_its_checkpoint_with_the_same_bits() {
+        let scn = tiny();
+        let dir = std::env::temp_dir().join(format!("lutgen_ck_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ck = dir.join("a.ckpt");
+        let _ = std::fs::remove_file(&ck);
+        let spec = ShardSpec {
+            shards: 2,
+            shard: 1,
+        };
+        let full = run_shard(&scn, spec, 2, &ck, &mut |_| {}).unwrap();
+        assert_eq!(full.entries.len(), 4);
+        // Cut the checkpoint after its second record and tear the next one in half.
+        let text = std::fs::read_to_string(&ck).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        let torn = format!("{}\n{}\n{}\n{}", lines[0], lines[1], lines[2], &lines[3][..10]);
+        std::fs::write(&ck, torn).unwrap();
+        let resumed = run_shard(&scn, spec, 2, &ck, &mut |_| {}).unwrap();
+        assert!(resumed.simulated >= 1 && resumed.simulated < full.simulated);
+        assert_eq!(resumed.states, full.states);
+        for (a, b) in resumed.entries.iter().zip(&full.entries) {
+            assert_eq!((a.state, a.action, &a.result), (b.state, b.action, &b.result));
+        }
+        // A checkpoint of another scenario is refused.
+        let mut other = scn.clone();
+        other.pin.speed = 0.2;
+        let e = run_shard(&other, spec, 2, &ck, &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("another scenario"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,337 @@
+//! Scenario files (TOML): everything a transition or a LUT depends on, so that a LUT records its
+//! provenance as the scenario text and two shards can check they simulated the same thing.
+//!
+//! Defaults come from `hw_config` (dough volume, density, radius count, lowest pin height) and from
+//! the chapter (section 9.8.2: 1.25 mm particles, 250 Pa s, the 7 x 8 action grid). Every table
+//! refuses unknown keys so that a typo is an error, not a silently ignored setting.
+
+use std::path::Path;
+
+use hw_config::dough::DoughShape;
+use hw_config::plate::DoughConfig;
+
+use crate::sph::{SolverError, SolverParams};
+
+/// Errors reading or checking a scenario.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("scenario file {path}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML or not the schema.
+    #[error("scenario {path}: {message}")]
+    Parse {
+        /// File.
+        path: String,
+        /// What the parser said (names the key).
+        message: String,
+    },
+    /// A value out of range.
+    #[error("scenario: {0}")]
+    Invalid(String),
+    /// A solver parameter out of range.
+    #[error("scenario: {0}")]
+    Solver(#[from] SolverError),
+}
+
+/// How the dough starts.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "shape", rename_all = "snake_case", deny_unknown_fields)]
+pub enum InitialShape {
+    /// A ball of `volume` m^3 resting on the plate (the default dough).
+    Ball {
+        /// Volume, m^3.
+        volume: f64,
+    },
+    /// A flat disk of `radius` and `thickness`.
+    Disk {
+        /// Radius, m.
+        radius: f64,
+        /// Thickness, m.
+        thickness: f64,
+    },
+    /// A state from perception (or a LUT state) extruded to its thickness.
+    State {
+        /// The state.
+        state: DoughShape,
+    },
+}
+
+impl InitialShape {
+    /// Volume of the dough, m^3.
+    pub fn volume(&self) -> f64 {
+        match self {
+            InitialShape::Ball { volume } => *volume,
+            InitialShape::Disk { radius, thickness } => {
+                std::f64::consts::PI * radius * radius * thickness
+            }
+            InitialShape::State { state } => state.volume(),
+        }
+    }
+
+    /// The state descriptor of this shape in the local frame (the ball is described as
+    /// `DoughShape::ball`: a disk of its radius, thickness its diameter).
+    pub fn describe(&self, n_radii: usize) -> DoughShape {
+        match self {
+            InitialShape::Ball { volume } => DoughShape::ball(*volume, n_radii),
+            InitialShape::Disk { radius, thickness } => {
+                DoughShape::disk([0.0, 0.0], *radius, n_radii, *thickness)
+            }
+            InitialShape::State { state } => state.local(),
+        }
+    }
+}
+
+/// The rolling pin and its pass.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PinSpec {
+    /// Radius of the pin, m.
+    pub radius: f64,
+    /// Speed of travel, m/s.
+    pub speed: f64,
+    /// Whether the pin rolls on the dough (spin = speed / radius) or slides without turning.
+    pub rolling: bool,
+    /// Clearance before the dough edge at the start and beyond it at the end of the pass, m.
+    pub margin: f64,
+    /// Rest time after the pass, pin lifted, s.
+    pub rest_time: f64,
+}
+
+impl Default for PinSpec {
+    fn default() -> Self {
+        PinSpec {
+            radius: 0.025,
+            speed: 0.2,
+            rolling: true,
+            margin: 0.005,
+            rest_time: 0.25,
+        }
+    }
+}
+
+/// How the LUT's states are found (breadth-first expansion from the ball, as Fig. 9.16's
+/// sequence), and the action grid.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LutSpec {
+    /// Pin heights, m.
+    pub heights_m: Vec<f64>,
+    /// Directions of travel relative to the longest ray, degrees.
+    pub angles_deg: Vec<f64>,
+    /// States in the table (the ball included).
+    pub states: usize,
+    /// Actions tried, in order, on each state to discover new ones: (height m, angle deg).
+    pub expansion: Vec<[f64; 2]>,
+    /// beta of S_X in eq. 9.11 (weight of the thickness against the radii).
+    pub beta: f64,
+    /// A result whose eq. 9.11 similarity to every known state is above this is a new state, m.
+    pub min_similarity: f64,
+}
+
+impl Default for LutSpec {
+    fn default() -> Self {
+        LutSpec {
+            heights_m: (0..7).map(|i| 0.008 + 0.002 * i as f64).collect(),
+            angles_deg: (0..8).map(|i| 45.0 * i as f64).collect(),
+            states: 10,
+            // The useful stretches first: low passes along and across the longest ray, then the
+            // diagonal; medium heights next.
+            expansion: vec![
+                [0.008, 0.0],
+                [0.008, 90.0],
+                [0.012, 0.0],
+                [0.012, 90.0],
+                [0.008, 45.0],
+                [0.016, 90.0],
+            ],
+            beta: 10.0,
+            min_similarity: 0.12,
+        }
+    }
+}
+
+/// A whole scenario.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scenario {
+    /// Solver parameters.
+    pub solver: SolverParams,
+    /// Starting dough of a single transition (the LUT always starts from the ball of this
+    /// volume when the shape is a ball).
+    pub dough: InitialShape,
+    /// Pin and pass.
+    pub pin: PinSpec,
+    /// Radii per state N.
+    pub n_radii: usize,
+    /// LUT generation.
+    pub lut: LutSpec,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        let d = DoughConfig::default();
+        Scenario {
+            solver: SolverParams {
+                density: d.density,
+                ..SolverParams::default()
+            },
+            dough: InitialShape::Ball { volume: d.volume },
+            pin: PinSpec::default(),
+            n_radii: d.n_radii,
+            lut: LutSpec::default(),
+        }
+    }
+}
+
+impl Scenario {
+    /// Parses TOML text (`what` names the source in errors) and validates it.
+    pub fn from_toml_str(text: &str, what: &str) -> Result<Scenario, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            path: what.to_string(),
+            message: e.message().to_string()
+                + &e.span()
+                    .map(|r| format!(" (at byte {})", r.start))
+                    .unwrap_or_default(),
+        })?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Reads and validates a scenario file.
+    pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Scenario::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The canonical text of the scenario (what a LUT stores as its simulator parameters).
+    pub fn to_toml(&self) -> String {
+        // Serialising a struct of plain numbers, strings and vectors cannot fail.
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        self.solver.validate()?;
+        let bad = |m: String| Err(ScenarioError::Invalid(m));
+        let v = self.dough.volume();
+        if !(v.is_finite() && v > 0.0) {
+            return bad(format!("dough volume {v} m^3 is not positive"));
+        }
+        if let InitialShape::State { state } = &self.dough {
+            state
+                .validate()
+                .map_err(|e| ScenarioError::Invalid(format!("dough.state: {e}")))?;
+        }
+        let p = &self.pin;
+        for (name, x) in [
+            ("pin.radius", p.radius),
+            ("pin.speed", p.speed),
+            ("pin.margin", p.margin),
+        ] {
+            if !(x.is_finite() && x > 0.0) {
+                return bad(format!("{name} = {x} must be > 0"));
+            }
+        }
+        if !(p.rest_time.is_finite() && p.rest_time >= 0.0) {
+            return bad(format!("pin.rest_time = {} must be >= 0", p.rest_time));
+        }
+        if !(3..=hw_config::dough::MAX_RADII).contains(&self.n_radii) {
+            return bad(format!("n_radii = {} out of 3..=72", self.n_radii));
+        }
+        let l = &self.lut;
+        if l.heights_m.is_empty() || l.angles_deg.is_empty() {
+            return bad("lut.heights_m and lut.angles_deg must not be empty".into());
+        }
+        if l.heights_m.iter().any(|h| !(h.is_finite() && *h > 0.0)) {
+            return bad(format!("lut.heights_m {:?} must be > 0", l.heights_m));
+        }
+        if l.states == 0 {
+            return bad("lut.states must be >= 1".into());
+        }
+        if !(l.beta.is_finite() && l.beta > 0.0 && l.min_similarity.is_finite()) {
+            return bad("lut.beta must be > 0 and lut.min_similarity finite".into());
+        }
+        if l.states > 1 && l.expansion.is_empty() {
+            return bad("lut.expansion is empty but lut.states > 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// Similarity of eq. 9.11 between two states in the local frame: sqrt of the diagonal
+/// Mahalanobis norm with `S_X = diag(1, 1/beta)` over (radii, thickness), i.e. radii weighted 1
+/// and the thickness beta. Radii are compared ray by ray (both states start at their longest).
+pub fn similarity_x(a: &DoughShape, b: &DoughShape, beta: f64) -> f64 {
+    let n = a.radii.len().min(b.radii.len());
+    let r2: f64 = (0..n).map(|k| (a.radii[k] - b.radii[k]).powi(2)).sum();
+    let h2 = beta * (a.thickness - b.thickness).powi(2);
+    (r2 + h2).sqrt().sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_scenario_round_trips_through_toml() {
+        let s = Scenario::default();
+        let back = Scenario::from_toml_str(&s.to_toml(), "test").unwrap();
+        assert_eq!(s, back);
+    }
+
+    #[test]
+    fn a_partial_file_takes_the_defaults_for_the_rest() {
+        let s = Scenario::from_toml_str(
+            "[solver]\nparticle_radius = 0.003\n[pin]\nspeed = 0.2\n",
+            "t",
+        )
+        .unwrap();
+        assert_eq!(s.solver.particle_radius, 0.003);
+        assert_eq!(s.solver.viscosity, 250.0);
+        assert_eq!(s.pin.speed, 0.2);
+        assert_eq!(s.n_radii, 36);
+    }
+
+    #[test]
+    fn a_typo_or_a_bad_value_is_refused_naming_it() {
+        let e = Scenario::from_toml_str("[solver]\nviscosty = 3.0\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("viscosty"), "{e}");
+        let e = Scenario::from_toml_str("[pin]\nspeed = -1.0\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("pin.speed"), "{e}");
+        let e = Scenario::from_toml_str("[solver]\nwall_friction = 3.0\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("wall_friction"), "{e}");
+        let e = Scenario::from_toml_str("[dough]\nshape = \"cube\"\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cube"), "{e}");
+        let e = Scenario::from_file(Path::new("/nonexistent/x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/nonexistent/x.toml"), "{e}");
+    }
+
+    #[test]
+    fn similarity_is_zero_for_equal_states_and_weighs_thickness_by_beta() {
+        let a = DoughShape::disk([0.0, 0.0], 0.1, 36, 0.01);
+        let mut b = a.clone();
+        assert_eq!(similarity_x(&a, &b, 10.0), 0.0);
+        b.thickness += 0.001;
+        let s = similarity_x(&a, &b, 10.0);
+        assert!((s - (10.0f64 * 1e-6).sqrt().sqrt()).abs() < 1e-12);
+    }
+}

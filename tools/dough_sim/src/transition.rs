@@ -1,0 +1,304 @@
+//! One transition of eq. 9.9: a dough state, one rolling-pin pass, the rest time, the new state.
+//!
+//! The start state is sampled into particles (a ball resting on the plate, or the state's star
+//! polygon extruded to its thickness), the pin (a rolling rigid cylinder, bottom at the action's
+//! height) travels in a straight line along the action's angle through the area centroid, from
+//! before the dough's back edge until it has cleared the front edge, is lifted, and the dough
+//! rests. The new state is described from the particles' top-view footprint (see
+//! [`describe_particles`]). The LUT generator calls this for every (state, action) of the grid,
+//! the dough plant for every pass the robot makes.
+
+use std::time::Instant;
+
+use hw_config::dough::{DoughError, DoughShape, ScalarGrid};
+use nalgebra::Vector3;
+
+use crate::scenario::{InitialShape, Scenario, ScenarioError};
+use crate::sph::{Sim, SimStats, SolverError, Wall};
+
+type V3 = Vector3<f64>;
+
+/// An action of eq. 9.8 in the frame of the start state.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Action {
+    /// Height of the pin's lowest line above the plate, m.
+    pub height: f64,
+    /// Direction of travel from +x, radians.
+    pub angle: f64,
+}
+
+/// Errors of a transition.
+#[derive(Debug, thiserror::Error)]
+pub enum TransitionError {
+    /// Bad scenario.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The solver refused or diverged.
+    #[error(transparent)]
+    Solver(#[from] SolverError),
+    /// The dough could not be described (e.g. it vanished from the grid).
+    #[error("describing the dough: {0}")]
+    Dough(#[from] DoughError),
+    /// A bad action.
+    #[error("action height {0} m is not positive")]
+    BadAction(f64),
+}
+
+/// What a transition produced.
+#[derive(Debug, Clone)]
+pub struct TransitionOutcome {
+    /// Particles before the pass.
+    pub before: Vec<V3>,
+    /// Particles after the rest.
+    pub after: Vec<V3>,
+    /// The start state as described from its own particles (same descriptor as the result).
+    pub start: DoughShape,
+    /// The new state (in the frame of the start state: centre offset, theta, radii, thickness).
+    pub result: DoughShape,
+    /// Pin centre (x, y) at the start and at the end of the pass.
+    pub pin_path: [[f64; 2]; 2],
+    /// Pin radius and axis height.
+    pub pin: [f64; 2],
+    /// Solver counters.
+    pub stats: SimStats,
+    /// Simulated seconds.
+    pub sim_time: f64,
+    /// Wall-clock seconds.
+    pub wall_seconds: f64,
+    /// Relative volume change measured from the densities at the end.
+    pub volume_error: f64,
+    /// Particle count.
+    pub particles: usize,
+}
+
+/// Particles for a start shape on a lattice of `spacing`; returns positions and the volume the
+/// lattice represents (particle count times cell volume).
+pub fn particles_for(shape: &InitialShape, spacing: f64) -> (Vec<V3>, f64) {
+    let s = spacing;
+    let mut pts = Vec::new();
+    match shape {
+        InitialShape::Ball { volume } => {
+            let r = (3.0 * volume / (4.0 * std::f64::consts::PI)).cbrt();
+            let n = (r / s).ceil() as i64 + 1;
+            for k in 0..(2 * n) {
+                let z = (k as f64 + 0.5) * s;
+                for j in -n..n {
+                    for i in -n..n {
+                        let (x, y) = ((i as f64 + 0.5) * s, (j as f64 + 0.5) * s);
+                        if x * x + y * y + (z - r) * (z - r) <= r * r {
+                            pts.push(V3::new(x, y, z));
+                        }
+                    }
+                }
+            }
+            let v = pts.len() as f64 * s * s * s;
+            (pts, v)
+        }
+        InitialShape::Disk { radius, thickness } => particles_for(
+            &InitialShape::State {
+                state: DoughShape::disk([0.0, 0.0], *radius, 72, *thickness),
+            },
+            spacing,
+        ),
+        InitialShape::State { state } => {
+            // Layers of equal height so that the slab has exactly the state's thickness.
+            let nz = ((state.thickness / s).round() as usize).max(1);
+            let sz = state.thickness / nz as f64;
+            let rmax = state.radii.iter().cloned().fold(0.0, f64::max);
+            let n = (rmax / s).ceil() as i64 + 1;
+            let c = state.center;
+            for k in 0..nz {
+                let z = (k as f64 + 0.5) * sz;
+                for j in -n..n {
+                    for i in -n..n {
+                        let p = [c[0] + (i as f64 + 0.5) * s, c[1] + (j as f64 + 0.5) * s];
+                        if state.contains(p) {
+                            pts.push(V3::new(p[0], p[1], z));
+                        }
+                    }
+                }
+            }
+            let v = pts.len() as f64 * s * s * sz;
+            (pts, v)
+        }
+    }
+}
+
+/// The dough state (DESIGN.md section 6) of a particle set seen from above.
+///
+/// Each particle covers a disk of radius 0.55 spacing on a top-view grid of spacing / 4 (the
+/// continuum edge of a particle body lies half a spacing beyond the outermost centres; the extra
+/// 0.05 closes the gaps between neighbours at the edge). The radii, centre and angle are then
+/// those of [`DoughShape::from_grid`]; the thickness is volume / area (DESIGN.md section 6: the
+/// thickness from depth, else volume over area), the volume being what incompressibility keeps.
+pub fn describe_particles(
+    x: &[V3],
+    spacing: f64,
+    n_radii: usize,
+    volume: f64,
+) -> Result<DoughShape, DoughError> {
+    if x.is_empty() {
+        return Err(DoughError::EmptyGrid);
+    }
+    let rc = 0.55 * spacing;
+    let cell = 0.25 * spacing;
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in x {
+        lo = [lo[0].min(p.x), lo[1].min(p.y)];
+        hi = [hi[0].max(p.x), hi[1].max(p.y)];
+    }
+    let pad = rc + 4.0 * cell;
+    let nx = ((hi[0] - lo[0] + 2.0 * pad) / cell).ceil() as usize;
+    let ny = ((hi[1] - lo[1] + 2.0 * pad) / cell).ceil() as usize;
+    let mut g = ScalarGrid::new(lo[0] - pad, lo[1] - pad, cell, nx, ny);
+    let reach = (rc / cell).ceil() as i64 + 1;
+    for p in x {
+        let ci = ((p.x - g.x0) / cell).floor() as i64;
+        let cj = ((p.y - g.y0) / cell).floor() as i64;
+        for dj in -reach..=reach {
+            for di in -reach..=reach {
+                let (i, j) = (ci + di, cj + dj);
+                if i < 0 || j < 0 || i >= nx as i64 || j >= ny as i64 {
+                    continue;
+                }
+                let c = g.cell_center(i as usize, j as usize);
+                if (c[0] - p.x).hypot(c[1] - p.y) <= rc {
+                    g.set(i as usize, j as usize, 1.0);
+                }
+            }
+        }
+    }
+    let mut s = DoughShape::from_grid(&g, n_radii, 0.0)?;
+    let a = s.area();
+    s.thickness = if a > 0.0 { volume / a } else { 0.0 };
+    Ok(s)
+}
+
+/// Simulates `action` on `start` with the scenario's solver, pin and rest time.
+pub fn simulate_transition(
+    scn: &Scenario,
+    start: &InitialShape,
+    action: Action,
+) -> Result<TransitionOutcome, TransitionError> {
+    scn.validate()?;
+    if !(action.height.is_finite() && action.height > 0.0) {
+        return Err(TransitionError::BadAction(action.height));
+    }
+    let t0 = Instant::now();
+    let sp = &scn.solver;
+    let s = sp.spacing();
+    let (pts, volume) = particles_for(start, s);
+    if pts.is_empty() {
+        return Err(SolverError::NoParticles.into());
+    }
+    let start_state = describe_particles(&pts, s, scn.n_radii, volume)?;
+    let plate = Wall::Plane {
+        point: V3::zeros(),
+        normal: V3::new(0.0, 0.0, 1.0),
+        velocity: V3::zeros(),
+    };
+    let dir = V3::new(action.angle.cos(), action.angle.sin(), 0.0);
+    let axis = V3::new(-action.angle.sin(), action.angle.cos(), 0.0);
+    let c0 = V3::new(start_state.center[0], start_state.center[1], 0.0);
+    let along = |x: &[V3]| {
+        x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            let t = (p - c0).dot(&dir);
+            (lo.min(t), hi.max(t))
+        })
+    };
+    let (back, front0) = along(&pts);
+    let r = scn.pin.radius;
+    let u = scn.pin.speed;
+    let start_t = back - r - scn.pin.margin;
+    let axis_z = action.height + r;
+    let pin = Wall::Cylinder {
+        center: c0 + dir * start_t + V3::new(0.0, 0.0, axis_z),
+        axis,
+        radius: r,
+        velocity: dir * u,
+        spin: if scn.pin.rolling { u / r } else { 0.0 },
+    };
+    let mass = volume * sp.density;
+    let mut sim = Sim::new(sp.clone(), pts.clone(), mass, vec![plate, pin])?;
+    // The pass: until the pin has cleared the (moving) front edge, with a cap of three times the
+    // initial travel in case dough keeps piling up ahead of a pin that never clears it.
+    let max_travel = 2.5 * (front0 - back + 2.0 * (r + scn.pin.margin));
+    let pin_t = |sim: &Sim| -> f64 {
+        match &sim.walls[1] {
+            Wall::Cylinder { center, .. } => (center - c0).dot(&dir),
+            Wall::Plane { .. } => 0.0,
+        }
+    };
+    loop {
+        let t = pin_t(&sim);
+        let (_, front) = along(&sim.x);
+        if t > front + r + scn.pin.margin || t - start_t > max_travel {
+            break;
+        }
+        sim.step()?;
+    }
+    let end_t = pin_t(&sim);
+    sim.walls.truncate(1);
+    let t_end = sim.time + scn.pin.rest_time;
+    while sim.time < t_end {
+        let dt = sim.next_dt().min(t_end - sim.time).max(sp.dt_min);
+        sim.step_dt(dt)?;
+    }
+    let result = describe_particles(&sim.x, s, scn.n_radii, volume)?;
+    let volume_error = sim.measured_volume() / sim.rest_volume() - 1.0;
+    let ps = |t: f64| [c0.x + dir.x * t, c0.y + dir.y * t];
+    Ok(TransitionOutcome {
+        before: pts,
+        particles: sim.len(),
+        after: sim.x.clone(),
+        start: start_state,
+        result,
+        pin_path: [ps(start_t), ps(end_t)],
+        pin: [r, axis_z],
+        stats: sim.stats,
+        sim_time: sim.time,
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        volume_error,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_slab_of_a_state_is_described_as_that_state() {
+        let e = DoughShape::ellipse([0.0, 0.0], 0.09, 0.06, 0.0, 36, 0.01);
+        let s = 0.004;
+        let (pts, vol) = particles_for(&InitialShape::State { state: e.clone() }, s);
+        assert!((vol - e.volume()).abs() / e.volume() < 0.05, "{vol}");
+        let d = describe_particles(&pts, s, 36, vol).unwrap();
+        // The lattice edge is within a spacing of the polygon.
+        for k in 0..36 {
+            let a = d.ray_angle(k);
+            assert!((d.radii[k] - e.radius_at(a)).abs() < s, "ray {k}");
+        }
+        assert!((d.thickness - 0.01).abs() < 0.0015, "{}", d.thickness);
+    }
+
+    #[test]
+    fn the_ball_sample_has_the_ball_volume() {
+        let (pts, vol) = particles_for(&InitialShape::Ball { volume: 300e-6 }, 0.004);
+        assert!((vol - 300e-6).abs() / 300e-6 < 0.03, "{vol}");
+        assert!(pts.iter().all(|p| p.z > 0.0));
+    }
+
+    #[test]
+    fn a_non_positive_pin_height_is_refused() {
+        let scn = Scenario::default();
+        let e = simulate_transition(
+            &scn,
+            &InitialShape::Ball { volume: 1e-6 },
+            Action {
+                height: 0.0,
+                angle: 0.0,
+            },
+        );
+        assert!(matches!(e, Err(TransitionError::BadAction(_))));
+    }
+}
