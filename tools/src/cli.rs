@@ -15,7 +15,10 @@ subcommands:
   drives     CiA 402 drive emulator for every drive of the hardware map
   hil        run a command where the map's CAN interfaces exist as vcan
   demo       the whole multi-process stack in simulation, with a report
+  plant      the simulated dough, plate and head camera (started by demo)
   bench      latency benchmarks
+  can-up     bring the hardware map's CAN buses up (bitrate, FD, txqueuelen)
+  check-system  what this machine offers against what the stack needs (RT, memlock, shm, CAN, camera)
 
 `rodyman SUBCOMMAND --help` tells more.";
 
@@ -36,7 +39,10 @@ pub fn main(args: &[String]) -> i32 {
         "drives" => cmd::drives::run(rest),
         "hil" => cmd::hil::run(rest),
         "demo" => cmd::demo::run(rest),
+        "plant" => cmd::plant::run(rest),
         "bench" => cmd::bench::run(rest),
+        "check-system" => cmd::check_system::run(rest),
+        "can-up" => cmd::can_up::run(rest),
         "-h" | "--help" | "help" => {
             println!("{USAGE}");
             return 0;

@@ -4,3 +4,4 @@
 pub mod cli;
 pub mod bench;
 pub mod cmd;
+pub mod demo;

@@ -1,6 +1,219 @@
-//! `rodyman demo` (DESIGN.md section 9). Not implemented yet: owned by its issue.
+//! `rodyman demo`: the whole stack of DESIGN.md section 1 in simulation, every process its own:
+//! the dough plant with its simulated RGB-D camera, `perception`, `planner`, `rt_control` and the
+//! drive emulator (`rodyman drives`), talking over iceoryx2, with CAN over vcan where the kernel
+//! has it and over the shared-memory stand-in bus where it has none. The supervisor prints a live
+//! progress line, stops everything cleanly on Ctrl-C, and writes the report.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+
+use crate::demo::monitor::{Monitor, MonitorEvent};
+use crate::demo::supervisor::{install_stop_handler, stop_requested, Supervisor};
+
+#[derive(clap::Parser, Debug, Clone)]
+#[command(about = "Run the whole stack in simulation and write a report")]
+pub struct Args {
+    /// Target shape: STATE.json, circle:D (diameter, m) or ellipse:LxW@DEG.
+    #[arg(long, default_value = crate::demo::DEFAULT_TARGET)]
+    pub target: String,
+    /// CAN carrier: `vcan0`-style interfaces when the kernel has vcan, `sim` for the
+    /// shared-memory stand-in bus, `auto` to pick.
+    #[arg(long, default_value = "auto")]
+    pub can: String,
+    /// Output directory of the report.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Action budget.
+    #[arg(long, default_value_t = 12)]
+    pub max_actions: u32,
+    /// LUT (default: the shipped one).
+    #[arg(long)]
+    pub lut: Option<PathBuf>,
+    /// Hardware map (default: the shipped one).
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Plant scenario (SPH parameters; default: the demo scenario, which differs from the LUT's).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 600.0)]
+    pub timeout: f64,
+    /// Exit non-zero unless the run ended cleanly with zero missed deadlines (CI's short run;
+    /// with the full budget it also requires cost <= 0.1).
+    #[arg(long)]
+    pub check: bool,
+    /// Fault drill: kill the planner with SIGKILL in the middle of this action (1-based), restart
+    /// it a few seconds later, and check that rt_control stopped the pin and the run resumed.
+    #[arg(long)]
+    pub kill_planner_at: Option<u32>,
+    /// Fault drill: kill perception after this action and check that nothing moves while it is
+    /// gone, then restart it.
+    #[arg(long)]
+    pub kill_perception_at: Option<u32>,
+}
 
 /// Entry point.
-pub fn run(_args: &[String]) -> anyhow::Result<()> {
-    anyhow::bail!("`demo` is not implemented yet")
+pub fn run(args: &[String]) -> Result<()> {
+    let a: Args = crate::cli::parse("demo", args)?;
+    run_demo(&a)
+}
+
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot find the rodyman executable")?;
+    let dir = exe.parent().context("rodyman has no parent directory")?;
+    let p = dir.join(name);
+    anyhow::ensure!(
+        p.exists(),
+        "{} not found next to rodyman: build the workspace (`cargo build --release --workspace --bins`)",
+        p.display()
+    );
+    Ok(p)
+}
+
+/// Chooses the CAN carrier and says why.
+fn choose_can(requested: &str) -> Result<(String, String)> {
+    match requested {
+        "sim" => Ok(("shm".into(), "shared-memory stand-in bus (requested)".into())),
+        "auto" => {
+            if crate::demo::native_vcan_available() {
+                Ok(("socketcan".into(), "vcan (native kernel support)".into()))
+            } else {
+                Ok((
+                    "shm".into(),
+                    "shared-memory stand-in bus: this kernel has no CAN (see `rodyman hil` for vcan in a VM)".into(),
+                ))
+            }
+        }
+        iface if iface.starts_with("vcan") => {
+            anyhow::ensure!(
+                crate::demo::native_vcan_available(),
+                "--can {iface}: this kernel has no vcan; use --can sim, or run the HIL tests with `rodyman hil`"
+            );
+            Ok(("socketcan".into(), format!("vcan ({iface})")))
+        }
+        other => anyhow::bail!("--can takes auto, sim or a vcan interface, not `{other}`"),
+    }
+}
+
+fn run_demo(a: &Args) -> Result<()> {
+    install_stop_handler();
+    let t0 = Instant::now();
+    let out = a.out.clone();
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    // Resources of a crashed earlier run are removed, not fatal.
+    let cleaned = ipc_schema::ports::cleanup_dead_nodes()?;
+    if cleaned.removed > 0 {
+        eprintln!("[demo] removed the iceoryx2 resources of {} dead process(es) of an earlier run", cleaned.removed);
+    }
+    let (transport, can_note) = choose_can(&a.can)?;
+    eprintln!("[demo] CAN: {can_note}");
+    let target = crate::demo::parse_target(&a.target)?;
+    let map_args: Vec<String> = a
+        .map
+        .as_ref()
+        .map(|m| vec!["--map".into(), m.display().to_string()])
+        .unwrap_or_default();
+    let lut = match &a.lut {
+        Some(l) => l.clone(),
+        None => crate::demo::default_lut_path()?,
+    };
+    let rodyman = std::env::current_exe()?;
+    let plan = crate::demo::ChildPlan::new(a, &map_args, &transport, &lut, &out)?;
+
+    let mut sup = Supervisor::new(&out.join("logs"))?;
+    let mut monitor = Monitor::open(&target)?;
+    // Order matters: drives answer before rt_control enables them; rt_control holds before the
+    // planner streams; the plant's first frame exists before perception and the planner start.
+    sup.spawn("drives", &rodyman, &plan.drives)?;
+    sup.spawn("rt_control", &sibling("rt_control")?, &plan.rt_control)?;
+    monitor.wait_for_holding(&mut sup, Duration::from_secs(30))?;
+    sup.spawn("plant", &rodyman, &plan.plant)?;
+    sup.spawn("perception", &sibling("perception")?, &plan.perception)?;
+    sup.spawn("planner", &sibling("planner")?, &plan.planner)?;
+
+    let deadline = Duration::from_secs_f64(a.timeout);
+    // Each drill runs once; the killed child is restarted inside the drill, so any other exit
+    // of a child is unexpected.
+    let mut planner_drilled = false;
+    let mut perception_drilled = false;
+    let mut drill_notes = Vec::new();
+    let outcome = loop {
+        if stop_requested() {
+            break crate::demo::Outcome::Interrupted;
+        }
+        if t0.elapsed() > deadline {
+            break crate::demo::Outcome::TimedOut;
+        }
+        if let Some((name, st)) = sup.reap().into_iter().next() {
+            monitor.finish();
+            break_with_log(&out, &name);
+            return Err(anyhow::anyhow!(
+                "{name} exited unexpectedly ({st}); its log: {}",
+                out.join("logs").join(format!("{name}.log")).display()
+            ));
+        }
+        match monitor.poll()? {
+            MonitorEvent::Done => break crate::demo::Outcome::Done,
+            MonitorEvent::Failed => break crate::demo::Outcome::PlannerGaveUp,
+            MonitorEvent::Fault(code) => break crate::demo::Outcome::Fault(code),
+            MonitorEvent::Running => {}
+        }
+        // Fault drills (issue 7): kill a process and check what the rest does.
+        if let Some(k) = a.kill_planner_at {
+            if !planner_drilled && monitor.executing_action() == Some(k) && monitor.pin_moving() {
+                eprintln!("\n[demo] drill: killing the planner during action {k}");
+                sup.signal("planner", libc::SIGKILL)?;
+                planner_drilled = true;
+                let verdict = monitor.expect_controlled_stop(Duration::from_secs(5))?;
+                drill_notes.push(verdict);
+                sup.wait_for("planner", Duration::from_secs(2));
+                sup.restart("planner", &sibling("planner")?, &plan.planner)?;
+            }
+        }
+        if let Some(k) = a.kill_perception_at {
+            if !perception_drilled && monitor.actions_done() >= k && monitor.waiting_observation() {
+                eprintln!("\n[demo] drill: killing perception after action {k}");
+                sup.signal("perception", libc::SIGKILL)?;
+                perception_drilled = true;
+                let verdict = monitor.expect_no_motion(Duration::from_secs(4))?;
+                drill_notes.push(verdict);
+                sup.wait_for("perception", Duration::from_secs(2));
+                sup.restart("perception", &sibling("perception")?, &plan.perception)?;
+            }
+        }
+        monitor.print_progress(a.max_actions);
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    eprintln!();
+    eprintln!("[demo] {outcome}; stopping the stack");
+    sup.stop_all(Duration::from_secs(5));
+    monitor.finish();
+    let summary = monitor.write_report(&out, &a.target, &can_note, t0.elapsed().as_secs_f64(), &drill_notes, &sup)?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    eprintln!("[demo] report: {}", out.join("report.html").display());
+    if a.check {
+        anyhow::ensure!(
+            matches!(outcome, crate::demo::Outcome::Done | crate::demo::Outcome::PlannerGaveUp),
+            "check: the run ended with `{outcome}`"
+        );
+        anyhow::ensure!(summary.actions > 0, "check: no action was executed");
+        anyhow::ensure!(summary.missed_deadlines == 0, "check: {} missed deadlines", summary.missed_deadlines);
+        if a.max_actions >= 12 {
+            anyhow::ensure!(summary.final_cost <= 0.1, "check: final cost {:.3} > 0.1", summary.final_cost);
+        }
+    }
+    Ok(())
+}
+
+fn break_with_log(out: &Path, name: &str) {
+    let log = out.join("logs").join(format!("{name}.log"));
+    if let Ok(s) = std::fs::read_to_string(&log) {
+        let tail: Vec<&str> = s.lines().rev().take(12).collect();
+        eprintln!("[demo] last lines of {}:", log.display());
+        for l in tail.into_iter().rev() {
+            eprintln!("    {l}");
+        }
+    }
 }

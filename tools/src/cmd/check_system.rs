@@ -1,0 +1,370 @@
+//! `rodyman check-system`: what this machine offers against what the stack needs on the robot's
+//! onboard PC (issue 8). Each line is ok / warn / fail with the fix; `--json` for scripts. The
+//! exit code is non-zero only when a check fails (a warning still lets the stack run, degraded).
+
+use std::path::Path;
+
+use serde::Serialize;
+
+/// Verdict of one check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Level {
+    /// Meets the need.
+    Ok,
+    /// Runs, but worse than it should (e.g. no PREEMPT_RT).
+    Warn,
+    /// The stack cannot run as configured.
+    Fail,
+}
+
+/// One line of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    /// What was checked.
+    pub name: String,
+    /// Verdict.
+    pub level: Level,
+    /// What was found.
+    pub found: String,
+    /// How to fix it (empty when ok).
+    pub fix: String,
+}
+
+#[derive(clap::Parser, Debug)]
+#[command(about = "Report what this machine offers against what the stack needs")]
+struct Args {
+    /// Hardware map whose CAN buses are checked (default: the shipped map).
+    #[arg(long)]
+    map: Option<std::path::PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Camera device expected (V4L2).
+    #[arg(long, default_value = "/dev/video0")]
+    camera: String,
+    /// Minimum /dev/shm size in MiB (RgbdFrame services need ~6 MiB per sample and history).
+    #[arg(long, default_value_t = 256)]
+    min_shm_mib: u64,
+    /// Root of the file system to inspect (tests point this at a fake tree).
+    #[arg(long, default_value = "/", hide = true)]
+    root: std::path::PathBuf,
+}
+
+/// Entry point.
+pub fn run(args: &[String]) -> anyhow::Result<()> {
+    let a: Args = crate::cli::parse("check-system", args)?;
+    let map = match &a.map {
+        Some(p) => hw_config::map::HardwareMap::load(p)?,
+        None => hw_config::map::HardwareMap::default_map(),
+    };
+    let buses: Vec<(String, u32, bool, Option<u32>)> = map
+        .buses
+        .iter()
+        .map(|b| (b.interface.clone(), b.bitrate, b.fd, b.data_bitrate))
+        .collect();
+    let checks = check_all(&a.root, &buses, &a.camera, a.min_shm_mib);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&checks)?);
+    } else {
+        for c in &checks {
+            let tag = match c.level {
+                Level::Ok => "ok  ",
+                Level::Warn => "warn",
+                Level::Fail => "FAIL",
+            };
+            println!("{tag}  {:<28} {}", c.name, c.found);
+            if !c.fix.is_empty() {
+                println!("      {:<28} fix: {}", "", c.fix);
+            }
+        }
+    }
+    let failed = checks.iter().filter(|c| c.level == Level::Fail).count();
+    anyhow::ensure!(failed == 0, "{failed} check(s) failed");
+    Ok(())
+}
+
+fn read(root: &Path, p: &str) -> Option<String> {
+    std::fs::read_to_string(root.join(p.trim_start_matches('/'))).ok()
+}
+
+fn check(name: &str, level: Level, found: String, fix: &str) -> Check {
+    Check {
+        name: name.into(),
+        level,
+        found,
+        fix: if level == Level::Ok {
+            String::new()
+        } else {
+            fix.into()
+        },
+    }
+}
+
+/// Runs every check against the file system under `root` (normally `/`).
+pub fn check_all(
+    root: &Path,
+    buses: &[(String, u32, bool, Option<u32>)],
+    camera: &str,
+    min_shm_mib: u64,
+) -> Vec<Check> {
+    let mut out = Vec::new();
+
+    // PREEMPT_RT: /sys/kernel/realtime is 1 on an RT kernel; the version string says PREEMPT_RT.
+    let rt_flag = read(root, "/sys/kernel/realtime").map(|s| s.trim() == "1");
+    let version = read(root, "/proc/version").unwrap_or_default();
+    let is_rt = rt_flag.unwrap_or(false) || version.contains("PREEMPT_RT");
+    out.push(check(
+        "kernel PREEMPT_RT",
+        if is_rt { Level::Ok } else { Level::Warn },
+        version.split_whitespace().take(3).collect::<Vec<_>>().join(" "),
+        "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64) for bounded 1 kHz latency",
+    ));
+
+    // Isolated cores for rt_control.
+    let cmdline = read(root, "/proc/cmdline").unwrap_or_default();
+    let isolated = read(root, "/sys/devices/system/cpu/isolated")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default();
+    let iso = cmdline
+        .split_whitespace()
+        .find(|w| w.starts_with("isolcpus="))
+        .map(str::to_string)
+        .or_else(|| (!isolated.is_empty()).then(|| format!("isolated={isolated}")));
+    out.push(check(
+        "isolated CPU for rt_control",
+        if iso.is_some() { Level::Ok } else { Level::Warn },
+        iso.unwrap_or_else(|| "none".into()),
+        "boot with isolcpus=N nohz_full=N rcu_nocbs=N and set rt.cpu = N in the hardware map",
+    ));
+
+    // RT priority and memlock limits of this process (systemd units set LimitRTPRIO/MEMLOCK).
+    let (rtprio, memlock) = limits();
+    out.push(check(
+        "RLIMIT_RTPRIO",
+        if rtprio >= 80 { Level::Ok } else { Level::Warn },
+        if rtprio == u64::MAX {
+            "unlimited".into()
+        } else {
+            rtprio.to_string()
+        },
+        "run as root or set LimitRTPRIO=90 (systemd) / rtprio 90 in /etc/security/limits.conf",
+    ));
+    out.push(check(
+        "RLIMIT_MEMLOCK",
+        if memlock == u64::MAX || memlock >= 256 << 20 {
+            Level::Ok
+        } else {
+            Level::Warn
+        },
+        if memlock == u64::MAX {
+            "unlimited".into()
+        } else {
+            format!("{} KiB", memlock / 1024)
+        },
+        "set LimitMEMLOCK=infinity (systemd) so mlockall() can lock rt_control's memory",
+    ));
+
+    // /dev/shm size for iceoryx2.
+    let shm = shm_size_mib(root);
+    out.push(match shm {
+        Some(mib) if mib >= min_shm_mib => check("/dev/shm size", Level::Ok, format!("{mib} MiB"), ""),
+        Some(mib) => check(
+            "/dev/shm size",
+            Level::Fail,
+            format!("{mib} MiB < {min_shm_mib} MiB"),
+            "mount -o remount,size=1G /dev/shm (and in /etc/fstab)",
+        ),
+        None => check(
+            "/dev/shm size",
+            Level::Fail,
+            "not mounted".into(),
+            "mount a tmpfs on /dev/shm: iceoryx2 keeps its shared memory there",
+        ),
+    });
+
+    // CAN interfaces of the hardware map.
+    for (iface, bitrate, fd, dbitrate) in buses {
+        let name = format!("CAN {iface}");
+        let base = format!("/sys/class/net/{iface}");
+        if !root.join(base.trim_start_matches('/')).exists() {
+            out.push(check(
+                &name,
+                Level::Fail,
+                "missing".into(),
+                "run `rodyman can-up` as root (brings every bus of the map up with its bitrates)",
+            ));
+            continue;
+        }
+        let up = read(root, &format!("{base}/operstate"))
+            .map(|s| s.trim().to_string())
+            .unwrap_or_default();
+        let txq: u64 = read(root, &format!("{base}/tx_queue_len"))
+            .and_then(|s| s.trim().parse().ok())
+            .unwrap_or(0);
+        let mut problems = Vec::new();
+        if up != "up" && up != "unknown" {
+            problems.push(format!("state {up}"));
+        }
+        if txq < 100 {
+            problems.push(format!("txqueuelen {txq} < 100 (writes fail at once)"));
+        }
+        let want = match (fd, dbitrate) {
+            (true, Some(d)) => format!("{bitrate} bit/s, FD data {d} bit/s"),
+            _ => format!("{bitrate} bit/s"),
+        };
+        out.push(check(
+            &name,
+            if problems.is_empty() {
+                Level::Ok
+            } else {
+                Level::Fail
+            },
+            if problems.is_empty() {
+                format!("up, txqueuelen {txq}, expected {want}")
+            } else {
+                problems.join(", ")
+            },
+            "run `rodyman can-up` as root",
+        ));
+    }
+
+    // Camera.
+    let cam = root.join(camera.trim_start_matches('/'));
+    out.push(check(
+        "camera",
+        if cam.exists() { Level::Ok } else { Level::Warn },
+        if cam.exists() {
+            camera.to_string()
+        } else {
+            format!("{camera} missing")
+        },
+        "plug in the head RGB-D camera or pass --camera /dev/videoN",
+    ));
+    out
+}
+
+fn limits() -> (u64, u64) {
+    let get = |res: libc::__rlimit_resource_t| {
+        let mut r = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: getrlimit writes into the valid `r` we own.
+        let rc = unsafe { libc::getrlimit(res, &mut r) };
+        if rc != 0 {
+            0
+        } else if r.rlim_cur == libc::RLIM_INFINITY {
+            u64::MAX
+        } else {
+            r.rlim_cur
+        }
+    };
+    // Root may raise its own RT priority regardless of the soft limit.
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    let rtprio = if root {
+        u64::MAX
+    } else {
+        get(libc::RLIMIT_RTPRIO)
+    };
+    (rtprio, get(libc::RLIMIT_MEMLOCK))
+}
+
+fn shm_size_mib(root: &Path) -> Option<u64> {
+    let mounts = read(root, "/proc/mounts")?;
+    let line = mounts.lines().find(|l| l.split_whitespace().nth(1) == Some("/dev/shm"))?;
+    let opts = line.split_whitespace().nth(3)?;
+    if let Some(size) = opts.split(',').find_map(|o| o.strip_prefix("size=")) {
+        return parse_size_mib(size);
+    }
+    // tmpfs without size= defaults to half the RAM.
+    let meminfo = read(root, "/proc/meminfo")?;
+    let kib: u64 = meminfo
+        .lines()
+        .find(|l| l.starts_with("MemTotal:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    Some(kib / 2 / 1024)
+}
+
+fn parse_size_mib(s: &str) -> Option<u64> {
+    let (num, mult) = match s.chars().last()? {
+        'k' | 'K' => (&s[..s.len() - 1], 1.0 / 1024.0),
+        'm' | 'M' => (&s[..s.len() - 1], 1.0),
+        'g' | 'G' => (&s[..s.len() - 1], 1024.0),
+        _ => (s, 1.0 / (1024.0 * 1024.0)),
+    };
+    num.parse::<f64>().ok().map(|v| (v * mult) as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(root: &Path, p: &str, s: &str) {
+        let f = root.join(p);
+        std::fs::create_dir_all(f.parent().unwrap()).unwrap();
+        std::fs::write(f, s).unwrap();
+    }
+
+    #[test]
+    fn a_fake_rt_machine_with_its_buses_up_passes_and_a_missing_bus_fails_with_the_fix() {
+        let d = tempfile::tempdir().unwrap();
+        let r = d.path();
+        write(r, "sys/kernel/realtime", "1\n");
+        write(r, "proc/version", "Linux version 6.1.0-rt PREEMPT_RT\n");
+        write(r, "proc/cmdline", "quiet isolcpus=1\n");
+        write(r, "proc/mounts", "tmpfs /dev/shm tmpfs rw,size=1g 0 0\n");
+        write(r, "sys/class/net/can0/operstate", "up\n");
+        write(r, "sys/class/net/can0/tx_queue_len", "1000\n");
+        write(r, "sys/class/net/can1/operstate", "up\n");
+        write(r, "sys/class/net/can1/tx_queue_len", "10\n");
+        write(r, "dev/video0", "");
+        let buses = vec![
+            ("can0".to_string(), 1_000_000, true, Some(5_000_000)),
+            ("can1".to_string(), 1_000_000, false, None),
+            ("can2".to_string(), 1_000_000, false, None),
+        ];
+        let c = check_all(r, &buses, "/dev/video0", 256);
+        let by = |n: &str| c.iter().find(|x| x.name == n).unwrap().clone();
+        assert_eq!(by("kernel PREEMPT_RT").level, Level::Ok);
+        assert_eq!(by("isolated CPU for rt_control").level, Level::Ok);
+        assert_eq!(by("/dev/shm size").level, Level::Ok);
+        assert_eq!(by("CAN can0").level, Level::Ok);
+        let can1 = by("CAN can1");
+        assert_eq!(can1.level, Level::Fail);
+        assert!(can1.found.contains("txqueuelen 10"), "{}", can1.found);
+        let can2 = by("CAN can2");
+        assert_eq!(can2.level, Level::Fail);
+        assert!(can2.fix.contains("rodyman can-up"));
+        assert_eq!(by("camera").level, Level::Ok);
+    }
+
+    #[test]
+    fn an_ordinary_machine_warns_about_rt_and_fails_on_a_small_shm() {
+        let d = tempfile::tempdir().unwrap();
+        let r = d.path();
+        write(r, "proc/version", "Linux version 6.1.0-amd64 SMP PREEMPT_DYNAMIC\n");
+        write(r, "proc/cmdline", "quiet\n");
+        write(r, "proc/mounts", "tmpfs /dev/shm tmpfs rw,size=65536k 0 0\n");
+        let c = check_all(r, &[], "/dev/video0", 256);
+        let by = |n: &str| c.iter().find(|x| x.name == n).unwrap().clone();
+        assert_eq!(by("kernel PREEMPT_RT").level, Level::Warn);
+        assert_eq!(by("isolated CPU for rt_control").level, Level::Warn);
+        let shm = by("/dev/shm size");
+        assert_eq!(shm.level, Level::Fail);
+        assert!(shm.found.starts_with("64 MiB"), "{}", shm.found);
+        assert_eq!(by("camera").level, Level::Warn);
+    }
+
+    #[test]
+    fn sizes_parse_with_their_suffixes() {
+        assert_eq!(parse_size_mib("1g"), Some(1024));
+        assert_eq!(parse_size_mib("65536k"), Some(64));
+        assert_eq!(parse_size_mib("12M"), Some(12));
+        assert_eq!(parse_size_mib("junk"), None);
+    }
+}

@@ -1,0 +1,290 @@
+//! `rodyman plant`: the world of the simulated demo (DESIGN.md section 1). It stands where the real
+//! dough, plate and head camera are: it reads the measured rolling-pin pose from RobotState,
+//! detects when the pin rolls over the dough, deforms the dough with the SPH simulator (the LUT
+//! generator's, run with the plant's own scenario so that the LUT's predictions are not exact),
+//! and publishes RGB-D frames of the plate with its markers at the camera rate.
+//!
+//! While a pass is being simulated no frame is published: a planner waiting for a fresh
+//! observation then waits for the deformed dough instead of seeing the old one. The camera does
+//! not see the robot (the renderer draws plate and dough only).
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use dough_sim::scenario::{InitialShape, Scenario};
+use dough_sim::transition::{simulate_transition, Action};
+use hw_config::dough::{DoughShape, ScalarGrid};
+use hw_config::map::HardwareMap;
+use ipc_schema::ports;
+use ipc_schema::{service, RgbdFrame, RobotState, MAX_IMAGE_PIXELS};
+use nalgebra::Point3;
+use sim_camera::{Camera, Dough, RenderOptions, Scene};
+
+use crate::demo::pass_detector::{Pass, PassDetector};
+
+#[derive(clap::Parser, Debug)]
+#[command(about = "Simulated dough, plate and head camera of the demo")]
+struct Args {
+    /// Hardware map (camera, plate, plate pose, pin radius).
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// SPH scenario of the plant (default: tools/scenarios/plant.toml when present, else the
+    /// simulator defaults).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Directory for the plant's own figures (dough after each pass).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Frames per second (default: the camera's).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Seed of the image noise.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Stop after this many seconds (0 = until SIGTERM).
+    #[arg(long, default_value_t = 0.0)]
+    duration: f64,
+}
+
+/// Builds a height field (metres over the plate, D) from SPH particles: the top of the highest
+/// particle over each cell, so that the renderer's surface sits where the dough ends.
+pub fn height_field(particles: &[nalgebra::Vector3<f64>], spacing: f64, plate_w: f64, plate_h: f64) -> ScalarGrid {
+    let cell = 0.5 * spacing;
+    let mut g = ScalarGrid::centered(plate_w, plate_h, cell);
+    let reach = (0.55 * spacing / cell).ceil() as i64;
+    for p in particles {
+        let ci = ((p.x - g.x0) / cell).floor() as i64;
+        let cj = ((p.y - g.y0) / cell).floor() as i64;
+        let top = (p.z + 0.5 * spacing) as f32;
+        for dj in -reach..=reach {
+            for di in -reach..=reach {
+                let (i, j) = (ci + di, cj + dj);
+                if i < 0 || j < 0 || i >= g.nx as i64 || j >= g.ny as i64 {
+                    continue;
+                }
+                let c = g.cell_center(i as usize, j as usize);
+                if (c[0] - p.x).hypot(c[1] - p.y) <= 0.55 * spacing && g.get(i as usize, j as usize) < top {
+                    g.set(i as usize, j as usize, top);
+                }
+            }
+        }
+    }
+    g
+}
+
+struct World {
+    scenario: Scenario,
+    /// Ground truth of the dough (D).
+    shape: DoughShape,
+    /// What the camera renders.
+    dough: Dough,
+    /// The dough's top height.
+    top: f64,
+    passes: usize,
+}
+
+impl World {
+    fn initial(scenario: Scenario, n_radii: usize) -> World {
+        let volume = scenario.dough.volume();
+        let shape = DoughShape::ball(volume, n_radii);
+        let r = shape.radii[0];
+        World {
+            scenario,
+            top: 2.0 * r,
+            dough: Dough::Ball {
+                center: [0.0, 0.0],
+                radius: r,
+            },
+            shape,
+            passes: 0,
+        }
+    }
+
+    fn apply(&mut self, pass: &Pass, out: Option<&PathBuf>) -> Result<()> {
+        let start = if self.passes == 0 {
+            // The first pass meets the ball itself, not a slab of its outline.
+            InitialShape::Ball {
+                volume: self.scenario.dough.volume(),
+            }
+        } else {
+            InitialShape::State {
+                state: self.shape.clone(),
+            }
+        };
+        let action = Action {
+            height: pass.height.max(1e-3),
+            angle: pass.angle,
+        };
+        let t = Instant::now();
+        // The ball starts at D's origin in both the simulator and the scene; later states carry
+        // their own centre in D, so the result is in D too.
+        let outcome = simulate_transition(&self.scenario, &start, action)
+            .with_context(|| format!("SPH pass {} failed", self.passes + 1))?;
+        self.passes += 1;
+        eprintln!(
+            "[plant] pass {}: height {:.1} mm, angle {:.0} deg -> {} particles, {:.1} s of dough in {:.1} s",
+            self.passes,
+            action.height * 1e3,
+            action.angle.to_degrees(),
+            outcome.particles,
+            outcome.sim_time,
+            t.elapsed().as_secs_f64()
+        );
+        let spacing = self.scenario.solver.spacing();
+        let hf = height_field(&outcome.after, spacing, 0.40, 0.30);
+        self.top = hf.data.iter().cloned().fold(0.0f32, f32::max) as f64;
+        self.shape = outcome.result.clone();
+        self.dough = Dough::HeightField {
+            heights: hf,
+            min_height: 0.25 * spacing,
+        };
+        if let Some(dir) = out {
+            std::fs::create_dir_all(dir)?;
+            let f = dir.join(format!("pass_{:02}.png", self.passes));
+            dough_sim::figure::write_transition_figure(&outcome, &f, 2000.0)
+                .with_context(|| format!("cannot write {}", f.display()))?;
+            std::fs::write(
+                dir.join(format!("pass_{:02}.json", self.passes)),
+                serde_json::to_string_pretty(&serde_json::json!({
+                    "pass": {"start": pass.start, "end": pass.end, "height": pass.height, "angle_deg": pass.angle.to_degrees()},
+                    "ground_truth": &self.shape,
+                }))?,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Whether `xy` (pin axis) is over the dough, the footprint grown by the pin radius.
+    fn over(&self, xy: [f64; 2], pin_radius: f64) -> bool {
+        let d = [xy[0] - self.shape.center[0], xy[1] - self.shape.center[1]];
+        let r = d[0].hypot(d[1]);
+        r <= self.shape.radius_at(d[1].atan2(d[0])) + pin_radius
+    }
+}
+
+/// Entry point.
+pub fn run(args: &[String]) -> Result<()> {
+    let a: Args = crate::cli::parse("plant", args)?;
+    let map = match &a.map {
+        Some(p) => HardwareMap::load(p)?,
+        None => HardwareMap::default_map(),
+    };
+    let scenario_path = a.scenario.clone().or_else(|| {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/plant.toml");
+        p.exists().then_some(p)
+    });
+    let scenario = match &scenario_path {
+        Some(p) => Scenario::from_file(p)?,
+        None => Scenario::default(),
+    };
+    eprintln!(
+        "[plant] SPH scenario {}: particle radius {:.2} mm, viscosity {} Pa s",
+        scenario_path
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "defaults".into()),
+        scenario.solver.particle_radius * 1e3,
+        scenario.solver.viscosity
+    );
+    let mut world = World::initial(scenario, map.dough.n_radii);
+    let camera = Camera::from_config(&map.camera)?;
+    let mut scene = Scene::new(map.plate.clone())?;
+    scene.depth_noise = map.camera.depth_noise;
+    let (w, h) = (camera.width, camera.height);
+    anyhow::ensure!(
+        w * h <= MAX_IMAGE_PIXELS,
+        "camera {w}x{h} is larger than an RgbdFrame carries"
+    );
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut depth = vec![0u16; w * h];
+    let intrinsics = map.camera.intrinsics;
+    let base_to_plate = map.plate_in_base.isometry().inverse();
+    let pin_radius = map.rolling_pin.radius;
+
+    let node = ports::open_node("rodyman_plant")?;
+    let frames = ports::publisher::<RgbdFrame>(&node, service::RGBD_FRAME)?;
+    let robot = ports::subscriber::<RobotState>(&node, service::ROBOT_STATE)?;
+    crate::demo::supervisor::install_stop_handler();
+
+    let period = Duration::from_secs_f64(1.0 / a.fps.unwrap_or(map.camera.fps).max(0.1));
+    let mut detector = PassDetector::new(0.002, 0.03);
+    let mut seq = 0u64;
+    let mut dirty = true;
+    let t0 = Instant::now();
+    let mut next_frame = Instant::now();
+    while !crate::demo::supervisor::stop_requested() {
+        if a.duration > 0.0 && t0.elapsed().as_secs_f64() > a.duration {
+            break;
+        }
+        if let Some(s) = ports::receive_latest(&robot)? {
+            let r = s.payload();
+            let p = base_to_plate * Point3::from(r.pin_measured.position);
+            let xy = [p.x, p.y];
+            let bottom = p.z - pin_radius;
+            if let Some(pass) = detector.update(xy, bottom, world.over(xy, pin_radius), world.top) {
+                drop(s);
+                world.apply(&pass, a.out.as_ref())?;
+                dirty = true;
+                // The frame after a pass is fresh: its timestamp is after the pass ended.
+                next_frame = Instant::now();
+            }
+        }
+        if Instant::now() >= next_frame {
+            if dirty {
+                let mut sc = scene.clone();
+                sc.doughs = vec![world.dough.clone()];
+                let opts = RenderOptions {
+                    supersample: 1,
+                    seed: a.seed.wrapping_add(seq),
+                };
+                sim_camera::render(&sc, &camera, &opts, &mut rgb, Some(&mut depth))?;
+                dirty = false;
+            }
+            let mut sample = ports::loan_default(&frames)?;
+            let f = sample.payload_mut();
+            f.width = w as u32;
+            f.height = h as u32;
+            f.has_depth = 1;
+            f.seq = seq;
+            f.timestamp_ns = ipc_schema::monotonic_ns();
+            f.intrinsics = intrinsics;
+            f.rgb[..rgb.len()].copy_from_slice(&rgb);
+            f.depth_mm[..depth.len()].copy_from_slice(&depth);
+            sample.send().map_err(ports::IpcError::Send)?;
+            seq += 1;
+            next_frame += period;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    eprintln!("[plant] stopped after {} passes, {seq} frames", world.passes);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_height_field_of_a_particle_slab_has_its_top_and_its_outline() {
+        let s = 0.004;
+        let mut pts = Vec::new();
+        for k in 0..3 {
+            for j in -10..10 {
+                for i in -10..10 {
+                    let (x, y) = ((i as f64 + 0.5) * s, (j as f64 + 0.5) * s);
+                    if x.hypot(y) < 0.04 {
+                        pts.push(nalgebra::Vector3::new(x, y, (k as f64 + 0.5) * s));
+                    }
+                }
+            }
+        }
+        let g = height_field(&pts, s, 0.40, 0.30);
+        let top = g.data.iter().cloned().fold(0.0f32, f32::max);
+        assert!((top as f64 - 3.0 * s).abs() < 1e-6, "top {top}");
+        // The footprint is the disk grown by about half a spacing.
+        let covered = g.data.iter().filter(|&&v| v > 0.0).count() as f64 * g.cell * g.cell;
+        let expect = std::f64::consts::PI * (0.04f64 + 0.5 * s).powi(2);
+        assert!((covered - expect).abs() / expect < 0.1, "{covered} vs {expect}");
+    }
+}

@@ -1,0 +1,145 @@
+//! `rodyman demo`: the whole multi-process stack in simulation (DESIGN.md section 1), supervised,
+//! with a live progress line and a report.
+
+pub mod figures;
+pub mod monitor;
+pub mod pass_detector;
+pub mod plots;
+pub mod report;
+pub mod supervisor;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use hw_config::dough::DoughShape;
+
+/// The default demo target: a disk the default 300 cm^3 ball covers at a sheet of ~12 mm.
+pub const DEFAULT_TARGET: &str = "circle:0.16";
+
+/// How a demo run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// The planner reached the target.
+    Done,
+    /// The planner stopped: action budget spent or nothing left to do.
+    PlannerGaveUp,
+    /// rt_control stopped on a fault.
+    Fault(ipc_schema::FaultCode),
+    /// Ctrl-C.
+    Interrupted,
+    /// The run's time limit.
+    TimedOut,
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Outcome::Done => write!(f, "target reached"),
+            Outcome::PlannerGaveUp => write!(f, "planner finished its budget"),
+            Outcome::Fault(c) => write!(f, "rt_control fault {c:?}"),
+            Outcome::Interrupted => write!(f, "interrupted"),
+            Outcome::TimedOut => write!(f, "timed out"),
+        }
+    }
+}
+
+/// Whether this kernel can create vcan interfaces (module present or built in).
+pub fn native_vcan_available() -> bool {
+    if Path::new("/sys/module/vcan").exists() {
+        return true;
+    }
+    let release = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
+    let release = release.trim();
+    let modules = Path::new("/lib/modules").join(release).join("kernel/drivers/net/can");
+    // Only the running kernel's own module counts: a Debian kernel package installed for the
+    // HIL VM is not the kernel we run on.
+    modules.join("vcan.ko").exists() || modules.join("vcan.ko.xz").exists()
+}
+
+/// Parses a target of DESIGN.md section 9 (`circle:D`, `ellipse:LxW@DEG`, `STATE.json`).
+// INTEGRATION: replace with the planner's own parser once it exists, so that there is one.
+pub fn parse_target(spec: &str) -> Result<DoughShape> {
+    let map = hw_config::map::HardwareMap::default_map();
+    let n = map.dough.n_radii;
+    let num = |s: &str| -> Result<f64> {
+        let v: f64 = s.trim().parse().with_context(|| format!("`{s}` is not a number"))?;
+        anyhow::ensure!(v.is_finite() && v > 0.0, "`{s}` must be positive");
+        Ok(v)
+    };
+    if let Some(d) = spec.strip_prefix("circle:") {
+        return Ok(DoughShape::disk([0.0, 0.0], 0.5 * num(d)?, n, 0.0));
+    }
+    if let Some(e) = spec.strip_prefix("ellipse:") {
+        let (dims, deg) = e.split_once('@').context("ellipse target is ellipse:LxW@DEG")?;
+        let (l, w) = dims.split_once('x').context("ellipse target is ellipse:LxW@DEG")?;
+        let deg: f64 = deg.trim().parse().with_context(|| format!("`{deg}` is not an angle"))?;
+        return Ok(DoughShape::ellipse([0.0, 0.0], 0.5 * num(l)?, 0.5 * num(w)?, deg.to_radians(), n, 0.0));
+    }
+    let text = std::fs::read_to_string(spec)
+        .with_context(|| format!("target `{spec}` is not circle:D, ellipse:LxW@DEG or a readable STATE.json"))?;
+    let s: DoughShape = serde_json::from_str(&text).with_context(|| format!("{spec} is not a dough state"))?;
+    s.validate()?;
+    Ok(s)
+}
+
+/// The shipped LUT: next to the binary when installed, else in the workspace.
+pub fn default_lut_path() -> Result<PathBuf> {
+    let mut candidates = vec![PathBuf::from("/usr/local/share/rodyman/default.lut")];
+    candidates.insert(0, Path::new(env!("CARGO_MANIFEST_DIR")).join("../planner/data/default.lut"));
+    candidates
+        .into_iter()
+        .find(|p| p.exists())
+        .context("no LUT found (planner/data/default.lut); pass --lut FILE")
+}
+
+/// Command lines of the demo's children.
+#[derive(Debug, Clone)]
+pub struct ChildPlan {
+    /// `rodyman drives ...`
+    pub drives: Vec<String>,
+    /// `rt_control ...`
+    pub rt_control: Vec<String>,
+    /// `rodyman plant ...`
+    pub plant: Vec<String>,
+    /// `perception ...`
+    pub perception: Vec<String>,
+    /// `planner ...`
+    pub planner: Vec<String>,
+}
+
+impl ChildPlan {
+    /// Builds the command lines from the demo's arguments.
+    pub fn new(
+        a: &crate::cmd::demo::Args,
+        map_args: &[String],
+        transport: &str,
+        lut: &Path,
+        out: &Path,
+    ) -> Result<Self> {
+        let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<String>>();
+        let with_map = |mut v: Vec<String>| {
+            v.extend(map_args.iter().cloned());
+            v
+        };
+        let mut plant = with_map(s(&["plant", "--out", &out.join("plant").display().to_string()]));
+        if let Some(sc) = &a.scenario {
+            plant.extend(s(&["--scenario", &sc.display().to_string()]));
+        }
+        Ok(ChildPlan {
+            drives: with_map(s(&["drives", "--transport", transport])),
+            rt_control: with_map(s(&["--transport", transport])),
+            plant,
+            perception: with_map(s(&["--source", "iceoryx2"])),
+            planner: with_map(s(&[
+                "--lut",
+                &lut.display().to_string(),
+                "--target",
+                &a.target,
+                "--max-actions",
+                &a.max_actions.to_string(),
+                "--log-dir",
+                &out.join("planner").display().to_string(),
+            ])),
+        })
+    }
+}
