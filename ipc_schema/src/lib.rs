@@ -11,6 +11,9 @@
 //! built from another commit either matches exactly or is refused at service open time. Sizes are
 //! checked at compile time at the bottom of this file; the table is in `ipc_schema/README.md`.
 //!
+//! Processes open nodes, services and ports only through [`ports`], which fixes each service's
+//! settings per payload type and cleans up after crashed processes.
+//!
 //! Times are `CLOCK_MONOTONIC` nanoseconds (the same clock `rt_control` schedules on), so that
 //! latencies can be computed across processes on one machine.
 
@@ -571,4 +574,12 @@ const _: () = {
     assert!(core::mem::size_of::<RgbdFrame>() == 64 + MAX_IMAGE_PIXELS * 5);
     assert!(core::mem::size_of::<DoughState>() == 40 + MAX_RADII * 8 + 64);
     assert!(core::mem::size_of::<CanFrameMsg>() == 88);
+    assert!(core::mem::size_of::<Percentiles>() == 24);
+    assert!(core::mem::size_of::<ToolPath>() == 27_048);
+    assert!(core::mem::size_of::<PlanStatus>() == 72);
+    assert!(core::mem::size_of::<RobotState>() == 624);
+    assert!(core::mem::size_of::<RtStats>() == 104);
+    assert!(core::mem::size_of::<FaultReport>() == 32);
+    assert!(core::mem::size_of::<EStop>() == 24);
+    assert!(core::mem::size_of::<RtCommand>() == 16);
 };

@@ -317,8 +317,10 @@ fn open_service<T: Debug + ZeroCopySend + 'static>(
     node: &IpcNode,
     name: &str,
     qos: &Qos,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError>
-{
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    IpcError,
+> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .history_size(qos.history_size)
@@ -490,7 +492,10 @@ mod tests {
         }
         assert!(service_exists(&name).unwrap());
         drop((subscriber, publisher));
-        assert!(!service_exists(&name).unwrap(), "the last port closing removes the service");
+        assert!(
+            !service_exists(&name).unwrap(),
+            "the last port closing removes the service"
+        );
     }
 
     #[test]
@@ -505,7 +510,9 @@ mod tests {
             sample.payload_mut().cycle = cycle;
             sample.send().unwrap();
         }
-        let latest = receive_latest(&subscriber).unwrap().expect("states were sent");
+        let latest = receive_latest(&subscriber)
+            .unwrap()
+            .expect("states were sent");
         assert_eq!(latest.payload().cycle, 4);
         drop(latest);
         assert!(receive_latest(&subscriber).unwrap().is_none());

@@ -44,7 +44,9 @@ impl<T: Message> Lane<T> {
     }
 
     fn receive(&self) -> ports::Received<T> {
-        wait_for(&format!("the echo of {}", self.name), || self.back.receive().unwrap())
+        wait_for(&format!("the echo of {}", self.name), || {
+            self.back.receive().unwrap()
+        })
     }
 }
 
@@ -74,7 +76,11 @@ fn round_trip<T: Message + Copy + PartialEq + Debug>(
     expected.stamp_version();
     fill(&mut expected);
     set_ts(&mut expected, peer_ts);
-    assert_eq!(echoed, expected, "{}: a field changed on the way", lane.name);
+    assert_eq!(
+        echoed, expected,
+        "{}: a field changed on the way",
+        lane.name
+    );
     echoed
 }
 
@@ -115,7 +121,12 @@ fn every_payload_crosses_to_another_process_and_back_with_every_field_intact() {
 
     let peer = Peer::start(&["echo", &prefix, &ROUNDS.to_string()]);
     let codes = |all: &[u32]| all.to_vec();
-    let perception = codes(&PerceptionStatus::ALL.iter().map(|s| s.code()).collect::<Vec<_>>());
+    let perception = codes(
+        &PerceptionStatus::ALL
+            .iter()
+            .map(|s| s.code())
+            .collect::<Vec<_>>(),
+    );
     let phases: Vec<u32> = PathPhase::ALL.iter().map(|s| s.code()).collect();
     let plan_phases: Vec<u32> = PlanPhase::ALL.iter().map(|s| s.code()).collect();
     let modes: Vec<u32> = RtMode::ALL.iter().map(|s| s.code()).collect();
@@ -134,10 +145,21 @@ fn every_payload_crosses_to_another_process_and_back_with_every_field_intact() {
         let mut want = ports::loan_default(&frame.out).unwrap();
         frame_pattern(seed, want.payload_mut());
         let want = want.payload();
-        assert_eq!((got.width, got.height, got.has_depth, got.seq), (want.width, want.height, want.has_depth, want.seq));
+        assert_eq!(
+            (got.width, got.height, got.has_depth, got.seq),
+            (want.width, want.height, want.has_depth, want.seq)
+        );
         assert_eq!(got.intrinsics, want.intrinsics);
-        assert_eq!(first_difference(&got.rgb, &want.rgb), None, "rgb byte differs");
-        assert_eq!(first_difference(&got.depth_mm, &want.depth_mm), None, "depth pixel differs");
+        assert_eq!(
+            first_difference(&got.rgb, &want.rgb),
+            None,
+            "rgb byte differs"
+        );
+        assert_eq!(
+            first_difference(&got.depth_mm, &want.depth_mm),
+            None,
+            "depth pixel differs"
+        );
 
         let d = round_trip(
             &dough,
@@ -234,8 +256,16 @@ fn every_payload_crosses_to_another_process_and_back_with_every_field_intact() {
                 let mut r = Rng(seed + 5);
                 s.realtime = 1;
                 s.cycles = r.u64();
-                s.wakeup_jitter = Percentiles { p50_us: r.f64(), p99_us: r.f64(), max_us: r.f64() };
-                s.compute = Percentiles { p50_us: r.f64(), p99_us: r.f64(), max_us: r.f64() };
+                s.wakeup_jitter = Percentiles {
+                    p50_us: r.f64(),
+                    p99_us: r.f64(),
+                    max_us: r.f64(),
+                };
+                s.compute = Percentiles {
+                    p50_us: r.f64(),
+                    p99_us: r.f64(),
+                    max_us: r.f64(),
+                };
                 s.overruns = r.u64();
                 s.max_consecutive_overruns = r.u64();
                 s.faults = r.u64();
@@ -295,13 +325,29 @@ fn every_payload_crosses_to_another_process_and_back_with_every_field_intact() {
     }
     peer.finish();
 
-    let names: Vec<String> = ["rgbd_frame", "dough_state", "tool_path", "plan_status", "robot_state", "rt_stats", "fault", "estop", "rt_command", "canbus"]
-        .iter()
-        .flat_map(|n| [format!("{prefix}/in/{n}"), format!("{prefix}/out/{n}")])
-        .collect();
-    drop((frame, dough, path, plan, state, stats, fault, estop, command, can));
+    let names: Vec<String> = [
+        "rgbd_frame",
+        "dough_state",
+        "tool_path",
+        "plan_status",
+        "robot_state",
+        "rt_stats",
+        "fault",
+        "estop",
+        "rt_command",
+        "canbus",
+    ]
+    .iter()
+    .flat_map(|n| [format!("{prefix}/in/{n}"), format!("{prefix}/out/{n}")])
+    .collect();
+    drop((
+        frame, dough, path, plan, state, stats, fault, estop, command, can,
+    ));
     for name in &names {
-        assert!(!ports::service_exists(name).unwrap(), "service {name} left behind");
+        assert!(
+            !ports::service_exists(name).unwrap(),
+            "service {name} left behind"
+        );
     }
     drop(node);
 }

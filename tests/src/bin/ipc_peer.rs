@@ -46,7 +46,17 @@ macro_rules! versioned {
         }
     )+};
 }
-versioned!(RgbdFrame, DoughState, ToolPath, PlanStatus, RobotState, RtStats, FaultReport, EStop, RtCommand);
+versioned!(
+    RgbdFrame,
+    DoughState,
+    ToolPath,
+    PlanStatus,
+    RobotState,
+    RtStats,
+    FaultReport,
+    EStop,
+    RtCommand
+);
 
 impl Echoed for CanFrameMsg {
     fn version_ok(&self) -> bool {
@@ -87,7 +97,11 @@ impl<T: Message + Echoed> Echo<T> {
         // chunks (a received and a freshly loaned sample), so they cannot overlap; `T` is plain
         // data (`ZeroCopySend`, no pointers), so a byte copy is a valid value.
         unsafe {
-            std::ptr::copy_nonoverlapping(sample.payload() as *const T, out.payload_mut().as_mut_ptr(), 1)
+            std::ptr::copy_nonoverlapping(
+                sample.payload() as *const T,
+                out.payload_mut().as_mut_ptr(),
+                1,
+            )
         };
         // SAFETY: the copy above initialised the whole payload.
         let mut out = unsafe { out.assume_init() };
@@ -124,8 +138,16 @@ fn echo(prefix: &str, rounds: usize) -> Result<()> {
         command.poll()?;
         can.poll()?;
         let counts = [
-            frame.echoed, dough.echoed, path.echoed, plan.echoed, state.echoed, stats.echoed,
-            fault.echoed, estop.echoed, command.echoed, can.echoed,
+            frame.echoed,
+            dough.echoed,
+            path.echoed,
+            plan.echoed,
+            state.echoed,
+            stats.echoed,
+            fault.echoed,
+            estop.echoed,
+            command.echoed,
+            can.echoed,
         ];
         if counts.iter().all(|&c| c >= rounds) {
             return Ok(());
@@ -139,8 +161,10 @@ fn echo(prefix: &str, rounds: usize) -> Result<()> {
 
 fn publish(prefix: &str, run: u64) -> Result<()> {
     let node = ports::open_node("ipc_peer_publish")?;
-    let states = ports::publisher::<RobotState>(&node, &format!("{prefix}/{}", service::ROBOT_STATE))?;
-    let frames = ports::publisher::<RgbdFrame>(&node, &format!("{prefix}/{}", service::RGBD_FRAME))?;
+    let states =
+        ports::publisher::<RobotState>(&node, &format!("{prefix}/{}", service::ROBOT_STATE))?;
+    let frames =
+        ports::publisher::<RgbdFrame>(&node, &format!("{prefix}/{}", service::RGBD_FRAME))?;
     // A frame "being written" when the kill comes: its chunk stays loaned by a dead process.
     let mut held = ports::loan_default(&frames)?;
     held.payload_mut().seq = u64::MAX;
@@ -163,7 +187,7 @@ fn publish(prefix: &str, run: u64) -> Result<()> {
         s.path_id = run;
         s.timestamp_ns = monotonic_ns();
         sample.send().map_err(ports::IpcError::Send)?;
-        if cycle % 100 == 0 {
+        if cycle.is_multiple_of(100) {
             let mut frame = ports::loan_default(&frames)?;
             let f = frame.payload_mut();
             f.seq = cycle;
@@ -189,7 +213,12 @@ fn ready() -> Result<()> {
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
+    match args
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>()
+        .as_slice()
+    {
         ["echo", prefix, rounds] => echo(prefix, rounds.parse().context("ROUNDS must be a count")?),
         ["publish", prefix, run] => publish(prefix, run.parse().context("RUN must be an integer")?),
         _ => bail!("usage: ipc_peer echo PREFIX ROUNDS | ipc_peer publish PREFIX RUN"),

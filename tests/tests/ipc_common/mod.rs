@@ -29,7 +29,9 @@ impl Peer {
         let stdout = BufReader::new(child.stdout.take().expect("stdout is piped"));
         let mut peer = Peer { child, stdout };
         let mut line = String::new();
-        peer.stdout.read_line(&mut line).expect("ipc_peer stdout is readable");
+        peer.stdout
+            .read_line(&mut line)
+            .expect("ipc_peer stdout is readable");
         assert_eq!(line.trim(), "ready", "ipc_peer {args:?} did not come up");
         peer
     }

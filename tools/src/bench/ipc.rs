@@ -35,7 +35,9 @@ use crate::bench::stats::{summarize, Summary};
 
 /// `rodyman bench ipc` arguments.
 #[derive(Debug, clap::Parser)]
-#[command(about = "iceoryx2 publish-to-receive latency against a Unix-domain socket, two processes")]
+#[command(
+    about = "iceoryx2 publish-to-receive latency against a Unix-domain socket, two processes"
+)]
 struct Args {
     /// Print JSON (default: a markdown table).
     #[arg(long)]
@@ -256,7 +258,9 @@ fn producer(args: &Args, frame_samples: usize) -> Result<()> {
     let child_out = child.stdout.take().context("consumer stdout")?;
     session.child = Some(child);
     let mut line = String::new();
-    BufReader::new(child_out).read_line(&mut line).context("consumer stdout")?;
+    BufReader::new(child_out)
+        .read_line(&mut line)
+        .context("consumer stdout")?;
     if line.trim() != "ready" {
         bail!("the consumer process did not start (see its error above)");
     }
@@ -268,7 +272,13 @@ fn producer(args: &Args, frame_samples: usize) -> Result<()> {
         args.samples, frame_samples, args.warmup
     );
     let robot_state = measure(&state_pub, &acks, &mut stream, args.samples, args.warmup)?;
-    let rgbd_frame = measure(&frame_pub, &acks, &mut stream, frame_samples, frame_warmup(args.warmup))?;
+    let rgbd_frame = measure(
+        &frame_pub,
+        &acks,
+        &mut stream,
+        frame_samples,
+        frame_warmup(args.warmup),
+    )?;
 
     let status = session
         .child
@@ -336,7 +346,9 @@ fn measure<T: Kind>(
         buffer[T::SEQ_OFFSET..T::SEQ_OFFSET + 8].copy_from_slice(&seq.to_ne_bytes());
         buffer[T::TS_OFFSET..T::TS_OFFSET + 8].copy_from_slice(&monotonic_ns().to_ne_bytes());
         stream.write_all(&buffer).context("baseline socket write")?;
-        stream.read_exact(&mut ack).context("baseline socket acknowledgement")?;
+        stream
+            .read_exact(&mut ack)
+            .context("baseline socket acknowledgement")?;
 
         if i >= warmup {
             loan.push((loaned - loan_start) as f64 / 1e3);
@@ -366,7 +378,7 @@ fn wait_sample(subscriber: &Subscriber<u64>, what: &str) -> Result<u64> {
         }
         std::hint::spin_loop();
         spins = spins.wrapping_add(1);
-        if spins % 4096 == 0 && start.elapsed() > STALL {
+        if spins.is_multiple_of(4096) && start.elapsed() > STALL {
             bail!("no {what} within {STALL:?}: the other process stopped");
         }
     }
@@ -374,7 +386,13 @@ fn wait_sample(subscriber: &Subscriber<u64>, what: &str) -> Result<u64> {
 
 /// The consumer process: receives every sample of both kinds in the producer's order and
 /// acknowledges each with its measured latency.
-fn consumer(prefix: &str, socket: &Path, samples: usize, frame_samples: usize, warmup: usize) -> Result<()> {
+fn consumer(
+    prefix: &str,
+    socket: &Path,
+    samples: usize,
+    frame_samples: usize,
+    warmup: usize,
+) -> Result<()> {
     let mut stream = UnixStream::connect(socket)
         .with_context(|| format!("cannot connect to {}", socket.display()))?;
     stream.set_nonblocking(true).context("baseline socket")?;
@@ -385,7 +403,12 @@ fn consumer(prefix: &str, socket: &Path, samples: usize, frame_samples: usize, w
     println!("ready");
     std::io::stdout().flush()?;
     consume(&states, &acks, &mut stream, warmup + samples)?;
-    consume(&frames, &acks, &mut stream, frame_warmup(warmup) + frame_samples)?;
+    consume(
+        &frames,
+        &acks,
+        &mut stream,
+        frame_warmup(warmup) + frame_samples,
+    )?;
     // Ports go before the node.
     drop((states, frames, acks));
     drop(node);
@@ -407,13 +430,16 @@ fn consume<T: Kind>(
                 let now = monotonic_ns();
                 let (seq, ts) = sample.payload().seq_ts();
                 if seq != i {
-                    bail!("{}: expected sample {i}, got {seq} (lost or reordered)", T::NAME);
+                    bail!(
+                        "{}: expected sample {i}, got {seq} (lost or reordered)",
+                        T::NAME
+                    );
                 }
                 break now.saturating_sub(ts);
             }
             std::hint::spin_loop();
             spins = spins.wrapping_add(1);
-            if spins % 4096 == 0 && start.elapsed() > STALL {
+            if spins.is_multiple_of(4096) && start.elapsed() > STALL {
                 bail!("{}: no sample {i} within {STALL:?}", T::NAME);
             }
         };
@@ -427,7 +453,11 @@ fn consume<T: Kind>(
             u64::from_ne_bytes(b)
         };
         if field(T::SEQ_OFFSET) != i {
-            bail!("{}: socket carried sample {} instead of {i}", T::NAME, field(T::SEQ_OFFSET));
+            bail!(
+                "{}: socket carried sample {} instead of {i}",
+                T::NAME,
+                field(T::SEQ_OFFSET)
+            );
         }
         let latency = now.saturating_sub(field(T::TS_OFFSET));
         write_all_polling(stream, &latency.to_ne_bytes())?;
@@ -554,8 +584,15 @@ mod tests {
 
     #[test]
     fn a_consumer_without_a_producer_fails_naming_the_socket() {
-        let path = std::env::temp_dir().join(format!("rodyman-no-such-{}.sock", std::process::id()));
-        let err = run(&args(&["--peer", "rodyman/bench/none", "--uds", path.to_str().unwrap()])).unwrap_err();
+        let path =
+            std::env::temp_dir().join(format!("rodyman-no-such-{}.sock", std::process::id()));
+        let err = run(&args(&[
+            "--peer",
+            "rodyman/bench/none",
+            "--uds",
+            path.to_str().unwrap(),
+        ]))
+        .unwrap_err();
         assert!(err.to_string().contains("cannot connect"), "{err}");
     }
 }
