@@ -1,6 +1,7 @@
 //! The RoDyMan dough planner (chapter 9.5 and 9.6): the transition LUT, dough states and their
 //! cost, kernel interpolation of transitions, action search, the replanning monitor and the
-//! rolling-pin path. It sits between perception (DoughState in) and rt_control (ToolPath out).
+//! rolling-pin path. It sits between perception (DoughState in) and rt_control (ToolPath out);
+//! the `planner` process, `rodyman plan` and `rodyman stretch` all go through [`Planner`].
 
 pub mod cost;
 pub mod interp;
@@ -11,3 +12,103 @@ pub mod search;
 #[cfg(any(test, feature = "test-fixture"))]
 pub mod standin;
 pub mod state;
+pub mod target;
+
+use hw_config::dough::DoughShape;
+use hw_config::map::HardwareMap;
+
+use crate::cost::{CostConfig, CostModel};
+use crate::interp::{InterpConfig, Predictor};
+use crate::lut::{ActionGrid, Lut, LutError};
+use crate::monitor::MonitorConfig;
+use crate::search::{Bounds, Plan, PlanError, Problem, SearchConfig};
+
+/// Every tunable of the planner, with the defaults documented on each part.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// The action grid the LUT must have (the chapter's by default).
+    pub grid: ActionGrid,
+    /// Cost grid, kappa, saturation.
+    pub cost: CostConfig,
+    /// Similarity weights and kernel ranges.
+    pub interp: InterpConfig,
+    /// Search budget and beam width.
+    pub search: SearchConfig,
+    /// Replanning bounds.
+    pub monitor: MonitorConfig,
+}
+
+/// Why a planner could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The LUT was refused.
+    #[error(transparent)]
+    Lut(#[from] LutError),
+    /// The target or its cost grid was refused.
+    #[error(transparent)]
+    Cost(#[from] cost::CostError),
+    /// The target is infeasible.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+}
+
+/// A LUT, a target and the robot's bounds, ready to plan.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    /// T-bar over the LUT.
+    pub predictor: Predictor,
+    /// Cost against the target.
+    pub cost: CostModel,
+    /// Plate and reach bounds.
+    pub bounds: Bounds,
+    /// Settings.
+    pub config: PlannerConfig,
+    /// Volume of the dough, m^3.
+    pub dough_volume: f64,
+}
+
+impl Planner {
+    /// Checks the LUT against the map's radius count and the configured grid and the target
+    /// against the plate and the dough volume.
+    pub fn new(
+        lut: Lut,
+        target: &DoughShape,
+        map: &HardwareMap,
+        config: PlannerConfig,
+    ) -> Result<Planner, SetupError> {
+        lut.expect_grid(map.dough.n_radii, &config.grid)?;
+        let bounds = Bounds::new(
+            &map.plate,
+            map.rolling_pin.grip_separation,
+            map.pin_path.pass_margin,
+        );
+        bounds.check_target(target, map.dough.volume, config.cost.saturation)?;
+        let cost = CostModel::new(&map.plate, target, config.cost.clone())?;
+        Ok(Planner {
+            predictor: Predictor::new(lut, config.interp.clone()),
+            cost,
+            bounds,
+            config,
+            dough_volume: map.dough.volume,
+        })
+    }
+
+    /// The search problem.
+    pub fn problem(&self) -> Problem<'_> {
+        Problem {
+            predictor: &self.predictor,
+            cost: &self.cost,
+            bounds: &self.bounds,
+        }
+    }
+
+    /// A plan from `start` with the greedy (`beam == false`) or the beam search.
+    pub fn plan(&self, start: &DoughShape, beam: bool) -> Result<Plan, PlanError> {
+        if beam {
+            self.problem().beam(start, &self.config.search)
+        } else {
+            self.problem().greedy(start, &self.config.search)
+        }
+    }
+}

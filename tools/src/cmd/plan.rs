@@ -1,6 +1,121 @@
-//! `rodyman plan` (DESIGN.md section 9). Not implemented yet: owned by its issue.
+//! `rodyman plan` (DESIGN.md section 9): an action sequence from a LUT, a start and a target.
+//!
+//! Prints `{"actions": [{"height": m, "angle": deg, "predicted_cost": c, ...}, ...], ...}`.
+//! `angle` is the direction of travel phi of the pin in the plate frame D, degrees;
+//! `predicted_cost` is eq. 9.6 with the saturation (0 = reached), `predicted_cost_raw` before it.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Parser;
+use hw_config::map::HardwareMap;
+use planner::lut::Lut;
+use planner::target::{expect_radii, parse_state};
+use planner::{Planner, PlannerConfig};
+
+#[derive(Parser, Debug)]
+#[command(about = "Plan rolling actions from a LUT to a target dough shape")]
+struct Args {
+    /// LUT file (planner/data/default.lut).
+    #[arg(long)]
+    lut: PathBuf,
+    /// Start: `ball` (the default dough) or a STATE.json.
+    #[arg(long, default_value = "ball")]
+    start: String,
+    /// Target: STATE.json, `circle:D` or `ellipse:LxW@DEG` (metres, degrees), centred on the plate.
+    #[arg(long)]
+    target: String,
+    /// Search: `greedy` (the chapter's) or `beam` (multi-step).
+    #[arg(long, default_value = "beam")]
+    search: String,
+    /// Hardware map (TOML); default: the embedded RoDyMan map.
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Planner settings (TOML, see planner::PlannerConfig); default: built-in.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Most actions.
+    #[arg(long)]
+    max_actions: Option<usize>,
+    /// Also print the predicted state and the score table of every decision.
+    #[arg(long)]
+    verbose: bool,
+}
+
+/// Loads the map and the planner settings shared by `plan` and `stretch`.
+pub(crate) fn load_setup(
+    map: Option<&PathBuf>,
+    config: Option<&PathBuf>,
+) -> anyhow::Result<(HardwareMap, PlannerConfig)> {
+    let map = match map {
+        Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
+        None => HardwareMap::default_map(),
+    };
+    let cfg = match config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("planner config {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("planner config {}", p.display()))?
+        }
+        None => PlannerConfig::default(),
+    };
+    Ok((map, cfg))
+}
 
 /// Entry point.
-pub fn run(_args: &[String]) -> anyhow::Result<()> {
-    anyhow::bail!("`plan` is not implemented yet")
+pub fn run(args: &[String]) -> anyhow::Result<()> {
+    let a: Args = crate::cli::parse("plan", args)?;
+    let beam = match a.search.as_str() {
+        "greedy" => false,
+        "beam" => true,
+        other => anyhow::bail!("unknown search `{other}`: expected greedy or beam"),
+    };
+    let (map, mut cfg) = load_setup(a.map.as_ref(), a.config.as_ref())?;
+    if let Some(m) = a.max_actions {
+        cfg.search.max_actions = m;
+    }
+    let n = map.dough.n_radii;
+    let start = parse_state(&a.start, n, map.dough.volume, 0.01).context("--start")?;
+    expect_radii("--start", &start, n)?;
+    let target = parse_state(&a.target, n, map.dough.volume, 0.01).context("--target")?;
+    let lut = Lut::read(&a.lut)?;
+    let planner = Planner::new(lut, &target, &map, cfg)?;
+    let t0 = std::time::Instant::now();
+    let plan = planner.plan(&start, beam)?;
+    eprintln!(
+        "plan: {} in {:.1} ms: {} actions, predicted cost {:.3} -> {:.3} ({})",
+        plan.search,
+        t0.elapsed().as_secs_f64() * 1e3,
+        plan.steps.len(),
+        plan.start_cost.raw,
+        plan.final_cost().raw,
+        plan.stop_reason
+    );
+    let actions: Vec<serde_json::Value> = plan
+        .steps
+        .iter()
+        .map(|s| {
+            let mut v = serde_json::json!({
+                "height": s.action.height,
+                "angle": s.action.angle.to_degrees(),
+                "predicted_cost": s.cost.value,
+                "predicted_cost_raw": s.cost.raw,
+                "predicted_iou": s.cost.iou,
+            });
+            if a.verbose {
+                v["predicted_state"] = serde_json::to_value(&s.predicted).unwrap_or_default();
+                v["score_table"] = serde_json::to_value(&s.table).unwrap_or_default();
+            }
+            v
+        })
+        .collect();
+    let out = serde_json::json!({
+        "actions": actions,
+        "search": plan.search,
+        "reached": plan.reached,
+        "start_cost": plan.start_cost.raw,
+        "stop_reason": plan.stop_reason,
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
 }

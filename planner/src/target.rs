@@ -1,0 +1,192 @@
+//! Start and target states from the command line (DESIGN.md section 9): `ball`, `circle:D`,
+//! `ellipse:LxW@DEG` or a STATE.json file (the `rodyman perceive` output: center, theta, radii,
+//! thickness; other keys such as `area` are ignored).
+
+use std::path::Path;
+
+use hw_config::dough::DoughShape;
+
+/// Why a state specification was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TargetError {
+    /// Not one of the forms.
+    #[error("unknown state `{0}`: expected ball, circle:D, ellipse:LxW@DEG or a STATE.json file")]
+    UnknownSyntax(String),
+    /// A form with bad numbers.
+    #[error("bad {form} `{spec}`: {why}")]
+    BadNumbers {
+        /// Which form.
+        form: &'static str,
+        /// The text.
+        spec: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// The file could not be read or parsed.
+    #[error("state file {path}: {why}")]
+    File {
+        /// File.
+        path: String,
+        /// What went wrong.
+        why: String,
+    },
+    /// The state has another radius count than required.
+    #[error("state {what} has {got} radii, the LUT has {expected}")]
+    RadiusCount {
+        /// Which state.
+        what: String,
+        /// Radii in the state.
+        got: usize,
+        /// Radii required.
+        expected: usize,
+    },
+}
+
+fn num(form: &'static str, spec: &str, s: &str) -> Result<f64, TargetError> {
+    let v: f64 = s.trim().parse().map_err(|_| TargetError::BadNumbers {
+        form,
+        spec: spec.into(),
+        why: format!("`{s}` is not a number"),
+    })?;
+    if !v.is_finite() {
+        return Err(TargetError::BadNumbers {
+            form,
+            spec: spec.into(),
+            why: format!("`{s}` is not finite"),
+        });
+    }
+    Ok(v)
+}
+
+/// Parses a target or start: `ball` (the default dough of `ball_volume`), `circle:D` (diameter
+/// D m), `ellipse:LxW@DEG` (full length and width in m, long axis DEG degrees from +x), all
+/// centred on the plate, or a STATE.json path. `n` radii; targets get `thickness`.
+pub fn parse_state(
+    spec: &str,
+    n: usize,
+    ball_volume: f64,
+    thickness: f64,
+) -> Result<DoughShape, TargetError> {
+    if spec == "ball" {
+        return Ok(DoughShape::ball(ball_volume, n));
+    }
+    if let Some(d) = spec.strip_prefix("circle:") {
+        let d = num("circle", spec, d)?;
+        if d <= 0.0 {
+            return Err(TargetError::BadNumbers {
+                form: "circle",
+                spec: spec.into(),
+                why: "the diameter must be > 0".into(),
+            });
+        }
+        return Ok(DoughShape::disk([0.0, 0.0], 0.5 * d, n, thickness));
+    }
+    if let Some(e) = spec.strip_prefix("ellipse:") {
+        let bad = |why: &str| TargetError::BadNumbers {
+            form: "ellipse",
+            spec: spec.into(),
+            why: why.into(),
+        };
+        let (lw, deg) = e.split_once('@').ok_or_else(|| bad("expected LxW@DEG"))?;
+        let (l, w) = lw
+            .split_once(['x', 'X'])
+            .ok_or_else(|| bad("expected LxW@DEG"))?;
+        let (l, w, deg) = (
+            num("ellipse", spec, l)?,
+            num("ellipse", spec, w)?,
+            num("ellipse", spec, deg)?,
+        );
+        if l <= 0.0 || w <= 0.0 {
+            return Err(bad("length and width must be > 0"));
+        }
+        return Ok(DoughShape::ellipse(
+            [0.0, 0.0],
+            0.5 * l,
+            0.5 * w,
+            deg.to_radians(),
+            n,
+            thickness,
+        ));
+    }
+    if spec.ends_with(".json") || Path::new(spec).is_file() {
+        return load_state(Path::new(spec));
+    }
+    Err(TargetError::UnknownSyntax(spec.into()))
+}
+
+/// Reads a STATE.json and validates it.
+pub fn load_state(path: &Path) -> Result<DoughShape, TargetError> {
+    let file = |why: String| TargetError::File {
+        path: path.display().to_string(),
+        why,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| file(e.to_string()))?;
+    let s: DoughShape = serde_json::from_str(&text).map_err(|e| file(e.to_string()))?;
+    s.validate().map_err(|e| file(e.to_string()))?;
+    Ok(s)
+}
+
+/// Refuses a state whose radius count differs from `n`.
+pub fn expect_radii(what: &str, s: &DoughShape, n: usize) -> Result<(), TargetError> {
+    if s.radii.len() != n {
+        return Err(TargetError::RadiusCount {
+            what: what.into(),
+            got: s.radii.len(),
+            expected: n,
+        });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_three_forms_give_the_described_shapes() {
+        let c = parse_state("circle:0.2", 36, 300e-6, 0.01).unwrap();
+        assert!(c.radii.iter().all(|r| (r - 0.1).abs() < 1e-12));
+        let e = parse_state("ellipse:0.24x0.16@30", 36, 300e-6, 0.01).unwrap();
+        assert!((e.radii[0] - 0.12).abs() < 1e-12 && (e.radii[9] - 0.08).abs() < 1e-12);
+        assert!((e.theta - 30f64.to_radians()).abs() < 1e-12);
+        let b = parse_state("ball", 36, 300e-6, 0.01).unwrap();
+        assert!((b.radii[0] - 0.0415).abs() < 2e-4);
+    }
+
+    #[test]
+    fn unknown_or_malformed_specifications_are_refused_with_the_form_named() {
+        assert!(matches!(
+            parse_state("square:0.2", 36, 3e-4, 0.01),
+            Err(TargetError::UnknownSyntax(_))
+        ));
+        let e = parse_state("circle:abc", 36, 3e-4, 0.01).unwrap_err();
+        assert!(e.to_string().contains("circle"), "{e}");
+        assert!(parse_state("circle:-1", 36, 3e-4, 0.01).is_err());
+        assert!(parse_state("ellipse:0.2x0.1", 36, 3e-4, 0.01).is_err());
+        assert!(parse_state("ellipse:0.2@10", 36, 3e-4, 0.01).is_err());
+        assert!(matches!(
+            parse_state("/nonexistent/state.json", 36, 3e-4, 0.01),
+            Err(TargetError::File { .. })
+        ));
+    }
+
+    #[test]
+    fn a_state_file_round_trips_and_a_wrong_radius_count_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.json");
+        let s = DoughShape::ellipse([0.01, 0.0], 0.1, 0.07, 0.2, 24, 0.01);
+        std::fs::write(&p, serde_json::to_string(&s).unwrap()).unwrap();
+        let back = parse_state(p.to_str().unwrap(), 36, 3e-4, 0.01).unwrap();
+        // serde_json's float parsing is exact to the last bit or two.
+        assert_eq!(back.radii.len(), 24);
+        assert!(back.radii.iter().zip(&s.radii).all(|(a, b)| (a - b).abs() < 1e-15));
+        assert_eq!(back.center, s.center);
+        let e = expect_radii("start", &back, 36).unwrap_err();
+        assert_eq!(e.to_string(), "state start has 24 radii, the LUT has 36");
+        std::fs::write(&p, "{\"center\": [0, 0]}").unwrap();
+        assert!(matches!(
+            parse_state(p.to_str().unwrap(), 36, 3e-4, 0.01),
+            Err(TargetError::File { .. })
+        ));
+    }
+}
