@@ -634,9 +634,13 @@ impl Sim {
         self.update_neighbours();
         self.update_density();
         self.update_viscosity();
-        let vadv = self.solve_viscosity(dt);
-        let vnew = self.solve_pressure(dt, vadv);
-        self.v = vnew;
+        // Viscosity first, pressure last (Ihmsen et al. 2014): the velocity that moves the
+        // particles is divergence-free, so the volume is kept. See the crate docs for what this
+        // splitting costs in pressure-driven flow at dt nu / spacing^2 >> 1.
+        let g = V3::new(0.0, 0.0, -self.params.gravity * dt);
+        let vin = std::mem::take(&mut self.v);
+        let vadv = self.solve_viscosity(dt, &vin, g);
+        self.v = self.solve_pressure(dt, vadv);
         let (v, walls) = (&mut self.v, &self.walls);
         let dmin = 0.25 * self.params.spacing();
         let projections: u64 = self
@@ -677,13 +681,12 @@ impl Sim {
     }
 
     /// Implicit viscosity: solves `(I - dt nu L) v_adv = v + dt g` by preconditioned CG.
-    fn solve_viscosity(&mut self, dt: f64) -> Vec<V3> {
+    fn solve_viscosity(&mut self, dt: f64, vin: &[V3], dv: V3) -> Vec<V3> {
         let n = self.len();
         let p = &self.params;
         let vol = self.mass / p.density;
         let rho0 = p.density;
         let wall_k = 2.0 * p.wall_friction;
-        let g = V3::new(0.0, 0.0, -p.gravity);
         let (mu, nb_count, nb_j, hits, hit_count, tables) = (
             &self.mu,
             &self.nb_count,
@@ -712,7 +715,7 @@ impl Sim {
                 for k in 0..nb_count[i] as usize {
                     dg += coef[base + k];
                 }
-                let mut rhs = self.v[i] + g * dt;
+                let mut rhs = vin[i] + dv;
                 let nu_i = mu[i] / rho0;
                 for hh in &hits[i][..hit_count[i] as usize] {
                     let c = dt * nu_i * wall_k * tables.visc(hh.d);

@@ -1,0 +1,276 @@
+//! Validation of the simulator against theory (DESIGN.md section 8), run by the tests and by
+//! `rodyman lutgen validate`:
+//!
+//! - `volume`: a rolling-pin pass on a thick disk; the volume measured from the densities at the
+//!   end against the dough's volume (incompressibility, limit 1 %);
+//! - `stefan_squeeze`: a disk squeezed between the plate and a parallel plate moving down at a
+//!   constant speed, no gravity; the force on the moving plate against lubrication theory
+//!   `F = 3 pi mu R^4 (-dh/dt) / (2 h^3)` with `R = sqrt(V / (pi h))` (limit 10 %);
+//! - `gravity_slump`: the default ball slumping on the plate; the radius of its footprint at a late
+//!   time against Huppert 1982, `r = 0.894 (rho g V^3 t / (3 mu))^(1/8)` (limit 10 %);
+//! - `calendering_exit`: a thick strip rolled by the pin at a gap, no gravity; the thickness left
+//!   behind the pin (particle volume over footprint area, in the middle of the strip) against the
+//!   lubrication result of Middleman for an infinite reservoir, 1.226 x gap (limit 10 %).
+//!
+//! Each case has a coarse level (tests: seconds to tens of seconds on 2 cores) and a fine one
+//! (`validate`, minutes); the numbers are what they are at that level, never tuned to pass.
+
+use std::f64::consts::PI;
+use std::time::Instant;
+
+use nalgebra::Vector3;
+
+use crate::scenario::InitialShape;
+use crate::sph::{Sim, SolverError, SolverParams, Wall};
+use crate::transition::{describe_particles, particles_for};
+
+type V3 = Vector3<f64>;
+
+/// Resolution of a validation run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    /// For the test suite.
+    Coarse,
+    /// For `rodyman lutgen validate`.
+    Fine,
+}
+
+/// One case's outcome.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct CaseResult {
+    /// Case name.
+    pub name: &'static str,
+    /// |measured - theory| / |theory|.
+    pub rel_error: f64,
+    /// Measured value (SI units).
+    pub measured: f64,
+    /// Theory value.
+    pub theory: f64,
+    /// Largest relative error accepted.
+    pub limit: f64,
+    /// Whether rel_error <= limit.
+    pub passed: bool,
+    /// Particle radius used, m.
+    pub particle_radius: f64,
+    /// Particles.
+    pub particles: usize,
+    /// Wall-clock seconds.
+    pub wall_seconds: f64,
+}
+
+/// Names of the cases, in order.
+pub const CASES: [&str; 4] = [
+    "volume",
+    "stefan_squeeze",
+    "gravity_slump",
+    "calendering_exit",
+];
+
+fn plate() -> Wall {
+    Wall::Plane {
+        point: V3::zeros(),
+        normal: V3::new(0.0, 0.0, 1.0),
+        velocity: V3::zeros(),
+    }
+}
+
+fn result(
+    name: &'static str,
+    measured: f64,
+    theory: f64,
+    limit: f64,
+    sim: &Sim,
+    t0: Instant,
+) -> CaseResult {
+    let rel_error = ((measured - theory) / theory).abs();
+    CaseResult {
+        name,
+        rel_error,
+        measured,
+        theory,
+        limit,
+        passed: rel_error <= limit,
+        particle_radius: sim.params.particle_radius,
+        particles: sim.len(),
+        wall_seconds: t0.elapsed().as_secs_f64(),
+    }
+}
+
+/// Runs case `name` at `level`; `None` for an unknown name.
+pub fn run_case(name: &str, level: Level) -> Option<Result<CaseResult, SolverError>> {
+    Some(match name {
+        "volume" => volume(level),
+        "stefan_squeeze" => stefan_squeeze(level),
+        "gravity_slump" => gravity_slump(level),
+        "calendering_exit" => calendering(level),
+        _ => return None,
+    })
+}
+
+fn volume(level: Level) -> Result<CaseResult, SolverError> {
+    let t0 = Instant::now();
+    let r = match level {
+        Level::Coarse => 0.002,
+        Level::Fine => 0.0015,
+    };
+    let params = SolverParams {
+        particle_radius: r,
+        ..SolverParams::default()
+    };
+    let disk = InitialShape::Disk {
+        radius: 0.04,
+        thickness: 0.024,
+    };
+    let (pts, vol) = particles_for(&disk, params.spacing());
+    let u = 0.2;
+    let pin = Wall::Cylinder {
+        center: V3::new(-0.04 - 0.025 - 0.005, 0.0, 0.016 + 0.025),
+        axis: V3::new(0.0, 1.0, 0.0),
+        radius: 0.025,
+        velocity: V3::new(u, 0.0, 0.0),
+        spin: u / 0.025,
+    };
+    let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate(), pin])?;
+    while sim.time < 0.16 / u {
+        sim.step()?;
+    }
+    let measured = sim.measured_volume();
+    Ok(result("volume", measured, vol, 0.01, &sim, t0))
+}
+
+fn stefan_squeeze(level: Level) -> Result<CaseResult, SolverError> {
+    let t0 = Instant::now();
+    let (r, r0, h0) = match level {
+        Level::Coarse => (0.002, 0.045, 0.012),
+        Level::Fine => (0.0015, 0.05, 0.012),
+    };
+    let params = SolverParams {
+        particle_radius: r,
+        gravity: 0.0,
+        ..SolverParams::default()
+    };
+    let disk = InitialShape::Disk {
+        radius: r0,
+        thickness: h0,
+    };
+    let (pts, vol) = particles_for(&disk, params.spacing());
+    let u = 0.002;
+    let top = Wall::Plane {
+        point: V3::new(0.0, 0.0, h0),
+        normal: V3::new(0.0, 0.0, -1.0),
+        velocity: V3::new(0.0, 0.0, -u),
+    };
+    let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate(), top])?;
+    // Squeeze by a sixth of the gap (the flow settles within a few steps: Stokes), then average
+    // the force over the last third against the theory at each step's gap.
+    let t_end = h0 / 6.0 / u;
+    let (mut fm, mut ft, mut n) = (0.0, 0.0, 0usize);
+    while sim.time < t_end {
+        sim.step()?;
+        if sim.time > t_end * 2.0 / 3.0 {
+            let h = match &sim.walls[1] {
+                Wall::Plane { point, .. } => point.z,
+                Wall::Cylinder { .. } => h0,
+            };
+            let radius = (vol / (PI * h)).sqrt();
+            fm += sim.wall_force(1).z;
+            ft += 3.0 * PI * params.viscosity * radius.powi(4) * u / (2.0 * h.powi(3));
+            n += 1;
+        }
+    }
+    let n = n.max(1) as f64;
+    Ok(result("stefan_squeeze", fm / n, ft / n, 0.1, &sim, t0))
+}
+
+fn gravity_slump(level: Level) -> Result<CaseResult, SolverError> {
+    let t0 = Instant::now();
+    let r = match level {
+        Level::Coarse => 0.0025,
+        Level::Fine => 0.002,
+    };
+    let params = SolverParams {
+        particle_radius: r,
+        ..SolverParams::default()
+    };
+    let (pts, vol) = particles_for(&InitialShape::Ball { volume: 300e-6 }, params.spacing());
+    let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate()])?;
+    // Late enough for the similarity solution (radius about four times the height).
+    let t_end = 3.0;
+    while sim.time < t_end {
+        sim.step()?;
+    }
+    let s = describe_particles(&sim.x, params.spacing(), 72, vol)
+        .map_err(|_| SolverError::NoParticles)?;
+    let measured = (s.area() / PI).sqrt();
+    let theory = 0.894
+        * (params.density * params.gravity * vol.powi(3) * sim.time / (3.0 * params.viscosity))
+            .powf(0.125);
+    Ok(result("gravity_slump", measured, theory, 0.1, &sim, t0))
+}
+
+fn calendering(level: Level) -> Result<CaseResult, SolverError> {
+    let t0 = Instant::now();
+    let (r, gap) = match level {
+        Level::Coarse => (0.0015, 0.008),
+        Level::Fine => (0.001, 0.008),
+    };
+    let params = SolverParams {
+        particle_radius: r,
+        gravity: 0.0,
+        ..SolverParams::default()
+    };
+    let s = params.spacing();
+    // A strip 3 gaps thick, wide across the pass so that the middle flows as in plane strain.
+    let (len, width, thick) = (0.12, 0.06, 3.0 * gap);
+    let (nx, ny, nz) = (
+        (len / s).round() as usize,
+        (width / s).round() as usize,
+        (thick / s).round() as usize,
+    );
+    let mut pts = Vec::with_capacity(nx * ny * nz);
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                pts.push(V3::new(
+                    (i as f64 + 0.5) * s - 0.5 * len,
+                    (j as f64 + 0.5) * s - 0.5 * width,
+                    (k as f64 + 0.5) * s,
+                ));
+            }
+        }
+    }
+    let vol = pts.len() as f64 * s * s * s;
+    let (u, rp) = (0.1, 0.025);
+    let pin = Wall::Cylinder {
+        center: V3::new(-0.5 * len - rp - 0.005, 0.0, gap + rp),
+        axis: V3::new(0.0, 1.0, 0.0),
+        radius: rp,
+        velocity: V3::new(u, 0.0, 0.0),
+        spin: u / rp,
+    };
+    let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate(), pin])?;
+    // Roll until the pin is three quarters along the strip: behind it lies the rolled sheet.
+    let x_stop = 0.25 * len;
+    loop {
+        let x = match &sim.walls[1] {
+            Wall::Cylinder { center, .. } => center.x,
+            Wall::Plane { .. } => x_stop,
+        };
+        if x >= x_stop {
+            break;
+        }
+        sim.step()?;
+    }
+    // Thickness = particle volume over footprint area in a window behind the pin, away from the
+    // strip's start and sides.
+    let (x0, x1) = (-0.5 * len + 0.02, x_stop - 0.03);
+    let y1 = 0.25 * width;
+    let count = sim
+        .x
+        .iter()
+        .filter(|p| p.x > x0 && p.x < x1 && p.y.abs() < y1)
+        .count();
+    let vp = sim.rest_volume() / sim.len() as f64;
+    let measured = count as f64 * vp / ((x1 - x0) * 2.0 * y1);
+    Ok(result("calendering_exit", measured, 1.226 * gap, 0.1, &sim, t0))
+}
