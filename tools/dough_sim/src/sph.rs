@@ -435,6 +435,76 @@ impl Sim {
         self.rest_volume() * self.params.density / mean
     }
 
+    /// Volume of the dough as the region where the SPH colour field
+    /// `c(x) = sum_j (m_j / rho0) W(x - x_j) + sum_walls phi(d)` is at least one half, counted on
+    /// voxels of `voxel` metres. Independent of the particles' own density estimates: a flat free
+    /// surface of a lattice puts `c = 1/2` half a spacing beyond the last particle layer, where the
+    /// continuum body ends, and a compressed body covers less space.
+    pub fn colour_volume(&self, voxel: f64) -> f64 {
+        let h = self.kernel.h;
+        let (mut lo, mut hi) = (V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY));
+        for x in &self.x {
+            lo = lo.inf(x);
+            hi = hi.sup(x);
+        }
+        lo -= V3::repeat(h);
+        hi += V3::repeat(h);
+        let dims = ((hi - lo) / voxel).map(|d| d.ceil() as usize);
+        let (nx, ny, nz) = (dims.x, dims.y, dims.z);
+        let vol = self.mass / self.params.density;
+        let mut c = vec![0.0f64; nx * ny * nz];
+        let reach = (h / voxel).ceil() as i64;
+        for x in &self.x {
+            let ci = ((x - lo) / voxel).map(|v| v.floor() as i64);
+            for dk in -reach..=reach {
+                let k = ci.z + dk;
+                if k < 0 || k >= nz as i64 {
+                    continue;
+                }
+                for dj in -reach..=reach {
+                    let j = ci.y + dj;
+                    if j < 0 || j >= ny as i64 {
+                        continue;
+                    }
+                    for di in -reach..=reach {
+                        let i = ci.x + di;
+                        if i < 0 || i >= nx as i64 {
+                            continue;
+                        }
+                        let p = lo + V3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * voxel;
+                        let w = self.kernel.w((p - x).norm());
+                        if w > 0.0 {
+                            c[(k as usize * ny + j as usize) * nx + i as usize] += vol * w;
+                        }
+                    }
+                }
+            }
+        }
+        let mut count = 0usize;
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let p = lo + V3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * voxel;
+                    // Only the fluid side of the walls counts.
+                    let mut inside_wall = false;
+                    let mut cw = 0.0;
+                    for w in &self.walls {
+                        let (d, _, _) = w.query(&p);
+                        if d < 0.0 {
+                            inside_wall = true;
+                        }
+                        cw += self.tables.phi(d);
+                    }
+                    let v = c[(k * ny + j) * nx + i];
+                    if !inside_wall && v > 0.0 && v + cw >= 0.5 {
+                        count += 1;
+                    }
+                }
+            }
+        }
+        count as f64 * voxel * voxel * voxel
+    }
+
     fn update_neighbours(&mut self) {
         let n = self.len();
         let h = self.kernel.h;

@@ -131,10 +131,13 @@ fn volume(level: Level) -> Result<CaseResult, SolverError> {
         spin: u / 0.025,
     };
     let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate(), pin])?;
+    let reference = sim.colour_volume(0.25 * params.spacing());
     while sim.time < 0.16 / u {
         sim.step()?;
     }
-    let measured = sim.measured_volume();
+    // The estimator is calibrated on the undeformed start (its voxel and kernel discretisation
+    // cancel), so what remains is the change of volume over the pass.
+    let measured = vol * sim.colour_volume(0.25 * params.spacing()) / reference;
     Ok(result("volume", measured, vol, 0.01, &sim, t0))
 }
 

@@ -1,6 +1,287 @@
-//! `rodyman lutgen` (DESIGN.md section 9). Not implemented yet: owned by its issue.
+//! `rodyman lutgen` (DESIGN.md sections 7-9): the transition LUT from the SPH simulator.
+//!
+//! - `lutgen [--scenario FILE] [--out FILE] [--shards N --shard I] [--states K] [--checkpoint F]
+//!   [--figures DIR]`: generates (or resumes) one shard and writes it as a LUT file;
+//! - `lutgen merge OUT SHARD...`: joins shard files into one table;
+//! - `lutgen info FILE [--json]`: states, actions, grids and simulator parameters of a table;
+//! - `lutgen validate [--json] [--coarse] [--case NAME]...`: the simulator against theory.
+//!
+//! The generator itself is `dough_sim::lutgen`; this module turns its output into the file format
+//! of `planner::lut` and shows progress (indicatif, stderr). JSON goes to stdout.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use clap::Parser;
+use dough_sim::lutgen::{run_shard, ShardOutput, ShardSpec};
+use dough_sim::scenario::Scenario;
+use dough_sim::validate::{run_case, Level, CASES};
+use planner::lut::{ActionGrid, Lut, LutBuilder, LutHeader};
+
+#[derive(Parser, Debug)]
+#[command(about = "Generate the transition LUT with the SPH dough simulator (one shard or all)")]
+struct GenArgs {
+    /// Scenario TOML (default: the built-in chapter scenario, 1.25 mm particles).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Output LUT file.
+    #[arg(long, default_value = "rodyman.lut")]
+    out: PathBuf,
+    /// Number of shards N.
+    #[arg(long, default_value_t = 1)]
+    shards: usize,
+    /// This shard I (0-based).
+    #[arg(long, default_value_t = 0)]
+    shard: usize,
+    /// States in the table (default: the scenario's lut.states).
+    #[arg(long)]
+    states: Option<usize>,
+    /// Checkpoint file (default: OUT.ckpt); an existing one is resumed.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Write a PNG figure of the first transition of each state here.
+    #[arg(long)]
+    figures: Option<PathBuf>,
+}
+
+#[derive(Parser, Debug)]
+#[command(about = "Merge LUT shards into one table")]
+struct MergeArgs {
+    /// Output LUT file.
+    out: PathBuf,
+    /// Shard files.
+    #[arg(required = true)]
+    shards: Vec<PathBuf>,
+}
+
+#[derive(Parser, Debug)]
+#[command(about = "Describe a LUT file")]
+struct InfoArgs {
+    /// LUT file.
+    file: PathBuf,
+    /// JSON output (the only format; accepted for symmetry with the other commands).
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Parser, Debug)]
+#[command(about = "Check the simulator against theory; exits non-zero when a case fails")]
+struct ValidateArgs {
+    /// JSON output (the only format).
+    #[arg(long)]
+    json: bool,
+    /// Coarse resolution (seconds per case, what the tests run) instead of fine (minutes).
+    #[arg(long)]
+    coarse: bool,
+    /// Run only these cases (volume, stefan_squeeze, gravity_slump, calendering_exit).
+    #[arg(long = "case")]
+    cases: Vec<String>,
+}
 
 /// Entry point.
-pub fn run(_args: &[String]) -> anyhow::Result<()> {
-    anyhow::bail!("`lutgen` is not implemented yet")
+pub fn run(args: &[String]) -> anyhow::Result<()> {
+    match args.first().map(String::as_str) {
+        Some("merge") => merge(crate::cli::parse("lutgen merge", &args[1..])?),
+        Some("info") => info(crate::cli::parse("lutgen info", &args[1..])?),
+        Some("validate") => validate(crate::cli::parse("lutgen validate", &args[1..])?),
+        _ => generate(crate::cli::parse("lutgen", args)?),
+    }
+}
+
+/// The planner's table of a shard's output.
+pub fn to_lut(scn: &Scenario, out: &ShardOutput) -> anyhow::Result<Lut> {
+    let header = LutHeader {
+        n_radii: scn.n_radii,
+        grid: ActionGrid {
+            heights_m: scn.lut.heights_m.clone(),
+            angles_deg: scn.lut.angles_deg.clone(),
+        },
+        sim_params: scn.to_toml(),
+    };
+    let mut b = LutBuilder::new(header).context("LUT header")?;
+    for s in &out.states {
+        b.add_state(s).context("LUT state")?;
+    }
+    for e in &out.entries {
+        b.add_transition(e.state, e.action, &e.result)
+            .with_context(|| format!("transition (state {}, action {})", e.state, e.action))?;
+    }
+    Ok(b.build())
+}
+
+fn load_scenario(path: &Option<PathBuf>) -> anyhow::Result<Scenario> {
+    Ok(match path {
+        Some(p) => Scenario::from_file(p)?,
+        None => Scenario::default(),
+    })
+}
+
+fn generate(a: GenArgs) -> anyhow::Result<()> {
+    let scn = load_scenario(&a.scenario)?;
+    let spec = ShardSpec {
+        shards: a.shards,
+        shard: a.shard,
+    };
+    spec.validate()?;
+    let n_states = a.states.unwrap_or(scn.lut.states);
+    if n_states == 0 {
+        bail!("--states must be >= 1");
+    }
+    let ck = a
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}.ckpt", a.out.display())));
+    let t0 = Instant::now();
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg:12} [{elapsed_precise}] {bar:30} {pos}/{len} transitions, {per_sec}, ETA {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut phase = true;
+    let out = run_shard(&scn, spec, n_states, &ck, &mut |p| {
+        if p.discovering != phase || bar.length() != Some(p.total as u64) {
+            phase = p.discovering;
+            bar.set_length(p.total as u64);
+            bar.reset_eta();
+        }
+        bar.set_message(if p.discovering { "discovering" } else { "shard" });
+        bar.set_position(p.done as u64);
+    })?;
+    bar.finish_and_clear();
+    let lut = to_lut(&scn, &out)?;
+    lut.write(&a.out)?;
+    if let Some(dir) = &a.figures {
+        write_figures(&scn, &out, dir)?;
+    }
+    let sim_seconds: f64 = out.entries.iter().map(|e| e.wall_seconds).sum();
+    println!(
+        "{}",
+        serde_json::json!({
+            "out": a.out.display().to_string(),
+            "checkpoint": ck.display().to_string(),
+            "shards": spec.shards,
+            "shard": spec.shard,
+            "states": lut.states.len(),
+            "transitions": lut.transitions.len(),
+            "simulated_now": out.simulated,
+            "wall_seconds": t0.elapsed().as_secs_f64(),
+            "transition_seconds_sum": sim_seconds,
+            "particle_radius": scn.solver.particle_radius,
+        })
+    );
+    Ok(())
+}
+
+fn write_figures(scn: &Scenario, out: &ShardOutput, dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("figures dir {}", dir.display()))?;
+    for (s, state) in out.states.iter().enumerate() {
+        let start = if s == 0 {
+            scn.dough.clone()
+        } else {
+            dough_sim::scenario::InitialShape::State {
+                state: state.clone(),
+            }
+        };
+        let o = dough_sim::transition::simulate_transition(
+            scn,
+            &start,
+            dough_sim::lutgen::action_of(scn, 0),
+        )?;
+        let f = dir.join(format!("state{s:02}_action00.png"));
+        dough_sim::figure::write_transition_figure(&o, &f, 2000.0)?;
+        eprintln!("figure {}", f.display());
+    }
+    Ok(())
+}
+
+fn merge(a: MergeArgs) -> anyhow::Result<()> {
+    let parts: Vec<Lut> = a
+        .shards
+        .iter()
+        .map(|p| Lut::read(p).with_context(|| format!("shard {}", p.display())))
+        .collect::<anyhow::Result<_>>()?;
+    let lut = Lut::merge(&parts)?;
+    lut.write(&a.out)?;
+    println!(
+        "{}",
+        serde_json::json!({
+            "out": a.out.display().to_string(),
+            "parts": parts.len(),
+            "states": lut.states.len(),
+            "transitions": lut.transitions.len(),
+        })
+    );
+    Ok(())
+}
+
+/// The `info` JSON of a table.
+pub fn info_json(lut: &Lut) -> serde_json::Value {
+    let g = &lut.header.grid;
+    let n_actions = g.heights_m.len() * g.angles_deg.len();
+    let scenario: Option<Scenario> = toml::from_str(&lut.header.sim_params).ok();
+    let thickness: Vec<f64> = lut.states.iter().map(|s| s.thickness).collect();
+    serde_json::json!({
+        "states": lut.states.len(),
+        "actions": n_actions,
+        "transitions": lut.transitions.len(),
+        "complete": lut.transitions.len() == lut.states.len() * n_actions,
+        "n_radii": lut.header.n_radii,
+        "heights_m": g.heights_m,
+        "angles_deg": g.angles_deg,
+        "state_thickness_m": thickness,
+        "particle_radius": scenario.as_ref().map(|s| s.solver.particle_radius),
+        "viscosity": scenario.as_ref().map(|s| s.solver.viscosity),
+        "density": scenario.as_ref().map(|s| s.solver.density),
+        "yield_stress": scenario.as_ref().map(|s| s.solver.yield_stress),
+        "pin": scenario.as_ref().map(|s| serde_json::to_value(&s.pin).unwrap_or_default()),
+        "sim_params": lut.header.sim_params,
+    })
+}
+
+fn info(a: InfoArgs) -> anyhow::Result<()> {
+    let _ = a.json;
+    let lut = Lut::read(&a.file)?;
+    println!("{}", info_json(&lut));
+    Ok(())
+}
+
+fn validate(a: ValidateArgs) -> anyhow::Result<()> {
+    let _ = a.json;
+    let level = if a.coarse { Level::Coarse } else { Level::Fine };
+    let names: Vec<String> = if a.cases.is_empty() {
+        CASES.iter().map(|s| s.to_string()).collect()
+    } else {
+        a.cases.clone()
+    };
+    let mut cases = Vec::new();
+    let mut failed = Vec::new();
+    for n in &names {
+        eprintln!("validate: {n} ...");
+        let r = run_case(n, level)
+            .with_context(|| format!("unknown case `{n}` (cases: {})", CASES.join(", ")))?
+            .with_context(|| format!("case {n}"))?;
+        eprintln!(
+            "validate: {n}: measured {:.6e}, theory {:.6e}, error {:.1} % ({:.0} s)",
+            r.measured,
+            r.theory,
+            100.0 * r.rel_error,
+            r.wall_seconds
+        );
+        if !r.passed {
+            failed.push(format!(
+                "{n} ({:.1} % > {:.0} %)",
+                100.0 * r.rel_error,
+                100.0 * r.limit
+            ));
+        }
+        cases.push(r);
+    }
+    println!("{}", serde_json::json!({ "cases": cases }));
+    if !failed.is_empty() {
+        bail!("validation failed: {}", failed.join(", "));
+    }
+    Ok(())
 }
