@@ -4,3 +4,4 @@ pub mod rt_loop;
 pub mod ipc;
 pub mod all;
 pub mod stats;
+pub mod sph;
