@@ -1,0 +1,163 @@
+//! `rodyman lutgen` end to end on files: a small generation in two shards, merge, info, resume,
+//! and the refusal of truncated, corrupted, wrong-version and wrong-grid files with an error that
+//! says which.
+
+use std::path::{Path, PathBuf};
+
+use planner::lut::{ActionGrid, Lut, LutBuilder, LutHeader};
+
+fn lutgen(args: &[&str]) -> anyhow::Result<()> {
+    let a: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+    tools::cmd::lutgen::run(&a)
+}
+
+const TINY: &str = r#"
+n_radii = 36
+[solver]
+particle_radius = 0.003
+[dough]
+shape = "ball"
+volume = 20e-6
+[pin]
+speed = 0.3
+rest_time = 0.0
+[lut]
+heights_m = [0.008, 0.012]
+angles_deg = [0.0, 90.0]
+states = 2
+expansion = [[0.008, 0.0], [0.012, 90.0]]
+min_similarity = 0.0
+"#;
+
+fn tiny_lut(dir: &Path) -> PathBuf {
+    let scn = dir.join("tiny.toml");
+    std::fs::write(&scn, TINY).unwrap();
+    let s = scn.to_str().unwrap();
+    let shard = |i: usize| dir.join(format!("tiny{i}.lut"));
+    for i in 0..2 {
+        lutgen(&[
+            "--scenario",
+            s,
+            "--shards",
+            "2",
+            "--shard",
+            &i.to_string(),
+            "--out",
+            shard(i).to_str().unwrap(),
+        ])
+        .unwrap();
+    }
+    let out = dir.join("tiny.lut");
+    lutgen(&[
+        "merge",
+        out.to_str().unwrap(),
+        shard(0).to_str().unwrap(),
+        shard(1).to_str().unwrap(),
+    ])
+    .unwrap();
+    out
+}
+
+#[test]
+fn two_shards_merge_into_a_complete_table_and_a_rerun_resumes_without_simulating() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = tiny_lut(dir.path());
+    let lut = Lut::read(&out).unwrap();
+    let info = tools::cmd::lutgen::info_json(&lut);
+    assert_eq!(info["states"], 2);
+    assert_eq!(info["actions"], 4);
+    assert_eq!(info["transitions"], 8);
+    assert_eq!(info["complete"], true);
+    assert_eq!(info["particle_radius"], 0.003);
+    // Every (state, action) once.
+    let mut seen: Vec<(usize, usize)> = lut.transitions.iter().map(|t| (t.state, t.action)).collect();
+    seen.sort();
+    seen.dedup();
+    assert_eq!(seen.len(), 8);
+    // The shard's checkpoint is complete: regenerating it writes the same bytes.
+    let shard0 = dir.path().join("tiny0.lut");
+    let before = std::fs::read(&shard0).unwrap();
+    lutgen(&[
+        "--scenario",
+        dir.path().join("tiny.toml").to_str().unwrap(),
+        "--shards",
+        "2",
+        "--shard",
+        "0",
+        "--out",
+        shard0.to_str().unwrap(),
+    ])
+    .unwrap();
+    assert_eq!(std::fs::read(&shard0).unwrap(), before);
+}
+
+fn err_of(args: &[&str]) -> String {
+    let e = lutgen(args).unwrap_err();
+    e.chain().map(|c| c.to_string()).collect::<Vec<_>>().join(": ")
+}
+
+#[test]
+fn truncated_corrupted_and_wrong_version_files_are_refused_saying_which() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut"))
+        .unwrap();
+    let path = dir.path().join("bad.lut");
+    let p = path.to_str().unwrap();
+
+    std::fs::write(&path, &good[..good.len() / 2]).unwrap();
+    let e = err_of(&["info", p, "--json"]);
+    assert!(e.contains("truncated"), "{e}");
+
+    let mut corrupt = good.clone();
+    let mid = corrupt.len() / 2;
+    corrupt[mid] ^= 0x40;
+    std::fs::write(&path, &corrupt).unwrap();
+    let e = err_of(&["info", p]);
+    assert!(e.contains("corrupted"), "{e}");
+
+    let mut version = good.clone();
+    version[8..12].copy_from_slice(&99u32.to_le_bytes());
+    // Keep the checksum right, so that only the version is wrong.
+    let n = version.len();
+    let crc = crc32fast::hash(&version[..n - 4]);
+    version[n - 4..].copy_from_slice(&crc.to_le_bytes());
+    std::fs::write(&path, &version).unwrap();
+    let e = err_of(&["info", p]);
+    assert!(e.contains("version 99"), "{e}");
+
+    let e = err_of(&["info", dir.path().join("missing.lut").to_str().unwrap()]);
+    assert!(e.contains("missing.lut"), "{e}");
+}
+
+#[test]
+fn merging_shards_of_another_grid_is_refused_naming_the_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
+    let lut = Lut::read(shipped).unwrap();
+    let mut b = LutBuilder::new(LutHeader {
+        n_radii: lut.header.n_radii,
+        grid: ActionGrid {
+            heights_m: vec![0.008, 0.010],
+            angles_deg: lut.header.grid.angles_deg.clone(),
+        },
+        sim_params: lut.header.sim_params.clone(),
+    })
+    .unwrap();
+    b.add_state(&lut.states[0]).unwrap();
+    let other = dir.path().join("other.lut");
+    b.build().write(&other).unwrap();
+    let out = dir.path().join("merged.lut");
+    let e = err_of(&["merge", out.to_str().unwrap(), shipped, other.to_str().unwrap()]);
+    assert!(e.contains("grid mismatch") && e.contains("heights"), "{e}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn bad_generator_arguments_are_refused_with_one_clear_error() {
+    let e = err_of(&["--shards", "2", "--shard", "2"]);
+    assert!(e.contains("shard 2 of 2"), "{e}");
+    let e = err_of(&["--scenario", "/nonexistent/s.toml"]);
+    assert!(e.contains("/nonexistent/s.toml"), "{e}");
+    let e = err_of(&["validate", "--case", "bogus"]);
+    assert!(e.contains("unknown case `bogus`"), "{e}");
+}

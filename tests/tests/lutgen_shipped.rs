@@ -1,0 +1,56 @@
+//! The shipped LUT (planner/data/default.lut): what it holds, and that regenerating one of its
+//! shards with this build's simulator reproduces its entries bit for bit.
+
+use dough_sim::lutgen::{run_shard, ShardSpec};
+use dough_sim::scenario::Scenario;
+use planner::lut::{ActionGrid, Lut};
+
+fn shipped() -> Lut {
+    Lut::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut")).unwrap()
+}
+
+#[test]
+fn the_shipped_lut_holds_at_least_ten_states_on_the_chapter_grid_and_is_complete() {
+    let lut = shipped();
+    assert!(lut.states.len() >= 10, "{} states", lut.states.len());
+    lut.expect_grid(36, &ActionGrid::default()).unwrap();
+    assert_eq!(lut.transitions.len(), lut.states.len() * 56);
+    let info = tools::cmd::lutgen::info_json(&lut);
+    assert_eq!(info["actions"], 56);
+    assert_eq!(info["complete"], true);
+    // State 0 is the default ball, and every state is distinct.
+    let ball = hw_config::dough::DoughShape::ball(300e-6, 36);
+    assert!((lut.states[0].radii[0] - ball.radii[0]).abs() < 1e-9);
+    for i in 0..lut.states.len() {
+        for j in 0..i {
+            assert_ne!(lut.states[i], lut.states[j], "states {i} and {j}");
+        }
+    }
+    // Provenance: the scenario the table was generated with parses.
+    Scenario::from_toml_str(&lut.header.sim_params, "sim_params").unwrap();
+}
+
+#[test]
+fn regenerating_a_small_shard_reproduces_the_shipped_entries_bit_for_bit() {
+    let lut = shipped();
+    let scn = Scenario::from_toml_str(&lut.header.sim_params, "sim_params").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let n = lut.states.len() * 56;
+    // Shard 0 of n/2: transitions 0 and n/2 (state 0 and a state from the middle of the table).
+    let spec = ShardSpec {
+        shards: n / 2,
+        shard: 0,
+    };
+    let out = run_shard(&scn, spec, lut.states.len(), &dir.path().join("s.ckpt"), &mut |_| {})
+        .unwrap();
+    assert_eq!(out.states, lut.states, "state discovery differs");
+    assert_eq!(out.entries.len(), 2);
+    for e in &out.entries {
+        let t = lut
+            .transitions
+            .iter()
+            .find(|t| t.state == e.state && t.action == e.action)
+            .expect("the shipped table has this transition");
+        assert_eq!(t.result, e.result, "state {} action {}", e.state, e.action);
+    }
+}

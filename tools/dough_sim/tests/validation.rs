@@ -1,0 +1,57 @@
+//! The simulator against theory (DESIGN.md section 8) at the coarse resolution of
+//! `dough_sim::validate`: each case must be within its limit (volume 1 %, flows 10 %).
+
+use dough_sim::validate::{run_case, CaseResult, Level};
+
+fn case(name: &str) -> CaseResult {
+    let r = run_case(name, Level::Coarse)
+        .expect("known case")
+        .expect("the case runs");
+    eprintln!(
+        "{name}: measured {:.6e} theory {:.6e} error {:.2} % ({} particles, {:.1} s)",
+        r.measured,
+        r.theory,
+        100.0 * r.rel_error,
+        r.particles,
+        r.wall_seconds
+    );
+    assert!(r.measured.is_finite() && r.theory.is_finite());
+    r
+}
+
+fn assert_within(r: &CaseResult) {
+    assert!(
+        r.rel_error <= r.limit,
+        "{}: relative error {:.3} above the limit {:.2} (measured {:.6e}, theory {:.6e})",
+        r.name,
+        r.rel_error,
+        r.limit,
+        r.measured,
+        r.theory
+    );
+}
+
+#[test]
+fn a_rolling_pin_pass_keeps_the_dough_volume_within_one_percent() {
+    assert_within(&case("volume"));
+}
+
+#[test]
+fn the_squeeze_force_between_parallel_plates_matches_stefan_within_ten_percent() {
+    assert_within(&case("stefan_squeeze"));
+}
+
+#[test]
+fn a_slumping_ball_spreads_as_huppert_predicts_within_ten_percent() {
+    assert_within(&case("gravity_slump"));
+}
+
+#[test]
+fn a_calendered_sheet_leaves_the_pin_at_1_226_times_the_gap_within_ten_percent() {
+    assert_within(&case("calendering_exit"));
+}
+
+#[test]
+fn an_unknown_case_name_is_reported_as_unknown() {
+    assert!(run_case("bogus", Level::Coarse).is_none());
+}
