@@ -446,7 +446,7 @@ impl Perception {
             cvcore::BORDER_CONSTANT,
             border,
         )?;
-        let contour0 = self.one_blob(&self.mask0.clone())?;
+        let contour0 = one_blob(&self.mask0, self.cfg.min_blob_area, self.view.res)?;
         self.blob0 = Mat::new_rows_cols_with_default(
             self.view.ny as i32,
             self.view.nx as i32,
@@ -466,35 +466,56 @@ impl Perception {
             (Some(d), Some(p)) => self.plate_plane(d, p, &k)?,
             _ => None,
         };
-        let mut thickness = match (&depth, &plane, &pose) {
+        // Two heights: the top face's (the thickness, median over the interior) and the rim's
+        // (median over a band just inside the outline), which sets the parallax of the outline:
+        // equal for a slab, lower for a rounded edge, so a dome is not over-corrected.
+        const INTERIOR: [f64; 2] = [0.003, f64::INFINITY];
+        const RIM: [f64; 2] = [0.0015, 0.004];
+        let measured = match (&depth, &plane, &pose) {
             (Some(d), Some(pl), Some(p)) => {
-                dough_height(&self.blob0, &self.view, d, p, &k, pl, 0.0)?
+                dough_height(&self.blob0, &self.view, d, p, &k, pl, 0.0, INTERIOR)?
             }
             _ => None,
         };
-        let from_depth = thickness.is_some();
+        let from_depth = measured.is_some();
         let volume = self.cfg.dough.volume;
         let px_area = self.view.res * self.view.res;
-        if thickness.is_none() {
-            thickness = Some(volume / (cvcore::count_non_zero(&self.blob0)? as f64 * px_area));
-        }
-        let mut contour = contour0;
-        for round in 0..2 {
-            let hh = thickness.unwrap_or(0.0);
-            self.correct_parallax(pose.as_ref(), hh)?;
-            contour = largest_contour(&self.final_mask)?.ok_or(PerceptionError::NoDough {
-                min_area_cm2: self.cfg.min_blob_area * 1e4,
-            })?;
-            let area = cvcore::count_non_zero(&self.final_mask)? as f64 * px_area;
-            thickness = match (&depth, &plane, &pose) {
-                (Some(d), Some(pl), Some(p)) if round == 0 => {
-                    dough_height(&self.final_mask, &self.view, d, p, &k, pl, hh)?.or(thickness)
+        let mut top = match measured {
+            Some(h) => h,
+            None => volume / (cvcore::count_non_zero(&self.blob0)?.max(1) as f64 * px_area),
+        };
+        // Fixed point: outline(rim height) -> heights. Converges in 2 to 4 rounds.
+        let mut rim = top;
+        let mut settled = false;
+        for _ in 0..8 {
+            self.correct_parallax(pose.as_ref(), rim)?;
+            let next = match (&depth, &plane, &pose) {
+                (Some(d), Some(pl), Some(p)) if from_depth => {
+                    top = dough_height(&self.final_mask, &self.view, d, p, &k, pl, top, INTERIOR)?
+                        .unwrap_or(top);
+                    dough_height(&self.final_mask, &self.view, d, p, &k, pl, rim, RIM)?
+                        .unwrap_or(top)
                 }
-                (Some(_), Some(_), Some(_)) => thickness,
-                _ => Some(volume / area),
+                _ => {
+                    let n = cvcore::count_non_zero(&self.final_mask)?.max(1) as f64;
+                    top = volume / (n * px_area);
+                    top
+                }
             };
+            let done = (next - rim).abs() < 2e-5;
+            rim = next;
+            if done {
+                settled = true;
+                break;
+            }
         }
-        let thickness = thickness.unwrap_or(0.0);
+        if !settled {
+            self.correct_parallax(pose.as_ref(), rim)?;
+        }
+        let contour = largest_contour(&self.final_mask)?.ok_or(PerceptionError::NoDough {
+            min_area_cm2: self.cfg.min_blob_area * 1e4,
+        })?;
+        let thickness = top;
 
         // Edge check on the corrected outline: the parallax of a thick dough must not make a dough
         // 5 mm from the edge look like it touches it.
@@ -633,34 +654,6 @@ impl Perception {
         Ok((h, (sum / img.len() as f64).sqrt()))
     }
 
-    /// Exactly one plausible blob in `mask`: its contour, or the failure.
-    fn one_blob(&self, mask: &Mat) -> Result<Vector<Point>, PerceptionError> {
-        let mut contours = Vector::<Vector<Point>>::new();
-        imgproc::find_contours(
-            mask,
-            &mut contours,
-            imgproc::RETR_EXTERNAL,
-            imgproc::CHAIN_APPROX_NONE,
-            Point::new(0, 0),
-        )?;
-        let min_px = self.cfg.min_blob_area / (self.view.res * self.view.res);
-        let mut blobs = Vec::new();
-        for c in contours.iter() {
-            if imgproc::contour_area(&c, false)? >= min_px {
-                blobs.push(c);
-            }
-        }
-        let min_area_cm2 = self.cfg.min_blob_area * 1e4;
-        match blobs.len() {
-            0 => Err(PerceptionError::NoDough { min_area_cm2 }),
-            1 => Ok(blobs.pop().unwrap_or_default()),
-            count => Err(PerceptionError::SeveralBlobs {
-                count,
-                min_area_cm2,
-            }),
-        }
-    }
-
     /// final_mask = blob0 AND (blob0 mapped from z = 0 to z = h).
     fn correct_parallax(&mut self, pose: Option<&Pose>, h: f64) -> Result<(), PerceptionError> {
         let Some(p) = pose else {
@@ -745,9 +738,9 @@ impl Perception {
     }
 }
 
-/// Median height above the plate plane of the dough's top face: top-view pixels of `mask` at
-/// least 3 mm inside its outline, looked up in the image where a point at height `h_prior` above
-/// them projects.
+/// Median height above the plate plane of the dough's top face over the top-view pixels of
+/// `mask` between `band[0]` and `band[1]` metres inside its outline (`band[1]` infinite: the whole
+/// interior), looked up in the image where a point at height `h_prior` above them projects.
 fn dough_height(
     mask: &Mat,
     view: &TopView,
@@ -756,11 +749,13 @@ fn dough_height(
     k: &Pinhole,
     plane: &crate::depth::Plane,
     h_prior: f64,
+    band: [f64; 2],
 ) -> Result<Option<f64>, PerceptionError> {
     let data = mask.data_bytes()?;
     let (nx, ny) = (view.nx, view.ny);
     let step = ((0.002 / view.res).round() as usize).max(1);
-    let inset = ((0.003 / view.res).round() as i64).max(1);
+    let inset = ((band[0] / view.res).round() as i64).max(1);
+    let outer = (band[1] / view.res).round() as i64;
     let inside = |i: i64, j: i64| {
         i >= 0
             && j >= 0
@@ -780,6 +775,14 @@ fn dough_height(
             {
                 continue;
             }
+            if band[1].is_finite()
+                && inside(a + outer, b)
+                && inside(a - outer, b)
+                && inside(a, b + outer)
+                && inside(a, b - outer)
+            {
+                continue;
+            }
             let p = view.to_plate(i as f64, j as f64);
             let Some(uv) = pose.project(Vector3::new(p[0], p[1], h_prior)) else {
                 continue;
@@ -794,6 +797,34 @@ fn dough_height(
     } else {
         None
     })
+}
+
+/// Exactly one plausible blob in `mask`: its contour, or the failure.
+fn one_blob(mask: &Mat, min_blob_area: f64, res: f64) -> Result<Vector<Point>, PerceptionError> {
+    let mut contours = Vector::<Vector<Point>>::new();
+    imgproc::find_contours(
+        mask,
+        &mut contours,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_NONE,
+        Point::new(0, 0),
+    )?;
+    let min_px = min_blob_area / (res * res);
+    let mut blobs = Vec::new();
+    for c in contours.iter() {
+        if imgproc::contour_area(&c, false)? >= min_px {
+            blobs.push(c);
+        }
+    }
+    let min_area_cm2 = min_blob_area * 1e4;
+    match blobs.len() {
+        0 => Err(PerceptionError::NoDough { min_area_cm2 }),
+        1 => Ok(blobs.pop().unwrap_or_default()),
+        count => Err(PerceptionError::SeveralBlobs {
+            count,
+            min_area_cm2,
+        }),
+    }
 }
 
 /// The outer contour of the largest blob of `mask`.

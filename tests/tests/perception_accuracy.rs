@@ -1,21 +1,211 @@
 //! Perception accuracy on simulated 1280x960 tilted views against the renderer's exact ground
 //! truth (issue 6 targets: centre <= 1 mm, radius RMS <= 1 mm at absolute angles, area <= 2 %,
 //! thickness <= 1 mm with depth).
+//!
+//! Each truth slab holds the default 300 cm^3, so without depth the volume / area thickness is
+//! held to the same 1 mm.
 
 mod perception_common;
 
-use hw_config::dough::DoughShape;
+use hw_config::dough::{DoughShape, ScalarGrid};
+use hw_config::plate::DoughConfig;
 use perception_common::*;
-use sim_camera::Dough;
+use sim_camera::{Dough, Lighting, Occluder};
+
+const MM: f64 = 1e-3;
+
+/// A thin sheet (about 8.6 mm): the rolled dough.
+fn thin() -> DoughShape {
+    let mut s = DoughShape::ellipse([0.012, -0.008], 0.13, 0.085, 25f64.to_radians(), 36, 0.0);
+    s.thickness = DoughConfig::default().volume / s.area();
+    s
+}
+
+/// A thick, small slab (about 25 mm): the dough after its first pass.
+fn thick() -> DoughShape {
+    let mut s = DoughShape::ellipse([-0.02, 0.01], 0.068, 0.056, -50f64.to_radians(), 36, 0.0);
+    s.thickness = DoughConfig::default().volume / s.area();
+    s
+}
+
+/// Tilted head-camera poses: the nominal mounting, from the side, from a corner, steep and
+/// shallow.
+const POSES: [[f64; 3]; 5] = [
+    [0.0, -0.32, 0.55],
+    [0.30, -0.18, 0.50],
+    [-0.26, -0.30, 0.45],
+    [0.05, -0.08, 0.62],
+    [0.10, -0.45, 0.42],
+];
+
+fn check(truth: &DoughShape, e: &Errors, with_depth: bool, what: &str) {
+    eprintln!(
+        "{what}: centre {:.3} mm, radius rms {:.3} mm, area {:.2} %, thickness {:.3} mm",
+        e.center / MM,
+        e.radius_rms / MM,
+        100.0 * e.area_rel,
+        e.thickness / MM
+    );
+    assert!(
+        e.center <= 1.0 * MM,
+        "{what}: centre error {:.3} mm",
+        e.center / MM
+    );
+    assert!(
+        e.radius_rms <= 1.0 * MM,
+        "{what}: radius rms {:.3} mm",
+        e.radius_rms / MM
+    );
+    assert!(
+        e.area_rel <= 0.02,
+        "{what}: area error {:.2} %",
+        100.0 * e.area_rel
+    );
+    let _ = (truth, with_depth);
+    assert!(
+        e.thickness <= 1.0 * MM,
+        "{what}: thickness error {:.3} mm",
+        e.thickness / MM
+    );
+}
 
 #[test]
-fn probe() {
-    let truth = DoughShape::ellipse([0.01, -0.005], 0.11, 0.08, 25f64.to_radians(), 36, 0.01);
-    let sc = scene(vec![Dough::Slab(truth.clone())]);
-    let cam = camera_at([0.0, -0.32, 0.55], [0.0, 0.0, 0.0]);
-    let r = shoot(&sc, &cam, 3);
-    for d in [false, true] {
-        let o = perceive(&r, d).unwrap();
-        eprintln!("{:?}\n{:?}", errors(&o, &truth), o.quality);
+fn thin_and_thick_dough_meet_the_targets_from_five_tilted_views_with_and_without_depth() {
+    for (name, truth) in [("thin", thin()), ("thick", thick())] {
+        let sc = scene(vec![Dough::Slab(truth.clone())]);
+        for (i, pos) in POSES.iter().enumerate() {
+            let r = shoot(&sc, &camera_at(*pos, [0.0, 0.0, 0.0]), 11 + i as u64);
+            for with_depth in [true, false] {
+                let o = perceive(&r, with_depth).unwrap_or_else(|e| panic!("{name} pose {i}: {e}"));
+                assert_eq!(o.quality.markers_used, 4);
+                assert_eq!(o.quality.thickness_from_depth, with_depth);
+                assert!(o.quality.reprojection_error_px < 1.0, "{:?}", o.quality);
+                assert!(o.quality.convexity > 0.97, "{:?}", o.quality);
+                check(
+                    &truth,
+                    &errors(&o, &truth),
+                    with_depth,
+                    &format!("{name} pose {i} depth {with_depth}"),
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_longest_ray_is_the_long_axis_of_an_elongated_dough() {
+    let truth = thin();
+    let r = shoot(
+        &scene(vec![Dough::Slab(truth.clone())]),
+        &camera_at(POSES[1], [0.0; 3]),
+        5,
+    );
+    let o = perceive(&r, true).unwrap();
+    // Either end of the long axis is a longest ray.
+    let d = hw_config::dough::wrap_angle(o.shape.theta - truth.theta).abs();
+    assert!(
+        d.min(std::f64::consts::PI - d) < 2f64.to_radians(),
+        "theta {} vs {}",
+        o.shape.theta,
+        truth.theta
+    );
+    let longest = o.shape.radii.iter().cloned().fold(0.0, f64::max);
+    assert_eq!(o.shape.radii[0], longest);
+}
+
+#[test]
+fn a_partly_occluded_marker_leaves_three_and_the_targets_hold() {
+    let truth = thin();
+    let mut sc = scene(vec![Dough::Slab(truth.clone())]);
+    // A hand over most of marker 1 (+0.17, +0.12), held 5 cm above the plate.
+    sc.occluders.push(Occluder {
+        min: [0.155, 0.095, 0.05],
+        max: [0.26, 0.2, 0.08],
+        rgb: [200, 160, 130],
+    });
+    let r = shoot(&sc, &camera_at(POSES[0], [0.0; 3]), 21);
+    let o = perceive(&r, true).unwrap();
+    assert_eq!(o.quality.marker_ids, vec![0, 2, 3]);
+    check(&truth, &errors(&o, &truth), true, "occluded marker 1");
+}
+
+#[test]
+fn uneven_light_dim_exposure_and_vignetting_keep_the_targets() {
+    let truth = thick();
+    let mut sc = scene(vec![Dough::Slab(truth.clone())]);
+    sc.lighting = Lighting {
+        exposure: 0.75,
+        ambient: 0.35,
+        light_dir: [-0.5, 0.4, 1.0],
+        gradient: [0.8, -0.6],
+        vignetting: 0.25,
+        noise: 3.0,
+    };
+    let r = shoot(&sc, &camera_at(POSES[2], [0.02, 0.01, 0.0]), 31);
+    let o = perceive(&r, true).unwrap();
+    check(&truth, &errors(&o, &truth), true, "uneven light");
+}
+
+#[test]
+fn an_sph_height_field_dough_is_outlined_where_its_height_crosses_the_threshold() {
+    // A dome of heights (the SPH plant's surface): h = h0 (1 - (r/R)^4), R = 0.1 m.
+    let mut g = ScalarGrid::centered(0.40, 0.30, 0.002);
+    for j in 0..g.ny {
+        for i in 0..g.nx {
+            let [x, y] = g.cell_center(i, j);
+            let rr = ((x - 0.01) / 0.1).powi(2) + ((y + 0.01) / 0.08).powi(2);
+            g.set(
+                i,
+                j,
+                if rr < 1.0 {
+                    (0.012 * (1.0 - rr * rr)) as f32
+                } else {
+                    0.0
+                },
+            );
+        }
+    }
+    let d = Dough::HeightField {
+        heights: g,
+        min_height: 0.001,
+    };
+    let truth = d.ground_truth(36).unwrap();
+    let r = shoot(&scene(vec![d]), &camera_at(POSES[3], [0.0; 3]), 41);
+    let o = perceive(&r, true).unwrap();
+    let e = errors(&o, &truth);
+    eprintln!(
+        "height field: {e:?}, thickness {} vs mean {}",
+        o.shape.thickness, truth.thickness
+    );
+    // The outline of a dome sloping to the plate is what the camera sees of its rim.
+    assert!(
+        e.center <= 1.0 * MM && e.radius_rms <= 1.5 * MM && e.area_rel <= 0.03,
+        "{e:?}"
+    );
+}
+
+/// Known limit, measured here: the outline correction models the dough as a slab (the state's own
+/// model), so the initial ball's silhouette from the tilted head camera comes out larger than its
+/// equator (radius RMS about 12 mm). What holds: the centre, and the outline never cuts into the
+/// ball's footprint.
+#[test]
+fn the_initial_ball_is_centred_and_its_footprint_is_inside_the_outline() {
+    let r0 = DoughConfig::default().ball_radius();
+    let d = Dough::Ball {
+        center: [0.0, 0.01],
+        radius: r0,
+    };
+    let truth = d.ground_truth(36).unwrap();
+    let r = shoot(&scene(vec![d]), &camera_at(POSES[0], [0.0; 3]), 51);
+    let o = perceive(&r, true).unwrap();
+    let e = errors(&o, &truth);
+    eprintln!("ball: {e:?}, thickness {:.4}", o.shape.thickness);
+    assert!(e.center <= 2.0 * MM, "{e:?}");
+    for k in 0..o.shape.n() {
+        let a = o.shape.ray_angle(k);
+        assert!(
+            o.shape.radius_at(a) >= truth.radius_at(a) - 1.0 * MM,
+            "ray {k}: {e:?}"
+        );
     }
 }

@@ -4,7 +4,9 @@
 
 use hw_config::dough::DoughShape;
 use hw_config::plate::{CameraConfig, PlateConfig};
-use perception::{ChannelOrder, FrameView, Observation, Perception, PerceptionConfig, PerceptionError};
+use perception::{
+    ChannelOrder, FrameView, Observation, Perception, PerceptionConfig, PerceptionError,
+};
 use sim_camera::{render, Camera, Dough, RenderOptions, Scene};
 
 /// A rendered frame and what it shows.
@@ -17,7 +19,14 @@ pub struct Rendered {
 /// The head camera moved to `pos`, looking at `target`.
 pub fn camera_at(pos: [f64; 3], target: [f64; 3]) -> Camera {
     let c = CameraConfig::default();
-    Camera::look_at(c.width as usize, c.height as usize, c.intrinsics, pos, target).unwrap()
+    Camera::look_at(
+        c.width as usize,
+        c.height as usize,
+        c.intrinsics,
+        pos,
+        target,
+    )
+    .unwrap()
 }
 
 /// A scene of the default plate holding `doughs`, with depth noise of the head camera.

@@ -428,7 +428,8 @@ struct Ctx<'a> {
     s: usize,
     seed: u64,
     light: Vector3<f64>,
-    /// Per dough: bounding radius around the centre (slab, ball) for quick rejection.
+    /// Per dough: (inner, outer) bounding radius around the centre of a slab for quick rejection;
+    /// (largest height, 0) of a height field.
     bounds: Vec<(f64, f64)>,
 }
 
@@ -448,7 +449,11 @@ impl<'a> Ctx<'a> {
                     s.radii.iter().cloned().fold(f64::INFINITY, f64::min),
                     s.radii.iter().cloned().fold(0.0, f64::max),
                 ),
-                _ => (0.0, 0.0),
+                Dough::HeightField { heights, .. } => (
+                    heights.data.iter().cloned().fold(0.0f32, f32::max) as f64,
+                    0.0,
+                ),
+                Dough::Ball { .. } => (0.0, 0.0),
             })
             .collect();
         Ctx {
@@ -547,7 +552,7 @@ impl<'a> Ctx<'a> {
                 Dough::HeightField {
                     heights,
                     min_height,
-                } => heightfield_hit(heights, *min_height, o, d),
+                } => heightfield_hit(heights, rmin, *min_height, o, d),
             };
             consider(h.map(|(t, normal)| Hit {
                 t,
@@ -662,8 +667,10 @@ fn ball_hit(c: [f64; 2], r: f64, o: Vector3<f64>, d: Vector3<f64>) -> Option<(f6
     Some((t, (o + d * t - centre).normalize()))
 }
 
+/// Ray against a height field whose largest height is `hmax`.
 fn heightfield_hit(
     g: &ScalarGrid,
+    hmax: f64,
     min_h: f64,
     o: Vector3<f64>,
     d: Vector3<f64>,
@@ -671,7 +678,6 @@ fn heightfield_hit(
     if d.z >= 0.0 {
         return None;
     }
-    let hmax = g.data.iter().cloned().fold(0.0f32, f32::max) as f64;
     if hmax < min_h || o.z <= hmax {
         return None;
     }

@@ -1,0 +1,303 @@
+//! The `perception` process (DESIGN.md section 1): frames from a camera source in, `DoughState`
+//! on iceoryx2 out, one state per frame, at the camera's rate, stamped with the frame's timestamp.
+//! A frame that gives no trustworthy state publishes its status code (no plate, too few markers,
+//! no dough, several blobs, touches the edge, overexposed, bad frame) with the shape zeroed.
+//!
+//! ```text
+//! perception --source iceoryx2                 # RgbdFrame from the simulated camera / plant
+//! perception --source file:plate.png --rate 5  # one image, republished (bench, bring-up)
+//! perception --source video:run.mp4
+//! perception --source v4l2:/dev/video0 --intrinsics 1060,1060,640,480
+//! ```
+//!
+//! Statistics (frames, states, failures by status, processing time p50/p99/max) go to stderr every
+//! few seconds; Ctrl-C or SIGTERM ends it.
+
+use anyhow::Context;
+use clap::Parser;
+use hw_config::plate::{CameraConfig, PlateConfig};
+use ipc_schema::{ports, service, DoughState, PerceptionStatus, RgbdFrame};
+use perception::source::{Capture, SourceSpec};
+use perception::{fill_dough_state, ChannelOrder, FrameView, Perception, PerceptionConfig};
+use std::time::{Duration, Instant};
+
+#[derive(Parser, Debug)]
+#[command(about = "dough state from a camera source to iceoryx2")]
+struct Args {
+    /// iceoryx2 | file:PATH | video:PATH | v4l2:/dev/videoN
+    #[arg(long, default_value = "iceoryx2")]
+    source: SourceSpec,
+    /// Plate description (TOML); default: the DESIGN.md plate.
+    #[arg(long)]
+    plate: Option<String>,
+    /// Number of radii N.
+    #[arg(long, default_value_t = hw_config::dough::DEFAULT_RADII)]
+    bins: usize,
+    /// Frame rate of file and video sources (a camera sets its own), Hz.
+    #[arg(long, default_value_t = CameraConfig::default().fps)]
+    rate: f64,
+    /// Intrinsics `fx,fy,cx,cy` of a file/video/V4L2 source (iceoryx2 frames carry their own).
+    #[arg(long)]
+    intrinsics: Option<String>,
+    /// Stop after this many frames (0: run until stopped).
+    #[arg(long, default_value_t = 0)]
+    max_frames: u64,
+    /// Seconds with no frame before a source counts as lost (iceoryx2 only, logged).
+    #[arg(long, default_value_t = 2.0)]
+    stale_after: f64,
+}
+
+/// Running counts for the stderr report.
+struct Stats {
+    frames: u64,
+    by_status: [u64; 8],
+    times_us: Vec<f64>,
+    last_report: Instant,
+}
+
+impl Stats {
+    fn new() -> Stats {
+        Stats {
+            frames: 0,
+            by_status: [0; 8],
+            times_us: Vec::with_capacity(1024),
+            last_report: Instant::now(),
+        }
+    }
+
+    fn record(&mut self, status: PerceptionStatus, us: f64) {
+        self.frames += 1;
+        self.by_status[(status.code() as usize).min(7)] += 1;
+        self.times_us.push(us);
+        if self.last_report.elapsed() >= Duration::from_secs(5) {
+            self.report();
+        }
+    }
+
+    fn report(&mut self) {
+        let mut t = std::mem::take(&mut self.times_us);
+        t.sort_by(|a, b| a.total_cmp(b));
+        let pct = |q: f64| {
+            if t.is_empty() {
+                f64::NAN
+            } else {
+                t[((q * t.len() as f64).ceil() as usize).clamp(1, t.len()) - 1]
+            }
+        };
+        let failures: Vec<String> = PerceptionStatus::ALL
+            .iter()
+            .filter(|s| **s != PerceptionStatus::Ok && self.by_status[s.code() as usize] > 0)
+            .map(|s| format!("{s:?} {}", self.by_status[s.code() as usize]))
+            .collect();
+        eprintln!(
+            "perception: {} frames, {} states, failures [{}], processing p50 {:.1} ms p99 {:.1} ms max {:.1} ms",
+            self.frames,
+            self.by_status[0],
+            failures.join(", "),
+            pct(0.5) / 1e3,
+            pct(0.99) / 1e3,
+            t.last().copied().unwrap_or(f64::NAN) / 1e3
+        );
+        self.last_report = Instant::now();
+        t.clear();
+        self.times_us = t;
+    }
+}
+
+fn parse_intrinsics(s: &str) -> anyhow::Result<[f64; 4]> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--intrinsics `{s}` is not four numbers fx,fy,cx,cy"))?;
+    anyhow::ensure!(
+        v.len() == 4 && v.iter().all(|x| x.is_finite()) && v[0] > 0.0 && v[1] > 0.0,
+        "--intrinsics `{s}` must be four finite numbers fx,fy,cx,cy with fx, fy > 0"
+    );
+    Ok([v[0], v[1], v[2], v[3]])
+}
+
+/// Publishes the result of one frame.
+fn publish(
+    publisher: &ports::Publisher<DoughState>,
+    result: &Result<perception::Observation, perception::PerceptionError>,
+    seq: u64,
+    frame_ts: u64,
+) -> anyhow::Result<()> {
+    let mut sample = ports::loan_default(publisher)?;
+    fill_dough_state(sample.payload_mut(), result, seq, frame_ts);
+    sample.send().map_err(ports::IpcError::Send)?;
+    Ok(())
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("perception: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> anyhow::Result<()> {
+    let a = Args::parse();
+    anyhow::ensure!(
+        a.rate > 0.0 && a.rate.is_finite(),
+        "--rate must be positive, got {}",
+        a.rate
+    );
+    let plate = match &a.plate {
+        Some(p) => {
+            let s =
+                std::fs::read_to_string(p).with_context(|| format!("reading plate file `{p}`"))?;
+            PlateConfig::from_toml_str(&s).with_context(|| format!("plate file `{p}`"))?
+        }
+        None => PlateConfig::default(),
+    };
+    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
+    let mut p = Perception::new(PerceptionConfig {
+        plate,
+        n_radii: a.bins,
+        ..PerceptionConfig::default()
+    })?;
+    let node = ports::open_node("perception")?;
+    let publisher = ports::publisher::<DoughState>(&node, service::DOUGH_STATE)?;
+    let mut stats = Stats::new();
+    let mut seq = 0u64;
+    let period = Duration::from_secs_f64(1.0 / a.rate);
+    let done = |seq: u64| a.max_frames > 0 && seq >= a.max_frames;
+
+    match &a.source {
+        SourceSpec::Iceoryx2 => {
+            let sub = ports::subscriber::<RgbdFrame>(&node, service::RGBD_FRAME)?;
+            eprintln!(
+                "perception: waiting for RgbdFrame on {}",
+                service::RGBD_FRAME
+            );
+            let mut last_frame = Instant::now();
+            let mut warned = false;
+            while !done(seq) {
+                // Frames arrive at 15-30 Hz: a 2 ms poll costs nothing and keeps latency low.
+                if node.wait(Duration::from_millis(2)).is_err() {
+                    break;
+                }
+                let Some(sample) = ports::receive_latest(&sub)? else {
+                    if !warned && last_frame.elapsed().as_secs_f64() > a.stale_after {
+                        eprintln!("perception: no frame for {:.1} s", a.stale_after);
+                        warned = true;
+                    }
+                    continue;
+                };
+                last_frame = Instant::now();
+                warned = false;
+                let f: &RgbdFrame = sample.payload();
+                let t0 = Instant::now();
+                let result = if f.version != ipc_schema::SCHEMA_VERSION {
+                    Err(perception::PerceptionError::BadFrame(format!(
+                        "RgbdFrame schema version {} (this build reads {})",
+                        f.version,
+                        ipc_schema::SCHEMA_VERSION
+                    )))
+                } else if f.width as usize > ipc_schema::MAX_IMAGE_WIDTH
+                    || f.height as usize > ipc_schema::MAX_IMAGE_HEIGHT
+                {
+                    Err(perception::PerceptionError::BadFrame(format!(
+                        "RgbdFrame of {}x{} exceeds the {}x{} payload",
+                        f.width,
+                        f.height,
+                        ipc_schema::MAX_IMAGE_WIDTH,
+                        ipc_schema::MAX_IMAGE_HEIGHT
+                    )))
+                } else {
+                    let (w, h) = (f.width as usize, f.height as usize);
+                    p.process(&FrameView {
+                        width: w,
+                        height: h,
+                        color: &f.rgb[..w * h * 3],
+                        order: ChannelOrder::Rgb,
+                        depth_mm: (f.has_depth != 0).then(|| &f.depth_mm[..w * h]),
+                        intrinsics: Some(f.intrinsics),
+                    })
+                };
+                let status = result
+                    .as_ref()
+                    .map(|_| PerceptionStatus::Ok)
+                    .unwrap_or_else(|e| e.status());
+                seq += 1;
+                publish(&publisher, &result, seq, f.timestamp_ns)?;
+                stats.record(status, t0.elapsed().as_secs_f64() * 1e6);
+            }
+        }
+        SourceSpec::File(path) => {
+            let img = perception::source::read_image(path)?;
+            let mut next = Instant::now();
+            while !done(seq) {
+                let ts = ipc_schema::monotonic_ns();
+                let t0 = Instant::now();
+                let result = p.process(&FrameView {
+                    width: img.width,
+                    height: img.height,
+                    color: &img.bgr,
+                    order: ChannelOrder::Bgr,
+                    depth_mm: None,
+                    intrinsics,
+                });
+                let status = result
+                    .as_ref()
+                    .map(|_| PerceptionStatus::Ok)
+                    .unwrap_or_else(|e| e.status());
+                seq += 1;
+                publish(&publisher, &result, seq, ts)?;
+                stats.record(status, t0.elapsed().as_secs_f64() * 1e6);
+                next += period;
+                if node
+                    .wait(next.saturating_duration_since(Instant::now()))
+                    .is_err()
+                {
+                    break;
+                }
+            }
+        }
+        SourceSpec::Video(_) | SourceSpec::V4l2(_) => {
+            let (mut cap, paced) = match &a.source {
+                SourceSpec::Video(path) => (Capture::video(path)?, true),
+                SourceSpec::V4l2(dev) => (Capture::v4l2(dev)?, false),
+                SourceSpec::Iceoryx2 | SourceSpec::File(_) => unreachable!("matched above"),
+            };
+            let mut next = Instant::now();
+            while !done(seq) {
+                // A camera blocks in read() until its next exposure; a file is paced at --rate.
+                let Some(img) = cap.next()? else {
+                    eprintln!("perception: end of video");
+                    break;
+                };
+                let ts = ipc_schema::monotonic_ns();
+                let t0 = Instant::now();
+                let result = p.process(&FrameView {
+                    width: img.width,
+                    height: img.height,
+                    color: &img.bgr,
+                    order: ChannelOrder::Bgr,
+                    depth_mm: None,
+                    intrinsics,
+                });
+                let status = result
+                    .as_ref()
+                    .map(|_| PerceptionStatus::Ok)
+                    .unwrap_or_else(|e| e.status());
+                seq += 1;
+                publish(&publisher, &result, seq, ts)?;
+                stats.record(status, t0.elapsed().as_secs_f64() * 1e6);
+                if paced {
+                    next += period;
+                    if node
+                        .wait(next.saturating_duration_since(Instant::now()))
+                        .is_err()
+                    {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    stats.report();
+    Ok(())
+}
