@@ -70,7 +70,11 @@ fn two_shards_merge_into_a_complete_table_and_a_rerun_resumes_without_simulating
     assert_eq!(info["complete"], true);
     assert_eq!(info["particle_radius"], 0.003);
     // Every (state, action) once.
-    let mut seen: Vec<(usize, usize)> = lut.transitions.iter().map(|t| (t.state, t.action)).collect();
+    let mut seen: Vec<(usize, usize)> = lut
+        .transitions
+        .iter()
+        .map(|t| (t.state, t.action))
+        .collect();
     seen.sort();
     seen.dedup();
     assert_eq!(seen.len(), 8);
@@ -93,14 +97,20 @@ fn two_shards_merge_into_a_complete_table_and_a_rerun_resumes_without_simulating
 
 fn err_of(args: &[&str]) -> String {
     let e = lutgen(args).unwrap_err();
-    e.chain().map(|c| c.to_string()).collect::<Vec<_>>().join(": ")
+    e.chain()
+        .map(|c| c.to_string())
+        .collect::<Vec<_>>()
+        .join(": ")
 }
 
 #[test]
 fn truncated_corrupted_and_wrong_version_files_are_refused_saying_which() {
     let dir = tempfile::tempdir().unwrap();
-    let good = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut"))
-        .unwrap();
+    let good = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../planner/data/default.lut"
+    ))
+    .unwrap();
     let path = dir.path().join("bad.lut");
     let p = path.to_str().unwrap();
 
@@ -147,7 +157,12 @@ fn merging_shards_of_another_grid_is_refused_naming_the_grid() {
     let other = dir.path().join("other.lut");
     b.build().write(&other).unwrap();
     let out = dir.path().join("merged.lut");
-    let e = err_of(&["merge", out.to_str().unwrap(), shipped, other.to_str().unwrap()]);
+    let e = err_of(&[
+        "merge",
+        out.to_str().unwrap(),
+        shipped,
+        other.to_str().unwrap(),
+    ]);
     assert!(e.contains("grid mismatch") && e.contains("heights"), "{e}");
     assert!(!out.exists());
 }

@@ -6,7 +6,11 @@ use dough_sim::scenario::Scenario;
 use planner::lut::{ActionGrid, Lut};
 
 fn shipped() -> Lut {
-    Lut::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut")).unwrap()
+    Lut::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../planner/data/default.lut"
+    ))
+    .unwrap()
 }
 
 #[test]
@@ -41,8 +45,14 @@ fn regenerating_a_small_shard_reproduces_the_shipped_entries_bit_for_bit() {
         shards: n / 2,
         shard: 0,
     };
-    let out = run_shard(&scn, spec, lut.states.len(), &dir.path().join("s.ckpt"), &mut |_| {})
-        .unwrap();
+    let out = run_shard(
+        &scn,
+        spec,
+        lut.states.len(),
+        &dir.path().join("s.ckpt"),
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!(out.states, lut.states, "state discovery differs");
     assert_eq!(out.entries.len(), 2);
     for e in &out.entries {

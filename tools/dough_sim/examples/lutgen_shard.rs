@@ -28,7 +28,11 @@ fn main() {
         eprintln!(
             "[{:.0} s] {} {}/{}",
             t0.elapsed().as_secs_f64(),
-            if p.discovering { "discovering" } else { "transitions" },
+            if p.discovering {
+                "discovering"
+            } else {
+                "transitions"
+            },
             p.done,
             p.total
         )

@@ -5,7 +5,10 @@ use dough_sim::scenario::{InitialShape, Scenario};
 use dough_sim::transition::{simulate_transition, Action};
 
 fn main() {
-    let a: Vec<f64> = std::env::args().skip(1).filter_map(|s| s.parse().ok()).collect();
+    let a: Vec<f64> = std::env::args()
+        .skip(1)
+        .filter_map(|s| s.parse().ok())
+        .collect();
     let mut scn = Scenario::default();
     scn.solver.particle_radius = a.first().copied().unwrap_or(0.0025);
     if let Ok(t) = std::env::var("TAU") {

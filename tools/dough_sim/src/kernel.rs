@@ -175,7 +175,10 @@ mod tests {
             let r = 0.01 * i as f64 / 40.0;
             let e = 1e-8;
             let fd = (k.w(r + e) - k.w(r - e)) / (2.0 * e);
-            assert!((fd - k.dw(r)).abs() < 1e-3 * k.dw(0.25 * 0.01).abs(), "r {r}");
+            assert!(
+                (fd - k.dw(r)).abs() < 1e-3 * k.dw(0.25 * 0.01).abs(),
+                "r {r}"
+            );
         }
     }
 
@@ -190,7 +193,12 @@ mod tests {
         for d in [-0.006, -0.002, 0.001, 0.004, 0.007] {
             let e = 2e-4;
             let fd = -(t.phi(d + e) - t.phi(d - e)) / (2.0 * e);
-            assert!((fd - t.grad(d)).abs() < 5e-3 * t.grad(0.0), "d {d}: fd {fd} grad {} phi {}", t.grad(d), t.phi(d));
+            assert!(
+                (fd - t.grad(d)).abs() < 5e-3 * t.grad(0.0),
+                "d {d}: fd {fd} grad {} phi {}",
+                t.grad(d),
+                t.phi(d)
+            );
         }
         assert!(t.visc(0.002) > t.visc(0.006) && t.visc(0.006) > 0.0);
     }

@@ -232,7 +232,10 @@ impl Checkpoint {
                     first = false;
                 } else {
                     let e = parse_entry(text).ok_or_else(|| {
-                        err(format!("line {} is not a transition record", done.len() + 2))
+                        err(format!(
+                            "line {} is not a transition record",
+                            done.len() + 2
+                        ))
                     })?;
                     done.insert((e.state, e.action), e);
                 }
@@ -321,10 +324,10 @@ pub fn run_shard(
     let na = scn.lut.heights_m.len() * scn.lut.angles_deg.len();
     let mut simulated = 0usize;
     let run = |ck: &mut Checkpoint,
-                   states: &[DoughShape],
-                   s: usize,
-                   a: usize,
-                   simulated: &mut usize|
+               states: &[DoughShape],
+               s: usize,
+               a: usize,
+               simulated: &mut usize|
      -> Result<Entry, LutgenError> {
         if let Some(e) = ck.done.get(&(s, a)) {
             return Ok(e.clone());
@@ -406,8 +409,10 @@ mod tests {
     use super::*;
 
     fn tiny() -> Scenario {
-        let mut s = Scenario::default();
-        s.dough = InitialShape::Ball { volume: 20e-6 };
+        let mut s = Scenario {
+            dough: InitialShape::Ball { volume: 20e-6 },
+            ..Scenario::default()
+        };
         s.solver.particle_radius = 0.003;
         s.pin.rest_time = 0.0;
         s.pin.speed = 0.3;
@@ -445,13 +450,22 @@ mod tests {
         // Cut the checkpoint after its second record and tear the next one in half.
         let text = std::fs::read_to_string(&ck).unwrap();
         let lines: Vec<&str> = text.lines().collect();
-        let torn = format!("{}\n{}\n{}\n{}", lines[0], lines[1], lines[2], &lines[3][..10]);
+        let torn = format!(
+            "{}\n{}\n{}\n{}",
+            lines[0],
+            lines[1],
+            lines[2],
+            &lines[3][..10]
+        );
         std::fs::write(&ck, torn).unwrap();
         let resumed = run_shard(&scn, spec, 2, &ck, &mut |_| {}).unwrap();
         assert!(resumed.simulated >= 1 && resumed.simulated < full.simulated);
         assert_eq!(resumed.states, full.states);
         for (a, b) in resumed.entries.iter().zip(&full.entries) {
-            assert_eq!((a.state, a.action, &a.result), (b.state, b.action, &b.result));
+            assert_eq!(
+                (a.state, a.action, &a.result),
+                (b.state, b.action, &b.result)
+            );
         }
         // A checkpoint of another scenario is refused.
         let mut other = scn.clone();

@@ -471,7 +471,8 @@ impl Sim {
                         if i < 0 || i >= nx as i64 {
                             continue;
                         }
-                        let p = lo + V3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * voxel;
+                        let p =
+                            lo + V3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * voxel;
                         let w = self.kernel.w((p - x).norm());
                         if w > 0.0 {
                             c[(k as usize * ny + j as usize) * nx + i as usize] += vol * w;

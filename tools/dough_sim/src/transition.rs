@@ -201,10 +201,11 @@ pub fn simulate_transition(
     let axis = V3::new(-action.angle.sin(), action.angle.cos(), 0.0);
     let c0 = V3::new(start_state.center[0], start_state.center[1], 0.0);
     let along = |x: &[V3]| {
-        x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-            let t = (p - c0).dot(&dir);
-            (lo.min(t), hi.max(t))
-        })
+        x.iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                let t = (p - c0).dot(&dir);
+                (lo.min(t), hi.max(t))
+            })
     };
     let (back, front0) = along(&pts);
     let r = scn.pin.radius;

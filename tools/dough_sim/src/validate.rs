@@ -130,7 +130,12 @@ fn volume(level: Level) -> Result<CaseResult, SolverError> {
         velocity: V3::new(u, 0.0, 0.0),
         spin: u / 0.025,
     };
-    let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate(), pin])?;
+    let mut sim = Sim::new(
+        params.clone(),
+        pts,
+        vol * params.density,
+        vec![plate(), pin],
+    )?;
     let reference = sim.colour_volume(0.25 * params.spacing());
     while sim.time < 0.16 / u {
         sim.step()?;
@@ -163,7 +168,12 @@ fn stefan_squeeze(level: Level) -> Result<CaseResult, SolverError> {
         normal: V3::new(0.0, 0.0, -1.0),
         velocity: V3::new(0.0, 0.0, -u),
     };
-    let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate(), top])?;
+    let mut sim = Sim::new(
+        params.clone(),
+        pts,
+        vol * params.density,
+        vec![plate(), top],
+    )?;
     // Squeeze by a sixth of the gap (the flow settles within a few steps: Stokes), then average
     // the force over the last third against the theory at each step's gap.
     let t_end = h0 / 6.0 / u;
@@ -251,7 +261,12 @@ fn calendering(level: Level) -> Result<CaseResult, SolverError> {
         velocity: V3::new(u, 0.0, 0.0),
         spin: u / rp,
     };
-    let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate(), pin])?;
+    let mut sim = Sim::new(
+        params.clone(),
+        pts,
+        vol * params.density,
+        vec![plate(), pin],
+    )?;
     // Roll until the pin is three quarters along the strip: behind it lies the rolled sheet.
     let x_stop = 0.25 * len;
     loop {
@@ -275,5 +290,12 @@ fn calendering(level: Level) -> Result<CaseResult, SolverError> {
         .count();
     let vp = sim.rest_volume() / sim.len() as f64;
     let measured = count as f64 * vp / ((x1 - x0) * 2.0 * y1);
-    Ok(result("calendering_exit", measured, 1.226 * gap, 0.1, &sim, t0))
+    Ok(result(
+        "calendering_exit",
+        measured,
+        1.226 * gap,
+        0.1,
+        &sim,
+        t0,
+    ))
 }

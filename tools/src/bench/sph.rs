@@ -43,7 +43,12 @@ fn step_latencies(scn: &Scenario, steps: usize, threads: usize) -> anyhow::Resul
             normal: Vector3::z(),
             velocity: Vector3::zeros(),
         };
-        let mut sim = Sim::new(scn.solver.clone(), pts, vol * scn.solver.density, vec![plate])?;
+        let mut sim = Sim::new(
+            scn.solver.clone(),
+            pts,
+            vol * scn.solver.density,
+            vec![plate],
+        )?;
         let mut lat = Vec::with_capacity(steps);
         for _ in 0..steps {
             let t = Instant::now();

@@ -147,7 +147,11 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             bar.set_length(p.total as u64);
             bar.reset_eta();
         }
-        bar.set_message(if p.discovering { "discovering" } else { "shard" });
+        bar.set_message(if p.discovering {
+            "discovering"
+        } else {
+            "shard"
+        });
         bar.set_position(p.done as u64);
     })?;
     bar.finish_and_clear();
