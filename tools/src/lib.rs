@@ -5,3 +5,4 @@ pub mod cli;
 pub mod bench;
 pub mod cmd;
 pub mod demo;
+pub mod figures;

@@ -1,6 +1,264 @@
-//! `rodyman stretch` (DESIGN.md section 9). Not implemented yet: owned by its issue.
+//! `rodyman stretch` (DESIGN.md section 9): the planner and the SPH dough plant in a closed loop
+//! without the robot.
+//!
+//! Each round: observe the plant's dough state, compare it with the prediction of the action just
+//! executed (replanning monitor), plan again when they diverge, apply the next action to the
+//! plant with the SPH simulator (`dough_sim::transition::simulate_transition`, the LUT's scenario
+//! at another particle radius so that the LUT's predictions are not exact), until the target is
+//! reached or the budget spent. Between passes the plant re-extrudes the dough from its state (a
+//! slab of the state's outline and thickness): the state is what a pass depends on in the LUT
+//! model too. Writes DIR/summary.json and the figures of Fig. 9.16/9.17 plus cost/IoU per action.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use clap::Parser;
+use dough_sim::scenario::{InitialShape, Scenario};
+use dough_sim::transition::{simulate_transition, Action as SimAction};
+use planner::lut::Lut;
+use planner::monitor::{Monitor, Verdict};
+use planner::search::Plan;
+use planner::target::{expect_radii, parse_state};
+use planner::Planner;
+
+use crate::figures;
+
+#[derive(Parser, Debug)]
+#[command(about = "Closed loop of planner and SPH dough plant, with figures")]
+struct Args {
+    /// Target: STATE.json, circle:D or ellipse:LxW@DEG.
+    #[arg(long)]
+    target: String,
+    /// The plant: `sph` (the only one).
+    #[arg(long, default_value = "sph")]
+    plant: String,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// LUT file.
+    #[arg(long, default_value = "planner/data/default.lut")]
+    lut: PathBuf,
+    /// Start: `ball` or a STATE.json.
+    #[arg(long, default_value = "ball")]
+    start: String,
+    /// greedy or beam.
+    #[arg(long, default_value = "beam")]
+    search: String,
+    /// Most actions.
+    #[arg(long, default_value_t = 12)]
+    max_actions: usize,
+    /// Plant particle radius, m; default 1.25 x the LUT scenario's (another resolution than the
+    /// LUT, DESIGN.md section 1).
+    #[arg(long)]
+    plant_particle_radius: Option<f64>,
+    /// Plant scenario (TOML); default: the LUT's own simulator parameters.
+    #[arg(long)]
+    plant_scenario: Option<PathBuf>,
+    /// Hardware map (TOML).
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Planner settings (TOML).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
 
 /// Entry point.
-pub fn run(_args: &[String]) -> anyhow::Result<()> {
-    anyhow::bail!("`stretch` is not implemented yet")
+pub fn run(args: &[String]) -> anyhow::Result<()> {
+    let a: Args = crate::cli::parse("stretch", args)?;
+    if a.plant != "sph" {
+        bail!("unknown plant `{}`: the only plant is sph", a.plant);
+    }
+    let beam = match a.search.as_str() {
+        "greedy" => false,
+        "beam" => true,
+        other => bail!("unknown search `{other}`: expected greedy or beam"),
+    };
+    let (map, mut cfg) = crate::cmd::plan::load_setup(a.map.as_ref(), a.config.as_ref())?;
+    cfg.search.max_actions = a.max_actions;
+    let n = map.dough.n_radii;
+    let target = parse_state(&a.target, n, map.dough.volume, 0.01).context("--target")?;
+    let start_spec = parse_state(&a.start, n, map.dough.volume, 0.01).context("--start")?;
+    expect_radii("--start", &start_spec, n)?;
+    let lut = Lut::read(&a.lut)?;
+    let mut scn = match &a.plant_scenario {
+        Some(p) => Scenario::from_file(p)?,
+        None => Scenario::from_toml_str(&lut.header.sim_params, "the LUT's simulator parameters")
+            .context("the LUT does not carry a dough_sim scenario; pass --plant-scenario")?,
+    };
+    scn.solver.particle_radius = a
+        .plant_particle_radius
+        .unwrap_or(1.25 * scn.solver.particle_radius);
+    scn.n_radii = n;
+    scn.validate()?;
+    let planner = Planner::new(lut, &target, &map, cfg.clone())?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("output directory {}", a.out.display()))?;
+    let plate = [map.plate.width, map.plate.height];
+
+    // The plant's dough: the ball as particles first, then slabs of the current state.
+    let mut plant_shape = if a.start == "ball" {
+        InitialShape::Ball {
+            volume: map.dough.volume,
+        }
+    } else {
+        InitialShape::State {
+            state: start_spec.clone(),
+        }
+    };
+    let mut y = start_spec.clone();
+    let mut monitor = Monitor::new(cfg.monitor.clone());
+    let mut plan: Option<Plan> = None;
+    let mut next = 0usize;
+    let mut replans = 0usize;
+    let mut records = Vec::new();
+    let c0 = planner.cost.cost(&y);
+    let (mut costs, mut ious) = (vec![c0.raw], vec![c0.iou]);
+    figures::shape_over_target(&a.out.join("shape_00.png"), &y, &target, plate, "start")?;
+    let mut done = 0usize;
+    let mut reason = String::from("action budget spent");
+    loop {
+        let c = planner.cost.cost(&y);
+        if c.value == 0.0 {
+            reason = "target reached".into();
+            break;
+        }
+        if done >= a.max_actions {
+            break;
+        }
+        let mut replan = true;
+        let mut decision = None;
+        if let Some(p) = &plan {
+            if next > 0 && next < p.steps.len() {
+                let d = monitor
+                    .check(done, &p.steps[next - 1].predicted, &y)
+                    .clone();
+                eprintln!(
+                    "stretch: after action {done}: {:?}: {}",
+                    d.verdict, d.reason
+                );
+                replan = d.verdict == Verdict::Replan;
+                decision = Some(d);
+            }
+        }
+        if replan {
+            if plan.is_some() {
+                replans += 1;
+            }
+            let p = match planner.plan(&y, beam) {
+                Ok(p) => p,
+                Err(e) if done > 0 => {
+                    reason = format!("replanning failed: {e}");
+                    eprintln!("stretch: {reason}");
+                    break;
+                }
+                Err(e) => return Err(e).context("planning from the start"),
+            };
+            eprintln!(
+                "stretch: {} plan from cost {:.3}: {} actions to predicted {:.3} ({})",
+                p.search,
+                c.raw,
+                p.steps.len(),
+                p.final_cost().raw,
+                p.stop_reason
+            );
+            if p.steps.is_empty() {
+                reason = format!("no action to take: {}", p.stop_reason);
+                break;
+            }
+            plan = Some(p);
+            next = 0;
+        }
+        let Some(p) = &plan else { bail!("no plan") };
+        let step = p.steps[next].clone();
+        next += 1;
+        let t0 = std::time::Instant::now();
+        let out = simulate_transition(
+            &scn,
+            &plant_shape,
+            SimAction {
+                height: step.action.height,
+                angle: step.action.angle,
+            },
+        )
+        .with_context(|| format!("SPH plant, action {}", done + 1))?;
+        done += 1;
+        y = out.result.clone();
+        plant_shape = InitialShape::State { state: y.clone() };
+        let ca = planner.cost.cost(&y);
+        eprintln!(
+            "stretch: action {done}: height {:.1} mm, angle {:.1} deg: cost {:.3} (predicted {:.3}), IoU {:.3}, {:.1} s SPH",
+            step.action.height * 1e3,
+            step.action.angle.to_degrees(),
+            ca.raw,
+            step.cost.raw,
+            ca.iou,
+            t0.elapsed().as_secs_f64()
+        );
+        costs.push(ca.raw);
+        ious.push(ca.iou);
+        figures::shape_over_target(
+            &a.out.join(format!("shape_{done:02}.png")),
+            &y,
+            &target,
+            plate,
+            &format!("after action {done}: cost {:.3}, IoU {:.3}", ca.raw, ca.iou),
+        )?;
+        figures::score_table(
+            &a.out.join(format!("scores_{done:02}.png")),
+            &step.table,
+            Some(step.cell),
+            &format!(
+                "decision {done} (cost before {:.3})",
+                step.table.cost_before
+            ),
+        )?;
+        records.push(serde_json::json!({
+            "height": step.action.height,
+            "angle": step.action.angle.to_degrees(),
+            "predicted_cost": step.cost.raw,
+            "cost": ca.raw,
+            "iou": ca.iou,
+            "predicted_state": step.predicted,
+            "state": y,
+            "monitor": decision,
+            "sph_seconds": out.wall_seconds,
+            "volume_error": out.volume_error,
+        }));
+        figures::cost_iou(
+            &a.out.join("cost_iou.png"),
+            &costs,
+            &ious,
+            cfg.cost.saturation,
+        )?;
+    }
+    let fin = planner.cost.cost(&y);
+    figures::cost_iou(
+        &a.out.join("cost_iou.png"),
+        &costs,
+        &ious,
+        cfg.cost.saturation,
+    )?;
+    let summary = serde_json::json!({
+        "final_cost": fin.raw,
+        "final_cost_saturated": fin.value,
+        "iou": fin.iou,
+        "actions": records,
+        "replans": replans,
+        "reached": fin.value == 0.0,
+        "stop_reason": reason,
+        "decisions": monitor.log,
+        "target": target,
+        "plant_particle_radius": scn.solver.particle_radius,
+    });
+    let p = a.out.join("summary.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&summary)?)
+        .with_context(|| p.display().to_string())?;
+    println!(
+        "{}",
+        serde_json::to_string(&serde_json::json!({
+            "final_cost": fin.raw, "iou": fin.iou, "actions": done, "replans": replans,
+            "reached": fin.value == 0.0, "summary": p,
+        }))?
+    );
+    Ok(())
 }
