@@ -65,6 +65,14 @@ struct Args {
     uds: Option<PathBuf>,
 }
 
+/// Both processes poll without sleeping. A SCHED_FIFO thread that runs more than
+/// `sched_rt_runtime_us` (950 ms by default) of each second is throttled for the rest of it, which
+/// would show up as a 50 ms "latency": after BUSY of polling the consumer flags its last
+/// acknowledgement with PAUSE_FLAG and both sleep, outside any timed interval.
+const BUSY: Duration = Duration::from_millis(400);
+const PAUSE: Duration = Duration::from_millis(80);
+const PAUSE_FLAG: u64 = 1 << 63;
+
 /// A consumer that makes no progress for this long has failed (a crashed peer, a lost sample).
 const STALL: Duration = Duration::from_secs(20);
 
@@ -349,11 +357,16 @@ fn measure<T: Kind>(
         stream
             .read_exact(&mut ack)
             .context("baseline socket acknowledgement")?;
+        let ack = u64::from_ne_bytes(ack);
+        if ack & PAUSE_FLAG != 0 {
+            // The consumer sleeps PAUSE now; start again once it is surely polling.
+            std::thread::sleep(PAUSE + PAUSE / 4);
+        }
 
         if i >= warmup {
             loan.push((loaned - loan_start) as f64 / 1e3);
             iox.push(latency as f64 / 1e3);
-            uds.push(u64::from_ne_bytes(ack) as f64 / 1e3);
+            uds.push((ack & !PAUSE_FLAG) as f64 / 1e3);
         }
     }
     let iceoryx2_us = summarize(&iox);
@@ -402,8 +415,16 @@ fn consumer(
     let acks = ports::publisher_with::<u64>(&node, &service(prefix, "ack"), &ACK_QOS)?;
     println!("ready");
     std::io::stdout().flush()?;
-    consume(&states, &acks, &mut stream, warmup + samples)?;
+    let mut busy_since = Instant::now();
     consume(
+        &mut busy_since,
+        &states,
+        &acks,
+        &mut stream,
+        warmup + samples,
+    )?;
+    consume(
+        &mut busy_since,
         &frames,
         &acks,
         &mut stream,
@@ -416,6 +437,7 @@ fn consumer(
 }
 
 fn consume<T: Kind>(
+    busy_since: &mut Instant,
     subscriber: &Subscriber<T>,
     acks: &Publisher<u64>,
     stream: &mut UnixStream,
@@ -460,7 +482,15 @@ fn consume<T: Kind>(
             );
         }
         let latency = now.saturating_sub(field(T::TS_OFFSET));
-        write_all_polling(stream, &latency.to_ne_bytes())?;
+        let pause = busy_since.elapsed() > BUSY;
+        write_all_polling(
+            stream,
+            &(latency | if pause { PAUSE_FLAG } else { 0 }).to_ne_bytes(),
+        )?;
+        if pause {
+            std::thread::sleep(PAUSE);
+            *busy_since = Instant::now();
+        }
     }
     Ok(())
 }
