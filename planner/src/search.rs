@@ -174,6 +174,29 @@ pub struct ScoreTable {
     /// `cost[i][j]`: predicted raw cost after (height i, angle j); None when not predictable or
     /// infeasible.
     pub cost: Vec<Vec<Option<f64>>>,
+    /// Why the empty cells are empty.
+    pub excluded: Excluded,
+}
+
+/// Counts of grid actions left out of a decision, by reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct Excluded {
+    /// The pin's holding points would leave the robot's reach.
+    pub unreachable: usize,
+    /// No LUT transition near the action on the neighbouring states.
+    pub no_transition: usize,
+    /// The predicted dough would leave the plate (or its margin).
+    pub off_plate: usize,
+}
+
+impl std::fmt::Display for Excluded {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} off the plate, {} out of reach, {} without a LUT transition",
+            self.off_plate, self.unreachable, self.no_transition
+        )
+    }
 }
 
 impl ScoreTable {
@@ -254,6 +277,7 @@ impl Problem<'_> {
             theta: y.theta,
             cost_before: cost_y.raw,
             cost: vec![vec![None; na]; nh],
+            excluded: Excluded::default(),
         };
         let mut children = Vec::with_capacity(nh * na);
         for i in 0..nh {
@@ -265,13 +289,16 @@ impl Problem<'_> {
                     angle: wrap_angle(y.theta + local),
                 };
                 if !self.bounds.pass_reachable(y, action) {
+                    table.excluded.unreachable += 1;
                     continue;
                 }
                 let Ok(l) = self.predictor.predict_local(&nb, height, local) else {
+                    table.excluded.no_transition += 1;
                     continue;
                 };
                 let state = crate::state::extend(y, &l);
                 if !self.bounds.on_plate(&state) {
+                    table.excluded.off_plate += 1;
                     continue;
                 }
                 let cost = self.cost.cost(&state);
@@ -326,7 +353,7 @@ impl Problem<'_> {
         let mut y = start.clone();
         let mut c = start_cost;
         while !plan.reached && plan.steps.len() < cfg.max_actions {
-            let (best, _) = match self.decide(&y) {
+            let (best, table) = match self.decide(&y) {
                 Ok(d) => d,
                 Err(e) => {
                     plan.stop_reason = format!("predicted state left the LUT: {e}");
@@ -334,7 +361,10 @@ impl Problem<'_> {
                 }
             };
             let Some(step) = best.filter(|s| s.cost.raw <= c.raw - cfg.min_gain) else {
-                plan.stop_reason = "no action improves the predicted cost".into();
+                plan.stop_reason = format!(
+                    "no action improves the predicted cost (excluded: {})",
+                    table.excluded
+                );
                 return Ok(plan);
             };
             y = step.predicted.clone();
