@@ -67,6 +67,12 @@ pub struct SolverParams {
     pub viscosity_tolerance: f64,
     /// Conjugate gradient iteration cap.
     pub viscosity_max_iterations: usize,
+    /// Uzawa iterations per step coupling pressure and viscosity (0: the plain splitting). Each
+    /// iteration solves the viscous system with the current pressure force and raises the
+    /// pressure by `mu * compression / dt`, the Stokes Schur complement's scale, so that
+    /// pressure-driven flow meets the viscous resistance; IISPH then removes what compression is
+    /// left. Costs one viscous solve per iteration.
+    pub stokes_iterations: usize,
 }
 
 impl Default for SolverParams {
@@ -89,6 +95,7 @@ impl Default for SolverParams {
             pressure_max_iterations: 100,
             viscosity_tolerance: 1e-5,
             viscosity_max_iterations: 400,
+            stokes_iterations: 0,
         }
     }
 }
@@ -319,6 +326,8 @@ pub struct Sim {
     pub v: Vec<V3>,
     /// Pressures (kept as the next solve's warm start).
     pub p: Vec<f64>,
+    /// Pressures of the Uzawa coupling (zero unless `stokes_iterations > 0`).
+    pub p_stokes: Vec<f64>,
     /// Densities of the last step.
     pub rho: Vec<f64>,
     /// The walls.
@@ -384,6 +393,7 @@ impl Sim {
             mass_total,
             v: vec![V3::zeros(); n],
             p: vec![0.0; n],
+            p_stokes: vec![0.0; n],
             rho: vec![params.density; n],
             x: positions,
             walls,
@@ -710,7 +720,11 @@ impl Sim {
         // splitting costs in pressure-driven flow at dt nu / spacing^2 >> 1.
         let g = V3::new(0.0, 0.0, -self.params.gravity * dt);
         let vin = std::mem::take(&mut self.v);
-        let vadv = self.solve_viscosity(dt, &vin, g);
+        let vadv = if self.params.stokes_iterations > 0 {
+            self.solve_stokes(dt, &vin, g)
+        } else {
+            self.solve_viscosity(dt, &vin, g, None)
+        };
         self.v = self.solve_pressure(dt, vadv);
         let (v, walls) = (&mut self.v, &self.walls);
         let dmin = 0.25 * self.params.spacing();
@@ -752,7 +766,7 @@ impl Sim {
     }
 
     /// Implicit viscosity: solves `(I - dt nu L) v_adv = v + dt g` by preconditioned CG.
-    fn solve_viscosity(&mut self, dt: f64, vin: &[V3], dv: V3) -> Vec<V3> {
+    fn solve_viscosity(&mut self, dt: f64, vin: &[V3], dv: V3, x0: Option<&[V3]>) -> Vec<V3> {
         let n = self.len();
         let p = &self.params;
         let vol = self.mass / p.density;
@@ -807,7 +821,10 @@ impl Sim {
             });
         };
         // Warm start from the explicit prediction.
-        let mut x: Vec<V3> = b.clone();
+        let mut x: Vec<V3> = match x0 {
+            Some(x0) => x0.to_vec(),
+            None => b.clone(),
+        };
         let mut ax = vec![V3::zeros(); n];
         apply(&x, &mut ax);
         let mut r: Vec<V3> = b.par_iter().zip(&ax).map(|(b, a)| b - a).collect();
@@ -852,6 +869,94 @@ impl Sim {
             self.stats.viscosity_unconverged += 1;
         }
         x
+    }
+
+    /// Pressure accelerations of the pressures `p` (pairs and walls, Akinci mirroring).
+    fn pressure_acc(&self, p: &[f64]) -> Vec<V3> {
+        let m = self.mass;
+        let rho0 = self.params.density;
+        let (rho, nb_count, nb_j, nb_grad, hits, hit_count, tables) = (
+            &self.rho,
+            &self.nb_count,
+            &self.nb_j,
+            &self.nb_grad,
+            &self.hits,
+            &self.hit_count,
+            &self.tables,
+        );
+        (0..self.len())
+            .into_par_iter()
+            .map(|i| {
+                let base = i * MAX_NEIGHBOURS;
+                let pi = p[i] / (rho[i] * rho[i]);
+                let mut s = V3::zeros();
+                for hh in &hits[i][..hit_count[i] as usize] {
+                    s += hh.n * (tables.grad(hh.d) * rho0 * pi);
+                }
+                for k in 0..nb_count[i] as usize {
+                    let j = nb_j[base + k] as usize;
+                    s -= nb_grad[base + k] * (m * (pi + p[j] / (rho[j] * rho[j])));
+                }
+                s
+            })
+            .collect()
+    }
+
+    /// Density each particle would reach moving with `u` for `dt`.
+    fn predicted_density(&self, dt: f64, u: &[V3]) -> Vec<f64> {
+        let m = self.mass;
+        let rho0 = self.params.density;
+        let (rho, nb_count, nb_j, nb_grad, hits, hit_count, tables) = (
+            &self.rho,
+            &self.nb_count,
+            &self.nb_j,
+            &self.nb_grad,
+            &self.hits,
+            &self.hit_count,
+            &self.tables,
+        );
+        (0..self.len())
+            .into_par_iter()
+            .map(|i| {
+                let base = i * MAX_NEIGHBOURS;
+                let mut div = 0.0;
+                for hh in &hits[i][..hit_count[i] as usize] {
+                    div += rho0 * (u[i] - hh.v).dot(&(-hh.n * tables.grad(hh.d)));
+                }
+                for k in 0..nb_count[i] as usize {
+                    let j = nb_j[base + k] as usize;
+                    div += m * (u[i] - u[j]).dot(&nb_grad[base + k]);
+                }
+                rho[i] + dt * div
+            })
+            .collect()
+    }
+
+    /// Uzawa coupling of pressure and implicit viscosity (see `stokes_iterations`).
+    fn solve_stokes(&mut self, dt: f64, vin: &[V3], dv: V3) -> Vec<V3> {
+        let rho0 = self.params.density;
+        let n = self.len();
+        // Warm start from the last step: the pressure of a slow viscous flow changes little
+        // between steps, and a few iterations per step then track it.
+        let mut p = std::mem::take(&mut self.p_stokes);
+        let mut u: Option<Vec<V3>> = None;
+        for it in 0..self.params.stokes_iterations {
+            let ap = self.pressure_acc(&p);
+            let rhs: Vec<V3> = vin.iter().zip(&ap).map(|(v, a)| v + a * dt).collect();
+            let next = self.solve_viscosity(dt, &rhs, dv, u.as_deref());
+            let rp = self.predicted_density(dt, &next);
+            let err = det_sum(n, |i| (rp[i] - rho0).max(0.0)) / (n as f64 * rho0);
+            let mu = &self.mu;
+            p.par_iter_mut().enumerate().for_each(|(i, pi)| {
+                *pi = (*pi + mu[i] * (rp[i] - rho0) / (rho0 * dt)).max(0.0);
+            });
+            u = Some(next);
+            if err <= self.params.pressure_tolerance && it >= 1 {
+                break;
+            }
+        }
+        self.p_stokes = p;
+        u.unwrap_or_else(|| vin.to_vec())
     }
 
     /// IISPH: pressures that make the predicted density the rest density; returns the new
@@ -973,7 +1078,7 @@ impl Sim {
             let rho = self.rho[i];
             // Pressure: the reaction of the particle's acceleration -rho0 p/rho^2 g_i.
             let gi = -n * self.tables.grad(d);
-            f += gi * (m * rho0 * self.p[i] / (rho * rho));
+            f += gi * (m * rho0 * (self.p[i] + self.p_stokes[i]) / (rho * rho));
             // Viscous traction: the reaction of the wall term of the Laplacian.
             let nu = self.mu[i] / rho0;
             f += (self.v[i] - vw) * (m * nu * wall_k * self.tables.visc(d));

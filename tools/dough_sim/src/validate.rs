@@ -96,18 +96,28 @@ fn result(
     }
 }
 
-/// Runs case `name` at `level`; `None` for an unknown name.
+/// Runs case `name` at `level` with the default solver; `None` for an unknown name.
 pub fn run_case(name: &str, level: Level) -> Option<Result<CaseResult, SolverError>> {
+    run_case_with(name, level, &SolverParams::default())
+}
+
+/// Runs case `name` at `level` with the numerical settings of `base` (iterations, tolerances,
+/// Uzawa coupling, CFL); the case sets the physics (radius, viscosity, gravity) itself.
+pub fn run_case_with(
+    name: &str,
+    level: Level,
+    base: &SolverParams,
+) -> Option<Result<CaseResult, SolverError>> {
     Some(match name {
-        "volume" => volume(level),
-        "stefan_squeeze" => stefan_squeeze(level),
-        "gravity_slump" => gravity_slump(level),
-        "calendering_exit" => calendering(level),
+        "volume" => volume(level, base),
+        "stefan_squeeze" => stefan_squeeze(level, base),
+        "gravity_slump" => gravity_slump(level, base),
+        "calendering_exit" => calendering(level, base),
         _ => return None,
     })
 }
 
-fn volume(level: Level) -> Result<CaseResult, SolverError> {
+fn volume(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> {
     let t0 = Instant::now();
     let r = match level {
         Level::Coarse => 0.002,
@@ -115,7 +125,7 @@ fn volume(level: Level) -> Result<CaseResult, SolverError> {
     };
     let params = SolverParams {
         particle_radius: r,
-        ..SolverParams::default()
+        ..base.clone()
     };
     let disk = InitialShape::Disk {
         radius: 0.04,
@@ -146,7 +156,7 @@ fn volume(level: Level) -> Result<CaseResult, SolverError> {
     Ok(result("volume", measured, vol, 0.01, &sim, t0))
 }
 
-fn stefan_squeeze(level: Level) -> Result<CaseResult, SolverError> {
+fn stefan_squeeze(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> {
     let t0 = Instant::now();
     let (r, r0, h0) = match level {
         Level::Coarse => (0.002, 0.045, 0.012),
@@ -155,7 +165,7 @@ fn stefan_squeeze(level: Level) -> Result<CaseResult, SolverError> {
     let params = SolverParams {
         particle_radius: r,
         gravity: 0.0,
-        ..SolverParams::default()
+        ..base.clone()
     };
     let disk = InitialShape::Disk {
         radius: r0,
@@ -195,7 +205,7 @@ fn stefan_squeeze(level: Level) -> Result<CaseResult, SolverError> {
     Ok(result("stefan_squeeze", fm / n, ft / n, 0.1, &sim, t0))
 }
 
-fn gravity_slump(level: Level) -> Result<CaseResult, SolverError> {
+fn gravity_slump(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> {
     let t0 = Instant::now();
     let r = match level {
         Level::Coarse => 0.0025,
@@ -203,7 +213,7 @@ fn gravity_slump(level: Level) -> Result<CaseResult, SolverError> {
     };
     let params = SolverParams {
         particle_radius: r,
-        ..SolverParams::default()
+        ..base.clone()
     };
     let (pts, vol) = particles_for(&InitialShape::Ball { volume: 300e-6 }, params.spacing());
     let mut sim = Sim::new(params.clone(), pts, vol * params.density, vec![plate()])?;
@@ -221,7 +231,7 @@ fn gravity_slump(level: Level) -> Result<CaseResult, SolverError> {
     Ok(result("gravity_slump", measured, theory, 0.1, &sim, t0))
 }
 
-fn calendering(level: Level) -> Result<CaseResult, SolverError> {
+fn calendering(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> {
     let t0 = Instant::now();
     let (r, gap) = match level {
         Level::Coarse => (0.0015, 0.008),
@@ -230,7 +240,7 @@ fn calendering(level: Level) -> Result<CaseResult, SolverError> {
     let params = SolverParams {
         particle_radius: r,
         gravity: 0.0,
-        ..SolverParams::default()
+        ..base.clone()
     };
     let s = params.spacing();
     // A strip 3 gaps thick, wide across the pass so that the middle flows as in plane strain.

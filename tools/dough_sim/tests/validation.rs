@@ -55,3 +55,21 @@ fn a_calendered_sheet_leaves_the_pin_at_1_226_times_the_gap_within_ten_percent()
 fn an_unknown_case_name_is_reported_as_unknown() {
     assert!(run_case("bogus", Level::Coarse).is_none());
 }
+
+#[test]
+fn with_the_uzawa_coupling_the_squeeze_force_matches_stefan_within_ten_percent() {
+    let base = dough_sim::sph::SolverParams {
+        stokes_iterations: 5,
+        ..dough_sim::sph::SolverParams::default()
+    };
+    let r = dough_sim::validate::run_case_with("stefan_squeeze", Level::Coarse, &base)
+        .expect("known case")
+        .expect("the case runs");
+    eprintln!(
+        "stefan_squeeze (Uzawa 5): measured {:.6e} theory {:.6e} error {:.2} %",
+        r.measured,
+        r.theory,
+        100.0 * r.rel_error
+    );
+    assert_within(&r);
+}

@@ -16,7 +16,8 @@ use anyhow::{bail, Context};
 use clap::Parser;
 use dough_sim::lutgen::{run_shard, ShardOutput, ShardSpec};
 use dough_sim::scenario::Scenario;
-use dough_sim::validate::{run_case, Level, CASES};
+use dough_sim::sph::SolverParams;
+use dough_sim::validate::{run_case_with, Level, CASES};
 use planner::lut::{ActionGrid, Lut, LutBuilder, LutHeader};
 
 #[derive(Parser, Debug)]
@@ -77,6 +78,9 @@ struct ValidateArgs {
     /// Run only these cases (volume, stefan_squeeze, gravity_slump, calendering_exit).
     #[arg(long = "case")]
     cases: Vec<String>,
+    /// Uzawa pressure-viscosity iterations per step (solver option `stokes_iterations`).
+    #[arg(long, default_value_t = 0)]
+    stokes: usize,
 }
 
 /// Entry point.
@@ -264,7 +268,11 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
     let mut failed = Vec::new();
     for n in &names {
         eprintln!("validate: {n} ...");
-        let r = run_case(n, level)
+        let base = SolverParams {
+            stokes_iterations: a.stokes,
+            ..SolverParams::default()
+        };
+        let r = run_case_with(n, level, &base)
             .with_context(|| format!("unknown case `{n}` (cases: {})", CASES.join(", ")))?
             .with_context(|| format!("case {n}"))?;
         eprintln!(
@@ -283,7 +291,10 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
         }
         cases.push(r);
     }
-    println!("{}", serde_json::json!({ "cases": cases }));
+    println!(
+        "{}",
+        serde_json::json!({ "cases": cases, "level": if a.coarse { "coarse" } else { "fine" }, "stokes_iterations": a.stokes })
+    );
     if !failed.is_empty() {
         bail!("validation failed: {}", failed.join(", "));
     }
