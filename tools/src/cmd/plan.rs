@@ -62,8 +62,15 @@ pub(crate) fn load_setup(
     Ok((map, cfg))
 }
 
-/// Entry point.
+/// Entry point: prints [`plan_json`].
 pub fn run(args: &[String]) -> anyhow::Result<()> {
+    let out = plan_json(args)?;
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+/// The plan of `rodyman plan ARGS` as the JSON value the command prints.
+pub fn plan_json(args: &[String]) -> anyhow::Result<serde_json::Value> {
     let a: Args = crate::cli::parse("plan", args)?;
     let beam = match a.search.as_str() {
         "greedy" => false,
@@ -116,6 +123,5 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         "start_cost": plan.start_cost.raw,
         "stop_reason": plan.stop_reason,
     });
-    println!("{}", serde_json::to_string_pretty(&out)?);
-    Ok(())
+    Ok(out)
 }

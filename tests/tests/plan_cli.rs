@@ -1,0 +1,204 @@
+//! `rodyman plan` and `rodyman stretch` end to end on files: plans from the default ball to disks
+//! and ellipses the dough can cover, greedy against beam, and the refusal of bad input (infeasible
+//! target, unknown target syntax, LUT/grid mismatch, a state with the wrong number of radii, a
+//! corrupted LUT) with a clear error each.
+//!
+//! The LUT here is built with `planner::standin`, the analytic TEST FIXTURE (not the SPH model):
+//! these tests check the planner's machinery, not the dough physics.
+
+use std::path::{Path, PathBuf};
+
+use hw_config::dough::DoughShape;
+use planner::lut::{ActionGrid, Lut};
+
+fn fixture_lut(dir: &Path) -> PathBuf {
+    let ball = DoughShape::ball(300e-6, 36);
+    let lut = planner::standin::lut(&ball, 400, &ActionGrid::default());
+    let p = dir.join("standin.lut");
+    lut.write(&p).unwrap();
+    p
+}
+
+fn plan(args: &[&str]) -> anyhow::Result<serde_json::Value> {
+    let a: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+    tools::cmd::plan::plan_json(&a)
+}
+
+fn error_of(args: &[&str]) -> String {
+    let e = plan(args).expect_err("the command should refuse this input");
+    format!("{e:#}")
+}
+
+#[test]
+fn plans_from_the_ball_reach_coverable_disks_and_ellipses_within_twelve_actions() {
+    let dir = tempfile::tempdir().unwrap();
+    let lut = fixture_lut(dir.path());
+    let lut = lut.to_str().unwrap();
+    let mut beam_better = 0;
+    let targets = [
+        "circle:0.16",
+        "circle:0.18",
+        "ellipse:0.22x0.14@30",
+        "ellipse:0.25x0.12@0",
+        "ellipse:0.20x0.15@-60",
+    ];
+    for t in targets {
+        let g = plan(&["--lut", lut, "--target", t, "--search", "greedy"]).unwrap();
+        let b = plan(&["--lut", lut, "--target", t, "--search", "beam"]).unwrap();
+        for (name, p) in [("greedy", &g), ("beam", &b)] {
+            let actions = p["actions"].as_array().unwrap();
+            assert!(actions.len() <= 12, "{name} {t}");
+            for a in actions {
+                let h = a["height"].as_f64().unwrap();
+                assert!((0.008 - 1e-9..=0.020 + 1e-9).contains(&h));
+                assert!(a["angle"].as_f64().unwrap().abs() <= 180.0 + 1e-9);
+            }
+        }
+        // The beam search reaches every one of these targets; greedy may stall (no single action
+        // improves the cost) where a look-ahead finds a way.
+        let actions = b["actions"].as_array().unwrap();
+        assert!(
+            b["reached"].as_bool().unwrap(),
+            "beam {t}: {}",
+            b["stop_reason"]
+        );
+        let last = actions.last().unwrap();
+        assert!(last["predicted_cost_raw"].as_f64().unwrap() <= 0.1);
+        assert_eq!(last["predicted_cost"].as_f64().unwrap(), 0.0);
+        let nb = actions.len();
+        let ng = g["actions"].as_array().unwrap().len();
+        if g["reached"].as_bool().unwrap() {
+            assert!(nb <= ng, "{t}: beam {nb} > greedy {ng}");
+            beam_better += (nb < ng) as usize;
+        } else {
+            beam_better += 1;
+        }
+        eprintln!(
+            "{t}: greedy {ng} actions (reached {}), beam {nb} actions",
+            g["reached"]
+        );
+    }
+    eprintln!(
+        "beam better than greedy (shorter, or reached where greedy stalled) on {beam_better} of {} targets",
+        targets.len()
+    );
+}
+
+#[test]
+fn a_target_larger_than_the_dough_can_cover_is_refused_as_infeasible() {
+    let dir = tempfile::tempdir().unwrap();
+    let lut = fixture_lut(dir.path());
+    let e = error_of(&["--lut", lut.to_str().unwrap(), "--target", "circle:0.26"]);
+    assert!(e.contains("infeasible target") && e.contains("cm^2"), "{e}");
+    let e = error_of(&[
+        "--lut",
+        lut.to_str().unwrap(),
+        "--target",
+        "ellipse:0.39x0.1@0",
+    ]);
+    assert!(e.contains("does not fit on the"), "{e}");
+}
+
+#[test]
+fn an_unknown_target_syntax_is_refused_with_the_accepted_forms() {
+    let dir = tempfile::tempdir().unwrap();
+    let lut = fixture_lut(dir.path());
+    let e = error_of(&["--lut", lut.to_str().unwrap(), "--target", "square:0.2"]);
+    assert!(
+        e.contains("unknown state `square:0.2`") && e.contains("ellipse:LxW@DEG"),
+        "{e}"
+    );
+    let e = error_of(&["--lut", lut.to_str().unwrap(), "--target", "ellipse:0.2x@5"]);
+    assert!(e.contains("bad ellipse"), "{e}");
+    let e = error_of(&[
+        "--lut",
+        lut.to_str().unwrap(),
+        "--target",
+        "circle:0.16",
+        "--search",
+        "astar",
+    ]);
+    assert!(e.contains("unknown search `astar`"), "{e}");
+}
+
+#[test]
+fn a_lut_of_another_grid_is_refused_with_the_mismatch_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let ball = DoughShape::ball(300e-6, 36);
+    let grid = ActionGrid {
+        heights_m: vec![0.008, 0.012],
+        angles_deg: vec![0.0, 90.0, 180.0, 270.0],
+    };
+    let p = dir.path().join("coarse.lut");
+    planner::standin::lut(&ball, 10, &grid).write(&p).unwrap();
+    let e = error_of(&["--lut", p.to_str().unwrap(), "--target", "circle:0.16"]);
+    assert!(e.contains("LUT grid mismatch: heights"), "{e}");
+    let ball24 = DoughShape::ball(300e-6, 24);
+    planner::standin::lut(&ball24, 10, &ActionGrid::default())
+        .write(&p)
+        .unwrap();
+    let e = error_of(&["--lut", p.to_str().unwrap(), "--target", "circle:0.16"]);
+    assert!(e.contains("radii per state is 24, expected 36"), "{e}");
+}
+
+#[test]
+fn a_start_state_with_the_wrong_number_of_radii_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let lut = fixture_lut(dir.path());
+    let s = dir.path().join("start.json");
+    let state = DoughShape::disk([0.0, 0.0], 0.05, 24, 0.03);
+    std::fs::write(&s, serde_json::to_string(&state).unwrap()).unwrap();
+    let e = error_of(&[
+        "--lut",
+        lut.to_str().unwrap(),
+        "--start",
+        s.to_str().unwrap(),
+        "--target",
+        "circle:0.16",
+    ]);
+    assert!(e.contains("has 24 radii, the LUT has 36"), "{e}");
+}
+
+#[test]
+fn a_corrupted_or_missing_lut_is_refused_as_such() {
+    let dir = tempfile::tempdir().unwrap();
+    let lut = fixture_lut(dir.path());
+    let mut bytes = std::fs::read(&lut).unwrap();
+    let i = bytes.len() / 2;
+    bytes[i] ^= 1;
+    std::fs::write(&lut, &bytes).unwrap();
+    let e = error_of(&["--lut", lut.to_str().unwrap(), "--target", "circle:0.16"]);
+    assert!(e.contains("corrupted"), "{e}");
+    let e = error_of(&["--lut", "/nonexistent.lut", "--target", "circle:0.16"]);
+    assert!(e.contains("/nonexistent.lut"), "{e}");
+    assert!(Lut::read("/nonexistent.lut").is_err());
+}
+
+#[test]
+fn stretch_refuses_an_unknown_plant_and_a_lut_without_a_simulator_scenario() {
+    let dir = tempfile::tempdir().unwrap();
+    let lut = fixture_lut(dir.path());
+    let out = dir.path().join("out");
+    let run = |extra: &[&str]| {
+        let mut a: Vec<String> = [
+            "--lut",
+            lut.to_str().unwrap(),
+            "--target",
+            "circle:0.16",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        tools::cmd::stretch::run(&a)
+            .map(|_| ())
+            .map_err(|e| format!("{e:#}"))
+    };
+    let e = run(&["--plant", "fem"]).unwrap_err();
+    assert!(e.contains("unknown plant `fem`"), "{e}");
+    // The stand-in LUT carries no dough_sim scenario: the plant cannot guess one.
+    let e = run(&[]).unwrap_err();
+    assert!(e.contains("--plant-scenario"), "{e}");
+}
