@@ -1,0 +1,517 @@
+//! In-process tests of the master against the emulator over [`MemoryBus`]: enabling, holding,
+//! tracking (checked against the second-order model's frequency response), every injected fault,
+//! quick stop and disable, malformed traffic.
+
+use hw_config::map::HardwareMap;
+use hw_config::model::JOINT_NAMES;
+
+use super::cia402::Cia402State;
+use super::emulator::{initial_posture, BusEmulator, DriveDynamics, InjectedFault};
+use super::*;
+
+struct Rig {
+    master: DriveSet<MemoryEndpoint>,
+    emulators: Vec<(MemoryEndpoint, BusEmulator)>,
+    /// A third endpoint per bus for injecting foreign frames.
+    peers: Vec<MemoryEndpoint>,
+    cycle: u64,
+    now_ns: u64,
+}
+
+impl Rig {
+    fn new() -> Self {
+        Self::with_map(&HardwareMap::default_map())
+    }
+
+    fn with_map(map: &HardwareMap) -> Self {
+        let q0 = initial_posture(map);
+        let mut masters = Vec::new();
+        let mut emulators = Vec::new();
+        let mut peers = Vec::new();
+        for (i, b) in map.buses.iter().enumerate() {
+            let bus = MemoryBus::with_capacity(&b.name, 3, 256);
+            masters.push(bus.endpoint());
+            emulators.push((
+                bus.endpoint(),
+                BusEmulator::from_map(map, i, &q0, DriveDynamics::default()).unwrap(),
+            ));
+            peers.push(bus.endpoint());
+        }
+        let mut master = DriveSet::new(map, masters).unwrap();
+        master.start(0).unwrap();
+        let mut rig = Rig {
+            master,
+            emulators,
+            peers,
+            cycle: 0,
+            now_ns: 0,
+        };
+        rig.run_emulators();
+        rig
+    }
+
+    fn run_emulators(&mut self) {
+        for (ep, emu) in self.emulators.iter_mut() {
+            let mut outbox: heapless::Vec<CanFrame, 512> = heapless::Vec::new();
+            emu.tick(self.now_ns, &mut |f| {
+                let _ = outbox.push(*f);
+            });
+            while let Some(f) = ep.recv().unwrap() {
+                emu.on_frame(&f, &mut |f| {
+                    let _ = outbox.push(*f);
+                });
+            }
+            for f in &outbox {
+                ep.send(f).unwrap();
+            }
+        }
+        // The injection endpoints never read: drain them so their rings do not fill up.
+        for p in self.peers.iter_mut() {
+            while p.recv().unwrap().is_some() {}
+        }
+    }
+
+    /// One control cycle: poll, optional enable step, write, emulators answer.
+    fn cycle(&mut self, q_cmd: &[f64; JOINTS], enabling: bool) -> EnableProgress {
+        self.cycle += 1;
+        self.now_ns += 1_000_000;
+        self.master.poll(self.cycle);
+        let p = if enabling {
+            self.master.enable_step(self.cycle)
+        } else {
+            EnableProgress::InProgress
+        };
+        self.master.write(q_cmd, self.cycle).unwrap();
+        self.run_emulators();
+        p
+    }
+
+    fn enable(&mut self) -> u64 {
+        for _ in 0..200 {
+            let q = self.master.positions();
+            if self.cycle(&q, true) == EnableProgress::AllEnabled {
+                return self.cycle;
+            }
+        }
+        panic!("drives did not enable in 200 cycles");
+    }
+
+    fn emulated(&mut self, joint: usize) -> &mut super::emulator::EmulatedDrive {
+        self.emulators
+            .iter_mut()
+            .find_map(|(_, e)| e.drive_for_joint_mut(joint))
+            .expect("joint on some bus")
+    }
+}
+
+#[test]
+fn all_eighteen_drives_walk_the_state_machine_to_operation_enabled_and_hold_their_posture() {
+    let mut rig = Rig::new();
+    let enabled_at = rig.enable();
+    // NMT start, boot (2 SYNCs), then shutdown, switch on, enable: a handful of cycles.
+    assert!(enabled_at < 20, "enabled at cycle {enabled_at}");
+    let q0 = initial_posture(&HardwareMap::default_map());
+    for _ in 0..500 {
+        let q = q0;
+        rig.cycle(&q, false);
+        assert_eq!(rig.master.check(rig.cycle), Ok(()));
+    }
+    for j in 0..JOINTS {
+        let fb = rig.master.feedback()[j];
+        assert_eq!(
+            fb.state,
+            Cia402State::OperationEnabled,
+            "{}",
+            JOINT_NAMES[j]
+        );
+        let truth = rig.emulated(j).position();
+        // One encoder count of the 17-bit encoder through a 120:1 gear is 0.4 urad.
+        assert!(
+            (fb.position - truth).abs() < 1e-6,
+            "{}: {} vs {truth}",
+            JOINT_NAMES[j],
+            fb.position
+        );
+        assert!((fb.position - q0[j].clamp(-10.0, 10.0)).abs() < 1e-4 || j >= 16);
+        assert_eq!(fb.sync_lag, 0);
+        assert_eq!(fb.nmt, codec::NmtState::Operational);
+    }
+    for s in rig.master.bus_stats() {
+        assert_eq!(
+            s.rx_malformed + s.rx_unknown_node + s.rx_bad_statusword + s.tx_errors,
+            0,
+            "{s:?}"
+        );
+    }
+}
+
+#[test]
+fn counts_and_radians_convert_with_gear_sign_and_offset() {
+    let mut map = HardwareMap::default_map();
+    let d = map
+        .drives
+        .iter_mut()
+        .find(|d| d.joint == "arm_left_3_joint")
+        .unwrap();
+    d.sign = -1;
+    d.offset = 0.25;
+    d.gear_ratio = 100.0;
+    d.counts_per_rad = 4096.0 / (2.0 * std::f64::consts::PI);
+    let rig = Rig::with_map(&map);
+    let j = JOINT_NAMES
+        .iter()
+        .position(|n| *n == "arm_left_3_joint")
+        .unwrap();
+    // One joint revolution past the offset is 100 motor revolutions of 4096 counts, reversed.
+    let q = 0.25 + 2.0 * std::f64::consts::PI;
+    assert_eq!(rig.master.joint_to_counts(j, q), -409_600);
+    assert_eq!(rig.master.joint_to_counts(j, 0.25), 0);
+    for c in [-1_000_000, -1, 0, 7, 123_456] {
+        let q = rig.master.counts_to_joint(j, c);
+        assert_eq!(rig.master.joint_to_counts(j, q), c);
+    }
+}
+
+#[test]
+fn the_emulated_position_loop_matches_the_second_order_frequency_response() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 0; // torso_1_joint, 0.9 rad/s limit
+    let base = rig.master.positions();
+    let (amp, f) = (0.05, 2.0);
+    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+    let n = 3000;
+    for k in 0..n {
+        let t = k as f64 * 1e-3;
+        let mut q = base;
+        q[j] = base[j] + amp * (2.0 * std::f64::consts::PI * f * t).sin();
+        rig.cycle(&q, false);
+        if k > 1000 {
+            let y = rig.emulated(j).position() - base[j];
+            lo = lo.min(y);
+            hi = hi.max(y);
+        }
+    }
+    let measured = (hi - lo) / 2.0 / amp;
+    let d = DriveDynamics::default();
+    let r = f / d.bandwidth_hz;
+    let theory = 1.0 / ((1.0 - r * r).powi(2) + (2.0 * d.damping * r).powi(2)).sqrt();
+    assert!(
+        (measured - theory).abs() < 0.01,
+        "gain {measured} vs theory {theory}"
+    );
+    assert_eq!(rig.master.check(rig.cycle), Ok(()));
+}
+
+#[test]
+fn the_reported_velocity_is_the_drive_velocity_in_joint_units() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 3;
+    let mut q = rig.master.positions();
+    for _ in 0..400 {
+        q[j] += 0.0004; // 0.4 rad/s ramp
+        rig.cycle(&q, false);
+    }
+    let v = rig.master.feedback()[j].velocity;
+    let truth = rig.emulated(j).velocity();
+    // The report is the drive's velocity to the 0.001 rad/s resolution of the TPDO; the drive
+    // follows the 0.4 rad/s staircase of 1 ms targets to within 1 % at the sampling instant.
+    assert!(
+        (v - truth).abs() <= 0.0005 + 1e-12,
+        "velocity {v}, drive {truth}"
+    );
+    assert!((v - 0.4).abs() < 0.004, "velocity {v}");
+}
+
+#[test]
+fn a_drive_that_stops_answering_is_a_feedback_timeout_after_the_configured_cycles() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = JOINT_NAMES
+        .iter()
+        .position(|n| *n == "arm_left_3_joint")
+        .unwrap();
+    rig.emulated(j).inject(InjectedFault::Silent);
+    let limit = rig.master.limits().feedback_timeout_cycles;
+    let q = rig.master.positions();
+    let mut detected = None;
+    for k in 1..=limit + 5 {
+        rig.cycle(&q, false);
+        if let Err(f) = rig.master.check(rig.cycle) {
+            detected = Some((k, f));
+            break;
+        }
+    }
+    let (k, f) = detected.expect("silence not detected");
+    assert_eq!(f.joint, j);
+    assert!(
+        matches!(f.kind, DriveFaultKind::FeedbackTimeout { .. }),
+        "{f:?}"
+    );
+    assert_eq!(f.code(), ipc_schema::FaultCode::FeedbackTimeout);
+    // The TPDO answering the SYNC of the injection cycle was already on the bus, so the last
+    // feedback is from cycle 1; the fault is raised in the first cycle past the limit after it.
+    assert_eq!(k, limit + 2);
+}
+
+#[test]
+fn an_emcy_is_a_drive_fault_with_its_code_and_a_fault_reset_recovers_the_drive() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 10;
+    rig.emulated(j).inject(InjectedFault::Emcy { code: 0x2310 });
+    let q = rig.master.positions();
+    rig.cycle(&q, false);
+    rig.cycle(&q, false);
+    let f = rig.master.check(rig.cycle).unwrap_err();
+    assert_eq!(
+        f,
+        DriveFault {
+            joint: j,
+            kind: DriveFaultKind::Fault { emcy: Some(0x2310) }
+        }
+    );
+    assert_eq!(f.detail(), 0x2310);
+    assert_eq!(rig.master.feedback()[j].state, Cia402State::Fault);
+    // Re-enabling resets the fault (rising edge of bit 7) and walks the drive back up.
+    rig.enable();
+    assert_eq!(rig.master.check(rig.cycle), Ok(()));
+    assert!(!rig.master.feedback()[j].fault);
+    assert_eq!(
+        rig.master.feedback()[j].last_emcy,
+        Some(0x2310),
+        "kept for the report"
+    );
+}
+
+#[test]
+fn a_position_jump_is_detected_on_the_next_tpdo() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 5;
+    let q = rig.master.positions();
+    rig.cycle(&q, false);
+    rig.emulated(j)
+        .inject(InjectedFault::PositionJump { rad: 0.05 });
+    rig.cycle(&q, false);
+    rig.cycle(&q, false);
+    assert_eq!(
+        rig.master.check(rig.cycle),
+        Err(DriveFault {
+            joint: j,
+            kind: DriveFaultKind::PositionJump
+        })
+    );
+    rig.master.clear_faults();
+    // The drive's loop pulls the joint back smoothly: no new jump.
+    for _ in 0..50 {
+        rig.cycle(&q, false);
+    }
+    assert_eq!(rig.master.check(rig.cycle), Ok(()));
+}
+
+#[test]
+fn late_tpdos_are_recognised_by_the_sync_echo_even_when_they_keep_coming_every_cycle() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 12;
+    rig.emulated(j).inject(InjectedFault::LateTpdo { syncs: 3 });
+    let q = rig.master.positions();
+    let mut lags = Vec::new();
+    for _ in 0..20 {
+        rig.cycle(&q, false);
+        lags.push(rig.master.feedback()[j].sync_lag);
+    }
+    // After the delay line fills, one TPDO per cycle arrives again, each 3 SYNCs old.
+    assert!(lags[10..].iter().all(|&l| l == 3), "{lags:?}");
+    assert_eq!(
+        rig.master.check(rig.cycle),
+        Err(DriveFault {
+            joint: j,
+            kind: DriveFaultKind::LateFeedback { lag: 3 }
+        })
+    );
+    rig.emulated(j).inject(InjectedFault::Heal);
+    rig.cycle(&q, false);
+    rig.cycle(&q, false);
+    assert_eq!(rig.master.feedback()[j].sync_lag, 0);
+}
+
+#[test]
+fn quick_stop_holds_every_drive_in_quick_stop_active_and_disable_switches_them_off() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let mut q = rig.master.positions();
+    for _ in 0..100 {
+        q[2] += 0.0005;
+        rig.cycle(&q, false);
+    }
+    rig.master.quick_stop(rig.cycle);
+    rig.run_emulators();
+    let moving_at_stop = rig.emulated(2).position();
+    for _ in 0..200 {
+        q[2] += 0.0005; // the stale reference keeps going; the drives must not follow
+        rig.cycle(&q, false);
+    }
+    for (fb, name) in rig.master.feedback().iter().zip(JOINT_NAMES) {
+        assert_eq!(fb.state, Cia402State::QuickStopActive, "{name}");
+    }
+    let stopped = rig.emulated(2).position();
+    assert!(rig.emulated(2).velocity().abs() < 1e-6);
+    // Ramp-down distance of a joint at 0.5 rad/s with a 40 Hz loop: a few mrad, not 0.1 rad.
+    assert!(
+        (stopped - moving_at_stop).abs() < 0.01,
+        "{moving_at_stop} -> {stopped}"
+    );
+    rig.master.disable(rig.cycle);
+    rig.run_emulators();
+    rig.cycle(&q, false);
+    rig.cycle(&q, false);
+    assert!(rig
+        .master
+        .feedback()
+        .iter()
+        .all(|f| f.state == Cia402State::SwitchOnDisabled));
+}
+
+#[test]
+fn malformed_and_foreign_frames_are_counted_and_change_nothing() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let before = rig.master.feedback()[0];
+    let junk = [
+        CanFrame::new(0x181, &[0x37, 0x00], false).unwrap(), // TPDO1 too short
+        CanFrame::new(0x181, &[0x25, 0, 0, 0, 0, 0, 0, 0], false).unwrap(), // impossible statusword
+        CanFrame::new(0x1FF, &[0x40, 0, 0, 0, 0, 0, 0, 0], false).unwrap(), // TPDO1 of node 127, not in the map
+        CanFrame::new(0x581, &[0; 8], false).unwrap(),                      // SDO: not our protocol
+        CanFrame::new(0x701, &[0x42], false).unwrap(),                      // undefined NMT state
+    ];
+    for f in &junk {
+        rig.peers[0].send(f).unwrap();
+    }
+    let s0 = rig.master.bus_stats()[0];
+    rig.master.poll(rig.cycle + 1);
+    let mut s = rig.master.bus_stats()[0];
+    s.rx_malformed -= s0.rx_malformed;
+    s.rx_bad_statusword -= s0.rx_bad_statusword;
+    s.rx_unknown_node -= s0.rx_unknown_node;
+    assert_eq!(s.rx_malformed, 3);
+    assert_eq!(s.rx_bad_statusword, 1);
+    assert_eq!(s.rx_unknown_node, 1);
+    assert_eq!(rig.master.feedback()[0].state, before.state);
+    assert_eq!(rig.master.feedback()[0].position, before.position);
+}
+
+#[test]
+fn a_non_finite_command_sends_nothing_and_names_the_joint() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let tx_before: u64 = rig.master.bus_stats().iter().map(|s| s.tx_frames).sum();
+    let mut q = rig.master.positions();
+    q[7] = f64::NAN;
+    assert_eq!(
+        rig.master.write(&q, rig.cycle + 1),
+        Err(DriveError::NonFinite { joint: 7 })
+    );
+    let tx_after: u64 = rig.master.bus_stats().iter().map(|s| s.tx_frames).sum();
+    assert_eq!(tx_before, tx_after);
+}
+
+#[test]
+fn a_drive_silent_from_the_start_makes_enabling_fail_naming_its_joint() {
+    let mut rig = Rig::new();
+    let j = 17;
+    rig.emulated(j).inject(InjectedFault::Silent);
+    rig.master.set_limits(DriveSetLimits {
+        enable_timeout_cycles: 100,
+        ..*rig.master.limits()
+    });
+    let mut result = EnableProgress::InProgress;
+    for _ in 0..200 {
+        let q = rig.master.positions();
+        result = rig.cycle(&q, true);
+        if result != EnableProgress::InProgress {
+            break;
+        }
+    }
+    assert_eq!(result, EnableProgress::Failed { joint: j });
+}
+
+#[test]
+fn a_drive_that_faults_again_after_every_reset_fails_enabling_after_the_allowed_resets() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 4;
+    let mut result = EnableProgress::InProgress;
+    for _ in 0..300 {
+        if rig.master.feedback()[j].state != Cia402State::Fault {
+            rig.emulated(j).inject(InjectedFault::Emcy { code: 0x7500 });
+        }
+        let q = rig.master.positions();
+        result = rig.cycle(&q, true);
+        if matches!(result, EnableProgress::Failed { .. }) {
+            break;
+        }
+    }
+    assert_eq!(result, EnableProgress::Failed { joint: j });
+}
+
+#[test]
+fn bus_off_on_one_bus_is_a_fault_of_its_first_drive() {
+    let map = HardwareMap::default_map();
+    let buses: Vec<MemoryBus> = map
+        .buses
+        .iter()
+        .map(|b| MemoryBus::with_capacity(&b.name, 2, 64))
+        .collect();
+    let mut master = DriveSet::new(&map, buses.iter().map(|b| b.endpoint()).collect()).unwrap();
+    buses[2].set_bus_off(true);
+    master.poll(1);
+    let f = master.check(1).unwrap_err();
+    assert_eq!(f.kind, DriveFaultKind::BusOff { bus: 2 });
+    assert_eq!(
+        map.drive_for_joint(JOINT_NAMES[f.joint]).unwrap().bus,
+        map.buses[2].name
+    );
+}
+
+#[test]
+fn a_map_with_a_missing_drive_or_a_duplicate_node_or_the_wrong_transport_count_is_refused() {
+    let map = HardwareMap::default_map();
+    let eps =
+        |n: usize| -> Vec<MemoryEndpoint> { (0..n).map(|_| MemoryBus::new().endpoint()).collect() };
+    assert_eq!(
+        DriveSet::new(&map, eps(2)).unwrap_err(),
+        DriveError::TransportCount {
+            expected: map.buses.len(),
+            got: 2
+        }
+    );
+    let mut m = map.clone();
+    m.drives.retain(|d| d.joint != "neck_2_joint");
+    assert_eq!(
+        DriveSet::new(&m, eps(m.buses.len())).unwrap_err(),
+        DriveError::MissingDrive("neck_2_joint")
+    );
+    let mut m = map.clone();
+    let (b0, n0) = (m.drives[0].bus.clone(), m.drives[0].node_id);
+    m.drives[1].bus = b0;
+    m.drives[1].node_id = n0;
+    assert!(matches!(
+        DriveSet::new(&m, eps(m.buses.len())).unwrap_err(),
+        DriveError::DuplicateNode { .. }
+    ));
+    let mut m = map.clone();
+    m.drives[3].node_id = 0;
+    assert!(matches!(
+        DriveSet::new(&m, eps(m.buses.len())).unwrap_err(),
+        DriveError::BadNode { node: 0, .. }
+    ));
+    let mut m = map;
+    m.drives[3].gear_ratio = 0.0;
+    assert!(matches!(
+        DriveSet::new(&m, eps(m.buses.len())).unwrap_err(),
+        DriveError::BadScale(_)
+    ));
+}
