@@ -27,14 +27,16 @@ pub struct TopView {
 }
 
 impl TopView {
-    /// The top view covering a `width x height` plate centred on D's origin.
-    pub fn of_plate(width: f64, height: f64, res: f64) -> TopView {
+    /// The top view covering a `width x height` plate centred on D's origin and `margin` metres
+    /// of table around it.
+    pub fn of_plate(width: f64, height: f64, margin: f64, res: f64) -> TopView {
+        let m = (margin / res).round() * res;
         TopView {
-            x_left: -0.5 * width,
-            y_top: 0.5 * height,
+            x_left: -0.5 * width - m,
+            y_top: 0.5 * height + m,
             res,
-            nx: (width / res).round() as usize,
-            ny: (height / res).round() as usize,
+            nx: ((width + 2.0 * m) / res).round() as usize,
+            ny: ((height + 2.0 * m) / res).round() as usize,
         }
     }
 
@@ -245,7 +247,7 @@ mod tests {
 
     #[test]
     fn top_view_maps_are_inverse_and_match_the_matrix() {
-        let v = TopView::of_plate(0.40, 0.30, 0.0005);
+        let v = TopView::of_plate(0.40, 0.30, 0.0, 0.0005);
         assert_eq!((v.nx, v.ny), (800, 600));
         let p = v.to_plate(12.25, 500.5);
         let q = v.to_px(p[0], p[1]);
@@ -258,7 +260,7 @@ mod tests {
 
     #[test]
     fn a_rasterised_ellipse_is_described_with_sub_pixel_radii() {
-        let v = TopView::of_plate(0.40, 0.30, 0.0005);
+        let v = TopView::of_plate(0.40, 0.30, 0.0, 0.0005);
         let e = DoughShape::ellipse([0.013, -0.021], 0.10, 0.07, -1.1, 36, 0.01);
         let data = raster(&e, &v);
         let mask = MaskView {
@@ -283,7 +285,7 @@ mod tests {
 
     #[test]
     fn an_empty_mask_is_an_error_not_a_state() {
-        let v = TopView::of_plate(0.04, 0.03, 0.001);
+        let v = TopView::of_plate(0.04, 0.03, 0.0, 0.001);
         let data = vec![0u8; v.nx * v.ny];
         let mask = MaskView {
             data: &data,

@@ -27,6 +27,9 @@ use opencv::core::{self as cvcore, Mat, Point, Point2f, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{aruco, calib3d, imgproc};
 
+/// Table shown around the plate in the top view, metres.
+pub const TABLE_MARGIN: f64 = 0.015;
+
 /// Settings of the pipeline.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PerceptionConfig {
@@ -38,8 +41,11 @@ pub struct PerceptionConfig {
     pub n_radii: usize,
     /// Fewest markers for a homography.
     pub min_markers: usize,
-    /// Largest share of clipped-white pixels in a usable frame.
+    /// Largest share of the plate's top-view pixels that may be clipped white.
     pub max_saturated_fraction: f64,
+    /// Largest share of the whole frame that may be clipped white (checked before the markers,
+    /// so a blown-out frame is reported as such, not as "no plate").
+    pub max_saturated_frame_fraction: f64,
     /// Smallest blob counted as dough, m^2 (crumbs and specks are smaller).
     pub min_blob_area: f64,
     /// Image scale at which markers are searched (1 = full size).
@@ -59,7 +65,8 @@ impl Default for PerceptionConfig {
             n_radii: dough.n_radii,
             dough,
             min_markers: 3,
-            max_saturated_fraction: 0.25,
+            max_saturated_fraction: 0.2,
+            max_saturated_frame_fraction: 0.5,
             min_blob_area: 4e-4,
             marker_search_scale: 0.5,
             default_intrinsics: cam.intrinsics,
@@ -162,8 +169,11 @@ pub struct Perception {
     dict: cvcore::Ptr<aruco::Dictionary>,
     params: cvcore::Ptr<aruco::DetectorParameters>,
     kernel: Mat,
-    /// Top-view pixels where dough means "touches the edge": the border band and the markers.
+    /// Top-view pixels where dough means "touches the edge": off the plate, the edge band and the
+    /// markers.
     edge_zone: Mat,
+    /// Top-view pixels of the plate inside the edge band.
+    plate_px: f64,
     gray: Mat,
     small: Mat,
     top: Mat,
@@ -233,7 +243,9 @@ impl Perception {
         params.set_adaptive_thresh_win_size_max(15);
         params.set_adaptive_thresh_win_size_step(10);
         params.set_min_marker_perimeter_rate(0.02);
-        let view = TopView::of_plate(p.width, p.height, p.top_view_resolution);
+        // The view reaches past the plate so that a dough hanging over the edge (or the parallax
+        // of a thick one near it) is seen whole, and the edge check below is a real test.
+        let view = TopView::of_plate(p.width, p.height, TABLE_MARGIN, p.top_view_resolution);
         let kernel = imgproc::get_structuring_element(
             imgproc::MORPH_ELLIPSE,
             Size::new(3, 3),
@@ -245,17 +257,32 @@ impl Perception {
             cvcore::CV_8UC1,
             Scalar::all(0.0),
         )?;
-        let m = (p.edge_margin / p.top_view_resolution).ceil().max(1.0) as i32;
-        let (w, h) = (view.nx as i32, view.ny as i32);
+        // Edge zone: everything outside the plate shrunk by the edge margin.
         let white = Scalar::all(255.0);
-        for r in [
-            cvcore::Rect::new(0, 0, w, m),
-            cvcore::Rect::new(0, h - m, w, m),
-            cvcore::Rect::new(0, 0, m, h),
-            cvcore::Rect::new(w - m, 0, m, h),
-        ] {
-            imgproc::rectangle(&mut edge_zone, r, white, -1, imgproc::LINE_8, 0)?;
-        }
+        edge_zone.set_to(&white, &cvcore::no_array())?;
+        let a = view.to_px(
+            -0.5 * p.width + p.edge_margin,
+            0.5 * p.height - p.edge_margin,
+        );
+        let b = view.to_px(
+            0.5 * p.width - p.edge_margin,
+            -0.5 * p.height + p.edge_margin,
+        );
+        let inner = cvcore::Rect::new(
+            a[0].ceil() as i32,
+            a[1].ceil() as i32,
+            (b[0].floor() - a[0].ceil()) as i32 + 1,
+            (b[1].floor() - a[1].ceil()) as i32 + 1,
+        );
+        imgproc::rectangle(
+            &mut edge_zone,
+            inner,
+            Scalar::all(0.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )?;
+        let plate_px = inner.area().max(1) as f64;
         for mk in &p.markers {
             let c = p.marker_corners(mk);
             let a = view.to_px(c[0][0] - p.edge_margin, c[0][1] + p.edge_margin);
@@ -271,6 +298,7 @@ impl Perception {
         Ok(Perception {
             cfg,
             view,
+            plate_px,
             dict,
             params,
             kernel,
@@ -375,10 +403,10 @@ impl Perception {
             imgproc::THRESH_BINARY,
         )?;
         let sat = cvcore::count_non_zero(&self.tmp)? as f64 / self.small.total() as f64;
-        if sat > self.cfg.max_saturated_fraction {
+        if sat > self.cfg.max_saturated_frame_fraction {
             return Err(PerceptionError::Overexposed {
                 percent: 100.0 * sat,
-                limit: 100.0 * self.cfg.max_saturated_fraction,
+                limit: 100.0 * self.cfg.max_saturated_frame_fraction,
             });
         }
 
@@ -416,6 +444,21 @@ impl Perception {
 
         // 5. Segmentation.
         imgproc::cvt_color(&self.top, &mut self.hsv, hsv_code, 0)?;
+        // Clipped white on the plate (low saturation, value at the top): edge pixels that mix
+        // dough and clipped plate shift the outline, so such a frame is refused.
+        cvcore::in_range(
+            &self.hsv,
+            &Scalar::new(0.0, 0.0, 250.0, 0.0),
+            &Scalar::new(180.0, 40.0, 255.0, 0.0),
+            &mut self.tmp,
+        )?;
+        let clipped = cvcore::count_non_zero(&self.tmp)? as f64 / self.plate_px;
+        if clipped > self.cfg.max_saturated_fraction {
+            return Err(PerceptionError::Overexposed {
+                percent: 100.0 * clipped,
+                limit: 100.0 * self.cfg.max_saturated_fraction,
+            });
+        }
         let hsv = &self.cfg.plate.dough_hsv;
         let lo = Scalar::new(hsv.low[0] as f64, hsv.low[1] as f64, hsv.low[2] as f64, 0.0);
         let hi = Scalar::new(

@@ -1,0 +1,166 @@
+//! Every perception failure is typed and becomes its status code, never a guessed state (issue 6):
+//! no plate, too few markers, no dough, several blobs, dough touching the plate edge, overexposed
+//! frame, bad frame. Each is rendered by the simulated camera so that it is what a camera shows.
+
+mod perception_common;
+
+use hw_config::dough::DoughShape;
+use ipc_schema::{DoughState, PerceptionStatus};
+use perception::PerceptionError;
+use perception_common::*;
+use sim_camera::{Dough, Occluder};
+
+const HEAD: [f64; 3] = [0.0, -0.32, 0.55];
+
+fn sheet(center: [f64; 2], r: f64) -> Dough {
+    Dough::Slab(DoughShape::disk(center, r, 36, 0.01))
+}
+
+fn status_of(r: Result<perception::Observation, PerceptionError>) -> (PerceptionStatus, String) {
+    match r {
+        Ok(o) => panic!("expected a failure, got a state {:?}", o.shape),
+        Err(e) => (e.status(), e.to_string()),
+    }
+}
+
+#[test]
+fn a_camera_looking_away_from_the_plate_reports_no_plate() {
+    let sc = scene(vec![sheet([0.0, 0.0], 0.08)]);
+    let r = shoot(&sc, &camera_at([0.6, 0.6, 0.4], [1.2, 1.2, 0.0]), 1);
+    let (s, msg) = status_of(perceive(&r, true));
+    assert_eq!(s, PerceptionStatus::NoPlate, "{msg}");
+}
+
+#[test]
+fn two_covered_markers_leave_too_few_for_a_homography() {
+    let mut sc = scene(vec![sheet([0.0, 0.0], 0.08)]);
+    for (x, y) in [(0.17, 0.12), (0.17, -0.12)] {
+        sc.occluders.push(Occluder {
+            min: [x - 0.03, y - 0.03, 0.0],
+            max: [x + 0.03, y + 0.03, 0.02],
+            rgb: [60, 60, 60],
+        });
+    }
+    let r = shoot(&sc, &camera_at(HEAD, [0.0; 3]), 2);
+    let (s, msg) = status_of(perceive(&r, false));
+    assert_eq!(s, PerceptionStatus::TooFewMarkers, "{msg}");
+    assert!(msg.contains("found 2"), "{msg}");
+}
+
+#[test]
+fn an_empty_plate_reports_no_dough() {
+    let r = shoot(&scene(vec![]), &camera_at(HEAD, [0.0; 3]), 3);
+    let (s, msg) = status_of(perceive(&r, true));
+    assert_eq!(s, PerceptionStatus::NoDough, "{msg}");
+}
+
+#[test]
+fn a_crumb_smaller_than_a_plausible_dough_is_no_dough() {
+    // 1 cm across: 0.8 cm^2, below the 4 cm^2 smallest dough.
+    let r = shoot(
+        &scene(vec![sheet([0.0, 0.0], 0.005)]),
+        &camera_at(HEAD, [0.0; 3]),
+        4,
+    );
+    let (s, _) = status_of(perceive(&r, false));
+    assert_eq!(s, PerceptionStatus::NoDough);
+}
+
+#[test]
+fn two_pieces_of_dough_are_several_blobs() {
+    let sc = scene(vec![sheet([-0.07, 0.0], 0.05), sheet([0.08, 0.01], 0.04)]);
+    let r = shoot(&sc, &camera_at(HEAD, [0.0; 3]), 5);
+    let (s, msg) = status_of(perceive(&r, true));
+    assert_eq!(s, PerceptionStatus::SeveralBlobs, "{msg}");
+    assert!(msg.contains("2 blobs"), "{msg}");
+}
+
+#[test]
+fn dough_over_the_plate_edge_or_a_marker_touches_the_edge() {
+    // Over the +x edge.
+    let r = shoot(
+        &scene(vec![sheet([0.15, 0.0], 0.06)]),
+        &camera_at(HEAD, [0.0; 3]),
+        6,
+    );
+    assert_eq!(
+        status_of(perceive(&r, true)).0,
+        PerceptionStatus::TouchesEdge
+    );
+    // Up against marker 3's square (-0.17, -0.12): 1.9 mm from its corner, within the 3 mm margin.
+    // With depth: without it the thickness is the configured 300 cm^3 over the area, and this
+    // 85 cm^3 sheet is not that dough.
+    let r = shoot(
+        &scene(vec![sheet([-0.10, -0.08], 0.052)]),
+        &camera_at(HEAD, [0.0; 3]),
+        7,
+    );
+    assert_eq!(
+        status_of(perceive(&r, true)).0,
+        PerceptionStatus::TouchesEdge
+    );
+}
+
+#[test]
+fn dough_clear_of_the_edge_by_a_few_mm_is_not_touching_even_when_thick() {
+    // 6 mm from the +y edge, 25 mm thick: its top face projects beyond the edge in the raw
+    // silhouette; the parallax-corrected outline does not.
+    let mut s = DoughShape::disk([0.0, 0.15 - 0.006 - 0.05], 0.05, 36, 0.025);
+    s.thickness = 0.025;
+    let r = shoot(&scene(vec![Dough::Slab(s)]), &camera_at(HEAD, [0.0; 3]), 8);
+    let o = perceive(&r, true).unwrap();
+    assert!((o.shape.thickness - 0.025).abs() < 1e-3);
+}
+
+#[test]
+fn a_washed_out_frame_is_overexposed() {
+    let mut sc = scene(vec![sheet([0.0, 0.0], 0.08)]);
+    sc.lighting.exposure = 2.2;
+    let r = shoot(&sc, &camera_at(HEAD, [0.0; 3]), 9);
+    let (s, msg) = status_of(perceive(&r, true));
+    assert_eq!(s, PerceptionStatus::Overexposed, "{msg}");
+}
+
+#[test]
+fn a_failure_publishes_only_its_status_with_the_shape_zeroed() {
+    let r = shoot(&scene(vec![]), &camera_at(HEAD, [0.0; 3]), 10);
+    let res = perceive(&r, false);
+    let mut st: DoughState = zeroed_state();
+    st.radii[3] = 9.0; // stale content of a reused loan
+    st.thickness = 1.0;
+    perception::fill_dough_state(&mut st, &res, 7, 1234);
+    assert_eq!(
+        PerceptionStatus::try_from(st.status).unwrap(),
+        PerceptionStatus::NoDough
+    );
+    assert_eq!((st.seq, st.frame_timestamp_ns, st.n_radii), (7, 1234, 0));
+    assert!(st.radii.iter().all(|&r| r == 0.0) && st.thickness == 0.0);
+    // And a success fills the state and its quality.
+    let sc = scene(vec![sheet([0.01, 0.0], 0.07)]);
+    let res = perceive(&shoot(&sc, &camera_at(HEAD, [0.0; 3]), 11), true);
+    perception::fill_dough_state(&mut st, &res, 8, 99);
+    assert_eq!(st.status, PerceptionStatus::Ok.code());
+    assert_eq!((st.n_radii, st.markers_used), (36, 4));
+    assert!((st.radii[0] - 0.07).abs() < 1e-3 && st.convexity > 0.97 && st.area > 0.0);
+}
+
+/// A DoughState with every field zero, built field by field (the payload has no Default).
+fn zeroed_state() -> DoughState {
+    DoughState {
+        version: 0,
+        status: 0,
+        seq: 0,
+        frame_timestamp_ns: 0,
+        timestamp_ns: 0,
+        n_radii: 0,
+        markers_used: 0,
+        radii: [0.0; ipc_schema::MAX_RADII],
+        center: [0.0; 2],
+        theta: 0.0,
+        thickness: 0.0,
+        area: 0.0,
+        reprojection_error_px: 0.0,
+        mask_area_px: 0.0,
+        convexity: 0.0,
+    }
+}
