@@ -56,16 +56,23 @@ pub fn commands(bus: &BusSpec, vcan: bool, txqueuelen: u32) -> Result<Vec<Vec<St
         let mut c = s(&["ip", "link", "set", &i, "type", "can", "bitrate"]);
         c.push(bus.bitrate.to_string());
         if bus.fd {
-            let d = bus.data_bitrate.with_context(|| {
-                format!("bus {i} is CAN FD but the map gives no data_bitrate")
-            })?;
+            let d = bus
+                .data_bitrate
+                .with_context(|| format!("bus {i} is CAN FD but the map gives no data_bitrate"))?;
             c.extend(s(&["dbitrate", &d.to_string(), "fd", "on"]));
         }
         // Bus-off recovery by the controller after 100 ms instead of staying off for good.
         c.extend(s(&["restart-ms", "100"]));
         out.push(c);
     }
-    out.push(s(&["ip", "link", "set", &i, "txqueuelen", &txqueuelen.to_string()]));
+    out.push(s(&[
+        "ip",
+        "link",
+        "set",
+        &i,
+        "txqueuelen",
+        &txqueuelen.to_string(),
+    ]));
     out.push(s(&["ip", "link", "set", &i, "up"]));
     Ok(out)
 }

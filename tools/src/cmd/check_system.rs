@@ -117,7 +117,11 @@ pub fn check_all(
     out.push(check(
         "kernel PREEMPT_RT",
         if is_rt { Level::Ok } else { Level::Warn },
-        version.split_whitespace().take(3).collect::<Vec<_>>().join(" "),
+        version
+            .split_whitespace()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" "),
         "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64) for bounded 1 kHz latency",
     ));
 
@@ -133,7 +137,11 @@ pub fn check_all(
         .or_else(|| (!isolated.is_empty()).then(|| format!("isolated={isolated}")));
     out.push(check(
         "isolated CPU for rt_control",
-        if iso.is_some() { Level::Ok } else { Level::Warn },
+        if iso.is_some() {
+            Level::Ok
+        } else {
+            Level::Warn
+        },
         iso.unwrap_or_else(|| "none".into()),
         "boot with isolcpus=N nohz_full=N rcu_nocbs=N and set rt.cpu = N in the hardware map",
     ));
@@ -168,7 +176,9 @@ pub fn check_all(
     // /dev/shm size for iceoryx2.
     let shm = shm_size_mib(root);
     out.push(match shm {
-        Some(mib) if mib >= min_shm_mib => check("/dev/shm size", Level::Ok, format!("{mib} MiB"), ""),
+        Some(mib) if mib >= min_shm_mib => {
+            check("/dev/shm size", Level::Ok, format!("{mib} MiB"), "")
+        }
         Some(mib) => check(
             "/dev/shm size",
             Level::Fail,
@@ -273,7 +283,9 @@ fn limits() -> (u64, u64) {
 
 fn shm_size_mib(root: &Path) -> Option<u64> {
     let mounts = read(root, "/proc/mounts")?;
-    let line = mounts.lines().find(|l| l.split_whitespace().nth(1) == Some("/dev/shm"))?;
+    let line = mounts
+        .lines()
+        .find(|l| l.split_whitespace().nth(1) == Some("/dev/shm"))?;
     let opts = line.split_whitespace().nth(3)?;
     if let Some(size) = opts.split(',').find_map(|o| o.strip_prefix("size=")) {
         return parse_size_mib(size);
@@ -347,9 +359,17 @@ mod tests {
     fn an_ordinary_machine_warns_about_rt_and_fails_on_a_small_shm() {
         let d = tempfile::tempdir().unwrap();
         let r = d.path();
-        write(r, "proc/version", "Linux version 6.1.0-amd64 SMP PREEMPT_DYNAMIC\n");
+        write(
+            r,
+            "proc/version",
+            "Linux version 6.1.0-amd64 SMP PREEMPT_DYNAMIC\n",
+        );
         write(r, "proc/cmdline", "quiet\n");
-        write(r, "proc/mounts", "tmpfs /dev/shm tmpfs rw,size=65536k 0 0\n");
+        write(
+            r,
+            "proc/mounts",
+            "tmpfs /dev/shm tmpfs rw,size=65536k 0 0\n",
+        );
         let c = check_all(r, &[], "/dev/video0", 256);
         let by = |n: &str| c.iter().find(|x| x.name == n).unwrap().clone();
         assert_eq!(by("kernel PREEMPT_RT").level, Level::Warn);

@@ -75,7 +75,10 @@ fn sibling(name: &str) -> Result<PathBuf> {
 /// Chooses the CAN carrier and says why.
 fn choose_can(requested: &str) -> Result<(String, String)> {
     match requested {
-        "sim" => Ok(("shm".into(), "shared-memory stand-in bus (requested)".into())),
+        "sim" => Ok((
+            "shm".into(),
+            "shared-memory stand-in bus (requested)".into(),
+        )),
         "auto" => {
             if crate::demo::native_vcan_available() {
                 Ok(("socketcan".into(), "vcan (native kernel support)".into()))
@@ -105,7 +108,10 @@ fn run_demo(a: &Args) -> Result<()> {
     // Resources of a crashed earlier run are removed, not fatal.
     let cleaned = ipc_schema::ports::cleanup_dead_nodes()?;
     if cleaned.removed > 0 {
-        eprintln!("[demo] removed the iceoryx2 resources of {} dead process(es) of an earlier run", cleaned.removed);
+        eprintln!(
+            "[demo] removed the iceoryx2 resources of {} dead process(es) of an earlier run",
+            cleaned.removed
+        );
     }
     let (transport, can_note) = choose_can(&a.can)?;
     eprintln!("[demo] CAN: {can_note}");
@@ -190,18 +196,36 @@ fn run_demo(a: &Args) -> Result<()> {
     eprintln!("[demo] {outcome}; stopping the stack");
     sup.stop_all(Duration::from_secs(5));
     monitor.finish();
-    let summary = monitor.write_report(&out, &a.target, &can_note, t0.elapsed().as_secs_f64(), &drill_notes, &sup)?;
+    let summary = monitor.write_report(
+        &out,
+        &a.target,
+        &can_note,
+        t0.elapsed().as_secs_f64(),
+        &drill_notes,
+        &sup,
+    )?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     eprintln!("[demo] report: {}", out.join("report.html").display());
     if a.check {
         anyhow::ensure!(
-            matches!(outcome, crate::demo::Outcome::Done | crate::demo::Outcome::PlannerGaveUp),
+            matches!(
+                outcome,
+                crate::demo::Outcome::Done | crate::demo::Outcome::PlannerGaveUp
+            ),
             "check: the run ended with `{outcome}`"
         );
         anyhow::ensure!(summary.actions > 0, "check: no action was executed");
-        anyhow::ensure!(summary.missed_deadlines == 0, "check: {} missed deadlines", summary.missed_deadlines);
+        anyhow::ensure!(
+            summary.missed_deadlines == 0,
+            "check: {} missed deadlines",
+            summary.missed_deadlines
+        );
         if a.max_actions >= 12 {
-            anyhow::ensure!(summary.final_cost <= 0.1, "check: final cost {:.3} > 0.1", summary.final_cost);
+            anyhow::ensure!(
+                summary.final_cost <= 0.1,
+                "check: final cost {:.3} > 0.1",
+                summary.final_cost
+            );
         }
     }
     Ok(())

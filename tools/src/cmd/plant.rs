@@ -49,7 +49,12 @@ struct Args {
 
 /// Builds a height field (metres over the plate, D) from SPH particles: the top of the highest
 /// particle over each cell, so that the renderer's surface sits where the dough ends.
-pub fn height_field(particles: &[nalgebra::Vector3<f64>], spacing: f64, plate_w: f64, plate_h: f64) -> ScalarGrid {
+pub fn height_field(
+    particles: &[nalgebra::Vector3<f64>],
+    spacing: f64,
+    plate_w: f64,
+    plate_h: f64,
+) -> ScalarGrid {
     let cell = 0.5 * spacing;
     let mut g = ScalarGrid::centered(plate_w, plate_h, cell);
     let reach = (0.55 * spacing / cell).ceil() as i64;
@@ -64,7 +69,9 @@ pub fn height_field(particles: &[nalgebra::Vector3<f64>], spacing: f64, plate_w:
                     continue;
                 }
                 let c = g.cell_center(i as usize, j as usize);
-                if (c[0] - p.x).hypot(c[1] - p.y) <= 0.55 * spacing && g.get(i as usize, j as usize) < top {
+                if (c[0] - p.x).hypot(c[1] - p.y) <= 0.55 * spacing
+                    && g.get(i as usize, j as usize) < top
+                {
                     g.set(i as usize, j as usize, top);
                 }
             }
@@ -257,7 +264,10 @@ pub fn run(args: &[String]) -> Result<()> {
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    eprintln!("[plant] stopped after {} passes, {seq} frames", world.passes);
+    eprintln!(
+        "[plant] stopped after {} passes, {seq} frames",
+        world.passes
+    );
     Ok(())
 }
 
@@ -285,6 +295,9 @@ mod tests {
         // The footprint is the disk grown by about half a spacing.
         let covered = g.data.iter().filter(|&&v| v > 0.0).count() as f64 * g.cell * g.cell;
         let expect = std::f64::consts::PI * (0.04f64 + 0.5 * s).powi(2);
-        assert!((covered - expect).abs() / expect < 0.1, "{covered} vs {expect}");
+        assert!(
+            (covered - expect).abs() / expect < 0.1,
+            "{covered} vs {expect}"
+        );
     }
 }

@@ -13,12 +13,17 @@ use super::monitor::Monitor;
 use super::plots::{histogram, line_plot, Series};
 use super::report::Figure;
 
-/// The pin's axis in its own frame (the planner's ToolPath convention: the pin frame's y axis
-/// lies along the cylinder, x along the direction of travel, z up).
-pub const PIN_AXIS_LOCAL: [f64; 3] = [0.0, 1.0, 0.0];
+/// The pin's axis in its own frame (rt_control::clik's convention, which the planner's ToolPath
+/// follows: x along the pin from the left holding point to the right one, z up).
+pub const PIN_AXIS_LOCAL: [f64; 3] = [1.0, 0.0, 0.0];
 
 fn outline(s: &DoughShape, name: &str, reference: bool) -> Series {
-    let mut pts: Vec<(f64, f64)> = s.boundary().iter().map(|p| (p[0] * 1e3, p[1] * 1e3)).collect();
+    // Millimetres, closed.
+    let mut pts: Vec<(f64, f64)> = s
+        .boundary()
+        .iter()
+        .map(|p| (p[0] * 1e3, p[1] * 1e3))
+        .collect();
     if let Some(&first) = pts.first() {
         pts.push(first);
     }
@@ -38,54 +43,98 @@ fn fig(figures: &mut Vec<Figure>, title: &str, file: &str, caption: &str) {
 }
 
 /// Draws every figure into `out`, appending their entries (and notes on what could not be drawn).
-pub fn all(m: &Monitor, target: &DoughShape, out: &Path, figures: &mut Vec<Figure>, notes: &mut Vec<String>) -> Result<()> {
+pub fn all(
+    m: &Monitor,
+    target: &DoughShape,
+    out: &Path,
+    figures: &mut Vec<Figure>,
+    notes: &mut Vec<String>,
+) -> Result<()> {
     let size = (900, 650);
-    // Fig. 9.17: shapes after each action over the target.
-    let mut shapes = vec![outline(target, "target", true)];
+    // Fig. 9.17: the observed shape after each action over the target (the planner's figure).
+    let map = hw_config::map::HardwareMap::default_map();
+    let plate = [map.plate.width, map.plate.height];
+    let mut observed: Vec<(String, &DoughShape)> = Vec::new();
     if let Some(s) = &m.initial_dough {
-        shapes.push(outline(s, "start", false));
+        observed.push(("start".into(), s));
     }
     for a in &m.actions {
         if let Some(s) = &a.shape {
-            shapes.push(outline(
-                s,
-                &format!(
-                    "after {} ({:.0} mm, {:.0} deg): cost {:.2}",
+            observed.push((
+                format!(
+                    "after action {} ({:.0} mm, {:.0} deg): cost {:.2}, IoU {:.2}",
                     a.index,
                     a.height * 1e3,
                     a.angle.to_degrees(),
-                    a.cost
+                    a.cost,
+                    a.iou
                 ),
-                false,
+                s,
             ));
         }
     }
-    line_plot(&out.join("shapes.png"), "Dough after each action over the target (plate frame D)", "x [mm]", "y [mm]", &shapes, (900, 700))?;
-    fig(figures, "Dough shape after each action (Fig. 9.17)", "shapes.png",
-        "Observed by perception after each action; target dashed.");
-
-    // Cost and IoU per action.
-    let cost: Vec<(f64, f64)> = m.actions.iter().map(|a| (a.index as f64, a.cost)).collect();
-    let pred: Vec<(f64, f64)> = m.actions.iter().map(|a| (a.index as f64, a.predicted_cost)).collect();
-    let iou: Vec<(f64, f64)> = m.actions.iter().map(|a| (a.index as f64, a.iou)).collect();
-    line_plot(&out.join("cost.png"), "Cost (eq. 9.6) and IoU per action", "action", "", &[
-        Series { name: "observed cost".into(), points: cost, reference: false },
-        Series { name: "predicted cost (LUT)".into(), points: pred, reference: true },
-        Series { name: "IoU".into(), points: iou, reference: false },
-    ], size)?;
-    fig(figures, "Cost and IoU per action", "cost.png",
-        "Observed after each action against the LUT's prediction; the gap is what triggers replanning.");
+    for (k, (title, s)) in observed.iter().enumerate() {
+        let file = format!("shape_{k:02}.png");
+        crate::figures::shape_over_target(&out.join(&file), s, target, plate, title)?;
+        fig(
+            figures,
+            &format!("Dough {title} (Fig. 9.17)"),
+            &file,
+            "Observed by perception (red, first ray as a line) over the target (black).",
+        );
+    }
+    let cost: Vec<f64> = m.actions.iter().map(|a| a.cost).collect();
+    let iou: Vec<f64> = m.actions.iter().map(|a| a.iou).collect();
+    crate::figures::cost_iou(&out.join("cost_iou.png"), &cost, &iou, 0.1)?;
+    fig(
+        figures,
+        "Cost and IoU per action",
+        "cost_iou.png",
+        "Observed after each action; the cost saturates to zero below 0.1.",
+    );
+    let pred: Vec<(f64, f64)> = m
+        .actions
+        .iter()
+        .map(|a| (a.index as f64, a.predicted_cost))
+        .collect();
+    let obs: Vec<(f64, f64)> = m.actions.iter().map(|a| (a.index as f64, a.cost)).collect();
+    line_plot(
+        &out.join("prediction.png"),
+        "Observed cost against the LUT's prediction",
+        "action",
+        "cost",
+        &[
+            Series {
+                name: "observed".into(),
+                points: obs,
+                reference: false,
+            },
+            Series {
+                name: "predicted (LUT)".into(),
+                points: pred,
+                reference: true,
+            },
+        ],
+        size,
+    )?;
+    fig(figures, "Prediction against observation", "prediction.png",
+        "The gap between what the LUT predicted and what the camera saw is what triggers replanning.");
 
     // Fig. 9.16: the planner's score tables, drawn by the planner's own figure code.
     let planner_dir = out.join("planner");
     let mut tables = 0;
     if let Ok(rd) = std::fs::read_dir(&planner_dir) {
-        let mut files: Vec<_> = rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| {
-            p.extension().map(|x| x == "png").unwrap_or(false)
-        }).collect();
+        let mut files: Vec<_> = rd
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| p.extension().map(|x| x == "png").unwrap_or(false))
+            .collect();
         files.sort();
         for f in files {
-            let name = f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = f
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
             fig(figures, &format!("Planner: {name}"), &format!("planner/{name}"),
                 "Score of every (height, angle) action at this decision; the chosen action is marked (Fig. 9.16).");
             tables += 1;
@@ -96,35 +145,68 @@ pub fn all(m: &Monitor, target: &DoughShape, out: &Path, figures: &mut Vec<Figur
     }
 
     // Fig. 9.8/9.9: holding points' paths in D, coloured by phase.
-    let map = hw_config::map::HardwareMap::default_map();
     let base_to_plate = map.plate_in_base.isometry().inverse();
     let half = 0.5 * map.rolling_pin.grip_separation;
     let (mut prim_l, mut prim_r, mut conn_l, mut conn_r) = (vec![], vec![], vec![], vec![]);
     for s in &m.robot_history {
-        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(s.pin_q[3], s.pin_q[0], s.pin_q[1], s.pin_q[2]));
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            s.pin_q[3], s.pin_q[0], s.pin_q[1], s.pin_q[2],
+        ));
         let axis = q * Vector3::from(PIN_AXIS_LOCAL);
         let c = Point3::from(s.pin);
-        let l = base_to_plate * (c + axis * half);
-        let r = base_to_plate * (c - axis * half);
-        let primitive = ipc_schema::PathPhase::try_from(s.phase) == Ok(ipc_schema::PathPhase::Primitive);
-        let (vl, vr) = if primitive { (&mut prim_l, &mut prim_r) } else { (&mut conn_l, &mut conn_r) };
+        let l = base_to_plate * (c - axis * half);
+        let r = base_to_plate * (c + axis * half);
+        let primitive =
+            ipc_schema::PathPhase::try_from(s.phase) == Ok(ipc_schema::PathPhase::Primitive);
+        let (vl, vr) = if primitive {
+            (&mut prim_l, &mut prim_r)
+        } else {
+            (&mut conn_l, &mut conn_r)
+        };
         vl.push((l.x * 1e3, l.y * 1e3));
         vr.push((r.x * 1e3, r.y * 1e3));
     }
     let mut paths = vec![outline(target, "target", true)];
-    for (name, pts) in [("left hand, primitive", prim_l), ("right hand, primitive", prim_r),
-                        ("left hand, connecting", conn_l), ("right hand, connecting", conn_r)] {
-        paths.push(Series { name: name.into(), points: pts, reference: false });
+    for (name, pts) in [
+        ("left hand, primitive", prim_l),
+        ("right hand, primitive", prim_r),
+        ("left hand, connecting", conn_l),
+        ("right hand, connecting", conn_r),
+    ] {
+        paths.push(Series {
+            name: name.into(),
+            points: pts,
+            reference: false,
+        });
     }
-    line_plot(&out.join("holding_points.png"), "Holding points of the rolling pin (plate frame D, measured)", "x [mm]", "y [mm]", &paths, (900, 700))?;
-    fig(figures, "Holding-point paths (Fig. 9.8/9.9)", "holding_points.png",
-        "Both grasp points through forward kinematics of the measured joints.");
+    line_plot(
+        &out.join("holding_points.png"),
+        "Holding points of the rolling pin (plate frame D, measured)",
+        "x [mm]",
+        "y [mm]",
+        &paths,
+        (900, 700),
+    )?;
+    fig(
+        figures,
+        "Holding-point paths (Fig. 9.8/9.9)",
+        "holding_points.png",
+        "Both grasp points through forward kinematics of the measured joints.",
+    );
 
     // Joint positions against limits: normalised so 0 and 1 are the URDF limits.
     let robot = hw_config::model::rodyman_urdf();
     let mut jseries = vec![
-        Series { name: "lower limit".into(), points: vec![], reference: true },
-        Series { name: "upper limit".into(), points: vec![], reference: true },
+        Series {
+            name: "lower limit".into(),
+            points: vec![],
+            reference: true,
+        },
+        Series {
+            name: "upper limit".into(),
+            points: vec![],
+            reference: true,
+        },
     ];
     let t_end = m.robot_history.last().map(|s| s.t).unwrap_or(1.0);
     let t_start = m.robot_history.first().map(|s| s.t).unwrap_or(0.0);
@@ -132,36 +214,93 @@ pub fn all(m: &Monitor, target: &DoughShape, out: &Path, figures: &mut Vec<Figur
     jseries[1].points = vec![(t_start, 1.0), (t_end, 1.0)];
     let mut closest = (f64::INFINITY, "");
     for (j, name) in hw_config::model::JOINT_NAMES.iter().enumerate() {
-        let Some(joint) = robot.joints.iter().find(|x| x.name == *name) else { continue };
+        let Some(joint) = robot.joints.iter().find(|x| x.name == *name) else {
+            continue;
+        };
         let (lo, hi) = (joint.limit.lower, joint.limit.upper);
         if hi - lo <= 0.0 {
             continue;
         }
-        let pts: Vec<(f64, f64)> = m.robot_history.iter().map(|s| (s.t, (s.q[j] - lo) / (hi - lo))).collect();
+        let pts: Vec<(f64, f64)> = m
+            .robot_history
+            .iter()
+            .map(|s| (s.t, (s.q[j] - lo) / (hi - lo)))
+            .collect();
         for &(_, v) in &pts {
             let margin = v.min(1.0 - v);
             if margin < closest.0 {
                 closest = (margin, name);
             }
         }
-        jseries.push(Series { name: name.to_string(), points: pts, reference: false });
+        jseries.push(Series {
+            name: name.to_string(),
+            points: pts,
+            reference: false,
+        });
     }
-    line_plot(&out.join("joints.png"), "Joint positions against their limits (0 = lower, 1 = upper)", "time [s]", "normalised position", &jseries, (1000, 650))?;
-    fig(figures, "Joint positions against limits", "joints.png", &if closest.0.is_finite() {
-        format!("Closest approach to a limit: {:.1} % of the range ({}).", closest.0 * 100.0, closest.1)
-    } else {
-        "No joint samples.".into()
-    });
+    line_plot(
+        &out.join("joints.png"),
+        "Joint positions against their limits (0 = lower, 1 = upper)",
+        "time [s]",
+        "normalised position",
+        &jseries,
+        (1000, 650),
+    )?;
+    fig(
+        figures,
+        "Joint positions against limits",
+        "joints.png",
+        &if closest.0.is_finite() {
+            format!(
+                "Closest approach to a limit: {:.1} % of the range ({}).",
+                closest.0 * 100.0,
+                closest.1
+            )
+        } else {
+            "No joint samples.".into()
+        },
+    );
 
     // Tracking error.
-    let pe: Vec<(f64, f64)> = m.robot_history.iter().map(|s| (s.t, s.pos_err * 1e3)).collect();
-    let oe: Vec<(f64, f64)> = m.robot_history.iter().map(|s| (s.t, s.ori_err.to_degrees())).collect();
-    let re: Vec<(f64, f64)> = m.robot_history.iter().map(|s| (s.t, s.rel_err * 1e3)).collect();
-    line_plot(&out.join("tracking.png"), "Pin tracking error", "time [s]", "mm / deg", &[
-        Series { name: "pin position [mm]".into(), points: pe, reference: false },
-        Series { name: "pin orientation [deg]".into(), points: oe, reference: false },
-        Series { name: "hands relative [mm]".into(), points: re, reference: false },
-    ], size)?;
+    let pe: Vec<(f64, f64)> = m
+        .robot_history
+        .iter()
+        .map(|s| (s.t, s.pos_err * 1e3))
+        .collect();
+    let oe: Vec<(f64, f64)> = m
+        .robot_history
+        .iter()
+        .map(|s| (s.t, s.ori_err.to_degrees()))
+        .collect();
+    let re: Vec<(f64, f64)> = m
+        .robot_history
+        .iter()
+        .map(|s| (s.t, s.rel_err * 1e3))
+        .collect();
+    line_plot(
+        &out.join("tracking.png"),
+        "Pin tracking error",
+        "time [s]",
+        "mm / deg",
+        &[
+            Series {
+                name: "pin position [mm]".into(),
+                points: pe,
+                reference: false,
+            },
+            Series {
+                name: "pin orientation [deg]".into(),
+                points: oe,
+                reference: false,
+            },
+            Series {
+                name: "hands relative [mm]".into(),
+                points: re,
+                reference: false,
+            },
+        ],
+        size,
+    )?;
     fig(figures, "Tracking error", "tracking.png",
         "Pin pose from the measured joints against the reference of the same cycle; the relative error is the grasp held between the hands.");
 
@@ -172,25 +311,77 @@ pub fn all(m: &Monitor, target: &DoughShape, out: &Path, figures: &mut Vec<Figur
         points: st.iter().map(|(t, s)| (*t, f(s))).collect(),
         reference: false,
     };
-    line_plot(&out.join("jitter.png"), "Wake-up jitter of the 1 kHz loop per 100 ms window", "time [s]", "us", &[
-        ser(&|s| s.wakeup_jitter.p50_us, "p50"),
-        ser(&|s| s.wakeup_jitter.p99_us, "p99"),
-        ser(&|s| s.wakeup_jitter.max_us, "max"),
-    ], size)?;
-    histogram(&out.join("jitter_hist.png"), "Worst wake-up jitter per window", "us", &st.iter().map(|(_, s)| s.wakeup_jitter.max_us).collect::<Vec<_>>(), 40, size)?;
-    line_plot(&out.join("compute.png"), "Compute time of one cycle per 100 ms window", "time [s]", "us", &[
-        ser(&|s| s.compute.p50_us, "p50"),
-        ser(&|s| s.compute.p99_us, "p99"),
-        ser(&|s| s.compute.max_us, "max"),
-    ], size)?;
-    histogram(&out.join("compute_hist.png"), "Worst compute time per window", "us", &st.iter().map(|(_, s)| s.compute.max_us).collect::<Vec<_>>(), 40, size)?;
+    line_plot(
+        &out.join("jitter.png"),
+        "Wake-up jitter of the 1 kHz loop per 100 ms window",
+        "time [s]",
+        "us",
+        &[
+            ser(&|s| s.wakeup_jitter.p50_us, "p50"),
+            ser(&|s| s.wakeup_jitter.p99_us, "p99"),
+            ser(&|s| s.wakeup_jitter.max_us, "max"),
+        ],
+        size,
+    )?;
+    histogram(
+        &out.join("jitter_hist.png"),
+        "Worst wake-up jitter per window",
+        "us",
+        &st.iter()
+            .map(|(_, s)| s.wakeup_jitter.max_us)
+            .collect::<Vec<_>>(),
+        40,
+        size,
+    )?;
+    line_plot(
+        &out.join("compute.png"),
+        "Compute time of one cycle per 100 ms window",
+        "time [s]",
+        "us",
+        &[
+            ser(&|s| s.compute.p50_us, "p50"),
+            ser(&|s| s.compute.p99_us, "p99"),
+            ser(&|s| s.compute.max_us, "max"),
+        ],
+        size,
+    )?;
+    histogram(
+        &out.join("compute_hist.png"),
+        "Worst compute time per window",
+        "us",
+        &st.iter().map(|(_, s)| s.compute.max_us).collect::<Vec<_>>(),
+        40,
+        size,
+    )?;
     fig(figures, "Loop wake-up jitter", "jitter.png", "Lateness of each wake-up against the absolute 1 ms schedule (clock_nanosleep TIMER_ABSTIME).");
-    fig(figures, "Loop jitter histogram", "jitter_hist.png", "Distribution of the per-window worst case.");
-    fig(figures, "Cycle compute time", "compute.png", "Poll drives, CLIK step, safety, write setpoints, publish RobotState.");
-    fig(figures, "Compute time histogram", "compute_hist.png", "Distribution of the per-window worst case.");
+    fig(
+        figures,
+        "Loop jitter histogram",
+        "jitter_hist.png",
+        "Distribution of the per-window worst case.",
+    );
+    fig(
+        figures,
+        "Cycle compute time",
+        "compute.png",
+        "Poll drives, CLIK step, safety, write setpoints, publish RobotState.",
+    );
+    fig(
+        figures,
+        "Compute time histogram",
+        "compute_hist.png",
+        "Distribution of the per-window worst case.",
+    );
 
     // Latency from camera frame to DoughState (perception work plus two IPC hops).
-    histogram(&out.join("perception_latency.png"), "Camera frame to DoughState latency", "us", &m.perception_latency_us, 40, size)?;
+    histogram(
+        &out.join("perception_latency.png"),
+        "Camera frame to DoughState latency",
+        "us",
+        &m.perception_latency_us,
+        40,
+        size,
+    )?;
     fig(figures, "Perception latency", "perception_latency.png",
         "Frame timestamp to DoughState publication: iceoryx2 delivery of the 6 MB frame plus the OpenCV pipeline. `rodyman bench ipc` measures the IPC part alone.");
     Ok(())

@@ -50,42 +50,29 @@ pub fn native_vcan_available() -> bool {
     }
     let release = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
     let release = release.trim();
-    let modules = Path::new("/lib/modules").join(release).join("kernel/drivers/net/can");
+    let modules = Path::new("/lib/modules")
+        .join(release)
+        .join("kernel/drivers/net/can");
     // Only the running kernel's own module counts: a Debian kernel package installed for the
     // HIL VM is not the kernel we run on.
     modules.join("vcan.ko").exists() || modules.join("vcan.ko.xz").exists()
 }
 
-/// Parses a target of DESIGN.md section 9 (`circle:D`, `ellipse:LxW@DEG`, `STATE.json`).
-// INTEGRATION: replace with the planner's own parser once it exists, so that there is one.
+/// Parses a target of DESIGN.md section 9 with the planner's parser (the same the planner
+/// process uses), for the report's figures.
 pub fn parse_target(spec: &str) -> Result<DoughShape> {
     let map = hw_config::map::HardwareMap::default_map();
-    let n = map.dough.n_radii;
-    let num = |s: &str| -> Result<f64> {
-        let v: f64 = s.trim().parse().with_context(|| format!("`{s}` is not a number"))?;
-        anyhow::ensure!(v.is_finite() && v > 0.0, "`{s}` must be positive");
-        Ok(v)
-    };
-    if let Some(d) = spec.strip_prefix("circle:") {
-        return Ok(DoughShape::disk([0.0, 0.0], 0.5 * num(d)?, n, 0.0));
-    }
-    if let Some(e) = spec.strip_prefix("ellipse:") {
-        let (dims, deg) = e.split_once('@').context("ellipse target is ellipse:LxW@DEG")?;
-        let (l, w) = dims.split_once('x').context("ellipse target is ellipse:LxW@DEG")?;
-        let deg: f64 = deg.trim().parse().with_context(|| format!("`{deg}` is not an angle"))?;
-        return Ok(DoughShape::ellipse([0.0, 0.0], 0.5 * num(l)?, 0.5 * num(w)?, deg.to_radians(), n, 0.0));
-    }
-    let text = std::fs::read_to_string(spec)
-        .with_context(|| format!("target `{spec}` is not circle:D, ellipse:LxW@DEG or a readable STATE.json"))?;
-    let s: DoughShape = serde_json::from_str(&text).with_context(|| format!("{spec} is not a dough state"))?;
-    s.validate()?;
-    Ok(s)
+    planner::target::parse_state(spec, map.dough.n_radii, map.dough.volume, 0.0)
+        .with_context(|| format!("bad --target `{spec}`"))
 }
 
 /// The shipped LUT: next to the binary when installed, else in the workspace.
 pub fn default_lut_path() -> Result<PathBuf> {
     let mut candidates = vec![PathBuf::from("/usr/local/share/rodyman/default.lut")];
-    candidates.insert(0, Path::new(env!("CARGO_MANIFEST_DIR")).join("../planner/data/default.lut"));
+    candidates.insert(
+        0,
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../planner/data/default.lut"),
+    );
     candidates
         .into_iter()
         .find(|p| p.exists())
@@ -121,7 +108,11 @@ impl ChildPlan {
             v.extend(map_args.iter().cloned());
             v
         };
-        let mut plant = with_map(s(&["plant", "--out", &out.join("plant").display().to_string()]));
+        let mut plant = with_map(s(&[
+            "plant",
+            "--out",
+            &out.join("plant").display().to_string(),
+        ]));
         if let Some(sc) = &a.scenario {
             plant.extend(s(&["--scenario", &sc.display().to_string()]));
         }
@@ -129,7 +120,8 @@ impl ChildPlan {
             drives: with_map(s(&["drives", "--transport", transport])),
             rt_control: with_map(s(&["--transport", transport])),
             plant,
-            perception: with_map(s(&["--source", "iceoryx2"])),
+            // Perception reads the plate from its own --plate file (default: the shipped plate).
+            perception: s(&["--source", "iceoryx2"]),
             planner: with_map(s(&[
                 "--lut",
                 &lut.display().to_string(),
@@ -137,8 +129,6 @@ impl ChildPlan {
                 &a.target,
                 "--max-actions",
                 &a.max_actions.to_string(),
-                "--log-dir",
-                &out.join("planner").display().to_string(),
             ])),
         })
     }

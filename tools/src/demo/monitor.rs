@@ -14,8 +14,8 @@ use anyhow::{Context, Result};
 use hw_config::dough::DoughShape;
 use ipc_schema::ports::{self, IpcNode, Subscriber};
 use ipc_schema::{
-    service, DoughState, FaultCode, FaultReport, PathPhase, PerceptionStatus, PlanPhase, PlanStatus,
-    RobotState, RtMode, RtStats, ROBOT_JOINTS,
+    service, DoughState, FaultCode, FaultReport, PathPhase, PerceptionStatus, PlanPhase,
+    PlanStatus, RobotState, RtMode, RtStats, ROBOT_JOINTS,
 };
 
 use super::report::{DemoSummary, Figure};
@@ -274,7 +274,8 @@ impl Monitor {
 
     /// Whether the planner waits for an observation.
     pub fn waiting_observation(&self) -> bool {
-        self.last_plan.map(|p| PlanPhase::try_from(p.phase)) == Some(Ok(PlanPhase::WaitingObservation))
+        self.last_plan.map(|p| PlanPhase::try_from(p.phase))
+            == Some(Ok(PlanPhase::WaitingObservation))
     }
 
     /// Whether the pin is in a primitive action right now.
@@ -365,7 +366,12 @@ impl Monitor {
         let jitter = self
             .stats_history
             .last()
-            .map(|(_, s)| format!("{:.0}/{:.0} us", s.wakeup_jitter.p99_us, s.wakeup_jitter.max_us))
+            .map(|(_, s)| {
+                format!(
+                    "{:.0}/{:.0} us",
+                    s.wakeup_jitter.p99_us, s.wakeup_jitter.max_us
+                )
+            })
             .unwrap_or_else(|| "-".into());
         let mode = self
             .last_robot
@@ -402,7 +408,10 @@ impl Monitor {
 
     /// Missed deadlines reported by rt_control (overruns of the last window).
     pub fn missed_deadlines(&self) -> u64 {
-        self.stats_history.last().map(|(_, s)| s.overruns).unwrap_or(0)
+        self.stats_history
+            .last()
+            .map(|(_, s)| s.overruns)
+            .unwrap_or(0)
     }
 
     /// Largest pin position error while tracking a primitive or connecting action.

@@ -56,7 +56,13 @@ impl PassDetector {
     /// Feeds one measurement: pin axis position `xy` and its lowest line `bottom` (D, metres),
     /// whether `xy` is over the dough footprint (grown by the pin radius), and the dough's top
     /// height. Returns a pass when one just ended.
-    pub fn update(&mut self, xy: [f64; 2], bottom: f64, over_dough: bool, dough_top: f64) -> Option<Pass> {
+    pub fn update(
+        &mut self,
+        xy: [f64; 2],
+        bottom: f64,
+        over_dough: bool,
+        dough_top: f64,
+    ) -> Option<Pass> {
         let touching = over_dough && bottom < dough_top + self.contact_margin;
         match (&mut self.current, touching) {
             (None, true) => {
@@ -121,7 +127,11 @@ mod tests {
         assert_eq!(passes.len(), 1);
         let p = passes[0];
         assert!((p.height - 0.010).abs() < 1e-9, "height {}", p.height);
-        assert!((p.angle - std::f64::consts::FRAC_PI_4).abs() < 1e-6, "angle {}", p.angle);
+        assert!(
+            (p.angle - std::f64::consts::FRAC_PI_4).abs() < 1e-6,
+            "angle {}",
+            p.angle
+        );
         assert!(!det.in_contact());
     }
 

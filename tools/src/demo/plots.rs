@@ -44,7 +44,12 @@ pub struct Series {
 }
 
 fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
-    let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let mut b = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for s in series {
         for &(x, y) in &s.points {
             if x.is_finite() && y.is_finite() {
@@ -118,12 +123,21 @@ pub fn line_plot(
 }
 
 /// Draws a histogram of `samples` with `bins` equal bins, log-scaled counts so the tail shows.
-pub fn histogram(path: &Path, title: &str, x_label: &str, samples: &[f64], bins: usize, size: (u32, u32)) -> Result<()> {
+pub fn histogram(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    samples: &[f64],
+    bins: usize,
+    size: (u32, u32),
+) -> Result<()> {
     let labels = ensure_font();
     let v: Vec<f64> = samples.iter().copied().filter(|x| x.is_finite()).collect();
     let (lo, hi) = v
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
     let (lo, hi) = if v.is_empty() {
         (0.0, 1.0)
     } else if hi - lo < 1e-12 {
@@ -154,10 +168,16 @@ pub fn histogram(path: &Path, title: &str, x_label: &str, samples: &[f64], bins:
         mesh.disable_x_axis().disable_y_axis();
     }
     mesh.draw()?;
-    chart.draw_series(counts.iter().enumerate().filter(|(_, &c)| c > 0).map(|(i, &c)| {
-        let x0 = lo + i as f64 * w;
-        Rectangle::new([(x0, 0.5), (x0 + w, c as f64)], BLUE.mix(0.6).filled())
-    }))?;
+    chart.draw_series(
+        counts
+            .iter()
+            .enumerate()
+            .filter(|(_, &c)| c > 0)
+            .map(|(i, &c)| {
+                let x0 = lo + i as f64 * w;
+                Rectangle::new([(x0, 0.5), (x0 + w, c as f64)], BLUE.mix(0.6).filled())
+            }),
+    )?;
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
@@ -168,7 +188,9 @@ mod tests {
     use super::*;
 
     fn is_png(p: &Path) -> bool {
-        std::fs::read(p).map(|b| b.starts_with(b"\x89PNG")).unwrap_or(false)
+        std::fs::read(p)
+            .map(|b| b.starts_with(b"\x89PNG"))
+            .unwrap_or(false)
     }
 
     #[test]
@@ -177,7 +199,9 @@ mod tests {
         let s = vec![
             Series {
                 name: "q".into(),
-                points: (0..100).map(|i| (i as f64 * 0.01, (i as f64 * 0.1).sin())).collect(),
+                points: (0..100)
+                    .map(|i| (i as f64 * 0.01, (i as f64 * 0.1).sin()))
+                    .collect(),
                 reference: false,
             },
             Series {
@@ -190,7 +214,15 @@ mod tests {
         line_plot(&a, "t", "x", "y", &s, (400, 300)).unwrap();
         assert!(is_png(&a));
         let h = d.path().join("h.png");
-        histogram(&h, "jitter", "us", &[1.0, 2.0, 2.0, 3.0, 50.0], 20, (400, 300)).unwrap();
+        histogram(
+            &h,
+            "jitter",
+            "us",
+            &[1.0, 2.0, 2.0, 3.0, 50.0],
+            20,
+            (400, 300),
+        )
+        .unwrap();
         assert!(is_png(&h));
         let e = d.path().join("e.png");
         histogram(&e, "empty", "us", &[], 10, (400, 300)).unwrap();

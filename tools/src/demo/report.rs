@@ -44,12 +44,19 @@ pub struct Figure {
 }
 
 /// Writes `summary.json` and `report.html` into `dir`.
-pub fn write_report(dir: &Path, summary: &DemoSummary, figures: &[Figure], notes: &[String]) -> Result<()> {
+pub fn write_report(
+    dir: &Path,
+    summary: &DemoSummary,
+    figures: &[Figure],
+    notes: &[String],
+) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let json = serde_json::to_string_pretty(summary)?;
     std::fs::write(dir.join("summary.json"), json + "\n")?;
     let mut html = String::new();
-    html.push_str("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>RoDyMan demo report</title>\n");
+    html.push_str(
+        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>RoDyMan demo report</title>\n",
+    );
     html.push_str("<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}\
         table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 10px;text-align:left}\
         figure{margin:2em 0}img{max-width:100%;border:1px solid #ddd}figcaption{color:#555}</style></head><body>\n");
@@ -61,8 +68,14 @@ pub fn write_report(dir: &Path, summary: &DemoSummary, figures: &[Figure], notes
         ("IoU with target", format!("{:.3}", summary.iou)),
         ("actions", summary.actions.to_string()),
         ("replans", summary.replans.to_string()),
-        ("missed deadlines (1 kHz loop)", summary.missed_deadlines.to_string()),
-        ("max pin tracking error", format!("{:.3} mm", summary.max_tracking_error_m * 1e3)),
+        (
+            "missed deadlines (1 kHz loop)",
+            summary.missed_deadlines.to_string(),
+        ),
+        (
+            "max pin tracking error",
+            format!("{:.3} mm", summary.max_tracking_error_m * 1e3),
+        ),
         ("duration", format!("{:.1} s", summary.duration_s)),
         ("CAN", escape(&summary.can)),
     ];
@@ -124,8 +137,17 @@ mod tests {
         }];
         write_report(d.path(), &s, &figs, &["note & more".into()]).unwrap();
         let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(d.path().join("summary.json")).unwrap()).unwrap();
-        for k in ["final_cost", "iou", "actions", "replans", "missed_deadlines", "max_tracking_error_m", "duration_s"] {
+            serde_json::from_str(&std::fs::read_to_string(d.path().join("summary.json")).unwrap())
+                .unwrap();
+        for k in [
+            "final_cost",
+            "iou",
+            "actions",
+            "replans",
+            "missed_deadlines",
+            "max_tracking_error_m",
+            "duration_s",
+        ] {
             assert!(v.get(k).is_some(), "summary lacks {k}");
         }
         assert_eq!(v["actions"], 5);

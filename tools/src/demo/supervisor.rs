@@ -83,12 +83,19 @@ impl Supervisor {
         let command_line = format!(
             "{} {}",
             program.display(),
-            args.iter().map(|a| a.as_str()).collect::<Vec<_>>().join(" ")
+            args.iter()
+                .map(|a| a.as_str())
+                .collect::<Vec<_>>()
+                .join(" ")
         );
         let child = cmd
             .spawn()
             .with_context(|| format!("cannot start {name} ({})", program.display()))?;
-        eprintln!("[demo] started {name} (pid {}), log {}", child.id(), log.display());
+        eprintln!(
+            "[demo] started {name} (pid {}), log {}",
+            child.id(),
+            log.display()
+        );
         self.children.push(Managed {
             name: name.into(),
             command_line,
@@ -129,7 +136,11 @@ impl Supervisor {
             .with_context(|| format!("{name} is not running"))?;
         // SAFETY: kill(2) with a pid we spawned and still own (not yet reaped).
         let rc = unsafe { libc::kill(pid as libc::pid_t, signal) };
-        anyhow::ensure!(rc == 0, "kill({pid}) failed: {}", std::io::Error::last_os_error());
+        anyhow::ensure!(
+            rc == 0,
+            "kill({pid}) failed: {}",
+            std::io::Error::last_os_error()
+        );
         Ok(())
     }
 
@@ -154,7 +165,8 @@ impl Supervisor {
 
     /// Restarts child `name` with its original command line (after it was killed).
     pub fn restart(&mut self, name: &str, program: &Path, args: &[String]) -> Result<()> {
-        self.children.retain(|c| c.name != name || c.child.is_some());
+        self.children
+            .retain(|c| c.name != name || c.child.is_some());
         anyhow::ensure!(self.pid(name).is_none(), "{name} still runs");
         self.spawn(name, program, args)
     }
@@ -195,9 +207,14 @@ mod tests {
     fn children_are_stopped_in_reverse_order_and_their_exit_is_recorded() {
         let dir = tempfile::tempdir().unwrap();
         let mut s = Supervisor::new(dir.path()).unwrap();
-        s.spawn("a", Path::new("/bin/sleep"), &["30".into()]).unwrap();
-        s.spawn("b", Path::new("/bin/sh"), &["-c".into(), "echo hello; exit 3".into()])
+        s.spawn("a", Path::new("/bin/sleep"), &["30".into()])
             .unwrap();
+        s.spawn(
+            "b",
+            Path::new("/bin/sh"),
+            &["-c".into(), "echo hello; exit 3".into()],
+        )
+        .unwrap();
         let st = s.wait_for("b", Duration::from_secs(10)).unwrap();
         assert_eq!(st.code(), Some(3));
         assert!(std::fs::read_to_string(dir.path().join("b.log"))
