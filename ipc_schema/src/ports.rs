@@ -12,6 +12,12 @@
 //! waited on) inside it. [`IpcError`] values of the hot-path operations ([`IpcError::Loan`],
 //! [`IpcError::Send`], [`IpcError::Receive`]) hold no heap data.
 //!
+//! Allocation (measured by `ipc_schema/tests/hot_path.rs`): receiving allocates nothing. Every
+//! loan allocates one small heap block inside iceoryx2 0.10 (the loaned sample's state lives in an
+//! `Rc`), freed on send; `send_copy` loans too. A loop that must not touch the heap at all
+//! publishes from a non-RT thread fed by a lock-free queue. Creating nodes and ports needs more
+//! than 256 KiB of stack.
+//!
 //! # Writing large payloads in place
 //!
 //! An [`RgbdFrame`] is about 6.1 MB: building one on the stack overflows a default 8 MB thread

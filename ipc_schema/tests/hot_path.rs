@@ -1,0 +1,165 @@
+//! What the 1 kHz loop may do through `ports` once the ports exist (DESIGN.md section 3):
+//! receiving (polled, or latest-wins) allocates nothing; publishing allocates one small block per
+//! sample inside iceoryx2 0.10 (measured here exactly, so that a change is noticed); and large
+//! payloads are initialised in shared memory, not on the stack.
+//!
+//! A counting global allocator sees every heap allocation of this test binary, so the tests here
+//! run one after another on a lock to keep each count to its own test.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Mutex;
+
+use ipc_schema::ports;
+use ipc_schema::{RgbdFrame, RobotState, ToolPath, MAX_IMAGE_PIXELS, SCHEMA_VERSION};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+static SERIAL: Mutex<()> = Mutex::new(());
+
+// SAFETY: forwards every call unchanged to the system allocator; the counter has no effect on
+// the memory handed out.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as our caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as our caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as our caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn unique(tag: &str) -> String {
+    format!("rodyman/hot_path/{}/{tag}", std::process::id())
+}
+
+/// Counts heap allocations made by `f` alone.
+fn allocations_in<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.store(true, Ordering::Relaxed);
+    let r = f();
+    COUNTING.store(false, Ordering::Relaxed);
+    (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+}
+
+#[test]
+fn ten_thousand_cycles_of_polled_and_latest_wins_receives_allocate_nothing() {
+    let _serial = SERIAL.lock().unwrap();
+    let node = ports::open_node("hot_path_receive").unwrap();
+    let states_name = unique("robot_state");
+    let path_name = unique("tool_path");
+    let state_sub = ports::subscriber::<RobotState>(&node, &states_name).unwrap();
+    let state_pub = ports::publisher::<RobotState>(&node, &states_name).unwrap();
+    let path_sub = ports::subscriber::<ToolPath>(&node, &path_name).unwrap();
+    let path_pub = ports::publisher::<ToolPath>(&node, &path_name).unwrap();
+    // Warm-up: the first send connects the ports (and maps memory), outside the count.
+    for _ in 0..10 {
+        ports::loan_default(&state_pub).unwrap().send().unwrap();
+        ports::loan_default(&path_pub).unwrap().send().unwrap();
+        ports::receive_latest(&state_sub).unwrap();
+        while path_sub.receive().unwrap().is_some() {}
+    }
+
+    let mut receive_allocations = 0;
+    let mut last_cycle = 0;
+    let mut chunks = 0;
+    for cycle in 0..10_000u64 {
+        // The other processes' side, not counted: a state every cycle, a chunk every 250.
+        let mut state = ports::loan_default(&state_pub).unwrap();
+        state.payload_mut().cycle = cycle;
+        state.send().unwrap();
+        if cycle % 250 == 0 {
+            let mut chunk = ports::loan_default(&path_pub).unwrap();
+            chunk.payload_mut().first_index = cycle;
+            chunk.send().unwrap();
+        }
+        // rt_control's (and the planner's) side: poll, read, release.
+        let ((), n) = allocations_in(|| {
+            if let Some(c) = path_sub.receive().unwrap() {
+                chunks += usize::from(c.payload().first_index == cycle);
+            }
+            if let Some(latest) = ports::receive_latest(&state_sub).unwrap() {
+                last_cycle = latest.payload().cycle;
+            }
+        });
+        receive_allocations += n;
+    }
+    assert_eq!(last_cycle, 9_999, "the subscriber followed the stream");
+    assert_eq!(chunks, 40, "every ToolPath chunk arrived");
+    assert_eq!(receive_allocations, 0, "heap allocations while receiving");
+}
+
+#[test]
+fn each_publish_costs_exactly_one_small_heap_block_in_iceoryx2_0_10() {
+    // iceoryx2 0.10 keeps the state of every loaned sample in an `Rc` (SampleMutUninit::new ->
+    // ChunkMutSharedState::new), so `loan_uninit`, `loan_default` and `send_copy` each allocate
+    // one block, freed on send. rt_control must therefore publish from a non-RT thread (or accept
+    // one malloc/free per cycle). If an iceoryx2 upgrade removes the allocation this test fails:
+    // then drop the caveat in ports.rs and README.md.
+    let _serial = SERIAL.lock().unwrap();
+    let node = ports::open_node("hot_path_publish").unwrap();
+    let name = unique("publish");
+    let subscriber = ports::subscriber::<RobotState>(&node, &name).unwrap();
+    let publisher = ports::publisher::<RobotState>(&node, &name).unwrap();
+    for _ in 0..10 {
+        ports::loan_default(&publisher).unwrap().send().unwrap();
+        ports::receive_latest(&subscriber).unwrap();
+    }
+    let mut publish_allocations = 0;
+    for cycle in 0..10_000u64 {
+        let ((), n) = allocations_in(|| {
+            let mut state = ports::loan_default(&publisher).unwrap();
+            state.payload_mut().cycle = cycle;
+            state.send().unwrap();
+        });
+        publish_allocations += n;
+        ports::receive_latest(&subscriber).unwrap();
+    }
+    assert_eq!(
+        publish_allocations, 10_000,
+        "allocations in 10,000 publishes"
+    );
+}
+
+#[test]
+fn a_frame_is_initialised_in_shared_memory_on_a_stack_smaller_than_the_frame() {
+    let _serial = SERIAL.lock().unwrap();
+    // 4 MiB of stack cannot hold a 6.1 MB temporary: building the frame anywhere but in the
+    // loaned chunk overflows it and aborts this test binary.
+    let handle = std::thread::Builder::new()
+        .stack_size(4 * 1024 * 1024)
+        .spawn(|| {
+            let node = ports::open_node("hot_path_stack").unwrap();
+            let name = unique("rgbd_frame");
+            let publisher = ports::publisher::<RgbdFrame>(&node, &name).unwrap();
+            let subscriber = ports::subscriber::<RgbdFrame>(&node, &name).unwrap();
+            let mut sample = ports::loan_default(&publisher).unwrap();
+            let frame = sample.payload_mut();
+            frame.depth_mm[MAX_IMAGE_PIXELS - 1] = 1234;
+            sample.send().unwrap();
+            let got = subscriber.receive().unwrap().expect("the frame was sent");
+            (
+                got.payload().version,
+                got.payload().depth_mm[MAX_IMAGE_PIXELS - 1],
+                got.payload().rgb[17],
+            )
+        })
+        .unwrap();
+    assert_eq!(handle.join().unwrap(), (SCHEMA_VERSION, 1234, 0));
+}
