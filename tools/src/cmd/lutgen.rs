@@ -144,12 +144,17 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
+    // indicatif draws nothing when stderr is not a terminal (batch logs): print a plain line
+    // with the rate and ETA every tenth of the work instead.
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut phase = true;
+    let mut last_line = 0usize;
     let out = run_shard(&scn, spec, n_states, &ck, &mut |p| {
         if p.discovering != phase || bar.length() != Some(p.total as u64) {
             phase = p.discovering;
             bar.set_length(p.total as u64);
             bar.reset_eta();
+            last_line = 0;
         }
         bar.set_message(if p.discovering {
             "discovering"
@@ -157,6 +162,21 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             "shard"
         });
         bar.set_position(p.done as u64);
+        let step = (p.total / 10).max(1);
+        if !tty && !p.discovering && (p.done >= last_line + step || p.done == p.total) {
+            last_line = p.done;
+            let el = t0.elapsed().as_secs_f64();
+            let rate = bar.per_sec();
+            let eta = if rate > 0.0 {
+                (p.total - p.done) as f64 / rate
+            } else {
+                f64::NAN
+            };
+            eprintln!(
+                "lutgen: shard {}/{}: {}/{} transitions, {:.2}/s, {:.0} s elapsed, ETA {:.0} s",
+                spec.shard, spec.shards, p.done, p.total, rate, el, eta
+            );
+        }
     })?;
     bar.finish_and_clear();
     let lut = to_lut(&scn, &out)?;
