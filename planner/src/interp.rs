@@ -212,20 +212,28 @@ impl Predictor {
         let n = self.lut.header.n_radii;
         let mut profile = vec![0.0; n];
         let (mut cx, mut cy, mut h, mut wsum) = (0.0, 0.0, 0.0, 0.0);
+        // The action kernel does not depend on the state: evaluate it once per query.
+        let action_weights: Vec<(usize, f64)> = self
+            .actions
+            .iter()
+            .enumerate()
+            .map(|(a, &g)| {
+                let w = wendland(
+                    sim_a((height, angle), g, self.config.gamma),
+                    self.config.h_a,
+                );
+                (a, w)
+            })
+            .filter(|&(_, w)| w > 0.0)
+            .collect();
+        let mut acc = vec![0.0; n];
         for &(s, wy) in &nb.states {
             // Eq. 9.14: T_a(y_i, alpha), the action-kernel average on state i.
             let mut wa_sum = 0.0;
-            let mut acc = vec![0.0; n];
+            acc.iter_mut().for_each(|x| *x = 0.0);
             let (mut ax, mut ay, mut ah) = (0.0, 0.0, 0.0);
-            for (a, &t) in self.table[s].iter().enumerate() {
-                let Some(t) = t else { continue };
-                let wa = wendland(
-                    sim_a((height, angle), self.actions[a], self.config.gamma),
-                    self.config.h_a,
-                );
-                if wa <= 0.0 {
-                    continue;
-                }
+            for &(a, wa) in &action_weights {
+                let Some(t) = self.table[s][a] else { continue };
                 wa_sum += wa;
                 let r = &self.lut.transitions[t].result;
                 for (x, p) in acc.iter_mut().zip(&self.profiles[t]) {
