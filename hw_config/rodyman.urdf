@@ -13,8 +13,12 @@
     * keep the joint names below (JOINT_NAMES in hw_config/src/model.rs) and the frames
       base_link, hand_left_grasp_link, hand_right_grasp_link, head_camera_optical_frame;
     * point the stack at it: `urdf = "/path/to/rodyman_calibrated.urdf"` in the hardware map
-      (hw_config/config/rodyman.toml), or the urdf option (two dashes, urdf FILE) of the rodyman commands;
+      (hw_config/config/rodyman.toml), or pass the file to the rodyman commands that take a URDF option;
     * run `rodyman hwmap` with the urdf option to check that the drive limits lie inside the new model's.
+
+  The arm joint ranges are those of a robot arm rather than a human one (wrist flexion and
+  deviation +-2.0 rad, shoulder adduction to -1.0 rad): with a fixed grasp on the pin, turning the
+  pin axis from across the robot to pointing away from it needs them (hw_config/tests/workspace.rs).
 
   Conventions: base_link on the floor at the centre of the mobile base, x forward, y left, z up.
   At q = 0 the torso is upright and the arms hang down along -z; every arm joint of the right arm
@@ -23,8 +27,8 @@
 
   Grasp frames (hand_*_grasp_link): origin on the rolling-pin axis at the holding point in the palm;
   y along the pin axis, pointing from the right holding point toward the left one; z up and x
-  forward when the hand holds the pin palm down with the fingers pointing 45 degrees down and
-  forward (the grasp frame is the hand frame pitched by 45 degrees). When both hands hold the pin the two grasp frames have the same orientation and
+  forward when the hand holds the pin palm down with the fingers pointing 27 degrees below the
+  horizontal (the grasp frame is the hand frame pitched by 1.1 rad). When both hands hold the pin the two grasp frames have the same orientation and
   the left one sits at +grip_separation along y of the right one.
 -->
 <robot name="rodyman">
@@ -113,7 +117,7 @@
     <child link="arm_left_2_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.35" upper="2" velocity="1.5" effort="120"/>
+    <limit lower="-1" upper="2" velocity="1.5" effort="120"/>
     <dynamics damping="0.5" friction="0"/>
   </joint>
   <link name="arm_left_2_link">
@@ -193,7 +197,7 @@
     <child link="arm_left_6_link"/>
     <origin xyz="0 0 -0.18" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1.6" upper="1.6" velocity="2.5" effort="20"/>
+    <limit lower="-2" upper="2" velocity="2.5" effort="20"/>
     <dynamics damping="0.1" friction="0"/>
   </joint>
   <link name="arm_left_6_link">
@@ -209,7 +213,7 @@
     <child link="arm_left_7_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-1.3" upper="1.3" velocity="2.5" effort="20"/>
+    <limit lower="-2" upper="2" velocity="2.5" effort="20"/>
     <dynamics damping="0.1" friction="0"/>
   </joint>
   <link name="arm_left_7_link">
@@ -244,7 +248,7 @@
   <joint name="hand_left_grasp_joint" type="fixed">
     <parent link="hand_left_link"/>
     <child link="hand_left_grasp_link"/>
-    <origin xyz="0 0 -0.08" rpy="0 0.785398163 0"/>
+    <origin xyz="0 0 -0.08" rpy="0 1.1 0"/>
   </joint>
   <link name="hand_left_grasp_link">
   </link>
@@ -270,7 +274,7 @@
     <child link="arm_right_2_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="-0.35" upper="2" velocity="1.5" effort="120"/>
+    <limit lower="-1" upper="2" velocity="1.5" effort="120"/>
     <dynamics damping="0.5" friction="0"/>
   </joint>
   <link name="arm_right_2_link">
@@ -350,7 +354,7 @@
     <child link="arm_right_6_link"/>
     <origin xyz="0 0 -0.18" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1.6" upper="1.6" velocity="2.5" effort="20"/>
+    <limit lower="-2" upper="2" velocity="2.5" effort="20"/>
     <dynamics damping="0.1" friction="0"/>
   </joint>
   <link name="arm_right_6_link">
@@ -366,7 +370,7 @@
     <child link="arm_right_7_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="-1.3" upper="1.3" velocity="2.5" effort="20"/>
+    <limit lower="-2" upper="2" velocity="2.5" effort="20"/>
     <dynamics damping="0.1" friction="0"/>
   </joint>
   <link name="arm_right_7_link">
@@ -401,7 +405,7 @@
   <joint name="hand_right_grasp_joint" type="fixed">
     <parent link="hand_right_link"/>
     <child link="hand_right_grasp_link"/>
-    <origin xyz="0 0 -0.08" rpy="0 0.785398163 0"/>
+    <origin xyz="0 0 -0.08" rpy="0 1.1 0"/>
   </joint>
   <link name="hand_right_grasp_link">
   </link>

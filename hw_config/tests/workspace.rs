@@ -1,0 +1,278 @@
+//! Is the approximate RoDyMan model fit for the task? Both grasp links must hold a 0.40 m rolling
+//! pin (holding points `grip_separation` apart, the pin axis horizontal) over the whole plate at
+//! heights 8 to 60 mm, in every rolling direction of the chapter's action grid, and the natural
+//! posture of the map must put the grasp links at the ready pose without being near a singularity.
+//!
+//! The check is a plain bimanual damped-least-squares IK written here (not the controller's CLIK),
+//! started from the natural posture, with joint values kept inside the drive limits of the map.
+
+use hw_config::kinematics::Chain;
+use hw_config::map::HardwareMap;
+use hw_config::model::{rodyman_urdf, BASE_LINK, LEFT_GRASP_LINK, RIGHT_GRASP_LINK};
+use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
+
+pub type Q16 = SVector<f64, 16>;
+
+pub struct Bimanual {
+    pub left: Chain<9>,
+    pub right: Chain<9>,
+    pub lower: Q16,
+    pub upper: Q16,
+}
+
+fn split(q: &Q16) -> (SVector<f64, 9>, SVector<f64, 9>) {
+    let mut l = SVector::<f64, 9>::zeros();
+    let mut r = SVector::<f64, 9>::zeros();
+    for i in 0..2 {
+        l[i] = q[i];
+        r[i] = q[i];
+    }
+    for i in 0..7 {
+        l[2 + i] = q[2 + i];
+        r[2 + i] = q[9 + i];
+    }
+    (l, r)
+}
+
+/// Orientation error as a rotation vector (target * current^-1).
+fn rot_err(target: &UnitQuaternion<f64>, current: &UnitQuaternion<f64>) -> Vector3<f64> {
+    (target * current.inverse()).scaled_axis()
+}
+
+impl Bimanual {
+    pub fn new(map: &HardwareMap) -> Bimanual {
+        let robot = rodyman_urdf();
+        let left = Chain::<9>::from_urdf(&robot, BASE_LINK, LEFT_GRASP_LINK).unwrap();
+        let right = Chain::<9>::from_urdf(&robot, BASE_LINK, RIGHT_GRASP_LINK).unwrap();
+        let mut lower = Q16::zeros();
+        let mut upper = Q16::zeros();
+        for (i, name) in hw_config::model::JOINT_NAMES[..16].iter().enumerate() {
+            let d = map.drive_for_joint(name).unwrap();
+            lower[i] = d.lower;
+            upper[i] = d.upper;
+        }
+        Bimanual {
+            left,
+            right,
+            lower,
+            upper,
+        }
+    }
+
+    /// 12 x 16 task Jacobian (left pose rows then right pose rows) and the two poses.
+    pub fn task(&self, q: &Q16) -> (Isometry3<f64>, Isometry3<f64>, SMatrix<f64, 12, 16>) {
+        let (ql, qr) = split(q);
+        let (tl, jl) = self.left.fk_jacobian(&ql);
+        let (tr, jr) = self.right.fk_jacobian(&qr);
+        let mut j = SMatrix::<f64, 12, 16>::zeros();
+        for row in 0..6 {
+            for c in 0..2 {
+                j[(row, c)] = jl[(row, c)];
+                j[(6 + row, c)] = jr[(row, c)];
+            }
+            for c in 0..7 {
+                j[(row, 2 + c)] = jl[(row, 2 + c)];
+                j[(6 + row, 9 + c)] = jr[(row, 2 + c)];
+            }
+        }
+        (tl, tr, j)
+    }
+
+    /// Searches a joint configuration for the two grasp targets: damped least squares from the
+    /// natural posture and from it with the torso turned (the solver is local; the robot reaches
+    /// such poses along a continuous path, which a fixed start cannot reproduce).
+    pub fn reach(
+        &self,
+        map: &HardwareMap,
+        left: &Isometry3<f64>,
+        right: &Isometry3<f64>,
+    ) -> (Q16, f64, f64) {
+        let rest = posture(map);
+        let mut best = (rest, f64::INFINITY, f64::INFINITY);
+        for yaw in [0.0, -1.0, 1.0, -0.5, 0.5] {
+            let mut seed = rest;
+            seed[0] = yaw;
+            let r = self.solve(left, right, &seed, &seed);
+            if r.1 < 1e-3 && r.2 < 1e-2 {
+                return r;
+            }
+            if r.1 + r.2 < best.1 + best.2 {
+                best = r;
+            }
+        }
+        best
+    }
+
+    /// Damped least squares with a null-space pull toward `rest`; returns the final q and the
+    /// position and orientation errors (worst of the two hands).
+    pub fn solve(
+        &self,
+        left: &Isometry3<f64>,
+        right: &Isometry3<f64>,
+        start: &Q16,
+        rest: &Q16,
+    ) -> (Q16, f64, f64) {
+        let mut q = *start;
+        let mut errs = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..2000 {
+            let (tl, tr, j) = self.task(&q);
+            let mut e = SVector::<f64, 12>::zeros();
+            let el = left.translation.vector - tl.translation.vector;
+            let er = right.translation.vector - tr.translation.vector;
+            let wl = rot_err(&left.rotation, &tl.rotation);
+            let wr = rot_err(&right.rotation, &tr.rotation);
+            e.fixed_rows_mut::<3>(0).copy_from(&el);
+            e.fixed_rows_mut::<3>(3).copy_from(&wl);
+            e.fixed_rows_mut::<3>(6).copy_from(&er);
+            e.fixed_rows_mut::<3>(9).copy_from(&wr);
+            errs = (el.norm().max(er.norm()), wl.norm().max(wr.norm()));
+            if errs.0 < 1e-4 && errs.1 < 1e-3 {
+                break;
+            }
+            let jjt = j * j.transpose() + SMatrix::<f64, 12, 12>::identity() * 1e-4;
+            let Some(inv) = jjt.try_inverse() else { break };
+            let pinv = j.transpose() * inv;
+            let null = SMatrix::<f64, 16, 16>::identity() - pinv * j;
+            let dq = pinv * (e * 0.5) + null * ((rest - q) * 0.02);
+            q += dq;
+            for i in 0..16 {
+                q[i] = q[i].clamp(self.lower[i], self.upper[i]);
+            }
+        }
+        (q, errs.0, errs.1)
+    }
+}
+
+/// Grasp frames for the pin midpoint `mid` (base) with axis `u` (unit, horizontal, pointing to
+/// the left holding point): both frames have y along u and z up.
+pub fn grasp_targets(
+    mid: Vector3<f64>,
+    u: Vector3<f64>,
+    separation: f64,
+) -> (Isometry3<f64>, Isometry3<f64>) {
+    let z = Vector3::z();
+    let x = u.cross(&z);
+    let rot = UnitQuaternion::from_matrix(&Matrix3::from_columns(&[x, u, z]));
+    let l = Isometry3::from_parts(Translation3::from(mid + u * (0.5 * separation)), rot);
+    let r = Isometry3::from_parts(Translation3::from(mid - u * (0.5 * separation)), rot);
+    (l, r)
+}
+
+pub fn posture(map: &HardwareMap) -> Q16 {
+    Q16::from_column_slice(&map.gains.posture)
+}
+
+/// Pin axis in base for rolling direction `phi` (travel direction in the plate frame D): the axis
+/// is perpendicular to the travel; of its two senses the one whose left end is on the robot's
+/// left (or, for an axis pointing away from the robot, the left hand nearer).
+pub fn pin_axis(map: &HardwareMap, phi: f64) -> Vector3<f64> {
+    let d = map.plate_in_base().rotation;
+    let a = d * Vector3::new(-phi.sin(), phi.cos(), 0.0);
+    if a.y > 1e-9 || (a.y.abs() <= 1e-9 && a.x < 0.0) {
+        a
+    } else {
+        -a
+    }
+}
+
+#[test]
+fn the_natural_posture_holds_the_pin_at_the_ready_pose_away_from_singularities() {
+    let map = HardwareMap::default_map();
+    let bi = Bimanual::new(&map);
+    let q = posture(&map);
+    let mid = map.plate_point_in_base(map.pin_path.ready_position_in_plate);
+    let (tl, tr) = grasp_targets(
+        mid,
+        pin_axis(&map, 0.5 * std::f64::consts::PI),
+        map.rolling_pin.grip_separation,
+    );
+    let (l, r, j) = bi.task(&q);
+    let el = (l.translation.vector - tl.translation.vector).norm();
+    let er = (r.translation.vector - tr.translation.vector).norm();
+    let wl = rot_err(&tl.rotation, &l.rotation).norm();
+    let wr = rot_err(&tr.rotation, &r.rotation).norm();
+    assert!(
+        el < 2e-3 && er < 2e-3,
+        "grasp positions off the ready pose by {el} / {er} m"
+    );
+    assert!(
+        wl < 0.02 && wr < 0.02,
+        "grasp orientations off the ready pose by {wl} / {wr} rad"
+    );
+    // Well conditioned: the smallest singular value of the 12 x 16 task Jacobian (units: m/rad and
+    // rad/rad) clear of zero, and every joint clear of its limits.
+    let s = j.singular_values();
+    let smin = s.min();
+    assert!(
+        smin > 0.05,
+        "natural posture near a singularity: singular values {s}"
+    );
+    for i in 0..16 {
+        let margin = (q[i] - bi.lower[i]).min(bi.upper[i] - q[i]);
+        assert!(
+            margin > 0.15,
+            "{} at {} is {margin} rad from a limit",
+            hw_config::model::JOINT_NAMES[i],
+            q[i]
+        );
+    }
+}
+
+#[test]
+fn both_hands_reach_every_rolling_pass_over_the_plate_at_8_to_60_mm() {
+    let map = HardwareMap::default_map();
+    let bi = Bimanual::new(&map);
+    let sep = map.rolling_pin.grip_separation;
+    let z_of = |h: f64| h + map.rolling_pin.radius;
+    let mut failures = Vec::new();
+    let mut cases = 0;
+    // Passes of the action grid (4 axes; forward and backward share the pin pose) through dough
+    // centres on a 3 x 3 grid over the middle of the plate, each from -0.16 to +0.16 m along the
+    // travel direction (a 0.25 m dough plus margin), at the lowest and highest pin height.
+    for phi_deg in [0.0_f64, 45.0, 90.0, 135.0] {
+        let phi = phi_deg.to_radians();
+        let travel = Vector3::new(phi.cos(), phi.sin(), 0.0);
+        for cx in [-0.05, 0.0, 0.05] {
+            for cy in [-0.04, 0.0, 0.04] {
+                for s in [-0.16, -0.08, 0.0, 0.08, 0.16] {
+                    for h in [0.008, 0.060] {
+                        let p_d = Vector3::new(cx, cy, z_of(h)) + travel * s;
+                        let mid = map.plate_point_in_base([p_d.x, p_d.y, p_d.z]);
+                        // The pin is symmetric: either hand may hold either end.
+                        let (tl, tr) = grasp_targets(mid, pin_axis(&map, phi), sep);
+                        let (mut q, mut ep, mut eo) = bi.reach(&map, &tl, &tr);
+                        if ep > 1e-3 || eo > 1e-2 {
+                            let (tl, tr) = grasp_targets(mid, -pin_axis(&map, phi), sep);
+                            (q, ep, eo) = bi.reach(&map, &tl, &tr);
+                        }
+                        assert!((0..16).all(|i| q[i] >= bi.lower[i] && q[i] <= bi.upper[i]));
+                        cases += 1;
+                        if ep > 1e-3 || eo > 1e-2 {
+                            failures.push(format!("phi {phi_deg} centre ({cx},{cy}) s {s} h {h}: {ep:.4} m {eo:.4} rad"));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // The whole plate with the pin across the robot (ready orientation), corners included.
+    for x in [-0.20, -0.10, 0.0, 0.10, 0.20] {
+        for y in [-0.15, -0.075, 0.0, 0.075, 0.15] {
+            for h in [0.008, 0.060] {
+                let mid = map.plate_point_in_base([x, y, z_of(h)]);
+                let (tl, tr) = grasp_targets(mid, pin_axis(&map, 0.5 * std::f64::consts::PI), sep);
+                let (_, ep, eo) = bi.reach(&map, &tl, &tr);
+                cases += 1;
+                if ep > 1e-3 || eo > 1e-2 {
+                    failures.push(format!("plate ({x},{y}) h {h}: {ep:.4} m {eo:.4} rad"));
+                }
+            }
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "{} of {cases} pin poses unreachable:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
