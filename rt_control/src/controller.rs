@@ -556,6 +556,11 @@ impl<D: Drives> Controller<D> {
         self.cycle
     }
 
+    /// Commanded joint velocities of the last cycle.
+    pub fn dq_cmd(&self) -> &[f64; DRIVES] {
+        &self.dq_cmd
+    }
+
     /// Joint setpoints of the last cycle.
     pub fn q_cmd(&self) -> &[f64; DRIVES] {
         &self.q_cmd
@@ -874,12 +879,10 @@ impl<D: Drives> Controller<D> {
     }
 
     fn run_holding(&mut self) {
-        if !self.is_still() {
-            self.brake(self.clik.settings().bounds.acceleration.min());
-        } else {
-            self.point_neck();
-        }
-        if self.tracking_allowed && self.ring.active && self.ring.len > 0 && !self.ring.finished() {
+        // A path starts from rest, and its first sample is tracked in this very cycle.
+        let path_ready =
+            self.tracking_allowed && self.ring.active && self.ring.len > 0 && !self.ring.finished();
+        if path_ready && self.arms_still() {
             self.clik.reset();
             self.stale_cycles = 0;
             self.log(
@@ -889,7 +892,17 @@ impl<D: Drives> Controller<D> {
                 self.ring.path_len as f64,
             );
             self.set_mode(RtMode::Tracking);
+            self.run_tracking();
+            return;
         }
+        if !self.arms_still() {
+            self.brake_arms(self.clik.settings().bounds.acceleration.min());
+        }
+        self.point_neck();
+    }
+
+    fn arms_still(&self) -> bool {
+        self.dq_cmd[..16].iter().all(|v| *v == 0.0)
     }
 
     fn run_tracking(&mut self) {
@@ -972,27 +985,33 @@ impl<D: Drives> Controller<D> {
         }
     }
 
-    /// One period of braking of all 18 joints at `deceleration` (the fastest joint).
-    fn brake(&mut self, deceleration: f64) {
+    /// One period of braking of the 16 arm and torso joints at `deceleration` (the fastest
+    /// joint), along their current velocity. Returns the factor applied to the velocity.
+    fn brake_arms(&mut self, deceleration: f64) -> f64 {
         let b = &self.clik.settings().bounds;
         let q = clik_vec(&self.q_cmd);
         let dq = clik_vec(&self.dq_cmd);
-        // Arms and neck stop together: the neck's deceleration is scaled so that it reaches
-        // zero at the same instant as the arms (its share of the fastest-joint ratio).
         let next = braking_step(b, &q, &dq, deceleration, self.settings.dt);
-        let arm_fastest = dq.amax();
-        let ratio = if arm_fastest > 0.0 {
-            next.amax() / arm_fastest
-        } else {
-            0.0
-        };
+        let fastest = dq.amax();
         for i in 0..16 {
             self.dq_cmd[i] = next[i];
             self.q_cmd[i] += next[i] * self.settings.dt;
         }
+        if fastest > 0.0 {
+            next.amax() / fastest
+        } else {
+            0.0
+        }
+    }
+
+    /// One period of braking of all 18 joints: the arms at `deceleration`, the neck by the same
+    /// factor so that both stop at the same instant (or at `deceleration` once the arms stand).
+    fn brake(&mut self, deceleration: f64) {
+        let arms_moving = !self.arms_still();
+        let ratio = self.brake_arms(deceleration);
         for k in 16..18 {
             let v = self.dq_cmd[k];
-            let slowed = if arm_fastest > 0.0 {
+            let slowed = if arms_moving {
                 v * ratio
             } else {
                 let dv = deceleration * self.settings.dt;

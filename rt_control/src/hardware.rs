@@ -197,3 +197,49 @@ impl Drives for SimulatedDrives {
         self.enabled = false;
     }
 }
+
+impl<T: crate::can::CanTransport> Drives for crate::can::DriveSet<T> {
+    fn start(&mut self, cycle: u64) {
+        // A failed NMT start shows up as missing feedback, which the controller handles.
+        let _ = crate::can::DriveSet::start(self, cycle);
+    }
+
+    fn poll(&mut self, cycle: u64) {
+        crate::can::DriveSet::poll(self, cycle);
+    }
+
+    fn enable_step(&mut self, cycle: u64) -> EnableStatus {
+        match crate::can::DriveSet::enable_step(self, cycle) {
+            crate::can::EnableProgress::InProgress => EnableStatus::InProgress,
+            crate::can::EnableProgress::AllEnabled => EnableStatus::AllEnabled,
+            crate::can::EnableProgress::Failed { joint } => EnableStatus::Failed { joint },
+        }
+    }
+
+    fn write(&mut self, q_cmd: &[f64; DRIVES], cycle: u64) -> Result<(), WriteError> {
+        crate::can::DriveSet::write(self, q_cmd, cycle).map_err(|e| match e {
+            crate::can::DriveError::Transport { bus, .. } => WriteError { bus },
+            _ => WriteError { bus: usize::MAX },
+        })
+    }
+
+    fn feedback(&self, joint: usize) -> DriveFeedback {
+        let f = &crate::can::DriveSet::feedback(self)[joint.min(DRIVES - 1)];
+        DriveFeedback {
+            position: f.position,
+            velocity: f.velocity,
+            last_rx_cycle: f.received.then_some(f.last_rx_cycle),
+            fault: f.fault,
+            emcy: f.last_emcy,
+            enabled: f.state == crate::can::Cia402State::OperationEnabled,
+        }
+    }
+
+    fn quick_stop(&mut self, cycle: u64) {
+        crate::can::DriveSet::quick_stop(self, cycle);
+    }
+
+    fn disable(&mut self, cycle: u64) {
+        crate::can::DriveSet::disable(self, cycle);
+    }
+}

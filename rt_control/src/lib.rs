@@ -19,4 +19,5 @@ pub mod hardware;
 pub mod limits;
 pub mod log;
 pub mod neck;
+pub mod rig;
 pub mod rt;

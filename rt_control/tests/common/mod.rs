@@ -55,3 +55,67 @@ pub fn run_clik(
         assert!(b.contains(q), "cycle {c}: joints left their limits: {q}");
     }
 }
+
+/// A posture that holds the pin as the map's grasp says (holding points `grip_separation`
+/// apart), found by running the CLIK from the natural posture to the pin pose it implies.
+pub fn grasp_posture() -> [f64; 18] {
+    let (_map, mut clik, q0) = clik_at_posture();
+    let home = clik.pin_pose(&clik.hands(&q0));
+    let mut q = q0;
+    let mut dq = JointVec::zeros();
+    run_clik(&mut clik, &mut q, &mut dq, &PinReference::hold(home), 3000);
+    let mut out = [0.0; 18];
+    out[..16].copy_from_slice(q.as_slice());
+    out
+}
+
+/// ToolPath chunks of a path `path_id`: the pin moves from `start` at `velocity` for `moving`
+/// samples, then stays for `still` samples.
+pub fn line_path(
+    path_id: u64,
+    start: &Isometry3<f64>,
+    velocity: Vector3<f64>,
+    moving: usize,
+    still: usize,
+) -> Vec<Box<ipc_schema::ToolPath>> {
+    use ipc_schema::{PathPhase, PinSample, Pose, ToolPath, SCHEMA_VERSION, TOOL_PATH_CHUNK};
+    let n = moving + still;
+    let q = start.rotation.coords;
+    let mut chunks = Vec::new();
+    let mut first = 0;
+    while first < n {
+        let len = (n - first).min(TOOL_PATH_CHUNK);
+        let mut chunk = Box::new(ToolPath {
+            version: SCHEMA_VERSION,
+            n_samples: len as u32,
+            path_id,
+            first_index: first as u64,
+            path_len: n as u64,
+            action_index: 0,
+            phase: [PathPhase::Primitive.code(); TOOL_PATH_CHUNK],
+            samples: [PinSample::default(); TOOL_PATH_CHUNK],
+            timestamp_ns: 0,
+        });
+        for k in 0..len {
+            let i = first + k;
+            let t = (i.min(moving)) as f64 * 1e-3;
+            let p = start.translation.vector + velocity * t;
+            let v = if i < moving {
+                velocity
+            } else {
+                Vector3::zeros()
+            };
+            chunk.samples[k] = PinSample {
+                pose: Pose {
+                    position: [p.x, p.y, p.z],
+                    orientation_xyzw: [q[0], q[1], q[2], q[3]],
+                },
+                linear_velocity: [v.x, v.y, v.z],
+                angular_velocity: [0.0; 3],
+            };
+        }
+        chunks.push(chunk);
+        first += len;
+    }
+    chunks
+}

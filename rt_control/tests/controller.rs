@@ -1,0 +1,289 @@
+//! The controller end to end on the in-process CANopen rig (real codec, master state machine and
+//! emulated CiA 402 drives over memory buses): bring-up, tracking, and every safety reaction of
+//! DESIGN.md section 3 with the fault injected where it happens on the robot.
+
+mod common;
+
+use common::*;
+use hw_config::map::HardwareMap;
+use ipc_schema::{FaultCode, RtMode, ToolPath, SCHEMA_VERSION};
+use nalgebra::{Isometry3, Vector3};
+use rt_control::can::emulator::InjectedFault;
+use rt_control::controller::{Controller, PathRefusal};
+use rt_control::rig::EmulatedRig;
+
+const PERIOD_NS: u64 = 1_000_000;
+
+fn controller() -> (HardwareMap, Controller<EmulatedRig>) {
+    let map = HardwareMap::default_map();
+    let robot = hw_config::model::rodyman_urdf();
+    let rig = EmulatedRig::at(&map, &grasp_posture()).expect("rig");
+    let mut c = Controller::from_map(&map, &robot, rig).expect("controller");
+    c.start();
+    (map, c)
+}
+
+fn run(c: &mut Controller<EmulatedRig>, cycles: usize) {
+    for _ in 0..cycles {
+        let now = c.cycle() * PERIOD_NS;
+        c.update(now, PERIOD_NS);
+    }
+}
+
+fn holding() -> (HardwareMap, Controller<EmulatedRig>) {
+    let (map, mut c) = controller();
+    for _ in 0..3000 {
+        run(&mut c, 1);
+        if c.mode() == RtMode::Holding {
+            break;
+        }
+    }
+    assert_eq!(
+        c.mode(),
+        RtMode::Holding,
+        "drives did not come up: {:?}",
+        c.fault()
+    );
+    // Let the neck settle on the plate.
+    run(&mut c, 1500);
+    (map, c)
+}
+
+fn pin_now(c: &Controller<EmulatedRig>) -> Isometry3<f64> {
+    let p = c.robot_state().pin_measured;
+    Isometry3::from_parts(
+        nalgebra::Translation3::from(Vector3::from(p.position)),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            p.orientation_xyzw[3],
+            p.orientation_xyzw[0],
+            p.orientation_xyzw[1],
+            p.orientation_xyzw[2],
+        )),
+    )
+}
+
+/// Feeds chunks as the planner would, keeping about 500 samples ahead of consumption.
+fn track(c: &mut Controller<EmulatedRig>, chunks: &[Box<ToolPath>], cycles: usize) -> Vec<f64> {
+    let mut next = 0;
+    let mut errors = Vec::new();
+    for _ in 0..cycles {
+        while next < chunks.len() && (c.robot_state().tool_path_buffered as usize) < 500 {
+            c.push_tool_path(&chunks[next]).expect("chunk accepted");
+            next += 1;
+        }
+        run(c, 1);
+        let s = c.robot_state();
+        errors.push(s.pin_position_error);
+    }
+    errors
+}
+
+#[test]
+fn drives_come_up_through_the_cia402_state_machine_and_the_robot_holds_still() {
+    let (_map, mut c) = holding();
+    let q0 = *c.q_cmd();
+    let measured0 = c.robot_state().q;
+    run(&mut c, 1000);
+    assert_eq!(c.mode(), RtMode::Holding);
+    assert_eq!(c.fault(), FaultCode::None);
+    for j in 0..16 {
+        assert_eq!(c.q_cmd()[j], q0[j], "joint {j} moved while holding");
+        assert!((c.robot_state().q[j] - measured0[j]).abs() < 1e-4);
+    }
+    // The neck points the camera at the plate target.
+    let torso = nalgebra::Vector2::new(c.q_cmd()[0], c.q_cmd()[1]);
+    let neck = nalgebra::Vector2::new(c.q_cmd()[16], c.q_cmd()[17]);
+    let err = c.neck().pointing_error(&torso, &neck);
+    assert!(err < 0.01, "camera off the plate target by {err} rad");
+}
+
+#[test]
+fn a_rolling_pin_path_is_tracked_within_a_millimetre_with_the_hands_on_the_grasp() {
+    let (_map, mut c) = holding();
+    let start = pin_now(&c);
+    // A primitive action: 8 cm along the plate at 5 cm/s, fixed height and angle, then still.
+    let chunks = line_path(7, &start, Vector3::new(0.05, 0.03, 0.0), 1600, 400);
+    let errors = track(&mut c, &chunks, 2100);
+    assert_eq!(c.fault(), FaultCode::None, "fault during tracking");
+    // After the start-up transient (200 ms).
+    let worst = errors[200..].iter().cloned().fold(0.0, f64::max);
+    assert!(worst <= 1e-3, "pin tracking error {worst} m");
+    let s = c.robot_state();
+    assert!(s.pin_orientation_error <= 0.5f64.to_radians());
+    assert!(
+        s.hands_relative_error <= 0.5e-3,
+        "hands {} m off the grasp",
+        s.hands_relative_error
+    );
+    assert_eq!(s.tool_path_index, 2000);
+    assert_eq!(
+        c.mode(),
+        RtMode::Holding,
+        "the finished path ends in Holding"
+    );
+}
+
+#[test]
+fn a_stale_tool_path_holds_the_pin_then_stops_with_a_fault() {
+    let (map, mut c) = holding();
+    let start = pin_now(&c);
+    let chunks = line_path(3, &start, Vector3::new(0.02, 0.0, 0.0), 900, 100);
+    // Only the first chunk arrives: the ring runs dry after 250 samples.
+    c.push_tool_path(&chunks[0]).unwrap();
+    let stale = u64::from(map.rt.tool_path_stale_cycles);
+    run(&mut c, 250);
+    assert_eq!(c.mode(), RtMode::Tracking);
+    run(&mut c, stale as usize);
+    assert_eq!(
+        c.mode(),
+        RtMode::Tracking,
+        "still holding within the stale budget"
+    );
+    assert_eq!(c.fault(), FaultCode::None);
+    run(&mut c, 2);
+    assert_eq!(c.fault(), FaultCode::StaleToolPath);
+    run(&mut c, 2000);
+    assert_eq!(c.mode(), RtMode::Fault);
+    assert!(c.is_still());
+    let report = c.take_fault().expect("a fault report");
+    assert_eq!(report.code, FaultCode::StaleToolPath.code());
+}
+
+#[test]
+fn a_silent_drive_stops_every_axis_with_a_feedback_timeout() {
+    let (map, mut c) = holding();
+    c.drives_mut()
+        .emulated_drive_mut(5)
+        .unwrap()
+        .inject(InjectedFault::Silent);
+    let timeout = u64::from(map.rt.feedback_timeout_cycles) as usize;
+    run(&mut c, timeout + 3);
+    assert_eq!(c.fault(), FaultCode::FeedbackTimeout);
+    assert_eq!(c.robot_state().fault_index, 5);
+    run(&mut c, 500);
+    assert_eq!(c.mode(), RtMode::Fault);
+}
+
+#[test]
+fn an_emcy_from_a_drive_stops_every_axis_with_a_drive_fault_naming_the_code() {
+    let (_map, mut c) = holding();
+    c.drives_mut()
+        .emulated_drive_mut(9)
+        .unwrap()
+        .inject(InjectedFault::Emcy { code: 0x2310 });
+    run(&mut c, 10);
+    assert_eq!(c.fault(), FaultCode::DriveFault);
+    let r = c.take_fault().unwrap();
+    assert_eq!((r.index, r.detail), (9, 0x2310));
+    run(&mut c, 500);
+    assert_eq!(c.mode(), RtMode::Fault);
+}
+
+#[test]
+fn a_position_jump_of_a_drive_is_a_fault() {
+    let (_map, mut c) = holding();
+    c.drives_mut()
+        .emulated_drive_mut(3)
+        .unwrap()
+        .inject(InjectedFault::PositionJump { rad: 0.3 });
+    run(&mut c, 5);
+    assert_eq!(c.fault(), FaultCode::PositionJump);
+    assert_eq!(c.robot_state().fault_index, 3);
+}
+
+#[test]
+fn a_nan_sample_in_a_tool_path_is_refused_and_stops_the_robot() {
+    let (_map, mut c) = holding();
+    let mut chunks = line_path(4, &pin_now(&c), Vector3::zeros(), 0, 300);
+    chunks[0].samples[17].pose.position[2] = f64::NAN;
+    assert_eq!(c.push_tool_path(&chunks[0]), Err(PathRefusal::NanSample));
+    run(&mut c, 1);
+    assert_eq!(c.fault(), FaultCode::NanReference);
+    assert_ne!(c.mode(), RtMode::Tracking);
+}
+
+#[test]
+fn an_unreachable_reference_is_refused_with_a_controlled_stop() {
+    let (_map, mut c) = holding();
+    let far = Isometry3::from_parts(
+        nalgebra::Translation3::new(3.0, 0.0, 1.0),
+        pin_now(&c).rotation,
+    );
+    let chunks = line_path(5, &far, Vector3::zeros(), 0, 250);
+    c.push_tool_path(&chunks[0]).unwrap();
+    let before = *c.q_cmd();
+    run(&mut c, 2);
+    assert_eq!(c.fault(), FaultCode::UnreachableReference);
+    run(&mut c, 100);
+    assert_eq!(c.mode(), RtMode::Fault);
+    for j in 0..16 {
+        assert!(
+            (c.q_cmd()[j] - before[j]).abs() < 1e-6,
+            "joint {j} chased the reference"
+        );
+    }
+}
+
+#[test]
+fn an_estop_starts_the_controlled_stop_in_the_next_cycle() {
+    let (map, mut c) = holding();
+    let start = pin_now(&c);
+    let chunks = line_path(6, &start, Vector3::new(0.06, 0.0, 0.0), 1500, 100);
+    track(&mut c, &chunks, 600);
+    let fastest_before = c.dq_cmd().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(fastest_before > 0.01, "the robot should be moving");
+    c.estop();
+    run(&mut c, 1);
+    assert_eq!(c.fault(), FaultCode::EStop);
+    assert_eq!(c.mode(), RtMode::Stopping);
+    let fastest_after = c.dq_cmd().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let decel = map.rt.stop_deceleration * 1e-3;
+    assert!(
+        (fastest_after - (fastest_before - decel)).abs() < 1e-9,
+        "{fastest_before} -> {fastest_after}"
+    );
+    run(&mut c, 3000);
+    assert_eq!(c.mode(), RtMode::Fault);
+    assert!(c.is_still());
+}
+
+#[test]
+fn consecutive_overruns_beyond_the_configured_number_are_a_fault() {
+    let (map, mut c) = holding();
+    let max = u64::from(map.rt.max_consecutive_overruns);
+    c.report_overruns(max - 1);
+    run(&mut c, 1);
+    assert_eq!(c.fault(), FaultCode::None);
+    c.report_overruns(max);
+    run(&mut c, 1);
+    assert_eq!(c.fault(), FaultCode::Overrun);
+}
+
+#[test]
+fn malformed_gapped_and_foreign_tool_path_chunks_are_refused_with_the_reason() {
+    let (_map, mut c) = holding();
+    let chunks = line_path(8, &pin_now(&c), Vector3::zeros(), 0, 1000);
+    let mut bad = chunks[0].clone();
+    bad.version = SCHEMA_VERSION + 1;
+    assert_eq!(
+        c.push_tool_path(&bad),
+        Err(PathRefusal::Version(SCHEMA_VERSION + 1))
+    );
+    let mut bad = chunks[0].clone();
+    bad.n_samples = 0;
+    assert_eq!(c.push_tool_path(&bad), Err(PathRefusal::Malformed));
+    let mut bad = chunks[0].clone();
+    bad.n_samples = 251;
+    assert_eq!(c.push_tool_path(&bad), Err(PathRefusal::Malformed));
+    // A path must start at sample 0.
+    assert_eq!(c.push_tool_path(&chunks[1]), Err(PathRefusal::Gap));
+    c.push_tool_path(&chunks[0]).unwrap();
+    // Re-sent chunk: accepted, nothing buffered twice.
+    c.push_tool_path(&chunks[0]).unwrap();
+    assert_eq!(c.push_tool_path(&chunks[2]), Err(PathRefusal::Gap));
+    let other = line_path(9, &pin_now(&c), Vector3::zeros(), 0, 250);
+    assert_eq!(c.push_tool_path(&other[0]), Err(PathRefusal::Busy));
+    run(&mut c, 1);
+    assert_eq!(c.robot_state().tool_path_buffered, 249);
+    assert_eq!(c.fault(), FaultCode::None);
+}
