@@ -23,16 +23,18 @@
 //! at 250 Pa s with millisecond steps the explicit and strain-iteration models are not the
 //! solver the chapter (IISPH) or DESIGN.md section 8 ask for.
 //!
-//! Known limit (measured by `validate`, coarse level). The pressure solve follows the viscosity
-//! solve (the usual splitting). With `dt nu / spacing^2` near 100, as here, the projection does
-//! not see the viscosity: pressure-driven flow meets a resistance of order `rho spacing^2 / dt`
-//! instead of the viscous one, and the Stefan squeeze force comes out 94 % too small, while the
-//! gravity slump (3 %) and the calendering exit thickness (9 %) are within their limits and the
-//! pass changes the volume by 2.4 % (limit 1 %). The option `stokes_iterations` (default 0)
-//! couples the two by Uzawa iterations with a viscosity-scaled pressure update: with 5 per step
-//! the squeeze force is within 8 % and the slump within 7 %, but the calendered sheet comes out
-//! 27 % thin and the volume grows 6 %, so it is not the default. Solving pressure before
-//! viscosity instead gave a third of the squeeze force and lost 11 % of the volume.
+//! Known limit (measured by `validate`; coarse | fine level). The pressure solve follows the
+//! viscosity solve (the usual splitting). With `dt nu / spacing^2` near 100, as here, the
+//! projection does not see the viscosity: pressure-driven flow meets a resistance of order
+//! `rho spacing^2 / dt` instead of the viscous one, and the Stefan squeeze force comes out 94 % |
+//! 94 % too small, while the gravity slump (3 % | 3.5 %) and the calendering exit thickness
+//! (9 % | 1.7 %) are within their limits; the pass grows the volume by 2.4 % | 4.6 % (limit 1 %:
+//! free-surface particles separate, IISPH only resists compression). The option
+//! `stokes_iterations` (default 0) couples pressure and viscosity by Uzawa iterations with a
+//! viscosity-scaled pressure update: with 5 per step the squeeze force is within 8 % | 23 %, but the
+//! calendered sheet comes out 27 % thin (coarse) and the volume grows 6 % | 8 %, so it is not the
+//! default. Solving pressure before viscosity instead gave a third of the squeeze force and lost
+//! 11 % of the volume. A converged coupled Stokes solve is the fix and is not done.
 pub mod figure;
 pub mod kernel;
 pub mod lutgen;
