@@ -26,6 +26,8 @@ pub const JOINTS: usize = JOINT_NAMES.len();
 /// hold the loop; the rest stay queued for the next cycle.
 pub const MAX_FRAMES_PER_POLL: usize = 256;
 const NO_JOINT: u8 = u8::MAX;
+/// Cycles between NMT start retries to a node that reports itself not operational.
+pub const NMT_RETRY_CYCLES: u64 = 100;
 
 /// What the master knows about one joint's drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -280,6 +282,8 @@ struct Drive {
     fault_resets: u32,
     /// An EMCY with a non-zero code came and was not yet reset.
     emcy_active: bool,
+    /// Cycle of the last NMT start addressed to this node.
+    last_nmt_start: u64,
 }
 
 impl Drive {
@@ -331,6 +335,7 @@ fn drive_of(cfg: &DriveConfig, bus: usize) -> Result<Drive, DriveError> {
         last_sent_cw: controlword::DISABLE_VOLTAGE,
         fault_resets: 0,
         emcy_active: false,
+        last_nmt_start: 0,
     })
 }
 
@@ -590,9 +595,27 @@ impl<T: CanTransport> DriveSet<T> {
     }
 
     /// One step of every drive's CiA 402 walk toward Operation Enabled (fault reset in Fault).
-    /// Sets the controlwords that the next [`DriveSet::write`] sends; sends nothing itself.
+    /// Sets the controlwords that the next [`DriveSet::write`] sends. The only frame it sends
+    /// itself is an NMT start to a node whose heartbeat says it is not operational (a drive that
+    /// booted after [`DriveSet::start`]), at most every [`NMT_RETRY_CYCLES`] per node.
     pub fn enable_step(&mut self, cycle: u64) -> EnableProgress {
         let start = *self.enable_start_cycle.get_or_insert(cycle);
+        for j in 0..JOINTS {
+            let fb = self.feedback[j];
+            let d = self.drives[j];
+            let retry_due = cycle.saturating_sub(d.last_nmt_start) >= NMT_RETRY_CYCLES;
+            if fb.last_heartbeat_cycle > 0 && fb.nmt != NmtState::Operational && retry_due {
+                self.drives[j].last_nmt_start = cycle;
+                // A failed send is counted in BusStats and retried after NMT_RETRY_CYCLES.
+                let _ = self.send(
+                    d.bus,
+                    &Message::Nmt {
+                        command: NmtCommand::Start,
+                        node: d.node,
+                    },
+                );
+            }
+        }
         let mut all = true;
         for j in 0..JOINTS {
             let fb = self.feedback[j];
@@ -734,49 +757,43 @@ impl<T: CanTransport> DriveSet<T> {
     /// drive fault / EMCY, bus-off, missing TPDO1 (more than `feedback_timeout_cycles` since the
     /// last, counted from the first SYNC), late TPDO1 (lag above `max_sync_lag`), position jump.
     pub fn check(&self, cycle: u64) -> Result<(), DriveFault> {
-        for j in 0..JOINTS {
-            let fb = &self.feedback[j];
-            let d = &self.drives[j];
-            if self.stats[d.bus].bus_off {
-                return Err(DriveFault {
-                    joint: j,
-                    kind: DriveFaultKind::BusOff { bus: d.bus },
-                });
-            }
-            if fb.fault {
-                return Err(DriveFault {
-                    joint: j,
-                    kind: DriveFaultKind::Fault { emcy: fb.last_emcy },
-                });
-            }
-            if let Some(first) = self.first_sync_cycle {
-                let since = if fb.received {
-                    fb.last_rx_cycle.max(first)
-                } else {
-                    first
-                };
-                let cycles = cycle.saturating_sub(since);
-                if cycles > self.limits.feedback_timeout_cycles {
-                    return Err(DriveFault {
-                        joint: j,
-                        kind: DriveFaultKind::FeedbackTimeout { cycles },
-                    });
-                }
-            }
-            if fb.sync_lag > self.limits.max_sync_lag {
-                return Err(DriveFault {
-                    joint: j,
-                    kind: DriveFaultKind::LateFeedback { lag: fb.sync_lag },
-                });
-            }
-            if fb.position_jump {
-                return Err(DriveFault {
-                    joint: j,
-                    kind: DriveFaultKind::PositionJump,
-                });
+        for joint in 0..JOINTS {
+            if let Some(kind) = self.check_joint(joint, cycle) {
+                return Err(DriveFault { joint, kind });
             }
         }
         Ok(())
+    }
+
+    /// What is wrong with `joint`'s drive at `cycle`, if anything (the tests of
+    /// [`DriveSet::check`], in the same order, for one joint: monitors that report every drive).
+    pub fn check_joint(&self, joint: usize, cycle: u64) -> Option<DriveFaultKind> {
+        let fb = self.feedback.get(joint)?;
+        let d = &self.drives[joint];
+        if self.stats[d.bus].bus_off {
+            return Some(DriveFaultKind::BusOff { bus: d.bus });
+        }
+        if fb.fault {
+            return Some(DriveFaultKind::Fault { emcy: fb.last_emcy });
+        }
+        if let Some(first) = self.first_sync_cycle {
+            let since = if fb.received {
+                fb.last_rx_cycle.max(first)
+            } else {
+                first
+            };
+            let cycles = cycle.saturating_sub(since);
+            if cycles > self.limits.feedback_timeout_cycles {
+                return Some(DriveFaultKind::FeedbackTimeout { cycles });
+            }
+        }
+        if fb.sync_lag > self.limits.max_sync_lag {
+            return Some(DriveFaultKind::LateFeedback { lag: fb.sync_lag });
+        }
+        if fb.position_jump {
+            return Some(DriveFaultKind::PositionJump);
+        }
+        None
     }
 
     /// Clears the latched master-side flags (position jump, bus-off, late count); drive faults

@@ -515,3 +515,43 @@ fn a_map_with_a_missing_drive_or_a_duplicate_node_or_the_wrong_transport_count_i
         DriveError::BadScale(_)
     ));
 }
+
+#[test]
+fn a_drive_that_boots_after_the_nmt_start_is_started_again_from_its_heartbeat() {
+    let map = HardwareMap::default_map();
+    let q0 = initial_posture(&map);
+    let mut masters = Vec::new();
+    let mut buses = Vec::new();
+    for b in &map.buses {
+        let bus = MemoryBus::with_capacity(&b.name, 3, 256);
+        masters.push(bus.endpoint());
+        buses.push(bus);
+    }
+    let mut master = DriveSet::new(&map, masters).unwrap();
+    // NMT start goes out before any drive listens.
+    master.start(0).unwrap();
+    let mut rig = Rig {
+        master,
+        emulators: buses
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                (
+                    b.endpoint(),
+                    BusEmulator::from_map(&map, i, &q0, DriveDynamics::default()).unwrap(),
+                )
+            })
+            .collect(),
+        peers: buses.iter().map(|b| b.endpoint()).collect(),
+        cycle: 0,
+        now_ns: 0,
+    };
+    // The drives' heartbeats say "pre-operational"; the master starts them again and enables.
+    let enabled_at = rig.enable();
+    assert!(enabled_at > 1 && enabled_at < 200, "{enabled_at}");
+    assert!(rig
+        .master
+        .feedback()
+        .iter()
+        .all(|f| f.nmt == codec::NmtState::Operational));
+}

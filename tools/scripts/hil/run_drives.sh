@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Runs inside `rodyman hil` (the map's vcan interfaces are up): an external bus peer (candump),
+# the emulated drives (`rodyman drives --transport socketcan`) and the CANopen master
+# (`rodyman-can-master`), all on the same vcan buses. Results go to OUT (pass it as --rwdir):
+#   candump.log  every frame on every CAN interface, candump -L format
+#   drives.json  the emulator's summary;  master.json  the master's report;  master.rc  its exit code
+# Usage: run_drives.sh OUT [rodyman drives args...] -- [rodyman-can-master args...]
+set -euo pipefail
+out=$1
+shift
+drives_args=()
+while [ $# -gt 0 ] && [ "$1" != "--" ]; do
+    drives_args+=("$1")
+    shift
+done
+[ $# -gt 0 ] && shift
+bin=$(dirname "$(command -v "${RODYMAN:-target/release/rodyman}")")
+[ -x "$bin/rodyman" ] || bin=target/release
+
+candump -L -r 16777216 any > "$out/candump.log" 2> "$out/candump.err" &
+dump=$!
+"$bin/rodyman" drives --transport socketcan "${drives_args[@]}" > "$out/drives.json" 2> "$out/drives.err" &
+drives=$!
+# Let candump and the emulator bind their sockets before the master's first frame.
+sleep 1
+set +e
+"$bin/rodyman-can-master" --transport socketcan "$@" > "$out/master.json" 2> "$out/master.err"
+rc=$?
+set -e
+echo "$rc" > "$out/master.rc"
+kill -INT "$drives" 2>/dev/null || true
+wait "$drives" || true
+sleep 0.2
+kill -INT "$dump" 2>/dev/null || true
+wait "$dump" || true
+echo "run_drives: master exit code $rc; $(wc -l < "$out/candump.log") frames logged" >&2
