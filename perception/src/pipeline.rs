@@ -129,11 +129,14 @@ pub struct Observation {
     pub quality: Quality,
 }
 
+/// A detected marker: its id and four image corners in ArUco order.
+pub type MarkerCorners = (u32, [[f64; 2]; 4]);
+
 /// What the last frame went through, for the debug picture.
 #[derive(Debug, Default)]
 pub struct Trace {
     /// Detected marker corners (full image) and ids.
-    pub markers: Vec<(u32, [[f64; 2]; 4])>,
+    pub markers: Vec<MarkerCorners>,
     /// Top-view contour of the final blob, pixels.
     pub contour: Vec<[f64; 2]>,
 }
@@ -516,7 +519,7 @@ impl Perception {
         const RIM: [f64; 2] = [0.0015, 0.004];
         let measured = match (&depth, &plane, &pose) {
             (Some(d), Some(pl), Some(p)) => {
-                dough_height(&self.blob0, &self.view, d, p, &k, pl, 0.0, INTERIOR)?
+                dough_height(&self.blob0, &self.view, d, p, pl, 0.0, INTERIOR)?
             }
             _ => None,
         };
@@ -534,10 +537,9 @@ impl Perception {
             self.correct_parallax(pose.as_ref(), rim)?;
             let next = match (&depth, &plane, &pose) {
                 (Some(d), Some(pl), Some(p)) if from_depth => {
-                    top = dough_height(&self.final_mask, &self.view, d, p, &k, pl, top, INTERIOR)?
+                    top = dough_height(&self.final_mask, &self.view, d, p, pl, top, INTERIOR)?
                         .unwrap_or(top);
-                    dough_height(&self.final_mask, &self.view, d, p, &k, pl, rim, RIM)?
-                        .unwrap_or(top)
+                    dough_height(&self.final_mask, &self.view, d, p, pl, rim, RIM)?.unwrap_or(top)
                 }
                 _ => {
                     let n = cvcore::count_non_zero(&self.final_mask)?.max(1) as f64;
@@ -608,7 +610,7 @@ impl Perception {
     }
 
     /// Plate markers found in the frame: id and the four corners (ArUco order) on the full image.
-    fn detect_markers(&mut self, scale: f64) -> Result<Vec<(u32, [[f64; 2]; 4])>, PerceptionError> {
+    fn detect_markers(&mut self, scale: f64) -> Result<Vec<MarkerCorners>, PerceptionError> {
         let mut corners = Vector::<Vector<Point2f>>::new();
         let mut ids = Vector::<i32>::new();
         let mut rejected = Vector::<Vector<Point2f>>::new();
@@ -620,7 +622,7 @@ impl Perception {
             &self.params,
             &mut rejected,
         )?;
-        let mut out: Vec<(u32, [[f64; 2]; 4])> = Vec::new();
+        let mut out: Vec<MarkerCorners> = Vec::new();
         let mut seen = std::collections::HashMap::<u32, usize>::new();
         for (i, id) in ids.iter().enumerate() {
             if id < 0 || !self.cfg.plate.markers.iter().any(|m| m.id == id as u32) {
@@ -663,7 +665,7 @@ impl Perception {
     /// in image pixels.
     fn homography(
         &self,
-        markers: &[(u32, [[f64; 2]; 4])],
+        markers: &[MarkerCorners],
     ) -> Result<(Matrix3<f64>, f64), PerceptionError> {
         let mut img = Vector::<cvcore::Point2d>::new();
         let mut plate = Vector::<cvcore::Point2d>::new();
@@ -789,7 +791,6 @@ fn dough_height(
     view: &TopView,
     d: &DepthView,
     pose: &Pose,
-    k: &Pinhole,
     plane: &crate::depth::Plane,
     h_prior: f64,
     band: [f64; 2],
@@ -831,7 +832,7 @@ fn dough_height(
                 continue;
             };
             if let Some(z) = d.at(uv[0], uv[1]) {
-                heights.push(plane.height(&k.backproject(uv[0], uv[1], z)));
+                heights.push(plane.height(&pose.k.backproject(uv[0], uv[1], z)));
             }
         }
     }

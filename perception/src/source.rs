@@ -182,7 +182,7 @@ impl Capture {
     }
 
     /// The next frame, `None` at the end of a video.
-    pub fn next(&mut self) -> Result<Option<OwnedFrame>, SourceError> {
+    pub fn read_frame(&mut self) -> Result<Option<OwnedFrame>, SourceError> {
         if !self.cap.read(&mut self.frame)? || self.frame.empty() {
             return Ok(None);
         }

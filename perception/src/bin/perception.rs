@@ -265,7 +265,7 @@ fn run() -> anyhow::Result<()> {
             let mut next = Instant::now();
             while !done(seq) {
                 // A camera blocks in read() until its next exposure; a file is paced at --rate.
-                let Some(img) = cap.next()? else {
+                let Some(img) = cap.read_frame()? else {
                     eprintln!("perception: end of video");
                     break;
                 };

@@ -109,7 +109,7 @@ impl Camera {
         }
         let p = Vector3::from(position);
         let f = Vector3::from(target) - p;
-        if !(f.norm() > 1e-9) {
+        if f.norm().is_nan() || f.norm() <= 1e-9 {
             return Err(RenderError::BadCamera(
                 "position and look-at point coincide".into(),
             ));
@@ -881,8 +881,10 @@ mod tests {
         p.markers[1].id = 77;
         let e = Scene::new(p).unwrap_err();
         assert!(e.to_string().contains("marker id 77"), "{e}");
-        let mut p = PlateConfig::default();
-        p.marker_dictionary = "DICT_BOGUS".into();
+        let p = PlateConfig {
+            marker_dictionary: "DICT_BOGUS".into(),
+            ..PlateConfig::default()
+        };
         assert!(Scene::new(p).is_err());
     }
 
