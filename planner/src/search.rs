@@ -464,6 +464,8 @@ impl Problem<'_> {
             reached,
             stop_reason: if reached {
                 "target reached".into()
+            } else if node.steps.is_empty() {
+                greedy.stop_reason.clone()
             } else {
                 "no beam state reached the target".into()
             },

@@ -7,7 +7,9 @@
 //! at another particle radius so that the LUT's predictions are not exact), until the target is
 //! reached or the budget spent. Between passes the plant re-extrudes the dough from its state (a
 //! slab of the state's outline and thickness): the state is what a pass depends on in the LUT
-//! model too. Writes DIR/summary.json and the figures of Fig. 9.16/9.17 plus cost/IoU per action.
+//! model too. Writes DIR/summary.json and the figures: shape over target after each action
+//! (Fig. 9.17), the score table of each decision (Fig. 9.16), cost/IoU per action, and the
+//! holding points' paths of each action's pin routine (Fig. 9.9).
 
 use std::path::PathBuf;
 
@@ -94,6 +96,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("output directory {}", a.out.display()))?;
     let plate = [map.plate.width, map.plate.height];
+    let pin_params = planner::pinpath::PinPathParams::from_map(&map);
 
     // The plant's dough: the ball as particles first, then slabs of the current state.
     let mut plant_shape = if a.start == "ball" {
@@ -171,6 +174,20 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         let Some(p) = &plan else { bail!("no plan") };
         let step = p.steps[next].clone();
         next += 1;
+        // The pin routine the robot would run for this action (Fig. 9.8/9.9), drawn for the record.
+        let pin = planner::pinpath::plan(&pin_params, &y, step.action, None)
+            .with_context(|| format!("pin path of action {}", done + 1))?;
+        figures::holding_paths(
+            &a.out.join(format!("pin_{:02}.png", done + 1)),
+            &pin,
+            &y,
+            plate,
+            &format!(
+                "action {}: holding points ({:.1} s)",
+                done + 1,
+                pin.duration()
+            ),
+        )?;
         let t0 = std::time::Instant::now();
         let out = simulate_transition(
             &scn,
