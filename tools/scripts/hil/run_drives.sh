@@ -17,7 +17,10 @@ done
 bin=$(dirname "$(command -v "${RODYMAN:-target/release/rodyman}")")
 [ -x "$bin/rodyman" ] || bin=target/release
 
-candump -L -r 16777216 any > "$out/candump.log" 2> "$out/candump.err" &
+# candump writes to local /tmp (fast; in the VM an overlay) and the log is copied to OUT at the
+# end: writing through the VM's shared --rwdir is slow enough to make candump drop frames.
+log=$(mktemp /tmp/rodyman-candump.XXXXXX)
+candump -L -r 16777216 any > "$log" 2> "$out/candump.err" &
 dump=$!
 "$bin/rodyman" drives --transport socketcan "${drives_args[@]}" > "$out/drives.json" 2> "$out/drives.err" &
 drives=$!
@@ -33,4 +36,6 @@ wait "$drives" || true
 sleep 0.2
 kill -INT "$dump" 2>/dev/null || true
 wait "$dump" || true
+cp "$log" "$out/candump.log"
+rm -f "$log"
 echo "run_drives: master exit code $rc; $(wc -l < "$out/candump.log") frames logged" >&2
