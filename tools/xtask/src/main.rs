@@ -22,6 +22,8 @@ const APT_PACKAGES: &[&str] = &[
     "qemu-system-x86",
     "linux-image-amd64",
     "can-utils",
+    // virtme-ng needs a static busybox for the VM's init (rodyman hil).
+    "busybox-static",
     "iproute2",
     "kmod",
     "fonts-dejavu-core",
