@@ -8,6 +8,7 @@ pub mod interp;
 pub mod lut;
 pub mod monitor;
 pub mod pinpath;
+pub mod process;
 pub mod search;
 #[cfg(any(test, feature = "test-fixture"))]
 pub mod standin;
