@@ -129,6 +129,16 @@ pub struct Observation {
     pub quality: Quality,
 }
 
+/// Stage names of [`Trace::stage_us`].
+pub const STAGES: [&str; 6] = [
+    "gray+exposure",
+    "markers",
+    "homography+warp",
+    "segmentation",
+    "thickness+parallax",
+    "describe",
+];
+
 /// A detected marker: its id and four image corners in ArUco order.
 pub type MarkerCorners = (u32, [[f64; 2]; 4]);
 
@@ -139,6 +149,8 @@ pub struct Trace {
     pub markers: Vec<MarkerCorners>,
     /// Top-view contour of the final blob, pixels.
     pub contour: Vec<[f64; 2]>,
+    /// Microseconds spent in each stage, in the order of [`STAGES`].
+    pub stage_us: [f64; 6],
 }
 
 /// Camera pose from the homography: rotation plate -> camera and translation (X_c = R X_d + t).
@@ -186,6 +198,8 @@ pub struct Perception {
     blob0: Mat,
     blob_h: Mat,
     final_mask: Mat,
+    /// Bounding box of the dough blob in the top view (+4 px).
+    roi: cvcore::Rect,
     tmp: Mat,
     trace: Trace,
 }
@@ -315,6 +329,7 @@ impl Perception {
             blob0: Mat::default(),
             blob_h: Mat::default(),
             final_mask: Mat::default(),
+            roi: cvcore::Rect::default(),
             tmp: Mat::default(),
             trace: Trace::default(),
         })
@@ -343,6 +358,12 @@ impl Perception {
     /// Runs the pipeline on one frame.
     pub fn process(&mut self, f: &FrameView) -> Result<Observation, PerceptionError> {
         self.trace = Trace::default();
+        let mut clock = std::time::Instant::now();
+        let mut lap = |trace: &mut Trace, i: usize| {
+            let now = std::time::Instant::now();
+            trace.stage_us[i] = (now - clock).as_secs_f64() * 1e6;
+            clock = now;
+        };
         let (w, h) = (f.width, f.height);
         if w < 16 || h < 16 || w > 16384 || h > 16384 {
             return Err(PerceptionError::BadFrame(format!("image size {w}x{h}")));
@@ -413,6 +434,7 @@ impl Perception {
             });
         }
 
+        lap(&mut self.trace, 0);
         // 2. Markers.
         let markers = self.detect_markers(scale)?;
         self.trace.markers = markers.clone();
@@ -427,6 +449,7 @@ impl Perception {
             });
         }
 
+        lap(&mut self.trace, 1);
         // 3. Homography and pose.
         let (h_ip, reproj) = self.homography(&markers)?;
         let pose = pose_from_homography(&h_ip, k);
@@ -445,6 +468,7 @@ impl Perception {
             Scalar::all(0.0),
         )?;
 
+        lap(&mut self.trace, 2);
         // 5. Segmentation.
         imgproc::cvt_color(&self.top, &mut self.hsv, hsv_code, 0)?;
         // Clipped white on the plate (low saturation, value at the top): edge pixels that mix
@@ -500,6 +524,9 @@ impl Perception {
             Scalar::all(0.0),
         )?;
         fill_contour(&mut self.blob0, &contour0)?;
+        let bb = imgproc::bounding_rect(&contour0)?;
+        let full = cvcore::Rect::new(0, 0, self.view.nx as i32, self.view.ny as i32);
+        self.roi = cvcore::Rect::new(bb.x - 4, bb.y - 4, bb.width + 8, bb.height + 8) & full;
 
         // 6./7. Thickness and parallax, two rounds: each thickness estimate sharpens the outline,
         // the sharper outline the next estimate.
@@ -512,6 +539,7 @@ impl Perception {
             (Some(d), Some(p)) => self.plate_plane(d, p, &k)?,
             _ => None,
         };
+        lap(&mut self.trace, 3);
         // Two heights: the top face's (the thickness, median over the interior) and the rim's
         // (median over a band just inside the outline), which sets the parallax of the outline:
         // equal for a slab, lower for a rounded edge, so a dome is not over-corrected.
@@ -562,6 +590,7 @@ impl Perception {
         })?;
         let thickness = top;
 
+        lap(&mut self.trace, 4);
         // Edge check on the corrected outline: the parallax of a thick dough must not make a dough
         // 5 mm from the edge look like it touches it.
         cvcore::bitwise_and(
@@ -595,6 +624,7 @@ impl Perception {
             0.0
         };
         self.trace.contour = pts;
+        lap(&mut self.trace, 5);
         Ok(Observation {
             shape,
             area: area_px * px_area,
@@ -712,24 +742,33 @@ impl Perception {
         }
         // A point at height h seen at top-view pixel q on the plate really lies above
         // n + (q - n) (Z - h) / Z; the top-h mask at pixel x reads blob0 at n + (x - n) Z / (Z - h).
+        // Only the blob's bounding box can be non-zero (the scaling maps outward from the nadir
+        // and blob0 is empty outside the box), so the work is done on that box alone.
         let kk = c.z / (c.z - h);
+        let r = self.roi;
         let n = self.view.to_px(c.x, c.y);
-        let m = Mat::from_slice_2d(&[[kk, 0.0, (1.0 - kk) * n[0]], [0.0, kk, (1.0 - kk) * n[1]]])?;
+        let (nx, ny) = (n[0] - r.x as f64, n[1] - r.y as f64);
+        let m = Mat::from_slice_2d(&[[kk, 0.0, (1.0 - kk) * nx], [0.0, kk, (1.0 - kk) * ny]])?;
+        let src = Mat::roi(&self.blob0, r)?;
         imgproc::warp_affine(
-            &self.blob0,
+            &src,
             &mut self.blob_h,
             &m,
-            Size::new(self.view.nx as i32, self.view.ny as i32),
+            Size::new(r.width, r.height),
             imgproc::INTER_NEAREST | imgproc::WARP_INVERSE_MAP,
             cvcore::BORDER_CONSTANT,
             Scalar::all(0.0),
         )?;
-        cvcore::bitwise_and(
-            &self.blob0,
-            &self.blob_h,
-            &mut self.final_mask,
-            &cvcore::no_array(),
-        )?;
+        if self.final_mask.size()? != self.blob0.size()? || self.final_mask.typ() != cvcore::CV_8UC1
+        {
+            self.final_mask =
+                Mat::new_size_with_default(self.blob0.size()?, cvcore::CV_8UC1, Scalar::all(0.0))?;
+        } else {
+            self.final_mask
+                .set_to(&Scalar::all(0.0), &cvcore::no_array())?;
+        }
+        let mut dst = Mat::roi_mut(&mut self.final_mask, r)?;
+        cvcore::bitwise_and(&src, &self.blob_h, &mut dst, &cvcore::no_array())?;
         Ok(())
     }
 

@@ -111,6 +111,17 @@ fn bench(c: &mut Criterion) {
             t.push(t0.elapsed().as_secs_f64() * 1e3);
         }
         percentiles(name, t);
+        // Where the time goes (median per stage over the same frames).
+        let mut per: Vec<Vec<f64>> = vec![Vec::new(); perception::pipeline::STAGES.len()];
+        for i in 0..60 {
+            p.process(&view(&frames[i % frames.len()], depth)).unwrap();
+            for (k, v) in p.trace().stage_us.iter().enumerate() {
+                per[k].push(*v / 1e3);
+            }
+        }
+        for (k, name) in perception::pipeline::STAGES.iter().enumerate() {
+            percentiles(&format!("  stage {name}"), std::mem::take(&mut per[k]));
+        }
     }
     let mut t = Vec::new();
     for i in 0..600 {
