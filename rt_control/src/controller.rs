@@ -511,6 +511,11 @@ impl<D: Drives> Controller<D> {
         self.log = Some(log);
     }
 
+    /// Log records dropped because the ring was full.
+    pub fn log_dropped(&self) -> u64 {
+        self.log.as_ref().map_or(0, |l| l.dropped())
+    }
+
     /// The drives (e.g. for fault injection in tests).
     pub fn drives_mut(&mut self) -> &mut D {
         &mut self.drives

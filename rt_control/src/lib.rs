@@ -19,5 +19,6 @@ pub mod hardware;
 pub mod limits;
 pub mod log;
 pub mod neck;
+pub mod node;
 pub mod rig;
 pub mod rt;

@@ -67,7 +67,8 @@ fn track(c: &mut Controller<EmulatedRig>, chunks: &[Box<ToolPath>], cycles: usiz
     let mut next = 0;
     let mut errors = Vec::new();
     for _ in 0..cycles {
-        while next < chunks.len() && (c.robot_state().tool_path_buffered as usize) < 500 {
+        // One chunk per cycle at most: RobotState's count is refreshed by update().
+        if next < chunks.len() && (c.robot_state().tool_path_buffered as usize) < 500 {
             c.push_tool_path(&chunks[next]).expect("chunk accepted");
             next += 1;
         }

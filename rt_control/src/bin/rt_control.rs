@@ -1,0 +1,233 @@
+//! `rt_control`: the 1 kHz bimanual CLIK process (DESIGN.md sections 1, 3, 4).
+//!
+//! Comes up with the drives enabled through the CiA 402 state machine, then holds the current
+//! posture; tracks ToolPath samples when they arrive; publishes RobotState every cycle and
+//! RtStats at 10 Hz; SIGINT/SIGTERM (or the end of `--duration`) bring the robot to a controlled
+//! stop, disable the drives and exit 0. Log records from the loop are printed to stderr by a
+//! non-real-time thread.
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use hw_config::map::HardwareMap;
+use rt_control::can::{AnyTransport, DriveSet, TransportKind};
+use rt_control::controller::Controller;
+use rt_control::hardware::Drives;
+use rt_control::log::{log_ring, LogConsumer};
+use rt_control::node::{run_loop, LoopOptions, LoopSummary, Ports};
+use rt_control::rig::EmulatedRig;
+use rt_control::rt::{prepare_thread, RtRequest};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "rt_control",
+    about = "RoDyMan 1 kHz bimanual CLIK and safety loop"
+)]
+struct Args {
+    /// Hardware map (TOML); the embedded default when omitted.
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Drive transport: shm (shared-memory CAN stand-in), socketcan (the map's interfaces) or
+    /// memory (emulated drives in this process, for benchmarks and demos without a drive process).
+    #[arg(long, default_value = "shm")]
+    transport: String,
+    /// Run this many seconds, then stop and exit (default: until SIGINT/SIGTERM).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Hold the current posture (ToolPath ignored), for scripted checks.
+    #[arg(long)]
+    hold: bool,
+    /// SCHED_FIFO priority (default: the map's rt.priority); 0 keeps the default scheduler.
+    #[arg(long)]
+    priority: Option<i32>,
+    /// CPU to pin the loop to (default: the map's rt.cpu).
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Prefix of every service name (to run beside another stack, e.g. in tests).
+    #[arg(long, default_value = "")]
+    service_prefix: String,
+    /// Print the loop summary as JSON to stdout at exit.
+    #[arg(long)]
+    json: bool,
+}
+
+static SHUTDOWN: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    // Only an atomic store: async-signal-safe.
+    SHUTDOWN.store(true, Ordering::Relaxed);
+}
+
+fn install_signal_handlers() -> Result<()> {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: `on_signal` is an extern "C" fn that only stores to an atomic, which is
+        // async-signal-safe; installing it has no other precondition.
+        let prev = unsafe { libc::signal(sig, on_signal as *const () as libc::sighandler_t) };
+        if prev == libc::SIG_ERR {
+            bail!("cannot install the handler for signal {sig}");
+        }
+    }
+    Ok(())
+}
+
+fn drain(mut log: LogConsumer, done: Arc<AtomicBool>) {
+    loop {
+        let mut any = false;
+        while let Some(r) = log.pop() {
+            eprintln!("rt_control: {r}");
+            any = true;
+        }
+        if done.load(Ordering::Acquire) && !any {
+            if log.dropped() > 0 {
+                eprintln!("rt_control: {} log records dropped", log.dropped());
+            }
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+fn main() {
+    if let Err(e) = run() {
+        let mut line = format!("rt_control: {e}");
+        for cause in e.chain().skip(1) {
+            line.push_str(&format!(": {cause}"));
+        }
+        eprintln!("{line}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let args = Args::parse();
+    let map = match &args.map {
+        Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
+        None => HardwareMap::default_map(),
+    };
+    let robot = map.robot().context("robot model")?;
+    map.validate(&robot).context("hardware map")?;
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration must be a positive number of seconds, got {d}");
+        }
+    }
+    let priority = args.priority.unwrap_or(map.rt.priority);
+    if !(0..=99).contains(&priority) {
+        bail!("--priority must be 0..=99, got {priority}");
+    }
+    let cpu = args.cpu.or(map.rt.cpu);
+    let period_ns = u64::from(map.rt.period_us) * 1000;
+    let options = LoopOptions {
+        period_ns,
+        cycles: args.duration.map(|d| (d * 1e9 / period_ns as f64) as u64),
+        stop_grace_cycles: 10_000_000_000 / period_ns.max(1),
+        realtime: false,
+    };
+    install_signal_handlers()?;
+    let (producer, consumer) = log_ring(4096);
+    let done = Arc::new(AtomicBool::new(false));
+    let drainer = {
+        let done = done.clone();
+        std::thread::spawn(move || drain(consumer, done))
+    };
+    let transport = args.transport.clone();
+    let hold = args.hold;
+    let prefix = args.service_prefix.clone();
+    let request = RtRequest {
+        priority: (priority > 0).then_some(priority),
+        cpu,
+        lock_memory: true,
+    };
+    // Everything real-time (drives, ports, controller) is built on the loop thread itself:
+    // iceoryx2 ports stay on the thread that created them, and all of it exists before the
+    // first cycle.
+    let rt = std::thread::Builder::new()
+        .name("rt_control-loop".into())
+        .stack_size(8 << 20)
+        .spawn(move || -> Result<LoopSummary> {
+            let report = prepare_thread(&request);
+            for w in &report.warnings {
+                eprintln!("rt_control: warning: {w}");
+            }
+            let options = LoopOptions {
+                realtime: report.fifo,
+                ..options
+            };
+            let (_node, ports) =
+                Ports::open_with_node("rt_control", &prefix).context("iceoryx2 ports")?;
+            match transport.as_str() {
+                "memory" => {
+                    eprintln!("rt_control: transport memory: emulated drives in this process");
+                    let rig = EmulatedRig::new(&map).context("emulated drives")?;
+                    go(&map, &robot, rig, &ports, &options, hold, producer)
+                }
+                other => {
+                    let kind: TransportKind = other
+                        .parse()
+                        .map_err(|e: String| anyhow::anyhow!("--transport: {e}"))?;
+                    if kind == TransportKind::Shm {
+                        eprintln!(
+                            "rt_control: transport shm: shared-memory stand-in for CAN \
+                             (no kernel CAN here)"
+                        );
+                    }
+                    let mut transports = Vec::with_capacity(map.buses.len());
+                    for b in &map.buses {
+                        transports.push(
+                            AnyTransport::open(kind, &b.name, &b.interface, b.fd, "rt_control")
+                                .with_context(|| format!("bus {} ({})", b.name, b.interface))?,
+                        );
+                    }
+                    let drives = DriveSet::new(&map, transports).context("drives")?;
+                    go(&map, &robot, drives, &ports, &options, hold, producer)
+                }
+            }
+        })
+        .context("spawning the loop thread")?;
+    let result = rt
+        .join()
+        .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    done.store(true, Ordering::Release);
+    let _ = drainer.join();
+    let summary = result?;
+    eprintln!(
+        "rt_control: {} cycles, {} overruns (longest run {}), {} skipped, {} faults",
+        summary.cycles,
+        summary.overruns,
+        summary.max_consecutive_overruns,
+        summary.skipped,
+        summary.faults
+    );
+    if args.json {
+        println!(
+            "{{\"cycles\": {}, \"overruns\": {}, \"max_consecutive_overruns\": {}, \"skipped\": {}, \"faults\": {}, \"publish_errors\": {}, \"bad_inputs\": {}}}",
+            summary.cycles,
+            summary.overruns,
+            summary.max_consecutive_overruns,
+            summary.skipped,
+            summary.faults,
+            summary.publish_errors,
+            summary.bad_inputs
+        );
+    }
+    Ok(())
+}
+
+fn go<D: Drives>(
+    map: &HardwareMap,
+    robot: &urdf_rs::Robot,
+    drives: D,
+    ports: &Ports,
+    options: &LoopOptions,
+    hold: bool,
+    log: rt_control::log::LogProducer,
+) -> Result<LoopSummary> {
+    let mut c = Controller::from_map(map, robot, drives).context("controller")?;
+    c.set_log(log);
+    if hold {
+        c.command(ipc_schema::RtCommandKind::Hold);
+    }
+    Ok(run_loop(&mut c, Some(ports), options, &SHUTDOWN, None))
+}

@@ -1,0 +1,312 @@
+//! The `rt_control` loop: iceoryx2 ports, the absolute 1 kHz schedule, statistics, shutdown.
+//!
+//! Place in the data flow: between the planner (ToolPath in), any process (EStop, RtCommand in)
+//! and everyone downstream (RobotState every cycle, RtStats at 10 Hz, FaultReport on faults
+//! out), around one [`Controller`]. Every port is created by [`Ports::open`] before the loop;
+//! inside it `receive()` is only polled. [`run_loop`] is what the binary and `rodyman bench loop`
+//! run on the real-time thread.
+
+use crate::controller::Controller;
+use crate::hardware::Drives;
+use crate::rt::Ticker;
+use ipc_schema::ports::{self, IpcError, IpcNode, Publisher, Subscriber};
+use ipc_schema::{
+    service, EStop, FaultReport, Percentiles, RobotState, RtCommand, RtCommandKind, RtMode,
+    RtStats, ToolPath, SCHEMA_VERSION,
+};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Cycles per RtStats window (10 Hz at 1 kHz).
+pub const STATS_WINDOW: usize = 100;
+
+/// The ports of the loop.
+#[derive(Debug)]
+pub struct Ports {
+    tool_path: Subscriber<ToolPath>,
+    estop: Subscriber<EStop>,
+    command: Subscriber<RtCommand>,
+    robot_state: Publisher<RobotState>,
+    rt_stats: Publisher<RtStats>,
+    fault: Publisher<FaultReport>,
+}
+
+impl Ports {
+    /// Opens every service of rt_control on `node`; `prefix` is prepended to the service names
+    /// (tests run side by side with unique prefixes; the stack uses none).
+    pub fn open(node: &IpcNode, prefix: &str) -> Result<Self, IpcError> {
+        let name = |s: &str| format!("{prefix}{s}");
+        Ok(Ports {
+            tool_path: ports::subscriber(node, &name(service::TOOL_PATH))?,
+            estop: ports::subscriber(node, &name(service::ESTOP))?,
+            command: ports::subscriber(node, &name(service::RT_COMMAND))?,
+            robot_state: ports::publisher(node, &name(service::ROBOT_STATE))?,
+            rt_stats: ports::publisher(node, &name(service::RT_STATS))?,
+            fault: ports::publisher(node, &name(service::FAULT))?,
+        })
+    }
+
+    /// Hands everything received since the last cycle to the controller. Never blocks.
+    /// Returns how many messages could not be read or had a wrong version.
+    pub fn poll_inputs<D: Drives>(&self, c: &mut Controller<D>) -> u32 {
+        let mut bad = 0;
+        // E-stop first: it wins over anything else that arrived in the same cycle.
+        loop {
+            match self.estop.receive() {
+                Ok(Some(_)) => c.estop(),
+                Ok(None) => break,
+                Err(_) => {
+                    // Unreadable e-stop channel: stop anyway, it is the safe reading.
+                    c.estop();
+                    bad += 1;
+                    break;
+                }
+            }
+        }
+        loop {
+            match self.command.receive() {
+                Ok(Some(m)) => match RtCommandKind::try_from(m.payload().kind) {
+                    Ok(k) if m.payload().version == SCHEMA_VERSION => c.command(k),
+                    _ => bad += 1,
+                },
+                Ok(None) => break,
+                Err(_) => {
+                    bad += 1;
+                    break;
+                }
+            }
+        }
+        loop {
+            match self.tool_path.receive() {
+                Ok(Some(chunk)) => {
+                    // Refusals are logged and reflected in RobotState by the controller.
+                    let _ = c.push_tool_path(chunk.payload());
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    bad += 1;
+                    break;
+                }
+            }
+        }
+        bad
+    }
+
+    /// Publishes this cycle's RobotState and a pending FaultReport.
+    pub fn publish<D: Drives>(&self, c: &mut Controller<D>) -> Result<(), IpcError> {
+        let sample = self.robot_state.loan_uninit().map_err(IpcError::Loan)?;
+        sample
+            .write_payload(*c.robot_state())
+            .send()
+            .map_err(IpcError::Send)?;
+        if let Some(report) = c.take_fault() {
+            let sample = self.fault.loan_uninit().map_err(IpcError::Loan)?;
+            sample
+                .write_payload(report)
+                .send()
+                .map_err(IpcError::Send)?;
+        }
+        Ok(())
+    }
+
+    /// Publishes an RtStats message.
+    pub fn publish_stats(&self, stats: &RtStats) -> Result<(), IpcError> {
+        let sample = self.rt_stats.loan_uninit().map_err(IpcError::Loan)?;
+        sample
+            .write_payload(*stats)
+            .send()
+            .map_err(IpcError::Send)?;
+        Ok(())
+    }
+
+    /// Opens a node named `name` and the ports on it.
+    pub fn open_with_node(name: &str, prefix: &str) -> Result<(IpcNode, Ports), IpcError> {
+        let node = ports::open_node(name)?;
+        let p = Ports::open(&node, prefix)?;
+        Ok((node, p))
+    }
+}
+
+/// Wake-up lateness and compute time over one RtStats window, in fixed arrays.
+#[derive(Debug, Clone)]
+pub struct StatsWindow {
+    lateness_us: [f64; STATS_WINDOW],
+    compute_us: [f64; STATS_WINDOW],
+    n: usize,
+}
+
+impl Default for StatsWindow {
+    fn default() -> Self {
+        StatsWindow {
+            lateness_us: [0.0; STATS_WINDOW],
+            compute_us: [0.0; STATS_WINDOW],
+            n: 0,
+        }
+    }
+}
+
+fn percentiles(v: &mut [f64]) -> Percentiles {
+    if v.is_empty() {
+        return Percentiles::default();
+    }
+    v.sort_unstable_by(|a, b| a.total_cmp(b));
+    let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    Percentiles {
+        p50_us: rank(0.5),
+        p99_us: rank(0.99),
+        max_us: v[v.len() - 1],
+    }
+}
+
+impl StatsWindow {
+    /// Adds one cycle; returns true when the window is full.
+    pub fn add(&mut self, lateness_us: f64, compute_us: f64) -> bool {
+        if self.n < STATS_WINDOW {
+            self.lateness_us[self.n] = lateness_us;
+            self.compute_us[self.n] = compute_us;
+            self.n += 1;
+        }
+        self.n == STATS_WINDOW
+    }
+
+    /// Percentiles of the window, then empties it (sorts in place, no allocation).
+    pub fn take(&mut self) -> (Percentiles, Percentiles) {
+        let n = self.n;
+        let j = percentiles(&mut self.lateness_us[..n]);
+        let c = percentiles(&mut self.compute_us[..n]);
+        self.n = 0;
+        (j, c)
+    }
+}
+
+/// Per-cycle timings for benchmarks, written into a buffer reserved before the loop.
+#[derive(Debug, Default)]
+pub struct Recorder {
+    /// Wake-up lateness of each cycle, microseconds.
+    pub lateness_us: Vec<f64>,
+    /// Compute time of each cycle (wake-up to the end of publishing), microseconds.
+    pub compute_us: Vec<f64>,
+}
+
+impl Recorder {
+    /// Room for `cycles` cycles (allocates now, never in the loop).
+    pub fn with_capacity(cycles: usize) -> Self {
+        Recorder {
+            lateness_us: Vec::with_capacity(cycles),
+            compute_us: Vec::with_capacity(cycles),
+        }
+    }
+
+    fn record(&mut self, lateness_us: f64, compute_us: f64) {
+        if self.lateness_us.len() < self.lateness_us.capacity() {
+            self.lateness_us.push(lateness_us);
+            self.compute_us.push(compute_us);
+        }
+    }
+}
+
+/// How the loop runs and ends.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopOptions {
+    /// Period, ns.
+    pub period_ns: u64,
+    /// Stop after this many cycles (then a controlled stop, then exit); `None` runs until
+    /// `shutdown`.
+    pub cycles: Option<u64>,
+    /// Longest time a controlled stop may take before the loop gives up waiting, cycles.
+    pub stop_grace_cycles: u64,
+    /// Whether the thread runs SCHED_FIFO (reported in RtStats).
+    pub realtime: bool,
+}
+
+/// What a loop run did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LoopSummary {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Deadline overruns.
+    pub overruns: u64,
+    /// Longest run of consecutive overruns.
+    pub max_consecutive_overruns: u64,
+    /// Scheduled starts skipped.
+    pub skipped: u64,
+    /// Faults raised.
+    pub faults: u64,
+    /// Failed publishes.
+    pub publish_errors: u64,
+    /// Unreadable or foreign input messages.
+    pub bad_inputs: u64,
+}
+
+/// Runs the controller on the absolute schedule until `options.cycles` or `shutdown`, then
+/// brings the robot to a controlled stop (drives disabled) and returns. Call on the prepared
+/// real-time thread (`crate::rt::prepare_thread`). Allocation-free after the first cycle.
+pub fn run_loop<D: Drives>(
+    c: &mut Controller<D>,
+    ports: Option<&Ports>,
+    options: &LoopOptions,
+    shutdown: &AtomicBool,
+    mut recorder: Option<&mut Recorder>,
+) -> LoopSummary {
+    let mut ticker = Ticker::new(options.period_ns);
+    let mut window = StatsWindow::default();
+    let mut summary = LoopSummary::default();
+    let mut stopping_since: Option<u64> = None;
+    c.start();
+    loop {
+        let wake = ticker.wait();
+        if let Some(p) = ports {
+            summary.bad_inputs += u64::from(p.poll_inputs(c));
+        }
+        let done = options.cycles.is_some_and(|n| summary.cycles >= n);
+        if (done || shutdown.load(Ordering::Relaxed)) && stopping_since.is_none() {
+            c.request_stop(true);
+            stopping_since = Some(summary.cycles);
+        }
+        c.update(wake.now_ns, options.period_ns);
+        if let Some(p) = ports {
+            if p.publish(c).is_err() {
+                summary.publish_errors += 1;
+            }
+        }
+        let end = ipc_schema::monotonic_ns();
+        let consecutive = ticker.finish_cycle_at(end);
+        c.report_overruns(consecutive);
+        let lateness_us = wake.lateness_ns as f64 * 1e-3;
+        let compute_us = end.saturating_sub(wake.now_ns) as f64 * 1e-3;
+        if let Some(r) = recorder.as_deref_mut() {
+            r.record(lateness_us, compute_us);
+        }
+        summary.cycles += 1;
+        if window.add(lateness_us, compute_us) {
+            let (jitter, compute) = window.take();
+            let stats = RtStats {
+                version: SCHEMA_VERSION,
+                realtime: u32::from(options.realtime),
+                timestamp_ns: end,
+                cycles: summary.cycles,
+                wakeup_jitter: jitter,
+                compute,
+                overruns: ticker.overruns(),
+                max_consecutive_overruns: ticker.max_consecutive_overruns(),
+                faults: c.faults_raised(),
+                log_dropped: c.log_dropped(),
+            };
+            if let Some(p) = ports {
+                if p.publish_stats(&stats).is_err() {
+                    summary.publish_errors += 1;
+                }
+            }
+        }
+        if let Some(since) = stopping_since {
+            let stopped = matches!(c.mode(), RtMode::Disabled | RtMode::Fault) && c.is_still();
+            if stopped || summary.cycles - since > options.stop_grace_cycles {
+                break;
+            }
+        }
+    }
+    summary.overruns = ticker.overruns();
+    summary.max_consecutive_overruns = ticker.max_consecutive_overruns();
+    summary.skipped = ticker.skipped();
+    summary.faults = c.faults_raised();
+    summary
+}

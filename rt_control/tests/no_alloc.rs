@@ -1,0 +1,154 @@
+//! Zero allocations in steady state (DESIGN.md section 3): a counting global allocator around
+//! 10,000 cycles of the real controller on the in-process CANopen rig (codec, master state
+//! machine, emulated CiA 402 drives over memory buses), with ToolPath chunks fed as the planner
+//! streams them, input ports polled and RobotState published over iceoryx2 in-process.
+//!
+//! Finding: iceoryx2 0.10's `Publisher::loan_uninit` heap-allocates one small shared-state
+//! object per loaned sample (`ChunkMutSharedState`), i.e. one allocation per published message.
+//! The test therefore attributes every allocation: it requires zero in the controller cycle and
+//! the input path, and reports the publishing figure separately (see the rt_control report).
+
+mod common;
+
+use common::*;
+use hw_config::map::HardwareMap;
+use ipc_schema::{FaultCode, RtMode};
+use nalgebra::Vector3;
+use rt_control::controller::Controller;
+use rt_control::node::Ports;
+use rt_control::rig::EmulatedRig;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn ten_thousand_steady_state_cycles_of_the_controller_and_its_inputs_allocate_nothing() {
+    let map = HardwareMap::default_map();
+    let robot = hw_config::model::rodyman_urdf();
+    let rig = EmulatedRig::at(&map, &grasp_posture()).unwrap();
+    let mut c = Controller::from_map(&map, &robot, rig).unwrap();
+    let (producer, mut consumer) = rt_control::log::log_ring(1 << 16);
+    c.set_log(producer);
+    let prefix = format!("rodyman_test_noalloc_{}/", std::process::id());
+    let (_node, ports) = Ports::open_with_node(&format!("noalloc{}", std::process::id()), &prefix)
+        .expect("iceoryx2 ports");
+    // A consumer of RobotState, so that publishing really delivers.
+    let node2 = ipc_schema::ports::open_node("noalloc_reader").unwrap();
+    let reader = ipc_schema::ports::subscriber::<ipc_schema::RobotState>(
+        &node2,
+        &format!("{prefix}{}", ipc_schema::service::ROBOT_STATE),
+    )
+    .unwrap();
+
+    c.start();
+    let period = 1_000_000;
+    // Allocations are attributed to the controller (update: drives, CLIK, safety) or to IPC.
+    static IN_UPDATE: AtomicU64 = AtomicU64::new(0);
+    static IN_PUBLISH: AtomicU64 = AtomicU64::new(0);
+    let cycle = |c: &mut Controller<EmulatedRig>| {
+        ports.poll_inputs(c);
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        c.update(c.cycle() * period, period);
+        IN_UPDATE.fetch_add(
+            ALLOCATIONS.load(Ordering::SeqCst) - before,
+            Ordering::SeqCst,
+        );
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        ports.publish(c).expect("publish");
+        IN_PUBLISH.fetch_add(
+            ALLOCATIONS.load(Ordering::SeqCst) - before,
+            Ordering::SeqCst,
+        );
+        let _ = ipc_schema::ports::receive_latest(&reader);
+    };
+    while c.mode() != RtMode::Holding {
+        cycle(&mut c);
+        assert!(c.cycle() < 5000, "drives did not come up");
+    }
+    // A long path (a back-and-forth pass, 12 s), built before counting.
+    let start = {
+        let p = c.robot_state().pin_measured;
+        nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::from(Vector3::from(p.position)),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                p.orientation_xyzw[3],
+                p.orientation_xyzw[0],
+                p.orientation_xyzw[1],
+                p.orientation_xyzw[2],
+            )),
+        )
+    };
+    let chunks = line_path(1, &start, Vector3::new(0.004, 0.002, 0.0), 11_500, 500);
+    let mut next = 0;
+    let mut feed = |c: &mut Controller<EmulatedRig>| {
+        // One chunk per cycle at most: RobotState's count is refreshed by update().
+        if next < chunks.len() && c.robot_state().tool_path_buffered < 500 {
+            c.push_tool_path(&chunks[next]).expect("chunk accepted");
+            next += 1;
+        }
+    };
+    // Warm-up: the first cycles of tracking touch every code path once.
+    for _ in 0..500 {
+        feed(&mut c);
+        cycle(&mut c);
+    }
+    assert_eq!(c.mode(), RtMode::Tracking);
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    IN_UPDATE.store(0, Ordering::SeqCst);
+    IN_PUBLISH.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    let cycles = 10_000;
+    for _ in 0..cycles {
+        feed(&mut c);
+        cycle(&mut c);
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    let allocations = ALLOCATIONS.load(Ordering::SeqCst);
+    assert_eq!(c.fault(), FaultCode::None);
+    assert_eq!(
+        c.mode(),
+        RtMode::Tracking,
+        "the steady state was tracking throughout"
+    );
+    while consumer.pop().is_some() {}
+    let in_update = IN_UPDATE.load(Ordering::SeqCst);
+    let in_publish = IN_PUBLISH.load(Ordering::SeqCst);
+    eprintln!(
+        "{allocations} allocations in {cycles} cycles: {in_update} in update(), {in_publish} in \
+         iceoryx2 publishing of RobotState"
+    );
+    assert_eq!(
+        allocations - in_publish,
+        0,
+        "the controller cycle or the input path allocated ({in_update} in update())"
+    );
+}
