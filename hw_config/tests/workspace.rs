@@ -11,13 +11,14 @@ use hw_config::map::HardwareMap;
 use hw_config::model::{rodyman_urdf, BASE_LINK, LEFT_GRASP_LINK, RIGHT_GRASP_LINK};
 use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
 
-pub type Q16 = SVector<f64, 16>;
+type Q16 = SVector<f64, 16>;
 
-pub struct Bimanual {
-    pub left: Chain<9>,
-    pub right: Chain<9>,
-    pub lower: Q16,
-    pub upper: Q16,
+#[derive(Debug)]
+struct Bimanual {
+    left: Chain<9>,
+    right: Chain<9>,
+    lower: Q16,
+    upper: Q16,
 }
 
 fn split(q: &Q16) -> (SVector<f64, 9>, SVector<f64, 9>) {
@@ -40,7 +41,7 @@ fn rot_err(target: &UnitQuaternion<f64>, current: &UnitQuaternion<f64>) -> Vecto
 }
 
 impl Bimanual {
-    pub fn new(map: &HardwareMap) -> Bimanual {
+    fn new(map: &HardwareMap) -> Bimanual {
         let robot = rodyman_urdf();
         let left = Chain::<9>::from_urdf(&robot, BASE_LINK, LEFT_GRASP_LINK).unwrap();
         let right = Chain::<9>::from_urdf(&robot, BASE_LINK, RIGHT_GRASP_LINK).unwrap();
@@ -60,7 +61,7 @@ impl Bimanual {
     }
 
     /// 12 x 16 task Jacobian (left pose rows then right pose rows) and the two poses.
-    pub fn task(&self, q: &Q16) -> (Isometry3<f64>, Isometry3<f64>, SMatrix<f64, 12, 16>) {
+    fn task(&self, q: &Q16) -> (Isometry3<f64>, Isometry3<f64>, SMatrix<f64, 12, 16>) {
         let (ql, qr) = split(q);
         let (tl, jl) = self.left.fk_jacobian(&ql);
         let (tr, jr) = self.right.fk_jacobian(&qr);
@@ -81,7 +82,7 @@ impl Bimanual {
     /// Searches a joint configuration for the two grasp targets: damped least squares from the
     /// natural posture and from it with the torso turned (the solver is local; the robot reaches
     /// such poses along a continuous path, which a fixed start cannot reproduce).
-    pub fn reach(
+    fn reach(
         &self,
         map: &HardwareMap,
         left: &Isometry3<f64>,
@@ -105,7 +106,7 @@ impl Bimanual {
 
     /// Damped least squares with a null-space pull toward `rest`; returns the final q and the
     /// position and orientation errors (worst of the two hands).
-    pub fn solve(
+    fn solve(
         &self,
         left: &Isometry3<f64>,
         right: &Isometry3<f64>,
@@ -145,7 +146,7 @@ impl Bimanual {
 
 /// Grasp frames for the pin midpoint `mid` (base) with axis `u` (unit, horizontal, pointing to
 /// the left holding point): both frames have y along u and z up.
-pub fn grasp_targets(
+fn grasp_targets(
     mid: Vector3<f64>,
     u: Vector3<f64>,
     separation: f64,
@@ -158,14 +159,14 @@ pub fn grasp_targets(
     (l, r)
 }
 
-pub fn posture(map: &HardwareMap) -> Q16 {
+fn posture(map: &HardwareMap) -> Q16 {
     Q16::from_column_slice(&map.gains.posture)
 }
 
 /// Pin axis in base for rolling direction `phi` (travel direction in the plate frame D): the axis
 /// is perpendicular to the travel; of its two senses the one whose left end is on the robot's
 /// left (or, for an axis pointing away from the robot, the left hand nearer).
-pub fn pin_axis(map: &HardwareMap, phi: f64) -> Vector3<f64> {
+fn pin_axis(map: &HardwareMap, phi: f64) -> Vector3<f64> {
     let d = map.plate_in_base().rotation;
     let a = d * Vector3::new(-phi.sin(), phi.cos(), 0.0);
     if a.y > 1e-9 || (a.y.abs() <= 1e-9 && a.x < 0.0) {
