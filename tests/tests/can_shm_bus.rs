@@ -12,12 +12,19 @@ use rt_control::can::emulator::initial_posture;
 use rt_control::can::{Cia402State, DriveSet, EnableProgress, ShmBus, JOINTS};
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 fn rodyman() -> PathBuf {
     let p = root().join("target/release/rodyman");
-    assert!(p.is_file(), "{} missing: run `cargo build --release -p tools --bins` first", p.display());
+    assert!(
+        p.is_file(),
+        "{} missing: run `cargo build --release -p tools --bins` first",
+        p.display()
+    );
     p
 }
 
@@ -49,7 +56,11 @@ fn drives_in_another_process_are_enabled_and_hold_over_the_shared_memory_stand_i
     let dir = tempfile::tempdir().unwrap();
     let (map, map_path) = unique_map(dir.path());
     // The master's ports first, so the emulator's first heartbeats already reach it.
-    let transports: Vec<ShmBus> = map.buses.iter().map(|b| ShmBus::open(&b.name, "test_master").unwrap()).collect();
+    let transports: Vec<ShmBus> = map
+        .buses
+        .iter()
+        .map(|b| ShmBus::open(&b.name, "test_master").unwrap())
+        .collect();
     let mut ds = DriveSet::new(&map, transports).unwrap();
     let _drives = Child(
         Command::new(rodyman())
@@ -87,12 +98,22 @@ fn drives_in_another_process_are_enabled_and_hold_over_the_shared_memory_stand_i
     let q0 = initial_posture(&map);
     for (j, fb) in ds.feedback().iter().enumerate() {
         assert_eq!(fb.state, Cia402State::OperationEnabled, "joint {j}");
-        let d = map.drive_for_joint(hw_config::model::JOINT_NAMES[j]).unwrap();
+        let d = map
+            .drive_for_joint(hw_config::model::JOINT_NAMES[j])
+            .unwrap();
         let expected = q0[j].clamp(d.lower, d.upper);
-        assert!((fb.position - expected).abs() < 1e-5, "joint {j}: {} vs {expected}", fb.position);
+        assert!(
+            (fb.position - expected).abs() < 1e-5,
+            "joint {j}: {} vs {expected}",
+            fb.position
+        );
     }
     for s in ds.bus_stats() {
-        assert_eq!(s.rx_malformed + s.rx_unknown_node + s.rx_bad_statusword, 0, "{s:?}");
+        assert_eq!(
+            s.rx_malformed + s.rx_unknown_node + s.rx_bad_statusword,
+            0,
+            "{s:?}"
+        );
         assert!(s.rx_frames > 500, "{s:?}");
     }
 }

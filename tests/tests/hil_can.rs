@@ -55,11 +55,35 @@ struct Run {
     bus: Value,
 }
 
+/// One VM at a time: two emulated VMs on a 2-core machine would slow each other into timeouts.
+static VM: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Runs tools/scripts/hil/run_drives.sh through `rodyman hil` and decodes the bus log.
-fn run_hil(drives_args: &[&str], master_args: &[&str]) -> Option<Run> {
+///
+/// Under the emulated VM (qemu without KVM, about 2.5x slower than real time here) the drive
+/// emulator cannot answer 18 drives within 1 ms: SYNC answers lag 4 to 7 cycles. There the map is
+/// run at a 5 ms cycle (the same protocol, the emulator integrates the same period) so that lag
+/// and timeout checks keep their meaning; natively the map's own 1 ms cycle is used.
+fn run_hil(drives_args: &[&str], master_args: impl Fn(&str) -> Vec<&'static str>) -> Option<Run> {
+    let _one_at_a_time = VM.lock().unwrap_or_else(|e| e.into_inner());
     let mode = hil_mode()?;
     let out = tempfile::tempdir().unwrap();
     let dir = out.path().to_str().unwrap().to_owned();
+    let mut map = hw_config::map::HardwareMap::default_map();
+    if mode == "vm" {
+        map.rt.period_us = 5000;
+    }
+    let map_path = out.path().join("map.toml");
+    std::fs::write(&map_path, map.to_toml_string()).unwrap();
+    let map_arg = map_path.to_str().unwrap().to_owned();
+    let drives_args: Vec<&str> = ["--map", map_arg.as_str()]
+        .into_iter()
+        .chain(drives_args.iter().copied())
+        .collect();
+    let master_args: Vec<&str> = ["--map", map_arg.as_str()]
+        .into_iter()
+        .chain(master_args(&mode))
+        .collect();
     let mut cmd = Command::new(bin("rodyman"));
     cmd.current_dir(root())
         .args([
@@ -71,9 +95,9 @@ fn run_hil(drives_args: &[&str], master_args: &[&str]) -> Option<Run> {
             "tools/scripts/hil/run_drives.sh",
             &dir,
         ])
-        .args(drives_args)
+        .args(&drives_args)
         .arg("--")
-        .args(master_args)
+        .args(&master_args)
         .env("RODYMAN", bin("rodyman"));
     let t0 = std::time::Instant::now();
     let status = cmd.status().unwrap();
@@ -125,7 +149,25 @@ fn node_on_bus<'a>(bus: &'a Value, drive: &Value) -> &'a Value {
 #[test]
 fn on_vcan_every_drive_is_enabled_through_the_state_machine_and_holds_as_candump_and_cantools_see_it(
 ) {
-    let Some(run) = run_hil(&[], &["--hold", "3", "--feedback-timeout", "200"]) else {
+    // Holding 3 s. Natively feedback may be one cycle late and missing for 10 cycles (the map's
+    // timeout); in the VM, whose vCPUs the loaded host deschedules for tens of ms, 3 cycles and 20.
+    let Some(run) = run_hil(&[], |mode| {
+        let (lag, timeout) = if mode == "vm" {
+            ("3", "20")
+        } else {
+            ("1", "10")
+        };
+        vec![
+            "--hold",
+            "3",
+            "--max-sync-lag",
+            lag,
+            "--feedback-timeout",
+            timeout,
+            "--enable-timeout",
+            "30",
+        ]
+    }) else {
         return;
     };
     let m = &run.master;

@@ -24,8 +24,14 @@ candump -L -r 16777216 any > "$log" 2> "$out/candump.err" &
 dump=$!
 "$bin/rodyman" drives --transport socketcan "${drives_args[@]}" > "$out/drives.json" 2> "$out/drives.err" &
 drives=$!
-# Let candump and the emulator bind their sockets before the master's first frame.
-sleep 1
+# Start the master only once the emulator has its sockets open (it says so on stderr): a cold
+# start of the binaries inside the emulated VM can take seconds on a loaded host.
+for _ in $(seq 1 600); do
+    grep -q "^drives: emulating" "$out/drives.err" 2>/dev/null && break
+    kill -0 "$drives" 2>/dev/null || { echo "run_drives: rodyman drives exited early" >&2; break; }
+    sleep 0.1
+done
+sleep 0.3
 set +e
 "$bin/rodyman-can-master" --transport socketcan "$@" > "$out/master.json" 2> "$out/master.err"
 rc=$?

@@ -147,10 +147,11 @@ fn run() -> Result<i32> {
         let late = ts_ns(&now_ts()) - ts_ns(&next);
         max_late_ns = max_late_ns.max(late);
         if late > i128::from(period_ns) {
-            overruns += 1;
-            if late > 20 * i128::from(period_ns) {
-                next = now_ts(); // far behind (emulated VM): restart the schedule, do not burst
-            }
+            // Missed periods are skipped, not replayed: a burst of SYNCs would only make every
+            // drive's answer look late.
+            let missed = (late / i128::from(period_ns)) as i64;
+            overruns += missed as u64;
+            add_ns(&mut next, missed * period_ns);
         }
         ds.poll(cycle);
         match enabled_cycle {
