@@ -278,7 +278,11 @@ impl DoughShape {
     /// sub-cell accuracy: the centroid is the occupancy-weighted mean of the cells, each radius the
     /// outermost 0.5 crossing of the bilinearly interpolated field along its ray, and the longest
     /// ray is searched on a fine fan of rays and refined by a parabola through the best three.
-    pub fn from_grid(grid: &ScalarGrid, n: usize, thickness: f64) -> Result<DoughShape, DoughError> {
+    pub fn from_grid(
+        grid: &ScalarGrid,
+        n: usize,
+        thickness: f64,
+    ) -> Result<DoughShape, DoughError> {
         if !(3..=MAX_RADII).contains(&n) {
             return Err(DoughError::BadRadiusCount {
                 got: n,
@@ -490,7 +494,12 @@ impl ScalarGrid {
 
     /// Area of cells weighted by their value, m^2.
     pub fn weighted_area(&self) -> f64 {
-        self.data.iter().map(|&v| v.clamp(0.0, 1.0) as f64).sum::<f64>() * self.cell * self.cell
+        self.data
+            .iter()
+            .map(|&v| v.clamp(0.0, 1.0) as f64)
+            .sum::<f64>()
+            * self.cell
+            * self.cell
     }
 }
 
@@ -577,10 +586,7 @@ mod tests {
         s.radii[3] = f64::NAN;
         assert!(matches!(
             s.validate(),
-            Err(DoughError::BadValue {
-                field: "radii",
-                ..
-            })
+            Err(DoughError::BadValue { field: "radii", .. })
         ));
         let s = DoughShape::disk([0.0, 0.0], 0.05, 2, 0.01);
         assert!(matches!(

@@ -98,7 +98,12 @@ impl PlateConfig {
     pub fn marker_corners(&self, m: &Marker) -> [[f64; 2]; 4] {
         let h = 0.5 * self.marker_size;
         let [x, y] = m.center;
-        [[x - h, y + h], [x + h, y + h], [x + h, y - h], [x - h, y - h]]
+        [
+            [x - h, y + h],
+            [x + h, y + h],
+            [x + h, y - h],
+            [x - h, y - h],
+        ]
     }
 }
 

@@ -5,7 +5,9 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use hw_config::kinematics::Chain;
-use hw_config::model::{rodyman_urdf, BASE_LINK, CAMERA_OPTICAL_LINK, LEFT_GRASP_LINK, RIGHT_GRASP_LINK};
+use hw_config::model::{
+    rodyman_urdf, BASE_LINK, CAMERA_OPTICAL_LINK, LEFT_GRASP_LINK, RIGHT_GRASP_LINK,
+};
 use nalgebra::{SMatrix, SVector};
 
 struct Counting;
@@ -49,9 +51,16 @@ fn fk_and_jacobian_allocate_nothing_after_construction() {
         acc += p.translation.x + j[(0, 0)];
         acc += right.fk_jacobian_into(&q, &mut jac).translation.y + jac[(5, 8)];
         acc += right.fk(&q).translation.z + left.fk_matrix(&q).1.x;
-        acc += neck.fk_jacobian(&SVector::<f64, 4>::from_fn(|k, _| (t * k as f64).cos())).1[(3, 3)];
+        acc += neck
+            .fk_jacobian(&SVector::<f64, 4>::from_fn(|k, _| (t * k as f64).cos()))
+            .1[(3, 3)];
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(acc.is_finite());
-    assert_eq!(after - before, 0, "{} allocations in 20000 evaluations", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "{} allocations in 20000 evaluations",
+        after - before
+    );
 }

@@ -114,8 +114,17 @@ fn mat_to_frame(m: &Mat, path: &str) -> Result<OwnedFrame, SourceError> {
     })
 }
 
+/// A missing file is refused here: OpenCV's imread would also print its own warning line.
+fn readable(path: &str) -> Result<(), SourceError> {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => Ok(()),
+        _ => Err(SourceError::Unreadable(path.into())),
+    }
+}
+
 /// Reads an 8-bit colour image (PNG, JPEG, ...) as BGR.
 pub fn read_image(path: &str) -> Result<OwnedFrame, SourceError> {
+    readable(path)?;
     let m = imgcodecs::imread(path, imgcodecs::IMREAD_COLOR)?;
     if m.empty() {
         return Err(SourceError::Unreadable(path.into()));
@@ -125,6 +134,7 @@ pub fn read_image(path: &str) -> Result<OwnedFrame, SourceError> {
 
 /// Reads a 16-bit single-channel depth PNG (millimetres) of the expected size.
 pub fn read_depth_png(path: &str, width: usize, height: usize) -> Result<Vec<u16>, SourceError> {
+    readable(path)?;
     let m = imgcodecs::imread(path, imgcodecs::IMREAD_ANYDEPTH)?;
     if m.empty() {
         return Err(SourceError::Unreadable(path.into()));

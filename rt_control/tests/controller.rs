@@ -217,9 +217,9 @@ fn an_unreachable_reference_is_refused_with_a_controlled_stop() {
     assert_eq!(c.fault(), FaultCode::UnreachableReference);
     run(&mut c, 100);
     assert_eq!(c.mode(), RtMode::Fault);
-    for j in 0..16 {
+    for (j, b) in before.iter().enumerate().take(16) {
         assert!(
-            (c.q_cmd()[j] - before[j]).abs() < 1e-6,
+            (c.q_cmd()[j] - b).abs() < 1e-6,
             "joint {j} chased the reference"
         );
     }

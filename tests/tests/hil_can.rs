@@ -262,9 +262,8 @@ fn on_vcan_every_injected_drive_fault_is_detected_by_the_master() {
     }
     // Feedback timeout 100 cycles and SYNC lag 3: above the VM's own scheduling hiccups, below
     // the injected silence (seconds) and delay (6 SYNCs).
-    let Some(run) = run_hil(
-        &drives_args,
-        &[
+    let Some(run) = run_hil(&drives_args, |_| {
+        vec![
             "--hold",
             "3.5",
             "--observe",
@@ -272,8 +271,8 @@ fn on_vcan_every_injected_drive_fault_is_detected_by_the_master() {
             "100",
             "--max-sync-lag",
             "3",
-        ],
-    ) else {
+        ]
+    }) else {
         return;
     };
     let m = &run.master;

@@ -99,7 +99,11 @@ fn bench(c: &mut Criterion) {
             s.p50, s.p99, s.max, s.mean
         );
     }
-    println!("speed-up over k: p50 {:.1}x  p99 {:.1}x", sk.p50 / so.p50, sk.p99 / so.p99);
+    println!(
+        "speed-up over k: p50 {:.1}x  p99 {:.1}x",
+        sk.p50 / so.p50,
+        sk.p99 / so.p99
+    );
 }
 
 criterion_group!(benches, bench);

@@ -71,13 +71,22 @@ pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> 
     let argv = std::iter::once(format!("rodyman {name}")).chain(args.iter().cloned());
     match P::try_parse_from(argv) {
         Ok(p) => Ok(p),
-        Err(e) if matches!(e.kind(), clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion) => {
+        Err(e)
+            if matches!(
+                e.kind(),
+                clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion
+            ) =>
+        {
             print!("{e}");
             std::process::exit(0);
         }
         Err(e) => {
             let msg = e.to_string();
-            let first = msg.lines().next().unwrap_or("bad arguments").trim_start_matches("error: ");
+            let first = msg
+                .lines()
+                .next()
+                .unwrap_or("bad arguments")
+                .trim_start_matches("error: ");
             Err(anyhow::anyhow!("{first} (see --help)"))
         }
     }

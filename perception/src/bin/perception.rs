@@ -42,6 +42,9 @@ struct Args {
     /// Stop after this many frames (0: run until stopped).
     #[arg(long, default_value_t = 0)]
     max_frames: u64,
+    /// Prefix of both service names (tests and side-by-side runs; empty in production).
+    #[arg(long, default_value = "")]
+    prefix: String,
     /// Seconds with no frame before a source counts as lost (iceoryx2 only, logged).
     #[arg(long, default_value_t = 2.0)]
     stale_after: f64,
@@ -159,7 +162,9 @@ fn run() -> anyhow::Result<()> {
         ..PerceptionConfig::default()
     })?;
     let node = ports::open_node("perception")?;
-    let publisher = ports::publisher::<DoughState>(&node, service::DOUGH_STATE)?;
+    let state_service = format!("{}{}", a.prefix, service::DOUGH_STATE);
+    let frame_service = format!("{}{}", a.prefix, service::RGBD_FRAME);
+    let publisher = ports::publisher::<DoughState>(&node, &state_service)?;
     let mut stats = Stats::new();
     let mut seq = 0u64;
     let period = Duration::from_secs_f64(1.0 / a.rate);
@@ -167,11 +172,8 @@ fn run() -> anyhow::Result<()> {
 
     match &a.source {
         SourceSpec::Iceoryx2 => {
-            let sub = ports::subscriber::<RgbdFrame>(&node, service::RGBD_FRAME)?;
-            eprintln!(
-                "perception: waiting for RgbdFrame on {}",
-                service::RGBD_FRAME
-            );
+            let sub = ports::subscriber::<RgbdFrame>(&node, &frame_service)?;
+            eprintln!("perception: waiting for RgbdFrame on {frame_service}");
             let mut last_frame = Instant::now();
             let mut warned = false;
             while !done(seq) {

@@ -1,7 +1,7 @@
 //! Benchmark kinds of `rodyman bench`.
-pub mod clik;
-pub mod rt_loop;
-pub mod ipc;
 pub mod all;
-pub mod stats;
+pub mod clik;
+pub mod ipc;
+pub mod rt_loop;
 pub mod sph;
+pub mod stats;

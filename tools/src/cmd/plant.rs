@@ -29,10 +29,17 @@ struct Args {
     /// Hardware map (camera, plate, plate pose, pin radius).
     #[arg(long)]
     map: Option<PathBuf>,
-    /// SPH scenario of the plant (default: tools/scenarios/plant.toml when present, else the
-    /// simulator defaults).
+    /// SPH scenario of the plant. Default: the simulator parameters the LUT was made with
+    /// (`--lut`), at another resolution (`--particle-scale`), so that the LUT's predictions are
+    /// close but not exact (DESIGN.md section 1).
     #[arg(long)]
     scenario: Option<PathBuf>,
+    /// LUT whose simulator parameters the plant starts from (default: the shipped LUT).
+    #[arg(long)]
+    lut: Option<PathBuf>,
+    /// Particle radius of the plant relative to the LUT's (ignored with --scenario).
+    #[arg(long, default_value_t = 1.25)]
+    particle_scale: f64,
     /// Directory for the plant's own figures (dough after each pass).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -177,20 +184,38 @@ pub fn run(args: &[String]) -> Result<()> {
         Some(p) => HardwareMap::load(p)?,
         None => HardwareMap::default_map(),
     };
-    let scenario_path = a.scenario.clone().or_else(|| {
-        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/plant.toml");
-        p.exists().then_some(p)
-    });
-    let scenario = match &scenario_path {
-        Some(p) => Scenario::from_file(p)?,
-        None => Scenario::default(),
+    let (mut scenario, source) = match &a.scenario {
+        Some(p) => (Scenario::from_file(p)?, p.display().to_string()),
+        None => {
+            let lut_path = match &a.lut {
+                Some(l) => l.clone(),
+                None => crate::demo::default_lut_path()?,
+            };
+            let lut = planner::lut::Lut::read(&lut_path)?;
+            let mut scn =
+                Scenario::from_toml_str(&lut.header.sim_params, "the LUT's simulator parameters")
+                    .with_context(|| {
+                    format!(
+                        "{} carries no dough_sim scenario; pass --scenario",
+                        lut_path.display()
+                    )
+                })?;
+            anyhow::ensure!(
+                a.particle_scale.is_finite() && a.particle_scale > 0.0,
+                "--particle-scale must be positive, got {}",
+                a.particle_scale
+            );
+            scn.solver.particle_radius *= a.particle_scale;
+            (
+                scn,
+                format!("{} x{} resolution", lut_path.display(), a.particle_scale),
+            )
+        }
     };
+    scenario.n_radii = map.dough.n_radii;
+    scenario.validate()?;
     eprintln!(
-        "[plant] SPH scenario {}: particle radius {:.2} mm, viscosity {} Pa s",
-        scenario_path
-            .as_ref()
-            .map(|p| p.display().to_string())
-            .unwrap_or_else(|| "defaults".into()),
+        "[plant] SPH scenario from {source}: particle radius {:.2} mm, viscosity {} Pa s",
         scenario.solver.particle_radius * 1e3,
         scenario.solver.viscosity
     );

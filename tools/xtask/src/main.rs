@@ -115,7 +115,9 @@ fn dpkg_installed(pkg: &str) -> bool {
 }
 
 fn setup() -> Result<(), String> {
-    step("set-up: Debian packages (OpenCV + contrib, clang, qemu, kernel for the CAN VM, can-utils)");
+    step(
+        "set-up: Debian packages (OpenCV + contrib, clang, qemu, kernel for the CAN VM, can-utils)",
+    );
     let missing: Vec<&str> = APT_PACKAGES
         .iter()
         .copied()
