@@ -43,6 +43,7 @@ pub fn main(args: &[String]) -> i32 {
         "bench" => cmd::bench::run(rest),
         "check-system" => cmd::check_system::run(rest),
         "can-up" => cmd::can_up::run(rest),
+        "up" => cmd::up::run(rest),
         "-h" | "--help" | "help" => {
             println!("{USAGE}");
             return 0;

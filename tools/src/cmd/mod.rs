@@ -12,3 +12,4 @@ pub mod perceive;
 pub mod plan;
 pub mod plant;
 pub mod stretch;
+pub mod up;
