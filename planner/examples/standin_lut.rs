@@ -22,5 +22,9 @@ fn main() {
         eprintln!("standin_lut: {e}");
         std::process::exit(1);
     }
-    eprintln!("{} states, {} transitions -> {out}", lut.states.len(), lut.transitions.len());
+    eprintln!(
+        "{} states, {} transitions -> {out}",
+        lut.states.len(),
+        lut.transitions.len()
+    );
 }

@@ -1,6 +1,6 @@
 //! Rolling-pin path of chapter 9.6 (Fig. 9.8/9.9): for one action, the routine
-//! ready pose -> above the start of the primitive -> down to the pin height -> the primitive at
-//! constant height and angle through the dough centre -> up -> final pose -> ready pose,
+//! ready pose -> above the dough centre -> down to the pin height -> the primitive at constant
+//! height and angle from the centre outward past the edge -> up -> final pose -> ready pose,
 //! each move jerk-limited with the official `ruckig` crate and sampled at 1 kHz into
 //! `ipc_schema::ToolPath` chunks for rt_control, with the two holding points' paths.
 //!
@@ -164,9 +164,10 @@ pub fn plan(
     }
     let yaw = axis_yaw(action.angle);
     let (sn, cs) = action.angle.sin_cos();
-    let back = y.radius_at(action.angle + PI) + params.pass_margin;
+    // The primitive starts at the centroid and rolls outward (as the LUT's transitions were
+    // simulated, dough_sim::transition): the pin comes down onto the dough's centre.
     let fwd = y.radius_at(action.angle) + params.pass_margin;
-    let start = [y.center[0] - back * cs, y.center[1] - back * sn];
+    let start = y.center;
     let end = [y.center[0] + fwd * cs, y.center[1] + fwd * sn];
     let z_roll = action.height + params.pin_radius;
     let z_above = y.thickness.max(action.height) + params.clearance + params.pin_radius;
@@ -446,11 +447,14 @@ mod tests {
             let off = -d[0] * a.angle.sin() + d[1] * a.angle.cos();
             assert!(off.abs() < 1e-12);
         }
-        // It starts and ends pass_margin beyond the dough edge.
+        // It starts at the centroid and ends pass_margin beyond the dough edge.
         let first = prim[0].position;
-        let back = y.radius_at(a.angle + PI) + 0.03;
-        let dist = (first[0] - y.center[0]).hypot(first[1] - y.center[1]);
-        assert!((dist - back).abs() < 1e-3, "{dist} vs {back}");
+        let start = (first[0] - y.center[0]).hypot(first[1] - y.center[1]);
+        assert!(start < 1e-3, "primitive starts {start} m from the centre");
+        let last = prim[prim.len() - 1].position;
+        let fwd = y.radius_at(a.angle) + 0.03;
+        let dist = (last[0] - y.center[0]).hypot(last[1] - y.center[1]);
+        assert!((dist - fwd).abs() < 1e-3, "{dist} vs {fwd}");
     }
 
     #[test]

@@ -48,6 +48,34 @@ pub struct ProcessOptions {
     pub timeout_s: f64,
     /// iceoryx2 node name.
     pub node_name: String,
+    /// Where each executed decision's score table is written as `decision_NN.json` (Fig. 9.16;
+    /// the demo report draws them). None: not written.
+    pub log_dir: Option<PathBuf>,
+}
+
+/// One executed decision as written to the log directory.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DecisionLog {
+    /// 1-based index of the action this decision chose.
+    pub action_index: u32,
+    /// Replans so far.
+    pub replans: u32,
+    /// Chosen pin height, metres.
+    pub height_m: f64,
+    /// Chosen direction of travel in D, degrees.
+    pub angle_deg: f64,
+    /// Grid cell (height, local angle) of the chosen action.
+    pub cell: (usize, usize),
+    /// Predicted raw cost after the action.
+    pub predicted_cost: f64,
+    /// The whole table of the decision.
+    pub table: crate::search::ScoreTable,
+}
+
+fn write_decision(dir: &std::path::Path, d: &DecisionLog) -> anyhow::Result<()> {
+    let path = dir.join(format!("decision_{:02}.json", d.action_index));
+    let json = serde_json::to_string_pretty(d)?;
+    std::fs::write(&path, json).with_context(|| format!("writing {}", path.display()))
 }
 
 /// How a run ended (the target reached; other endings are errors).
@@ -243,6 +271,9 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
     };
     let lookahead = a.lookahead_ms * 1_000_000 / (params.dt * 1e9).max(1.0) as u64;
     let timeout = Duration::from_secs_f64(a.timeout_s);
+    if let Some(dir) = &a.log_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
 
     let node = ports::open_node(&a.node_name)?;
     let ports = Ports {
@@ -353,6 +384,20 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         st.predicted = step.cost.raw;
         st.phase = PlanPhase::Executing.code();
         publish(&ports.status, &st)?;
+        if let Some(dir) = &a.log_dir {
+            write_decision(
+                dir,
+                &DecisionLog {
+                    action_index: st.done + 1,
+                    replans: st.replans,
+                    height_m: step.action.height,
+                    angle_deg: step.action.angle.to_degrees(),
+                    cell: step.cell,
+                    predicted_cost: step.cost.raw,
+                    table: step.table.clone(),
+                },
+            )?;
+        }
         path_id += 1;
         let path = pinpath::plan(&params, &y, step.action, None)?;
         eprintln!(

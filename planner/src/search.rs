@@ -78,15 +78,12 @@ impl Bounds {
             && p[1] <= self.reach[3]
     }
 
-    /// Start and end of the pass of `action` on `s` (pin midpoint in D, xy).
+    /// Start and end of the pass of `action` on `s` (pin midpoint in D, xy): from the centroid
+    /// outward past the edge (pinpath::plan, dough_sim::transition).
     pub fn pass_ends(&self, s: &DoughShape, action: Action) -> ([f64; 2], [f64; 2]) {
         let (sn, cs) = action.angle.sin_cos();
-        let back = s.radius_at(action.angle + std::f64::consts::PI) + self.pass_margin;
         let fwd = s.radius_at(action.angle) + self.pass_margin;
-        (
-            [s.center[0] - back * cs, s.center[1] - back * sn],
-            [s.center[0] + fwd * cs, s.center[1] + fwd * sn],
-        )
+        (s.center, [s.center[0] + fwd * cs, s.center[1] + fwd * sn])
     }
 
     /// Whether the pin's holding points stay in reach at both ends of the pass.
@@ -161,7 +158,7 @@ impl Default for SearchConfig {
 }
 
 /// The score table of one decision (Fig. 9.16): predicted cost of every grid action.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScoreTable {
     /// Rows: pin heights, metres.
     pub heights_m: Vec<f64>,
@@ -179,7 +176,7 @@ pub struct ScoreTable {
 }
 
 /// Counts of grid actions left out of a decision, by reason.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Excluded {
     /// The pin's holding points would leave the robot's reach.
     pub unreachable: usize,

@@ -179,7 +179,11 @@ mod tests {
         let back = parse_state(p.to_str().unwrap(), 36, 3e-4, 0.01).unwrap();
         // serde_json's float parsing is exact to the last bit or two.
         assert_eq!(back.radii.len(), 24);
-        assert!(back.radii.iter().zip(&s.radii).all(|(a, b)| (a - b).abs() < 1e-15));
+        assert!(back
+            .radii
+            .iter()
+            .zip(&s.radii)
+            .all(|(a, b)| (a - b).abs() < 1e-15));
         assert_eq!(back.center, s.center);
         let e = expect_radii("start", &back, 36).unwrap_err();
         assert_eq!(e.to_string(), "state start has 24 radii, the LUT has 36");

@@ -72,6 +72,7 @@ fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches
     let dir = tempfile::tempdir().unwrap();
     let ball = DoughShape::ball(300e-6, 36);
     let lut_path = dir.path().join("standin.lut");
+    let log_dir = tempfile::tempdir().unwrap();
     planner::standin::lut(&ball, 400, &ActionGrid::default())
         .write(&lut_path)
         .unwrap();
@@ -85,6 +86,7 @@ fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches
         lookahead_ms: 500,
         timeout_s: 20.0,
         node_name: "plan_process_test_planner".into(),
+        log_dir: Some(log_dir.path().to_path_buf()),
     };
     let finished = Arc::new(AtomicBool::new(false));
     let f2 = finished.clone();
@@ -195,6 +197,20 @@ fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches
         last_status = Some(*s.payload());
     }
     assert_eq!(last_status.unwrap().phase, PlanPhase::Done.code());
+    // One score table per executed action, each with the chosen cell filled in.
+    for k in 1..=outcome.actions {
+        let path = log_dir.path().join(format!("decision_{k:02}.json"));
+        let text =
+            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let d: planner::process::DecisionLog = serde_json::from_str(&text).unwrap();
+        assert_eq!(d.action_index, k);
+        let (i, j) = d.cell;
+        assert_eq!(d.table.cost[i][j], Some(d.predicted_cost));
+    }
+    assert!(!log_dir
+        .path()
+        .join(format!("decision_{:02}.json", outcome.actions + 1))
+        .exists());
     eprintln!(
         "planner process: {} actions, {} replans, final cost {:.3}",
         outcome.actions, outcome.replans, outcome.cost

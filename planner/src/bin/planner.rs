@@ -33,6 +33,9 @@ struct Args {
     /// Give up when no valid observation or robot state arrives for this long, seconds.
     #[arg(long, default_value_t = 60.0)]
     timeout_s: f64,
+    /// Write each executed decision's score table (Fig. 9.16) here as decision_NN.json.
+    #[arg(long)]
+    log_dir: Option<PathBuf>,
 }
 
 fn main() {
@@ -55,6 +58,7 @@ fn main() {
         lookahead_ms: a.lookahead_ms,
         timeout_s: a.timeout_s,
         node_name: "planner".into(),
+        log_dir: a.log_dir,
     };
     match run(&opts) {
         Ok(o) => println!(

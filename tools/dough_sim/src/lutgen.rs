@@ -5,7 +5,8 @@
 //! States. The table starts from the default ball. New states are found breadth-first, as the
 //! chapter's Fig. 9.16 sequence does: the scenario's expansion actions (low passes along and
 //! across the longest ray first) are applied in order to each known state, and a result whose
-//! eq. 9.11 similarity to every known state exceeds `lut.min_similarity` becomes a new state in
+//! eq. 9.11 similarity to every known state, minimised over the ray shift
+//! ([`crate::scenario::shape_distance`]), exceeds `lut.min_similarity` becomes a new state in
 //! the local frame (centre 0, theta 0), until `lut.states` are known. This discovery is sequential
 //! and deterministic; every shard repeats it (about `states` transitions, cached in the
 //! checkpoint), so shards never need to talk to each other.
@@ -26,7 +27,7 @@ use std::path::Path;
 
 use hw_config::dough::DoughShape;
 
-use crate::scenario::{similarity_x, InitialShape, Scenario};
+use crate::scenario::{shape_distance, InitialShape, Scenario};
 use crate::transition::{simulate_transition, Action, TransitionError};
 
 /// Errors of a generation run.
@@ -369,7 +370,7 @@ pub fn run_shard(
             let chi = e.result.local();
             let novel = states
                 .iter()
-                .all(|s| similarity_x(s, &chi, scn.lut.beta) > scn.lut.min_similarity);
+                .all(|s| shape_distance(s, &chi, scn.lut.beta) > scn.lut.min_similarity);
             if novel {
                 states.push(chi);
             }

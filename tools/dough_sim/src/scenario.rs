@@ -140,15 +140,18 @@ impl Default for LutSpec {
             heights_m: (0..7).map(|i| 0.008 + 0.002 * i as f64).collect(),
             angles_deg: (0..8).map(|i| 45.0 * i as f64).collect(),
             states: 10,
-            // The useful stretches first: low passes along and across the longest ray, then the
-            // diagonal; medium heights next.
+            // The useful stretches first: low passes along the longest ray both ways (each pass
+            // rolls from the centroid outward, so 0 and 180 degrees stretch opposite halves) and
+            // across it, then medium heights and the diagonal.
             expansion: vec![
                 [0.008, 0.0],
+                [0.008, 180.0],
                 [0.008, 90.0],
                 [0.012, 0.0],
+                [0.008, 270.0],
                 [0.012, 90.0],
+                [0.016, 180.0],
                 [0.008, 45.0],
-                [0.016, 90.0],
             ],
             beta: 10.0,
             min_similarity: 0.12,
@@ -277,9 +280,35 @@ pub fn similarity_x(a: &DoughShape, b: &DoughShape, beta: f64) -> f64 {
     (r2 + h2).sqrt().sqrt()
 }
 
+/// [`similarity_x`] minimised over the cyclic shifts of `b`'s rays: how far apart two shapes
+/// are whatever ray each starts at. The discovery of LUT states deduplicates with it, because
+/// "longest ray first" is a coin toss on a nearly round dough, and first passes in eight
+/// directions would otherwise give eight copies of one shape.
+pub fn shape_distance(a: &DoughShape, b: &DoughShape, beta: f64) -> f64 {
+    let n = a.radii.len().min(b.radii.len());
+    let h2 = beta * (a.thickness - b.thickness).powi(2);
+    (0..n.max(1))
+        .map(|shift| {
+            let r2: f64 = (0..n)
+                .map(|k| (a.radii[k] - b.radii[(k + shift) % n]).powi(2))
+                .sum();
+            (r2 + h2).sqrt().sqrt()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_shape_is_at_no_distance_from_itself_started_at_another_ray() {
+        let a = DoughShape::ellipse([0.0, 0.0], 0.1, 0.06, 0.0, 36, 0.01);
+        let mut b = a.clone();
+        b.radii.rotate_left(7);
+        assert!(similarity_x(&a, &b, 10.0) > 0.1);
+        assert!(shape_distance(&a, &b, 10.0) < 1e-12);
+    }
 
     #[test]
     fn the_default_scenario_round_trips_through_toml() {

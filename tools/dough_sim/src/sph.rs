@@ -28,6 +28,8 @@ type V3 = Vector3<f64>;
 /// Most neighbours kept per particle (a particle at rest has about 33 with the support of two
 /// spacings; the rest is margin for compression).
 pub const MAX_NEIGHBOURS: usize = 96;
+/// Half-size of the neighbour grid around the body's median, metres (the plate is 0.40 x 0.30 m).
+const STRAY_REACH: f64 = 0.35;
 /// Most walls a particle can be near at once (plate, pin, a second plate).
 const MAX_WALLS: usize = 3;
 /// Chunk of the fixed-order reductions.
@@ -516,6 +518,23 @@ impl Sim {
         count as f64 * voxel * voxel * voxel
     }
 
+    /// Per-axis median of the particle positions (robust centre of the body).
+    fn median_position(&self) -> V3 {
+        let mut c = V3::zeros();
+        let mut buf: Vec<f64> = Vec::with_capacity(self.x.len());
+        for axis in 0..3 {
+            buf.clear();
+            buf.extend(self.x.iter().map(|p| p[axis]).filter(|v| v.is_finite()));
+            if buf.is_empty() {
+                continue;
+            }
+            let m = buf.len() / 2;
+            let (_, v, _) = buf.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
+            c[axis] = *v;
+        }
+        c
+    }
+
     fn update_neighbours(&mut self) {
         let n = self.len();
         let h = self.kernel.h;
@@ -524,6 +543,15 @@ impl Sim {
             lo = lo.inf(x);
             hi = hi.sup(x);
         }
+        // The dense grid spans the body, not the strays: one particle thrown a metre off made the
+        // grid millions of cells, cleared every step (minutes per transition). Particles outside
+        // the box are clamped into its border cells, which keeps the search exact: clamping is
+        // monotone, so two particles within h of each other still land in the same or adjacent
+        // cells, and the distance test below does the rest.
+        let reach = V3::repeat(STRAY_REACH);
+        let mid = self.median_position();
+        lo = lo.sup(&(mid - reach));
+        hi = hi.inf(&(mid + reach)).sup(&lo);
         let dims = ((hi - lo) / h).map(|d| d.floor() as usize + 1);
         let cell_of = |x: &V3| -> [usize; 3] {
             let c = (x - lo) / h;

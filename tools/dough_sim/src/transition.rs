@@ -1,10 +1,10 @@
 //! One transition of eq. 9.9: a dough state, one rolling-pin pass, the rest time, the new state.
 //!
 //! The start state is sampled into particles (a ball resting on the plate, or the state's star
-//! polygon extruded to its thickness), the pin (a rolling rigid cylinder, bottom at the action's
-//! height) travels in a straight line along the action's angle through the area centroid, from
-//! before the dough's back edge until it has cleared the front edge, is lifted, and the dough
-//! rests. The new state is described from the particles' top-view footprint (see
+//! polygon extruded to its thickness), the pin (a rigid cylinder) comes straight down onto the
+//! dough at its area centroid until its lowest line is at the action's height, rolls outward in a
+//! straight line along the action's angle until it is past the dough's front edge, is lifted, and the
+//! dough rests. The new state is described from the particles' top-view footprint (see
 //! [`describe_particles`]). The LUT generator calls this for every (state, action) of the grid,
 //! the dough plant for every pass the robot makes.
 
@@ -49,8 +49,10 @@ pub enum TransitionError {
 pub struct TransitionOutcome {
     /// Particles before the pass.
     pub before: Vec<V3>,
-    /// Particles after the rest.
+    /// Particles of the dough's main body after the rest ([`main_body`]).
     pub after: Vec<V3>,
+    /// Particles dropped as debris (thrown off the body, see [`main_body`]).
+    pub debris: usize,
     /// The start state as described from its own particles (same descriptor as the result).
     pub start: DoughShape,
     /// The new state (in the frame of the start state: centre offset, theta, radii, thickness).
@@ -122,6 +124,70 @@ pub fn particles_for(shape: &InitialShape, spacing: f64) -> (Vec<V3>, f64) {
             (pts, v)
         }
     }
+}
+
+/// The particles of the dough's main body: the largest set connected by links shorter than 1.6
+/// spacings, plus any other piece of at least 5 % of the particles. A lone particle thrown off
+/// by a wall contact is numerical debris, not dough: one such particle 1.4 m away made a
+/// radius of 1.49 m in an earlier LUT, and on the camera it would be a second blob.
+pub fn main_body(x: &[V3], spacing: f64) -> Vec<V3> {
+    let n = x.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let link = 1.6 * spacing;
+    let key = |p: &V3| {
+        (
+            (p.x / link).floor() as i64,
+            (p.y / link).floor() as i64,
+            (p.z / link).floor() as i64,
+        )
+    };
+    let mut cells: std::collections::HashMap<(i64, i64, i64), Vec<usize>> =
+        std::collections::HashMap::new();
+    for (i, p) in x.iter().enumerate() {
+        cells.entry(key(p)).or_default().push(i);
+    }
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for (i, p) in x.iter().enumerate() {
+        let (cx, cy, cz) = key(p);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let Some(others) = cells.get(&(cx + dx, cy + dy, cz + dz)) else {
+                        continue;
+                    };
+                    for &j in others {
+                        if j > i && (x[j] - p).norm() < link {
+                            let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                            if a != b {
+                                parent[a] = b;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut size = vec![0usize; n];
+    let roots: Vec<usize> = (0..n).map(|i| find(&mut parent, i)).collect();
+    for &r in &roots {
+        size[r] += 1;
+    }
+    let largest = size.iter().copied().max().unwrap_or(0);
+    let keep = |r: usize| size[r] == largest || size[r] * 20 >= n;
+    x.iter()
+        .zip(&roots)
+        .filter(|(_, &r)| keep(r))
+        .map(|(p, _)| *p)
+        .collect()
 }
 
 /// The dough state (DESIGN.md section 6) of a particle set seen from above.
@@ -207,23 +273,53 @@ pub fn simulate_transition(
                 (lo.min(t), hi.max(t))
             })
     };
-    let (back, front0) = along(&pts);
+    let (_, front0) = along(&pts);
     let r = scn.pin.radius;
     let u = scn.pin.speed;
-    let start_t = back - r - scn.pin.margin;
+    // The primitive starts at the centroid (the chapter's "passing through the dough's centre";
+    // the cook's "stretch forward"): the pin comes down onto the dough there and rolls outward. A
+    // pass from beyond the back edge would bulldoze a ball taller than the pin ahead of it
+    // instead of flattening it (seen: the centroid pushed 14 cm along, off a 0.40 m plate).
+    let start_t = 0.0;
     let axis_z = action.height + r;
+    let top = pts.iter().fold(0.0f64, |m, p| m.max(p.z));
+    let descend_from = axis_z.max(top + r + scn.pin.margin);
     let pin = Wall::Cylinder {
-        center: c0 + dir * start_t + V3::new(0.0, 0.0, axis_z),
+        center: c0 + V3::new(0.0, 0.0, descend_from),
         axis,
         radius: r,
-        velocity: dir * u,
-        spin: if scn.pin.rolling { u / r } else { 0.0 },
+        velocity: V3::new(0.0, 0.0, -u),
+        spin: 0.0,
     };
     let mass = volume * sp.density;
     let mut sim = Sim::new(sp.clone(), pts.clone(), mass, vec![plate, pin])?;
-    // The pass: until the pin has cleared the (moving) front edge, with a cap of three times the
-    // initial travel in case dough keeps piling up ahead of a pin that never clears it.
-    let max_travel = 2.5 * (front0 - back + 2.0 * (r + scn.pin.margin));
+    // Descent: straight down at the pin speed until the pin's lowest line is at the height.
+    loop {
+        let remaining = match &sim.walls[1] {
+            Wall::Cylinder { center, .. } => center.z - axis_z,
+            Wall::Plane { .. } => 0.0,
+        };
+        if remaining <= 1e-9 {
+            break;
+        }
+        let dt = sim.next_dt().min(remaining / u).max(sp.dt_min);
+        sim.step_dt(dt)?;
+    }
+    if let Wall::Cylinder {
+        center,
+        velocity,
+        spin,
+        ..
+    } = &mut sim.walls[1]
+    {
+        center.z = axis_z;
+        *velocity = dir * u;
+        *spin = if scn.pin.rolling { u / r } else { 0.0 };
+    }
+    // The pass ends where the planned path ends: past the front edge the dough had before the
+    // action (the robot follows a path planned on the observed state; it does not chase dough
+    // that piles up ahead of the pin).
+    let end_t = front0 + r + scn.pin.margin;
     let pin_t = |sim: &Sim| -> f64 {
         match &sim.walls[1] {
             Wall::Cylinder { center, .. } => (center - c0).dot(&dir),
@@ -231,27 +327,29 @@ pub fn simulate_transition(
         }
     };
     loop {
-        let t = pin_t(&sim);
-        let (_, front) = along(&sim.x);
-        if t > front + r + scn.pin.margin || t - start_t > max_travel {
+        let remaining = end_t - pin_t(&sim);
+        if remaining <= 1e-9 {
             break;
         }
-        sim.step()?;
+        let dt = sim.next_dt().min(remaining / u).max(sp.dt_min);
+        sim.step_dt(dt)?;
     }
-    let end_t = pin_t(&sim);
     sim.walls.truncate(1);
     let t_end = sim.time + scn.pin.rest_time;
     while sim.time < t_end {
         let dt = sim.next_dt().min(t_end - sim.time).max(sp.dt_min);
         sim.step_dt(dt)?;
     }
-    let result = describe_particles(&sim.x, s, scn.n_radii, volume)?;
+    let body = main_body(&sim.x, s);
+    let debris = sim.len() - body.len();
+    let result = describe_particles(&body, s, scn.n_radii, volume)?;
     let volume_error = sim.measured_volume() / sim.rest_volume() - 1.0;
     let ps = |t: f64| [c0.x + dir.x * t, c0.y + dir.y * t];
     Ok(TransitionOutcome {
         before: pts,
         particles: sim.len(),
-        after: sim.x.clone(),
+        after: body,
+        debris,
         start: start_state,
         result,
         pin_path: [ps(start_t), ps(end_t)],
@@ -280,6 +378,21 @@ mod tests {
             assert!((d.radii[k] - e.radius_at(a)).abs() < s, "ray {k}");
         }
         assert!((d.thickness - 0.01).abs() < 0.0015, "{}", d.thickness);
+    }
+
+    #[test]
+    fn a_particle_thrown_off_the_body_is_debris_and_a_large_second_piece_is_kept() {
+        let s = 0.006;
+        let mut x: Vec<V3> = (0..10)
+            .flat_map(|i| (0..10).map(move |j| V3::new(i as f64 * s, j as f64 * s, 0.5 * s)))
+            .collect();
+        let body = x.len();
+        x.push(V3::new(1.4, 0.0, 0.003));
+        assert_eq!(main_body(&x, s).len(), body);
+        // A second piece of 9 particles (over 5 % of 110) is dough, not debris.
+        x.pop();
+        x.extend((0..9).map(|k| V3::new(0.3 + (k % 3) as f64 * s, (k / 3) as f64 * s, 0.5 * s)));
+        assert_eq!(main_body(&x, s).len(), body + 9);
     }
 
     #[test]

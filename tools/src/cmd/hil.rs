@@ -241,11 +241,31 @@ fn run_in_vm(a: &Args) -> Result<i32> {
             .with_context(|| format!("--rwdir {}: no such directory", d.display()))?;
         cmd.arg("--rwdir").arg(abs);
     }
-    cmd.arg("--exec").arg(&script).stdin(Stdio::null());
+    // The VM's output is copied through pipes rather than inherited: given the caller's stdout
+    // file itself, the VM's console rewrote it from offset 0 (a `cargo test > log` lost its log).
+    cmd.arg("--exec")
+        .arg(&script)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
     let t0 = Instant::now();
-    let status = cmd
-        .status()
+    let mut child = cmd
+        .spawn()
         .with_context(|| format!("cannot run {}", vng.display()))?;
+    let forward_out = child
+        .stdout
+        .take()
+        .map(|mut o| std::thread::spawn(move || std::io::copy(&mut o, &mut std::io::stdout())));
+    let forward_err = child
+        .stderr
+        .take()
+        .map(|mut e| std::thread::spawn(move || std::io::copy(&mut e, &mut std::io::stderr())));
+    let status = child
+        .wait()
+        .with_context(|| format!("waiting for {}", vng.display()))?;
+    for t in [forward_out, forward_err].into_iter().flatten() {
+        let _ = t.join();
+    }
     let code = exit_code(status);
     eprintln!(
         "rodyman hil: VM run took {:.1} s (boot, set-up and command), exit code {code}",

@@ -160,7 +160,7 @@ mod tests {
     }
 
     /// Renders the default head-camera view of `dough` into `d` as image.png and depth.png.
-    fn frame(d: &PathBuf, dough: Option<Dough>) -> Camera {
+    fn frame(d: &std::path::Path, dough: Option<Dough>) -> Camera {
         let cam = Camera::from_config(&hw_config::plate::CameraConfig::default()).unwrap();
         let mut scene = Scene::new(PlateConfig::default()).unwrap();
         scene.doughs.extend(dough);

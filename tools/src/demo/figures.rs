@@ -120,23 +120,46 @@ pub fn all(
     fig(figures, "Prediction against observation", "prediction.png",
         "The gap between what the LUT predicted and what the camera saw is what triggers replanning.");
 
-    // Fig. 9.16: the planner's score tables, drawn by the planner's own figure code.
+    // Fig. 9.16: the score table of every executed decision, as the planner logged it.
     let planner_dir = out.join("planner");
     let mut tables = 0;
     if let Ok(rd) = std::fs::read_dir(&planner_dir) {
         let mut files: Vec<_> = rd
             .filter_map(|e| e.ok())
             .map(|e| e.path())
-            .filter(|p| p.extension().map(|x| x == "png").unwrap_or(false))
+            .filter(|p| {
+                p.extension().map(|x| x == "json").unwrap_or(false)
+                    && p.file_name()
+                        .map(|n| n.to_string_lossy().starts_with("decision_"))
+                        .unwrap_or(false)
+            })
             .collect();
         files.sort();
         for f in files {
-            let name = f
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            fig(figures, &format!("Planner: {name}"), &format!("planner/{name}"),
-                "Score of every (height, angle) action at this decision; the chosen action is marked (Fig. 9.16).");
+            let parsed = std::fs::read_to_string(&f)
+                .map_err(anyhow::Error::from)
+                .and_then(|t| {
+                    serde_json::from_str::<planner::process::DecisionLog>(&t)
+                        .map_err(anyhow::Error::from)
+                });
+            let d = match parsed {
+                Ok(d) => d,
+                Err(e) => {
+                    notes.push(format!("score table {} unreadable: {e}", f.display()));
+                    continue;
+                }
+            };
+            let name = format!("decision_{:02}.png", d.action_index);
+            let title = format!(
+                "Decision {}: {:.0} mm at {:.0} deg, predicted cost {:.3}",
+                d.action_index,
+                d.height_m * 1e3,
+                d.angle_deg,
+                d.predicted_cost
+            );
+            crate::figures::score_table(&planner_dir.join(&name), &d.table, Some(d.cell), &title)?;
+            fig(figures, &format!("Score table, action {}", d.action_index), &format!("planner/{name}"),
+                "Predicted cost of every (height, angle) action at this decision; the chosen action is circled (Fig. 9.16).");
             tables += 1;
         }
     }

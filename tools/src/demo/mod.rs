@@ -112,6 +112,8 @@ impl ChildPlan {
             "plant",
             "--out",
             &out.join("plant").display().to_string(),
+            "--lut",
+            &lut.display().to_string(),
         ]));
         if let Some(sc) = &a.scenario {
             plant.extend(s(&["--scenario", &sc.display().to_string()]));
@@ -129,6 +131,8 @@ impl ChildPlan {
                 &a.target,
                 "--max-actions",
                 &a.max_actions.to_string(),
+                "--log-dir",
+                &out.join("planner").display().to_string(),
             ])),
         })
     }

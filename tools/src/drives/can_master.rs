@@ -88,9 +88,9 @@ fn run() -> Result<i32> {
         .transport
         .parse()
         .map_err(|e: String| anyhow::anyhow!(e))?;
-    if !(a.hold.is_finite() && a.hold >= 0.0)
-        || !(a.enable_timeout.is_finite() && a.enable_timeout > 0.0)
-    {
+    let hold_ok = a.hold.is_finite() && a.hold >= 0.0;
+    let timeout_ok = a.enable_timeout.is_finite() && a.enable_timeout > 0.0;
+    if !(hold_ok && timeout_ok) {
         bail!("--hold and --enable-timeout must be non-negative seconds");
     }
     let transports = map
@@ -173,7 +173,7 @@ fn run() -> Result<i32> {
             },
             Some(at) => {
                 let mut stop = false;
-                for joint in 0..JOINTS {
+                for (joint, joint_name) in JOINT_NAMES.iter().enumerate().take(JOINTS) {
                     let Some(kind) = ds.check_joint(joint, cycle) else {
                         continue;
                     };
@@ -181,12 +181,9 @@ fn run() -> Result<i32> {
                     if !seen.contains(&(joint, name)) {
                         seen.push((joint, name));
                         let f = rt_control::can::DriveFault { joint, kind };
-                        eprintln!(
-                            "can_master: {} {name} ({kind:?}) at cycle {cycle}",
-                            JOINT_NAMES[joint]
-                        );
+                        eprintln!("can_master: {joint_name} {name} ({kind:?}) at cycle {cycle}");
                         faults.push(json!({
-                            "joint": JOINT_NAMES[joint], "kind": name, "detail": f.detail(),
+                            "joint": joint_name, "kind": name, "detail": f.detail(),
                             "cycle": cycle, "t_s": t0.elapsed().as_secs_f64(),
                         }));
                     }
