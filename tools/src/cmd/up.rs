@@ -9,6 +9,9 @@
 //! holds the current posture; ToolPath is ignored until an `RtCommand::Track`). The planner is only
 //! started, and `Track` only sent, after the operator confirms on stdin (or with `--allow-motion`).
 //! `--dry-run` prints the command lines (JSON) and the checks, and starts nothing.
+//!
+//! `rodyman up --send track|hold|enable-hold|disable|reset-fault` sends one operator command to
+//! an rt_control that runs already (the systemd deployment, whose unit also starts it `--hold`).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -58,6 +61,10 @@ pub struct Args {
     /// Allow motion without asking on stdin once rt_control holds (unattended runs).
     #[arg(long)]
     pub allow_motion: bool,
+    /// Send one operator command to an already running rt_control (the systemd deployment) and
+    /// exit: track, hold, enable-hold, disable or reset-fault.
+    #[arg(long, value_name = "COMMAND")]
+    pub send: Option<String>,
     /// Root of the file system the checks inspect (tests point this at a fake tree).
     #[arg(long, default_value = "/", hide = true)]
     pub root: PathBuf,
@@ -262,6 +269,17 @@ pub fn refusal(checks: &[Check]) -> String {
 /// Entry point.
 pub fn run(args: &[String]) -> Result<()> {
     let a: Args = crate::cli::parse("up", args)?;
+    if let Some(c) = &a.send {
+        let kind = command_kind(c)?;
+        anyhow::ensure!(
+            ipc_schema::ports::service_exists(ipc_schema::service::RT_COMMAND)?,
+            "no rt_control is running (service {} does not exist)",
+            ipc_schema::service::RT_COMMAND
+        );
+        send_command(kind)?;
+        eprintln!("[up] sent {kind:?} to rt_control");
+        return Ok(());
+    }
     let p = plan(&a)?;
     if a.dry_run {
         println!("{}", serde_json::to_string_pretty(&p)?);
@@ -278,8 +296,23 @@ pub fn run(args: &[String]) -> Result<()> {
     run_up(&a, &p)
 }
 
-fn send_track() -> Result<()> {
-    use ipc_schema::{ports, service, RtCommand, RtCommandKind, SCHEMA_VERSION};
+/// Parses an operator command name of `--send`.
+pub fn command_kind(name: &str) -> Result<ipc_schema::RtCommandKind> {
+    use ipc_schema::RtCommandKind as K;
+    Ok(match name {
+        "track" => K::Track,
+        "hold" => K::Hold,
+        "enable-hold" => K::EnableHold,
+        "disable" => K::Disable,
+        "reset-fault" => K::ResetFault,
+        other => anyhow::bail!(
+            "--send takes track, hold, enable-hold, disable or reset-fault, not `{other}`"
+        ),
+    })
+}
+
+fn send_command(kind: ipc_schema::RtCommandKind) -> Result<()> {
+    use ipc_schema::{ports, service, RtCommand, SCHEMA_VERSION};
     let node = ports::open_node("rodyman_up_operator")?;
     let publisher = ports::publisher::<RtCommand>(&node, service::RT_COMMAND)?;
     // Idempotent: sent a few times so that a freshly connected subscriber surely sees one.
@@ -287,7 +320,7 @@ fn send_track() -> Result<()> {
         let mut s = ports::loan_default(&publisher)?;
         *s.payload_mut() = RtCommand {
             version: SCHEMA_VERSION,
-            kind: RtCommandKind::Track.code(),
+            kind: kind.code(),
             timestamp_ns: ipc_schema::monotonic_ns(),
         };
         s.send().map_err(ports::IpcError::Send)?;
@@ -349,7 +382,7 @@ fn run_up(a: &Args, p: &UpPlan) -> Result<()> {
         sup.stop_all(Duration::from_secs(5));
         return Ok(());
     }
-    send_track()?;
+    send_command(ipc_schema::RtCommandKind::Track)?;
     let pl = child("planner");
     sup.spawn(&pl.name, &pl.program, &pl.args)?;
     let outcome = loop {
@@ -507,6 +540,20 @@ mod tests {
         .unwrap();
         let e = format!("{:#}", plan(&a).unwrap_err());
         assert!(e.starts_with("bad --camera `rtsp://cam`"), "{e}");
+    }
+
+    #[test]
+    fn operator_commands_are_named_and_an_unknown_one_is_refused() {
+        assert_eq!(
+            command_kind("track").unwrap(),
+            ipc_schema::RtCommandKind::Track
+        );
+        assert_eq!(
+            command_kind("reset-fault").unwrap(),
+            ipc_schema::RtCommandKind::ResetFault
+        );
+        let e = command_kind("go").unwrap_err().to_string();
+        assert!(e.contains("`go`") && e.contains("track"), "{e}");
     }
 
     #[test]
