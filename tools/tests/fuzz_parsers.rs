@@ -587,7 +587,7 @@ fn dough_target(b: &[u8], dir: &std::path::Path, k: &std::cell::Cell<u64>) -> bo
         accepted |= planner::target::parse_state(&s, 36, 300e-6, 0.012).is_ok();
     }
     k.set(k.get() + 1);
-    if k.get() % 16 == 0 {
+    if k.get().is_multiple_of(16) {
         let p = dir.join("state.json");
         std::fs::write(&p, b).expect("temp file");
         let _ = planner::target::parse_state(p.to_str().expect("utf-8 temp path"), 36, 300e-6, 0.0);
