@@ -14,8 +14,9 @@
 //!   validation against the mutated robot;
 //! - `can`: `rt_control::can::codec::decode` of raw frames (any id <= 0x7FF and beyond, any length
 //!   0..=64 as the transports deliver them) and of mutated encodings of valid messages;
-//! - `dough`: `serde_json` into `hw_config::dough::DoughShape` + `validate` (and its geometry),
-//!   and `planner::target::parse_state` of mutated target specs and STATE.json files.
+//! - `dough`: `serde_json` into `hw_config::dough::DoughShape` + `validate` (and its geometry and
+//!   the planner's cost model on it), and `planner::target::parse_state` of mutated target specs
+//!   and STATE.json files.
 //!
 //! Budget: `FUZZ_ITERS` iterations per target (default a few thousand, ~seconds in release);
 //! `FUZZ_SEED` changes the seed. `tools/scripts/fuzz.sh` runs a longer budget. A panicking input is
@@ -580,6 +581,16 @@ fn dough_target(b: &[u8], dir: &std::path::Path, k: &std::cell::Cell<u64>) -> bo
             let _ = d.radius_at(0.3);
             let _ = d.contains([0.01, 0.02]);
             let _ = d.local();
+            // What the planner does first with a target or an observation: the cost model of
+            // eq. 9.12 on the plate grid, both ways round.
+            let plate = hw_config::plate::PlateConfig::default();
+            let disk = DoughShape::disk([0.0, 0.0], 0.08, d.radii.len(), 0.012);
+            if let Ok(m) = planner::cost::CostModel::new(&plate, &d, Default::default()) {
+                let _ = m.cost(&disk);
+            }
+            if let Ok(m) = planner::cost::CostModel::new(&plate, &disk, Default::default()) {
+                let _ = m.cost(&d);
+            }
         }
     }
     // The same text as a target spec, and (every 16th input) as a STATE.json file.
