@@ -2,6 +2,8 @@
 pub mod all;
 pub mod clik;
 pub mod ipc;
+pub mod perception;
+pub mod planner;
 pub mod rt_loop;
 pub mod sph;
 pub mod stats;

@@ -1,0 +1,178 @@
+//! `rodyman bench planner`: latency of the planner on the shipped LUT (planner/data/default.lut)
+//! from the default dough ball to a target (default `circle:0.18`): one greedy decision (issue 5
+//! goal: p99 <= 5 ms) and one beam (multi-step) plan (goal: <= 200 ms, taken at p99). Baseline
+//! measured in the same run: one cost evaluation of eq. 9.6 on the plate grid (a decision makes
+//! one per grid action).
+//!
+//! The same set-up as the criterion bench `tools/benches/planner.rs`, as a plain timing loop:
+//! warm-up, N samples, [`summarize`].
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Parser;
+use hw_config::map::HardwareMap;
+use planner::lut::Lut;
+use planner::target::parse_state;
+use planner::{Planner, PlannerConfig};
+
+use crate::bench::stats::{summarize, Summary};
+
+/// Goal of issue 5 for one greedy decision, milliseconds (p99).
+pub const GOAL_GREEDY_P99_MS: f64 = 5.0;
+/// Goal of issue 5 for a multi-step plan, milliseconds (taken at p99).
+pub const GOAL_BEAM_P99_MS: f64 = 200.0;
+
+#[derive(Parser, Debug)]
+#[command(about = "Planner latency on the shipped LUT: greedy decision and beam plan")]
+struct Args {
+    /// Print JSON (default: a table).
+    #[arg(long)]
+    json: bool,
+    /// LUT file (default: the shipped planner/data/default.lut).
+    #[arg(long)]
+    lut: Option<PathBuf>,
+    /// Target: `circle:D`, `ellipse:LxW@DEG` or STATE.json.
+    #[arg(long, default_value = "circle:0.18")]
+    target: String,
+    /// Timed greedy decisions.
+    #[arg(long, default_value_t = 300)]
+    decisions: usize,
+    /// Timed beam plans.
+    #[arg(long, default_value_t = 30)]
+    plans: usize,
+    /// Timed cost evaluations (baseline).
+    #[arg(long, default_value_t = 2000)]
+    costs: usize,
+}
+
+fn time_ms(warmup: usize, n: usize, mut f: impl FnMut()) -> Vec<f64> {
+    for _ in 0..warmup {
+        f();
+    }
+    (0..n)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect()
+}
+
+fn summary_json(s: &Summary) -> serde_json::Value {
+    serde_json::json!({"p50": s.p50, "p90": s.p90, "p99": s.p99, "p999": s.p999, "max": s.max, "mean": s.mean, "n": s.n})
+}
+
+/// Entry point.
+pub fn run(args: &[String]) -> anyhow::Result<()> {
+    let a: Args = crate::cli::parse("bench planner", args)?;
+    if a.decisions == 0 || a.plans == 0 || a.costs == 0 {
+        anyhow::bail!("--decisions, --plans and --costs must be at least 1");
+    }
+    let lut_path = match &a.lut {
+        Some(p) => p.clone(),
+        None => crate::demo::default_lut_path()?,
+    };
+    let map = HardwareMap::default_map();
+    let n = map.dough.n_radii;
+    let ball = parse_state("ball", n, map.dough.volume, 0.01).context("start")?;
+    let target = parse_state(&a.target, n, map.dough.volume, 0.01).context("--target")?;
+    let lut = Lut::read(&lut_path).with_context(|| format!("LUT {}", lut_path.display()))?;
+    let (states, transitions) = (lut.states.len(), lut.transitions.len());
+    let p = Planner::new(lut, &target, &map, PlannerConfig::default()).context("planner")?;
+    let pr = p.problem();
+
+    // One of each untimed first: a failing decision or plan is an error, not a fast sample.
+    // A decision that chooses no action (every action excluded or none improving) returns early:
+    // its time is not that of a decision, and the figures say so.
+    let (step, _) = pr.decide(&ball).context("greedy decision from the ball")?;
+    let greedy_plan = p.plan(&ball, false).context("greedy plan from the ball")?;
+    let plan = p.plan(&ball, true).context("beam plan from the ball")?;
+    if step.is_none() {
+        eprintln!(
+            "bench planner: warning: the greedy decision from the ball chooses no action ({}); its time is that of an early exit",
+            greedy_plan.stop_reason
+        );
+    }
+    if plan.steps.is_empty() {
+        eprintln!(
+            "bench planner: warning: the beam plan from the ball has no action ({})",
+            plan.stop_reason
+        );
+    }
+
+    eprintln!(
+        "bench planner: {} ({states} states, {transitions} transitions): {} costs, {} decisions, {} beam plans ...",
+        lut_path.display(),
+        a.costs,
+        a.decisions,
+        a.plans
+    );
+    let cost = summarize(&time_ms(a.costs / 20, a.costs, || {
+        black_box(p.cost.cost(black_box(&ball)));
+    }));
+    let greedy = summarize(&time_ms(a.decisions / 20, a.decisions, || {
+        black_box(pr.decide(black_box(&ball)).ok());
+    }));
+    let beam = summarize(&time_ms(1, a.plans, || {
+        black_box(p.plan(black_box(&ball), true).ok());
+    }));
+    let out = serde_json::json!({
+        "lut": lut_path.display().to_string(),
+        "lut_states": states,
+        "lut_transitions": transitions,
+        "start": "ball",
+        "target": a.target,
+        "baseline_one_cost_ms": summary_json(&cost),
+        "baseline": "one cost evaluation of eq. 9.6 on the plate grid",
+        "greedy_decision_ms": summary_json(&greedy),
+        "greedy_decision": {
+            "chose_action": step.is_some(),
+            "action": step.as_ref().map(|s| serde_json::json!({"height": s.action.height, "angle_deg": s.action.angle.to_degrees()})),
+            "stop_reason_if_none": greedy_plan.stop_reason,
+        },
+        "beam_plan_ms": summary_json(&beam),
+        "beam_plan": {
+            "actions": plan.steps.len(),
+            "reached": plan.reached,
+            "start_cost": plan.start_cost.raw,
+            "final_cost": plan.final_cost().raw,
+            "stop_reason": plan.stop_reason,
+        },
+        // Null where the timed operation chose no action (the goal cannot be judged on it).
+        "goals": {
+            "greedy_p99_le_5ms": step.is_some().then_some(greedy.p99 <= GOAL_GREEDY_P99_MS),
+            "beam_p99_le_200ms": (!plan.steps.is_empty()).then_some(beam.p99 <= GOAL_BEAM_P99_MS),
+        },
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        let line = |name: &str, s: &Summary| {
+            println!(
+                "{name:<26} p50 {:8.3} ms  p99 {:8.3} ms  max {:8.3} ms",
+                s.p50, s.p99, s.max
+            )
+        };
+        line("baseline one cost (9.6)", &cost);
+        line("greedy decision", &greedy);
+        line("beam plan", &beam);
+        let verdict = |valid: bool, ok: bool| match (valid, ok) {
+            (false, _) => "not judged (no action chosen)",
+            (true, true) => "met",
+            (true, false) => "missed",
+        };
+        println!(
+            "goals: greedy p99 <= {GOAL_GREEDY_P99_MS} ms {}, beam p99 <= {GOAL_BEAM_P99_MS} ms {}; beam plan: {} actions, cost {:.3} -> {:.3} ({})",
+            verdict(step.is_some(), greedy.p99 <= GOAL_GREEDY_P99_MS),
+            verdict(!plan.steps.is_empty(), beam.p99 <= GOAL_BEAM_P99_MS),
+            plan.steps.len(),
+            plan.start_cost.raw,
+            plan.final_cost().raw,
+            plan.stop_reason
+        );
+    }
+    Ok(())
+}
