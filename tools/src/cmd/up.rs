@@ -204,6 +204,7 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
     for c in &mut checks {
         if c.name == "camera" && c.level == Level::Warn {
             c.level = Level::Fail;
+            c.fix = "plug in the head RGB-D camera or pass --camera v4l2:N".into();
         }
     }
     let refused = checks.iter().any(|c| c.level == Level::Fail);
@@ -255,14 +256,22 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
 
 /// The one-line refusal naming every failed check and its fix.
 pub fn refusal(checks: &[Check]) -> String {
-    let failed: Vec<String> = checks
+    let failed: Vec<&Check> = checks.iter().filter(|c| c.level == Level::Fail).collect();
+    let what: Vec<String> = failed
         .iter()
-        .filter(|c| c.level == Level::Fail)
-        .map(|c| format!("{} ({}; fix: {})", c.name, c.found, c.fix))
+        .map(|c| format!("{} {}", c.name, c.found))
         .collect();
+    // One fix per kind of problem: five missing buses share `rodyman can-up`.
+    let mut fixes: Vec<&str> = Vec::new();
+    for c in &failed {
+        if !fixes.contains(&c.fix.as_str()) {
+            fixes.push(&c.fix);
+        }
+    }
     format!(
-        "refusing to start on hardware: {} (run `rodyman check-system` for the full report)",
-        failed.join("; ")
+        "refusing to start on hardware: {}; fix: {} (`rodyman check-system` for the full report)",
+        what.join(", "),
+        fixes.join("; ")
     )
 }
 
