@@ -118,7 +118,7 @@ macro_rules! versioned_message {
 versioned_message! {
     // Frames are big: few in flight. A late perception waits for the next frame (33 ms) rather
     // than reading an old one from history. One camera per service.
-    RgbdFrame => Qos { history_size: 0, subscriber_buffer_size: 2, subscriber_max_borrowed_samples: 1,
+    RgbdFrame => Qos { history_size: 0, subscriber_buffer_size: 2, subscriber_max_borrowed_samples: 2,
         max_publishers: 1, max_subscribers: 4, max_nodes: 8, safe_overflow: true, publisher_max_loans: 2 };
     // The last state is what the planner needs when it (re)starts; it checks the timestamp.
     DoughState => Qos { history_size: 1, subscriber_buffer_size: 4, subscriber_max_borrowed_samples: 2,

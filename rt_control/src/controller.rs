@@ -586,6 +586,15 @@ impl<D: Drives> Controller<D> {
         self.drives.start(self.cycle);
     }
 
+    /// Leaves the drives disabled until an `EnableHold` command: a restarted service must never
+    /// bring the robot back into motion on its own (DESIGN.md section 3, the systemd unit's
+    /// `--wait-enable`). Only acts before the drives are enabled.
+    pub fn wait_for_enable(&mut self) {
+        if self.mode == RtMode::Init {
+            self.set_mode(RtMode::Disabled);
+        }
+    }
+
     fn log(&mut self, event: LogEvent, index: u32, a: f64, b: f64) {
         if let Some(l) = self.log.as_mut() {
             l.push(LogRecord {

@@ -80,6 +80,23 @@ fn track(c: &mut Controller<EmulatedRig>, chunks: &[Box<ToolPath>], cycles: usiz
 }
 
 #[test]
+fn waiting_for_enable_the_drives_stay_disabled_until_the_enable_command() {
+    let (_map, mut c) = controller();
+    c.wait_for_enable();
+    run(&mut c, 2000);
+    assert_eq!(c.mode(), RtMode::Disabled, "enabled without being told");
+    assert_eq!(c.fault(), FaultCode::None);
+    c.command(ipc_schema::RtCommandKind::EnableHold);
+    for _ in 0..3000 {
+        run(&mut c, 1);
+        if c.mode() == RtMode::Holding {
+            break;
+        }
+    }
+    assert_eq!(c.mode(), RtMode::Holding, "{:?}", c.fault());
+}
+
+#[test]
 fn drives_come_up_through_the_cia402_state_machine_and_the_robot_holds_still() {
     let (_map, mut c) = holding();
     let q0 = *c.q_cmd();

@@ -150,10 +150,11 @@ fn node_on_bus<'a>(bus: &'a Value, drive: &Value) -> &'a Value {
 fn on_vcan_every_drive_is_enabled_through_the_state_machine_and_holds_as_candump_and_cantools_see_it(
 ) {
     // Holding 3 s. Natively feedback may be one cycle late and missing for 10 cycles (the map's
-    // timeout); in the VM, whose vCPUs the loaded host deschedules for tens of ms, 3 cycles and 20.
+    // timeout); in the VM (TCG emulation, no KVM), whose vCPUs a loaded host deschedules for up to
+    // ~100 ms (seen: 97.7 ms with an SPH run beside it), 25 cycles of 5 ms and 60.
     let Some(run) = run_hil(&[], |mode| {
         let (lag, timeout) = if mode == "vm" {
-            ("3", "20")
+            ("25", "60")
         } else {
             ("1", "10")
         };

@@ -237,28 +237,14 @@ fn hwmap_validates_the_default_map_and_prints_every_bus_load() {
 
 #[test]
 fn hwmap_refuses_an_overloaded_map_naming_the_bus_and_its_line() {
-    let text =
-        hw_config::map::DEFAULT_MAP_TOML.replace("bus = \"left_wrist\"", "bus = \"left_shoulder\"");
-    // Node ids 1..3 of the wrist now collide with the shoulder's; move them out of the way.
-    let mut out_lines = Vec::new();
-    let mut moved = false;
-    for l in text.lines() {
-        if l == "bus = \"left_shoulder\"" {
-            moved = true;
-        }
-        if moved
-            && l.starts_with("node_id = ")
-            && out_lines
-                .last()
-                .map(|p: &String| p.contains("left_shoulder"))
-                .unwrap_or(false)
-        {
-            let n: u8 = l["node_id = ".len()..].parse().unwrap();
-            out_lines.push(format!("node_id = {}", n + 20));
-            continue;
-        }
-        out_lines.push(l.to_string());
+    // The left wrist's three drives moved onto the left shoulder's bus (with free node ids):
+    // seven CSP axes on one CAN FD bus.
+    let mut m = hw_config::map::HardwareMap::default_map();
+    for d in m.drives.iter_mut().filter(|d| d.bus == "left_wrist") {
+        d.bus = "left_shoulder".into();
+        d.node_id += 20;
     }
+    let out_lines: Vec<String> = m.to_toml_string().lines().map(str::to_string).collect();
     let dir = tempfile::tempdir().unwrap();
     let map = dir.path().join("overloaded.toml");
     std::fs::write(&map, out_lines.join("\n")).unwrap();

@@ -18,6 +18,7 @@ subcommands:
   plant      the simulated dough, plate and head camera (started by demo)
   bench      latency benchmarks
   can-up     bring the hardware map's CAN buses up (bitrate, FD, txqueuelen)
+  up         the stack on the robot (--hardware): real camera and CAN, no plant or emulator
   check-system  what this machine offers against what the stack needs (RT, memlock, shm, CAN, camera)
 
 `rodyman SUBCOMMAND --help` tells more.";
@@ -82,13 +83,24 @@ pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> 
             std::process::exit(0);
         }
         Err(e) => {
+            // One line: clap's first line, plus the indented lines right under it (the names of
+            // missing arguments, which clap puts on their own lines).
             let msg = e.to_string();
-            let first = msg
-                .lines()
+            let mut lines = msg.lines();
+            let first = lines
                 .next()
                 .unwrap_or("bad arguments")
-                .trim_start_matches("error: ");
-            Err(anyhow::anyhow!("{first} (see --help)"))
+                .trim_start_matches("error: ")
+                .trim_end_matches(':');
+            let detail: Vec<&str> = lines
+                .take_while(|l| l.starts_with("  "))
+                .map(str::trim)
+                .collect();
+            if detail.is_empty() {
+                Err(anyhow::anyhow!("{first} (see --help)"))
+            } else {
+                Err(anyhow::anyhow!("{first}: {} (see --help)", detail.join(", ")))
+            }
         }
     }
 }

@@ -39,6 +39,10 @@ struct Args {
     /// Hold the current posture (ToolPath ignored), for scripted checks.
     #[arg(long)]
     hold: bool,
+    /// Leave the drives disabled until an EnableHold RtCommand arrives (how the systemd unit
+    /// starts it: a restart never brings the robot into motion by itself).
+    #[arg(long)]
+    wait_enable: bool,
     /// SCHED_FIFO priority (default: the map's rt.priority); 0 keeps the default scheduler.
     #[arg(long)]
     priority: Option<i32>,
@@ -133,7 +137,10 @@ fn run() -> Result<()> {
         std::thread::spawn(move || drain(consumer, done))
     };
     let transport = args.transport.clone();
-    let hold = args.hold;
+    let startup = Startup {
+        hold: args.hold,
+        wait_enable: args.wait_enable,
+    };
     let prefix = args.service_prefix.clone();
     let request = RtRequest {
         priority: (priority > 0).then_some(priority),
@@ -161,7 +168,7 @@ fn run() -> Result<()> {
                 "memory" => {
                     eprintln!("rt_control: transport memory: emulated drives in this process");
                     let rig = EmulatedRig::new(&map).context("emulated drives")?;
-                    go(&map, &robot, rig, &ports, &options, hold, producer)
+                    go(&map, &robot, rig, &ports, &options, startup, producer)
                 }
                 other => {
                     let kind: TransportKind = other
@@ -181,7 +188,7 @@ fn run() -> Result<()> {
                         );
                     }
                     let drives = DriveSet::new(&map, transports).context("drives")?;
-                    go(&map, &robot, drives, &ports, &options, hold, producer)
+                    go(&map, &robot, drives, &ports, &options, startup, producer)
                 }
             }
         })
@@ -215,19 +222,29 @@ fn run() -> Result<()> {
     Ok(())
 }
 
+/// How the controller starts (command-line flags).
+#[derive(Debug, Clone, Copy)]
+struct Startup {
+    hold: bool,
+    wait_enable: bool,
+}
+
 fn go<D: Drives>(
     map: &HardwareMap,
     robot: &urdf_rs::Robot,
     drives: D,
     ports: &Ports,
     options: &LoopOptions,
-    hold: bool,
+    startup: Startup,
     log: rt_control::log::LogProducer,
 ) -> Result<LoopSummary> {
     let mut c = Controller::from_map(map, robot, drives).context("controller")?;
     c.set_log(log);
-    if hold {
+    if startup.hold {
         c.command(ipc_schema::RtCommandKind::Hold);
+    }
+    if startup.wait_enable {
+        c.wait_for_enable();
     }
     Ok(run_loop(&mut c, Some(ports), options, &SHUTDOWN, None))
 }

@@ -326,9 +326,7 @@ mod tests {
 
     #[test]
     fn a_missing_command_is_refused() {
-        let e = crate::cli::parse::<Args>("hil", &[])
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("required"), "{e}");
+        let e = run(&[]).unwrap_err().to_string();
+        assert!(e.contains("no command given"), "{e}");
     }
 }
