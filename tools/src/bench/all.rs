@@ -355,16 +355,15 @@ fn lat(v: &Value, ptr: &str, scale: f64) -> anyhow::Result<(f64, f64, f64)> {
     ))
 }
 
-/// A number as the table shows it: about four significant digits, no exponent below 1e7.
-pub fn fmt_num(x: f64) -> String {
+/// A measured number as the table shows it: about four significant digits, no exponent below 1e7.
+pub fn fmt_sig(x: f64) -> String {
     let a = x.abs();
     if !x.is_finite() {
         format!("{x}")
+    } else if a == 0.0 {
+        "0".into()
     } else if a >= 1e7 {
         format!("{x:.3e}")
-    } else if x.fract() == 0.0 {
-        // Counts, and whole numbers in general.
-        format!("{x:.0}")
     } else if a >= 100.0 {
         format!("{x:.0}")
     } else if a >= 10.0 {
@@ -376,11 +375,21 @@ pub fn fmt_num(x: f64) -> String {
     }
 }
 
+/// A count or other unitless number: whole numbers without decimals, else as [`fmt_sig`].
+pub fn fmt_num(x: f64) -> String {
+    if x.is_finite() && x.fract() == 0.0 && x.abs() < 1e7 {
+        format!("{x:.0}")
+    } else {
+        fmt_sig(x)
+    }
+}
+
+/// A figure with its unit (a unitless one as a count).
 fn with_unit(x: f64, unit: &str) -> String {
     if unit.is_empty() {
         fmt_num(x)
     } else {
-        format!("{} {unit}", fmt_num(x))
+        format!("{} {unit}", fmt_sig(x))
     }
 }
 
@@ -1158,5 +1167,6 @@ mod tests {
         assert_eq!(fmt_num(0.0123), "0.012");
         assert_eq!(fmt_num(1.5e6), "1500000");
         assert_eq!(fmt_num(2.5e7), "2.500e7");
+        assert_eq!(with_unit(3.0, "us"), "3.00 us");
     }
 }
