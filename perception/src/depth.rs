@@ -4,8 +4,9 @@
 //! Both are done in camera coordinates on points back-projected from depth, so the result does not
 //! depend on the homography's scale or the camera pose (those only choose which pixels to read).
 //! The plane is a total-least-squares fit refitted once without outliers beyond 3 robust sigmas
-//! (sensor dropouts, a stray crumb); the height is the median over the top face, robust to the
-//! few pixels of wall or plate that a slightly-off outline lets in.
+//! (sensor dropouts, a stray crumb); the height is the interquartile mean over the top face, robust
+//! to the few pixels of wall or plate that a slightly-off outline lets in, and (unlike the median
+//! of millimetre readings) not stuck on whole millimetre steps.
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
@@ -53,11 +54,16 @@ pub struct DepthView<'a> {
 impl DepthView<'_> {
     /// Depth in metres at the pixel nearest to (u, v), `None` outside or without a reading.
     pub fn at(&self, u: f64, v: f64) -> Option<f64> {
-        let (i, j) = (u.round(), v.round());
-        if i < 0.0 || j < 0.0 || i >= self.width as f64 || j >= self.height as f64 {
+        // Rounding to the nearest pixel without a libm call per lookup: past -0.5 the truncation
+        // of x + 0.5 is the nearest integer (ties up, as `round` does for non-negative x).
+        if !(u > -0.5 && v > -0.5) {
             return None;
         }
-        match self.mm[j as usize * self.width + i as usize] {
+        let (i, j) = ((u + 0.5) as usize, (v + 0.5) as usize);
+        if i >= self.width || j >= self.height {
+            return None;
+        }
+        match self.mm[j * self.width + i] {
             0 => None,
             d => Some(d as f64 * 1e-3),
         }
@@ -119,6 +125,23 @@ pub fn median(v: &mut [f64]) -> f64 {
     *m
 }
 
+/// Mean of the middle half of `v`, between its quartiles (reorders it); NaN for an empty slice.
+///
+/// As robust as the median to up to a quarter of outliers on either side (wall or plate pixels
+/// let in by a slightly-off outline), but continuous in the data: depth comes in whole
+/// millimetres, and the median of such readings jumps by a whole step when a few samples come or
+/// go, which kept the thickness / outline fixed point swinging between two states 0.4 mm apart.
+pub fn interquartile_mean(v: &mut [f64]) -> f64 {
+    let n = v.len();
+    if n < 4 {
+        return median(v);
+    }
+    let (lo, hi) = (n / 4, n - n / 4);
+    v.select_nth_unstable_by(lo, |a, b| a.total_cmp(b));
+    v[lo..].select_nth_unstable_by(hi - lo - 1, |a, b| a.total_cmp(b));
+    v[lo..hi].iter().sum::<f64>() / (hi - lo) as f64
+}
+
 /// Fits the plate plane to `points`, refitting once without points beyond 3 robust sigmas.
 pub fn fit_plane(points: &[Vector3<f64>]) -> Option<Plane> {
     let first = tls_plane(points)?;
@@ -170,6 +193,16 @@ mod tests {
         let mut v = [5.0, 1.0, 3.0];
         assert_eq!(median(&mut v), 3.0);
         assert!(median(&mut []).is_nan());
+        assert!(interquartile_mean(&mut []).is_nan());
+        assert_eq!(interquartile_mean(&mut [2.0, 9.0]), 9.0);
+        // Quartiles of 8 values: the middle four, whatever the outliers.
+        let mut w = [1e9, 4.0, -1e9, 5.0, 3.0, 6.0, 1e9, -7.0];
+        assert_eq!(interquartile_mean(&mut w), 4.5);
+        // Readings in whole steps: the median sits on a step, the central mean between them.
+        let mut q: Vec<f64> = (0..100).map(|i| if i < 45 { 9.0 } else { 10.0 }).collect();
+        assert_eq!(median(&mut q.clone()), 10.0);
+        let m = interquartile_mean(&mut q);
+        assert!(m > 9.0 && m < 10.0, "{m}");
     }
 
     #[test]
@@ -184,6 +217,10 @@ mod tests {
         assert_eq!(d.at(1.2, 0.1), Some(0.6));
         assert_eq!(d.at(-0.7, 0.0), None);
         assert_eq!(d.at(0.0, 2.0), None);
+        assert_eq!(d.at(-0.49, 1.49), Some(0.61));
+        assert_eq!(d.at(1.5, -0.5), None);
+        assert_eq!(d.at(f64::NAN, 0.0), None);
+        assert_eq!(d.at(1e300, 0.0), None);
         let k = Pinhole::new([500.0, 500.0, 1.0, 1.0]);
         let p = k.backproject(501.0, 1.0, 2.0);
         assert!((p.x - 2.0).abs() < 1e-12 && p.y == 0.0 && p.z == 2.0);

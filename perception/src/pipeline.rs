@@ -17,7 +17,7 @@
 //!
 //! Buffers are kept across frames, so the steady state re-allocates only OpenCV's small vectors.
 
-use crate::depth::{fit_plane, median, DepthView, Pinhole};
+use crate::depth::{fit_plane, interquartile_mean, DepthView, Pinhole};
 use crate::describe::{describe, MaskView, TopView};
 use crate::PerceptionError;
 use hw_config::dough::DoughShape;
@@ -26,6 +26,11 @@ use nalgebra::{Matrix3, Vector3};
 use opencv::core::{self as cvcore, Mat, Point, Point2f, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{aruco, calib3d, imgproc};
+
+/// The dough's interior, where its thickness is measured: at least 3 mm inside the outline.
+const INTERIOR: [f64; 2] = [0.003, f64::INFINITY];
+/// The dough's rim, whose height sets the parallax of the outline: 1.5 to 4 mm inside it.
+const RIM: [f64; 2] = [0.0015, 0.004];
 
 /// Table shown around the plate in the top view, metres.
 pub const TABLE_MARGIN: f64 = 0.015;
@@ -200,6 +205,8 @@ pub struct Perception {
     final_mask: Mat,
     /// Bounding box of the dough blob in the top view (+4 px).
     roi: cvcore::Rect,
+    /// Height samples of the interior and the rim, kept across frames.
+    heights: [Vec<f64>; 2],
     tmp: Mat,
     trace: Trace,
 }
@@ -330,6 +337,7 @@ impl Perception {
             blob_h: Mat::default(),
             final_mask: Mat::default(),
             roi: cvcore::Rect::default(),
+            heights: [Vec::new(), Vec::new()],
             tmp: Mat::default(),
             trace: Trace::default(),
         })
@@ -517,12 +525,7 @@ impl Perception {
             border,
         )?;
         let contour0 = one_blob(&self.mask0, self.cfg.min_blob_area, self.view.res)?;
-        self.blob0 = Mat::new_rows_cols_with_default(
-            self.view.ny as i32,
-            self.view.nx as i32,
-            cvcore::CV_8UC1,
-            Scalar::all(0.0),
-        )?;
+        zeroed(&mut self.blob0, self.view.ny as i32, self.view.nx as i32)?;
         fill_contour(&mut self.blob0, &contour0)?;
         let bb = imgproc::bounding_rect(&contour0)?;
         let full = cvcore::Rect::new(0, 0, self.view.nx as i32, self.view.ny as i32);
@@ -540,37 +543,58 @@ impl Perception {
             _ => None,
         };
         lap(&mut self.trace, 3);
-        // Two heights: the top face's (the thickness, median over the interior) and the rim's
-        // (median over a band just inside the outline), which sets the parallax of the outline:
+        // Two heights: the top face's (the thickness, central mean over the interior) and the
+        // rim's (over a band just inside the outline), which sets the parallax of the outline:
         // equal for a slab, lower for a rounded edge, so a dome is not over-corrected.
-        const INTERIOR: [f64; 2] = [0.003, f64::INFINITY];
-        const RIM: [f64; 2] = [0.0015, 0.004];
-        let measured = match (&depth, &plane, &pose) {
-            (Some(d), Some(pl), Some(p)) => {
-                dough_height(&self.blob0, &self.view, d, p, pl, 0.0, INTERIOR)?
-            }
+        let roi = self.roi;
+        let lookup = match (&depth, &plane, &pose) {
+            (Some(d), Some(plane), Some(pose)) => Some(HeightLookup {
+                view: &self.view,
+                d,
+                pose,
+                plane,
+            }),
             _ => None,
+        };
+        let measured = match &lookup {
+            Some(q) => dough_heights(&self.blob0, roi, q, 0.0, None, &mut self.heights)?.0,
+            None => None,
         };
         let from_depth = measured.is_some();
         let volume = self.cfg.dough.volume;
         let px_area = self.view.res * self.view.res;
         let mut top = match measured {
             Some(h) => h,
-            None => volume / (cvcore::count_non_zero(&self.blob0)?.max(1) as f64 * px_area),
+            None => volume / (count_in(&self.blob0, roi)?.max(1) as f64 * px_area),
         };
+        // final_mask is zero outside the box from here on; each round rewrites the box only.
+        zeroed(
+            &mut self.final_mask,
+            self.view.ny as i32,
+            self.view.nx as i32,
+        )?;
         // Fixed point: outline(rim height) -> heights. Converges in 2 to 4 rounds.
         let mut rim = top;
         let mut settled = false;
         for _ in 0..8 {
-            self.correct_parallax(pose.as_ref(), rim)?;
-            let next = match (&depth, &plane, &pose) {
-                (Some(d), Some(pl), Some(p)) if from_depth => {
-                    top = dough_height(&self.final_mask, &self.view, d, p, pl, top, INTERIOR)?
-                        .unwrap_or(top);
-                    dough_height(&self.final_mask, &self.view, d, p, pl, rim, RIM)?.unwrap_or(top)
+            correct_parallax(
+                &self.blob0,
+                &mut self.final_mask,
+                &mut self.blob_h,
+                roi,
+                &self.view,
+                pose.as_ref(),
+                rim,
+            )?;
+            let next = match &lookup {
+                Some(q) if from_depth => {
+                    let (t, r) =
+                        dough_heights(&self.final_mask, roi, q, top, Some(rim), &mut self.heights)?;
+                    top = t.unwrap_or(top);
+                    r.unwrap_or(top)
                 }
                 _ => {
-                    let n = cvcore::count_non_zero(&self.final_mask)?.max(1) as f64;
+                    let n = count_in(&self.final_mask, roi)?.max(1) as f64;
                     top = volume / (n * px_area);
                     top
                 }
@@ -583,9 +607,17 @@ impl Perception {
             }
         }
         if !settled {
-            self.correct_parallax(pose.as_ref(), rim)?;
+            correct_parallax(
+                &self.blob0,
+                &mut self.final_mask,
+                &mut self.blob_h,
+                roi,
+                &self.view,
+                pose.as_ref(),
+                rim,
+            )?;
         }
-        let contour = largest_contour(&self.final_mask)?.ok_or(PerceptionError::NoDough {
+        let contour = largest_contour(&self.final_mask, roi)?.ok_or(PerceptionError::NoDough {
             min_area_cm2: self.cfg.min_blob_area * 1e4,
         })?;
         let thickness = top;
@@ -593,9 +625,10 @@ impl Perception {
         lap(&mut self.trace, 4);
         // Edge check on the corrected outline: the parallax of a thick dough must not make a dough
         // 5 mm from the edge look like it touches it.
+        // (final_mask is empty outside the box.)
         cvcore::bitwise_and(
-            &self.final_mask,
-            &self.edge_zone,
+            &Mat::roi(&self.final_mask, roi)?,
+            &Mat::roi(&self.edge_zone, roi)?,
             &mut self.tmp,
             &cvcore::no_array(),
         )?;
@@ -606,14 +639,28 @@ impl Perception {
         }
 
         let pts: Vec<[f64; 2]> = contour.iter().map(|p| [p.x as f64, p.y as f64]).collect();
-        let area_px = cvcore::count_non_zero(&self.final_mask)? as f64;
+        let area_px = count_in(&self.final_mask, roi)? as f64;
+        // Described on the box (the mask is empty outside it): the same pixels, the view shifted.
+        let stride = self.final_mask.step1(0)?;
+        let (bx, by) = (roi.x.max(0) as usize, roi.y.max(0) as usize);
         let mask = MaskView {
-            data: self.final_mask.data_bytes()?,
-            width: self.view.nx,
-            height: self.view.ny,
-            stride: self.final_mask.step1(0)?,
+            data: &self.final_mask.data_bytes()?[by * stride + bx..],
+            width: roi.width.max(0) as usize,
+            height: roi.height.max(0) as usize,
+            stride,
         };
-        let shape = describe(&mask, &self.view, &pts, self.cfg.n_radii, thickness)
+        let sub = TopView {
+            x_left: self.view.x_left + bx as f64 * self.view.res,
+            y_top: self.view.y_top - by as f64 * self.view.res,
+            nx: mask.width,
+            ny: mask.height,
+            ..self.view
+        };
+        let local: Vec<[f64; 2]> = pts
+            .iter()
+            .map(|p| [p[0] - bx as f64, p[1] - by as f64])
+            .collect();
+        let shape = describe(&mask, &sub, &local, self.cfg.n_radii, thickness)
             .map_err(|e| PerceptionError::BadFrame(format!("describing the dough: {e}")))?;
         let mut hull = Vector::<Point>::new();
         imgproc::convex_hull(&contour, &mut hull, false, true)?;
@@ -729,49 +776,6 @@ impl Perception {
         Ok((h, (sum / img.len() as f64).sqrt()))
     }
 
-    /// final_mask = blob0 AND (blob0 mapped from z = 0 to z = h).
-    fn correct_parallax(&mut self, pose: Option<&Pose>, h: f64) -> Result<(), PerceptionError> {
-        let Some(p) = pose else {
-            self.blob0.copy_to(&mut self.final_mask)?;
-            return Ok(());
-        };
-        let c = p.centre();
-        if !(h > 0.0 && c.z > h * 1.5) {
-            self.blob0.copy_to(&mut self.final_mask)?;
-            return Ok(());
-        }
-        // A point at height h seen at top-view pixel q on the plate really lies above
-        // n + (q - n) (Z - h) / Z; the top-h mask at pixel x reads blob0 at n + (x - n) Z / (Z - h).
-        // Only the blob's bounding box can be non-zero (the scaling maps outward from the nadir
-        // and blob0 is empty outside the box), so the work is done on that box alone.
-        let kk = c.z / (c.z - h);
-        let r = self.roi;
-        let n = self.view.to_px(c.x, c.y);
-        let (nx, ny) = (n[0] - r.x as f64, n[1] - r.y as f64);
-        let m = Mat::from_slice_2d(&[[kk, 0.0, (1.0 - kk) * nx], [0.0, kk, (1.0 - kk) * ny]])?;
-        let src = Mat::roi(&self.blob0, r)?;
-        imgproc::warp_affine(
-            &src,
-            &mut self.blob_h,
-            &m,
-            Size::new(r.width, r.height),
-            imgproc::INTER_NEAREST | imgproc::WARP_INVERSE_MAP,
-            cvcore::BORDER_CONSTANT,
-            Scalar::all(0.0),
-        )?;
-        if self.final_mask.size()? != self.blob0.size()? || self.final_mask.typ() != cvcore::CV_8UC1
-        {
-            self.final_mask =
-                Mat::new_size_with_default(self.blob0.size()?, cvcore::CV_8UC1, Scalar::all(0.0))?;
-        } else {
-            self.final_mask
-                .set_to(&Scalar::all(0.0), &cvcore::no_array())?;
-        }
-        let mut dst = Mat::roi_mut(&mut self.final_mask, r)?;
-        cvcore::bitwise_and(&src, &self.blob_h, &mut dst, &cvcore::no_array())?;
-        Ok(())
-    }
-
     /// The plate plane from depth at bare-plate top-view pixels (not dough, not markers, not the
     /// edge band), every 4 mm.
     fn plate_plane(
@@ -822,64 +826,140 @@ impl Perception {
     }
 }
 
-/// Median height above the plate plane of the dough's top face over the top-view pixels of
-/// `mask` between `band[0]` and `band[1]` metres inside its outline (`band[1]` infinite: the whole
-/// interior), looked up in the image where a point at height `h_prior` above them projects.
-fn dough_height(
-    mask: &Mat,
+/// `final_mask` = `blob0` AND (`blob0` mapped from z = 0 to z = h), written on the box `roi` only:
+/// `blob0` is empty outside it and `final_mask` must be too (the caller zeroes it once a frame).
+fn correct_parallax(
+    blob0: &Mat,
+    final_mask: &mut Mat,
+    blob_h: &mut Mat,
+    roi: cvcore::Rect,
     view: &TopView,
-    d: &DepthView,
-    pose: &Pose,
-    plane: &crate::depth::Plane,
-    h_prior: f64,
-    band: [f64; 2],
-) -> Result<Option<f64>, PerceptionError> {
-    let data = mask.data_bytes()?;
-    let (nx, ny) = (view.nx, view.ny);
-    let step = ((0.002 / view.res).round() as usize).max(1);
-    let inset = ((band[0] / view.res).round() as i64).max(1);
-    let outer = (band[1] / view.res).round() as i64;
-    let inside = |i: i64, j: i64| {
-        i >= 0
-            && j >= 0
-            && (i as usize) < nx
-            && (j as usize) < ny
-            && data[j as usize * nx + i as usize] != 0
+    pose: Option<&Pose>,
+    h: f64,
+) -> Result<(), PerceptionError> {
+    let src = Mat::roi(blob0, roi)?;
+    let mut dst = Mat::roi_mut(final_mask, roi)?;
+    let Some(p) = pose else {
+        src.copy_to(&mut dst)?;
+        return Ok(());
     };
-    let mut heights = Vec::new();
-    for j in (0..ny).step_by(step) {
-        for i in (0..nx).step_by(step) {
-            let (a, b) = (i as i64, j as i64);
-            if !(inside(a, b)
-                && inside(a + inset, b)
-                && inside(a - inset, b)
-                && inside(a, b + inset)
-                && inside(a, b - inset))
-            {
-                continue;
-            }
-            if band[1].is_finite()
-                && inside(a + outer, b)
-                && inside(a - outer, b)
-                && inside(a, b + outer)
-                && inside(a, b - outer)
-            {
-                continue;
-            }
-            let p = view.to_plate(i as f64, j as f64);
-            let Some(uv) = pose.project(Vector3::new(p[0], p[1], h_prior)) else {
-                continue;
-            };
-            if let Some(z) = d.at(uv[0], uv[1]) {
-                heights.push(plane.height(&pose.k.backproject(uv[0], uv[1], z)));
+    let c = p.centre();
+    if !(h > 0.0 && c.z > h * 1.5) {
+        src.copy_to(&mut dst)?;
+        return Ok(());
+    }
+    // A point at height h seen at top-view pixel q on the plate really lies above
+    // n + (q - n) (Z - h) / Z; the top-h mask at pixel x reads blob0 at n + (x - n) Z / (Z - h).
+    // Only the blob's bounding box can be non-zero (the scaling maps outward from the nadir
+    // and blob0 is empty outside the box), so the work is done on that box alone.
+    let kk = c.z / (c.z - h);
+    let n = view.to_px(c.x, c.y);
+    let (nx, ny) = (n[0] - roi.x as f64, n[1] - roi.y as f64);
+    let m = Mat::from_slice_2d(&[[kk, 0.0, (1.0 - kk) * nx], [0.0, kk, (1.0 - kk) * ny]])?;
+    imgproc::warp_affine(
+        &src,
+        blob_h,
+        &m,
+        Size::new(roi.width, roi.height),
+        imgproc::INTER_NEAREST | imgproc::WARP_INVERSE_MAP,
+        cvcore::BORDER_CONSTANT,
+        Scalar::all(0.0),
+    )?;
+    cvcore::bitwise_and(&src, &*blob_h, &mut dst, &cvcore::no_array())?;
+    Ok(())
+}
+
+/// `m` as a zeroed `rows x cols` 8-bit mask, reusing its buffer when the size is right.
+fn zeroed(m: &mut Mat, rows: i32, cols: i32) -> Result<(), PerceptionError> {
+    if m.rows() == rows && m.cols() == cols && m.typ() == cvcore::CV_8UC1 {
+        m.set_to(&Scalar::all(0.0), &cvcore::no_array())?;
+    } else {
+        *m = Mat::new_rows_cols_with_default(rows, cols, cvcore::CV_8UC1, Scalar::all(0.0))?;
+    }
+    Ok(())
+}
+
+/// Non-zero pixels of `m` inside `roi`.
+fn count_in(m: &Mat, roi: cvcore::Rect) -> Result<i32, PerceptionError> {
+    Ok(cvcore::count_non_zero(&Mat::roi(m, roi)?)?)
+}
+
+/// Where [`dough_heights`] looks heights up: the depth image seen by the camera at `pose`, heights
+/// measured above `plane`.
+struct HeightLookup<'a> {
+    view: &'a TopView,
+    d: &'a DepthView<'a>,
+    pose: &'a Pose,
+    plane: &'a crate::depth::Plane,
+}
+
+/// Median heights above the plate plane of the dough's top face over the top-view pixels of
+/// `mask`, on the 2 mm grid of the whole view: `.0` over the interior (at least `INTERIOR[0]`
+/// metres inside the outline), looked up in the image where a point at height `top_prior` above
+/// them projects; `.1`, when `rim_prior` is given, over the band between `RIM[0]` and `RIM[1]`
+/// inside the outline, looked up at height `rim_prior`. `None` for fewer than 20 readings.
+///
+/// Only `roi` is visited (the mask is empty outside it); the sample grid is the whole view's, so
+/// the result does not depend on where the box starts. `buf` holds the samples between calls.
+fn dough_heights(
+    mask: &Mat,
+    roi: cvcore::Rect,
+    q: &HeightLookup,
+    top_prior: f64,
+    rim_prior: Option<f64>,
+    buf: &mut [Vec<f64>; 2],
+) -> Result<(Option<f64>, Option<f64>), PerceptionError> {
+    let data = mask.data_bytes()?;
+    let stride = mask.step1(0)?;
+    let view = q.view;
+    let (nx, ny) = (view.nx as i64, view.ny as i64);
+    let step = ((0.002 / view.res).round() as i64).max(1);
+    let inset = ((INTERIOR[0] / view.res).round() as i64).max(1);
+    let rim_inset = ((RIM[0] / view.res).round() as i64).max(1);
+    let rim_outer = (RIM[1] / view.res).round() as i64;
+    let inside = |i: i64, j: i64| {
+        i >= 0 && j >= 0 && i < nx && j < ny && data[j as usize * stride + i as usize] != 0
+    };
+    let cross = |a: i64, b: i64, r: i64| {
+        inside(a + r, b) && inside(a - r, b) && inside(a, b + r) && inside(a, b - r)
+    };
+    let lookup = |x: f64, y: f64, h: f64, out: &mut Vec<f64>| {
+        if let Some(uv) = q.pose.project(Vector3::new(x, y, h)) {
+            if let Some(z) = q.d.at(uv[0], uv[1]) {
+                out.push(q.plane.height(&q.pose.k.backproject(uv[0], uv[1], z)));
             }
         }
+    };
+    let [top, rim] = buf;
+    top.clear();
+    rim.clear();
+    // First grid line at or after the box's first row / column.
+    let first = |lo: i32| (lo.max(0) as i64 + step - 1) / step * step;
+    let (i_end, j_end) = (
+        ((roi.x + roi.width) as i64).min(nx),
+        ((roi.y + roi.height) as i64).min(ny),
+    );
+    let mut b = first(roi.y);
+    while b < j_end {
+        let mut a = first(roi.x);
+        while a < i_end {
+            if inside(a, b) {
+                let p = view.to_plate(a as f64, b as f64);
+                if cross(a, b, inset) {
+                    lookup(p[0], p[1], top_prior, top);
+                }
+                if let Some(h) = rim_prior {
+                    if cross(a, b, rim_inset) && !cross(a, b, rim_outer) {
+                        lookup(p[0], p[1], h, rim);
+                    }
+                }
+            }
+            a += step;
+        }
+        b += step;
     }
-    Ok(if heights.len() >= 20 {
-        Some(median(&mut heights).max(0.0))
-    } else {
-        None
-    })
+    let med = |v: &mut Vec<f64>| (v.len() >= 20).then(|| interquartile_mean(v).max(0.0));
+    Ok((med(top), med(rim)))
 }
 
 /// Exactly one plausible blob in `mask`: its contour, or the failure.
@@ -910,15 +990,19 @@ fn one_blob(mask: &Mat, min_blob_area: f64, res: f64) -> Result<Vector<Point>, P
     }
 }
 
-/// The outer contour of the largest blob of `mask`.
-fn largest_contour(mask: &Mat) -> Result<Option<Vector<Point>>, PerceptionError> {
+/// The outer contour (in whole-mask pixels) of the largest blob of `mask`, which is empty outside
+/// `roi`.
+fn largest_contour(
+    mask: &Mat,
+    roi: cvcore::Rect,
+) -> Result<Option<Vector<Point>>, PerceptionError> {
     let mut contours = Vector::<Vector<Point>>::new();
     imgproc::find_contours(
-        mask,
+        &Mat::roi(mask, roi)?,
         &mut contours,
         imgproc::RETR_EXTERNAL,
         imgproc::CHAIN_APPROX_NONE,
-        Point::new(0, 0),
+        Point::new(roi.x, roi.y),
     )?;
     let mut best: Option<(f64, Vector<Point>)> = None;
     for c in contours.iter() {
