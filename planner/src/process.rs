@@ -317,13 +317,15 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             });
         }
         if st.done as usize >= a.max_actions {
+            // The reason is logged before the status: a supervisor may stop us on `Failed`.
+            let why = format!(
+                "action budget of {} spent at cost {:.3}",
+                a.max_actions, c.raw
+            );
+            eprintln!("planner: {why}");
             st.phase = PlanPhase::Failed.code();
             publish(&ports.status, &st)?;
-            bail!(
-                "action budget of {} spent at cost {:.3}",
-                a.max_actions,
-                c.raw
-            );
+            bail!("{why}");
         }
         // Monitor: the observation against the prediction of the action just executed.
         let mut replan = true;
@@ -351,6 +353,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             let p = match planner.plan(&y, beam) {
                 Ok(p) => p,
                 Err(e) => {
+                    eprintln!("planner: planning from the observation: {e}");
                     st.phase = PlanPhase::Failed.code();
                     publish(&ports.status, &st)?;
                     return Err(e).context("planning from the observation");
@@ -364,13 +367,11 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
                 p.stop_reason
             );
             if p.steps.is_empty() {
+                let why = format!("no action to take from cost {:.3}: {}", c.raw, p.stop_reason);
+                eprintln!("planner: {why}");
                 st.phase = PlanPhase::Failed.code();
                 publish(&ports.status, &st)?;
-                bail!(
-                    "no action to take from cost {:.3}: {}",
-                    c.raw,
-                    p.stop_reason
-                );
+                bail!("{why}");
             }
             plan = Some(p);
             next = 0;

@@ -419,6 +419,8 @@ pub struct Controller<D: Drives> {
     /// Commanded velocity of the last cycle (the CLIK's and the stop's state).
     dq_cmd: [f64; DRIVES],
     q_meas_prev: [f64; DRIVES],
+    /// Cycle of the feedback `q_meas_prev` came from, per drive.
+    rx_prev: [Option<u64>; DRIVES],
     have_prev: bool,
     ring: PathRing,
     reference: PinReference,
@@ -487,6 +489,7 @@ impl<D: Drives> Controller<D> {
             q_cmd: [0.0; DRIVES],
             dq_cmd: [0.0; DRIVES],
             q_meas_prev: [0.0; DRIVES],
+            rx_prev: [None; DRIVES],
             have_prev: false,
             ring: PathRing::new(),
             reference: PinReference::hold(Isometry3::identity()),
@@ -784,9 +787,17 @@ impl<D: Drives> Controller<D> {
                 self.raise(FaultCode::JointVelocityLimit, j32, 0);
                 return;
             }
+            // The jump is judged over the time between the two feedback frames, not one cycle:
+            // a TPDO that arrives late, followed by the next on time, carries two cycles of
+            // motion (seen on the shared-memory bus under load: a neck move faulted at once).
+            let frames_apart = match (f.last_rx_cycle, self.rx_prev[j]) {
+                (Some(now), Some(before)) => now.saturating_sub(before).max(1),
+                _ => 1,
+            };
             let jumped = self.have_prev
                 && (f.position - self.q_meas_prev[j]).abs()
-                    > self.velocity_limits[j] * s.velocity_tolerance * s.dt + 1e-3;
+                    > self.velocity_limits[j] * s.velocity_tolerance * s.dt * frames_apart as f64
+                        + 1e-3;
             if jumped || (f.position - self.q_cmd[j]).abs() > s.following_error {
                 self.raise(FaultCode::PositionJump, j32, 0);
                 return;
@@ -846,6 +857,7 @@ impl<D: Drives> Controller<D> {
         };
         for (j, f) in fb.iter().enumerate() {
             self.q_meas_prev[j] = f.position;
+            self.rx_prev[j] = f.last_rx_cycle;
         }
         self.have_prev = fb.iter().all(|f| f.last_rx_cycle.is_some());
         self.fill_state(&fb);

@@ -38,7 +38,7 @@ struct Args {
     #[arg(long)]
     lut: Option<PathBuf>,
     /// Particle radius of the plant relative to the LUT's (ignored with --scenario).
-    #[arg(long, default_value_t = 1.25)]
+    #[arg(long, default_value_t = 1.1)]
     particle_scale: f64,
     /// Directory for the plant's own figures (dough after each pass).
     #[arg(long)]
@@ -84,7 +84,53 @@ pub fn height_field(
             }
         }
     }
+    close_gaps(&mut g, (1.5 * spacing / cell).ceil() as i64);
     g
+}
+
+/// Morphological closing of the dough's footprint with a disk of `radius` cells: gaps narrower
+/// than about two radii between parts of the dough are filled, at the height of the highest
+/// neighbour. At the plant's coarse resolution a rim pushed ahead of the pin separates from the
+/// sheet by a particle or two (a continuum dough stays joined); without this the camera sees two
+/// blobs and perception rightly refuses the frame. Only the rendering is closed; the plant's own
+/// state comes from the particles.
+fn close_gaps(g: &mut ScalarGrid, radius: i64) {
+    let (nx, ny) = (g.nx as i64, g.ny as i64);
+    let disk: Vec<(i64, i64)> = (-radius..=radius)
+        .flat_map(|dj| (-radius..=radius).map(move |di| (di, dj)))
+        .filter(|(di, dj)| di * di + dj * dj <= radius * radius)
+        .collect();
+    let at = |g: &ScalarGrid, i: i64, j: i64| -> f32 {
+        if i < 0 || j < 0 || i >= nx || j >= ny {
+            0.0
+        } else {
+            g.get(i as usize, j as usize)
+        }
+    };
+    let mut dilated = g.clone();
+    for j in 0..ny {
+        for i in 0..nx {
+            let m = disk
+                .iter()
+                .map(|(di, dj)| at(g, i + di, j + dj))
+                .fold(0.0f32, f32::max);
+            dilated.set(i as usize, j as usize, m);
+        }
+    }
+    for j in 0..ny {
+        for i in 0..nx {
+            if g.get(i as usize, j as usize) > 0.0 {
+                continue;
+            }
+            let inside = disk
+                .iter()
+                .all(|(di, dj)| at(&dilated, i + di, j + dj) > 0.0);
+            if inside {
+                let h = dilated.get(i as usize, j as usize);
+                g.set(i as usize, j as usize, h);
+            }
+        }
+    }
 }
 
 struct World {
@@ -180,6 +226,13 @@ impl World {
 /// Entry point.
 pub fn run(args: &[String]) -> Result<()> {
     let a: Args = crate::cli::parse("plant", args)?;
+    // The plant stands in for the physical world, the drive emulator for hardware: on two cores
+    // the SPH passes must not take CPU time from the drives' and the stack's processes (a
+    // starved drive emulator answered late and rt_control stopped on a feedback timeout).
+    // SAFETY: nice(2) changes only this process's own priority; it has no memory effects.
+    if unsafe { libc::nice(10) } == -1 {
+        eprintln!("[plant] warning: could not lower its own priority (nice 10)");
+    }
     let map = match &a.map {
         Some(p) => HardwareMap::load(p)?,
         None => HardwareMap::default_map(),
@@ -299,6 +352,38 @@ pub fn run(args: &[String]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_gap_of_a_particle_between_two_parts_is_closed_and_the_outline_kept() {
+        let s = 0.004;
+        let slab = |x0: f64, nx: i32| -> Vec<nalgebra::Vector3<f64>> {
+            (0..nx)
+                .flat_map(|i| {
+                    (0..10).map(move |j| {
+                        nalgebra::Vector3::new(x0 + i as f64 * s, j as f64 * s, 0.5 * s)
+                    })
+                })
+                .collect()
+        };
+        // Two slabs with one missing column of particles between them.
+        let mut pts = slab(0.0, 10);
+        pts.extend(slab(11.0 * s, 5));
+        let g = height_field(&pts, s, 0.40, 0.30);
+        let mid = [10.0 * s, 4.5 * s];
+        let (i, j) = (
+            ((mid[0] - g.x0) / g.cell) as usize,
+            ((mid[1] - g.y0) / g.cell) as usize,
+        );
+        assert!(g.get(i, j) > 0.0, "the gap is bridged");
+        // Far outside the dough stays empty, and a wide gap stays open.
+        let far = (((0.1 - g.x0) / g.cell) as usize, j);
+        assert_eq!(g.get(far.0, far.1), 0.0);
+        let mut apart = slab(0.0, 10);
+        apart.extend(slab(20.0 * s, 5));
+        let g2 = height_field(&apart, s, 0.40, 0.30);
+        let gap = (((15.0 * s - g2.x0) / g2.cell) as usize, j);
+        assert_eq!(g2.get(gap.0, gap.1), 0.0, "a gap of ten spacings is real");
+    }
 
     #[test]
     fn the_height_field_of_a_particle_slab_has_its_top_and_its_outline() {
