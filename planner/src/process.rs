@@ -367,7 +367,10 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
                 p.stop_reason
             );
             if p.steps.is_empty() {
-                let why = format!("no action to take from cost {:.3}: {}", c.raw, p.stop_reason);
+                let why = format!(
+                    "no action to take from cost {:.3}: {}",
+                    c.raw, p.stop_reason
+                );
                 eprintln!("planner: {why}");
                 st.phase = PlanPhase::Failed.code();
                 publish(&ports.status, &st)?;

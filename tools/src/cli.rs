@@ -99,7 +99,10 @@ pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> 
             if detail.is_empty() {
                 Err(anyhow::anyhow!("{first} (see --help)"))
             } else {
-                Err(anyhow::anyhow!("{first}: {} (see --help)", detail.join(", ")))
+                Err(anyhow::anyhow!(
+                    "{first}: {} (see --help)",
+                    detail.join(", ")
+                ))
             }
         }
     }
