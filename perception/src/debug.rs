@@ -83,11 +83,11 @@ pub fn debug_image(
         0.0,
         imgproc::INTER_AREA,
     )?;
-    let (top, _) = p.last_top_view();
-    let mut right = if top.rows() == rows && top.cols() == cols {
+    let top = p.top_view_image(&color)?;
+    let mut right = if let Some(top) = top.filter(|t| t.rows() == rows && t.cols() == cols) {
         let mut r = Mat::default();
         match frame.order {
-            ChannelOrder::Rgb => imgproc::cvt_color(top, &mut r, imgproc::COLOR_RGB2BGR, 0)?,
+            ChannelOrder::Rgb => imgproc::cvt_color(&top, &mut r, imgproc::COLOR_RGB2BGR, 0)?,
             ChannelOrder::Bgr => top.copy_to(&mut r)?,
         }
         r

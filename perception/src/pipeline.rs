@@ -5,8 +5,10 @@
 //!    still ~30 px wide) and their corners refined on the full image.
 //! 3. Homography image -> plate from all corners found (>= 3 markers = 12 points), with its
 //!    reprojection error; the camera pose follows from it and the intrinsics.
-//! 4. Warp to the metric top view of the plate (plate frame D, `top_view_resolution` m/px).
-//! 5. HSV segmentation, opening + closing, outer contours; exactly one blob of plausible size.
+//! 4. Warp to a coarse top view of the whole plate (plate frame D, twice `top_view_resolution`):
+//!    clipped-white share, HSV segmentation, opening + closing, exactly one blob of plausible size.
+//! 5. Warp the blob's box (+4 mm) alone to the metric top view (`top_view_resolution` m/px) and
+//!    segment it the same way: the dough is the largest blob there.
 //! 6. Parallax: the homography is exact on the plate (z = 0) only. Seen from a tilted camera the
 //!    top face of a dough of thickness h lands farther out than its base; the silhouette mapped to
 //!    z = 0 contains the base outline, mapped to z = h it contains the top outline. For a slab both
@@ -31,6 +33,13 @@ use opencv::{aruco, calib3d, imgproc};
 const INTERIOR: [f64; 2] = [0.003, f64::INFINITY];
 /// The dough's rim, whose height sets the parallax of the outline: 1.5 to 4 mm inside it.
 const RIM: [f64; 2] = [0.0015, 0.004];
+
+/// The coarse top view (the whole plate, for the checks that need all of it) has this many fine
+/// pixels per pixel along each axis.
+const COARSE: i32 = 2;
+/// Margin around the coarse blob's box of the fine top view, fine pixels (4 mm: a coarse outline
+/// is off by a pixel or two at most).
+const FINE_MARGIN_PX: i32 = 8;
 
 /// Table shown around the plate in the top view, metres.
 pub const TABLE_MARGIN: f64 = 0.015;
@@ -186,6 +195,8 @@ impl Pose {
 pub struct Perception {
     cfg: PerceptionConfig,
     view: TopView,
+    /// The whole plate at `COARSE` times the pixel size of `view`.
+    coarse: TopView,
     dict: cvcore::Ptr<aruco::Dictionary>,
     params: cvcore::Ptr<aruco::DetectorParameters>,
     kernel: Mat,
@@ -196,7 +207,15 @@ pub struct Perception {
     plate_px: f64,
     gray: Mat,
     small: Mat,
+    /// The whole top view at the coarse resolution.
+    coarse_top: Mat,
+    /// The fine top view of the box `top_roi` only.
     top: Mat,
+    top_roi: cvcore::Rect,
+    /// Image -> fine top-view pixels of the last frame.
+    top_transform: Option<Matrix3<f64>>,
+    /// The cleaned dough mask of `top`.
+    fine_mask: Mat,
     hsv: Mat,
     raw_mask: Mat,
     mask0: Mat,
@@ -319,9 +338,18 @@ impl Perception {
             );
             imgproc::rectangle(&mut edge_zone, r, white, -1, imgproc::LINE_8, 0)?;
         }
+        // Coarse pixel (i, j) covers fine pixels 2i..2i+1, 2j..2j+1 (one more column or row of
+        // table when the fine view's size is odd).
+        let coarse = TopView {
+            res: view.res * COARSE as f64,
+            nx: view.nx.div_ceil(COARSE as usize),
+            ny: view.ny.div_ceil(COARSE as usize),
+            ..view
+        };
         Ok(Perception {
             cfg,
             view,
+            coarse,
             plate_px,
             dict,
             params,
@@ -329,7 +357,11 @@ impl Perception {
             edge_zone,
             gray: Mat::default(),
             small: Mat::default(),
+            coarse_top: Mat::default(),
             top: Mat::default(),
+            top_roi: cvcore::Rect::default(),
+            top_transform: None,
+            fine_mask: Mat::default(),
             hsv: Mat::default(),
             raw_mask: Mat::default(),
             mask0: Mat::default(),
@@ -353,9 +385,32 @@ impl Perception {
         &self.view
     }
 
-    /// The last frame's top view (in the frame's channel order) and final dough mask.
-    pub fn last_top_view(&self) -> (&Mat, &Mat) {
-        (&self.top, &self.final_mask)
+    /// The last frame's fine top view of the dough's box (in the frame's channel order) with the
+    /// box in top-view pixels, and the final dough mask (the whole top view).
+    pub fn last_top_view(&self) -> (&Mat, cvcore::Rect, &Mat) {
+        (&self.top, self.top_roi, &self.final_mask)
+    }
+
+    /// The whole top view of `color` (the last frame's image) by the last frame's homography, for
+    /// the debug picture; `None` before a frame with a homography.
+    pub fn top_view_image(
+        &self,
+        color: &impl cvcore::ToInputArray,
+    ) -> Result<Option<Mat>, PerceptionError> {
+        let Some(t) = self.top_transform else {
+            return Ok(None);
+        };
+        let mut out = Mat::default();
+        imgproc::warp_perspective(
+            color,
+            &mut out,
+            &mat3(&t)?,
+            Size::new(self.view.nx as i32, self.view.ny as i32),
+            imgproc::INTER_LINEAR,
+            cvcore::BORDER_CONSTANT,
+            Scalar::all(0.0),
+        )?;
+        Ok(Some(out))
     }
 
     /// The last frame's markers and contour.
@@ -366,6 +421,7 @@ impl Perception {
     /// Runs the pipeline on one frame.
     pub fn process(&mut self, f: &FrameView) -> Result<Observation, PerceptionError> {
         self.trace = Trace::default();
+        self.top_transform = None;
         let mut clock = std::time::Instant::now();
         let mut lap = |trace: &mut Trace, i: usize| {
             let now = std::time::Instant::now();
@@ -462,38 +518,10 @@ impl Perception {
         let (h_ip, reproj) = self.homography(&markers)?;
         let pose = pose_from_homography(&h_ip, k);
 
-        // 4. Top view (image -> top-view pixels = plate_to_px * H_ip).
-        let a = Matrix3::from_fn(|r, c| self.view.plate_to_px()[r][c]);
-        let t = a * h_ip;
-        let t_mat = mat3(&t)?;
-        imgproc::warp_perspective(
-            &color,
-            &mut self.top,
-            &t_mat,
-            Size::new(self.view.nx as i32, self.view.ny as i32),
-            imgproc::INTER_LINEAR,
-            cvcore::BORDER_CONSTANT,
-            Scalar::all(0.0),
-        )?;
-
-        lap(&mut self.trace, 2);
-        // 5. Segmentation.
-        imgproc::cvt_color(&self.top, &mut self.hsv, hsv_code, 0)?;
-        // Clipped white on the plate (low saturation, value at the top): edge pixels that mix
-        // dough and clipped plate shift the outline, so such a frame is refused.
-        cvcore::in_range(
-            &self.hsv,
-            &Scalar::new(0.0, 0.0, 250.0, 0.0),
-            &Scalar::new(180.0, 40.0, 255.0, 0.0),
-            &mut self.tmp,
-        )?;
-        let clipped = cvcore::count_non_zero(&self.tmp)? as f64 / self.plate_px;
-        if clipped > self.cfg.max_saturated_fraction {
-            return Err(PerceptionError::Overexposed {
-                percent: 100.0 * clipped,
-                limit: 100.0 * self.cfg.max_saturated_fraction,
-            });
-        }
+        // 4./5. Top view and segmentation, coarse to fine. The whole plate at COARSE x the
+        // resolution for what needs all of it (the share of clipped pixels, exactly one plausible
+        // blob, bare plate for the plane fit); then only the blob's box, with a margin, at the
+        // metric resolution the outline is measured at. Top-view pixels = plate_to_px * H_ip.
         let hsv = &self.cfg.plate.dough_hsv;
         let lo = Scalar::new(hsv.low[0] as f64, hsv.low[1] as f64, hsv.low[2] as f64, 0.0);
         let hi = Scalar::new(
@@ -502,33 +530,94 @@ impl Perception {
             hsv.high[2] as f64,
             0.0,
         );
+        let t_coarse = Matrix3::from_fn(|r, c| self.coarse.plate_to_px()[r][c]) * h_ip;
+        imgproc::warp_perspective(
+            &color,
+            &mut self.coarse_top,
+            &mat3(&t_coarse)?,
+            Size::new(self.coarse.nx as i32, self.coarse.ny as i32),
+            imgproc::INTER_LINEAR,
+            cvcore::BORDER_CONSTANT,
+            Scalar::all(0.0),
+        )?;
+        lap(&mut self.trace, 2);
+        imgproc::cvt_color(&self.coarse_top, &mut self.hsv, hsv_code, 0)?;
+        // Clipped white on the plate (low saturation, value at the top): edge pixels that mix
+        // dough and clipped plate shift the outline, so such a frame is refused.
+        cvcore::in_range(
+            &self.hsv,
+            &Scalar::new(0.0, 0.0, 250.0, 0.0),
+            &Scalar::new(180.0, 40.0, 255.0, 0.0),
+            &mut self.tmp,
+        )?;
+        let clipped =
+            cvcore::count_non_zero(&self.tmp)? as f64 * (COARSE * COARSE) as f64 / self.plate_px;
+        if clipped > self.cfg.max_saturated_fraction {
+            return Err(PerceptionError::Overexposed {
+                percent: 100.0 * clipped,
+                limit: 100.0 * self.cfg.max_saturated_fraction,
+            });
+        }
         cvcore::in_range(&self.hsv, &lo, &hi, &mut self.raw_mask)?;
-        let border = imgproc::morphology_default_border_value()?;
-        imgproc::morphology_ex(
+        clean_mask(&self.raw_mask, &mut self.tmp, &mut self.mask0, &self.kernel)?;
+        let coarse_blob = one_blob(&self.mask0, self.cfg.min_blob_area, self.coarse.res)?;
+        let cb = imgproc::bounding_rect(&coarse_blob)?;
+        let full = cvcore::Rect::new(0, 0, self.view.nx as i32, self.view.ny as i32);
+        let m = FINE_MARGIN_PX;
+        let fr = cvcore::Rect::new(
+            cb.x * COARSE - m,
+            cb.y * COARSE - m,
+            cb.width * COARSE + 2 * m,
+            cb.height * COARSE + 2 * m,
+        ) & full;
+        let shift = Matrix3::new(
+            1.0,
+            0.0,
+            -fr.x as f64,
+            0.0,
+            1.0,
+            -fr.y as f64,
+            0.0,
+            0.0,
+            1.0,
+        );
+        let t_fine = Matrix3::from_fn(|r, c| self.view.plate_to_px()[r][c]) * h_ip;
+        self.top_transform = Some(t_fine);
+        self.top_roi = fr;
+        imgproc::warp_perspective(
+            &color,
+            &mut self.top,
+            &mat3(&(shift * t_fine))?,
+            Size::new(fr.width, fr.height),
+            imgproc::INTER_LINEAR,
+            cvcore::BORDER_CONSTANT,
+            Scalar::all(0.0),
+        )?;
+        imgproc::cvt_color(&self.top, &mut self.hsv, hsv_code, 0)?;
+        cvcore::in_range(&self.hsv, &lo, &hi, &mut self.raw_mask)?;
+        clean_mask(
             &self.raw_mask,
             &mut self.tmp,
-            imgproc::MORPH_OPEN,
+            &mut self.fine_mask,
             &self.kernel,
-            Point::new(-1, -1),
-            1,
-            cvcore::BORDER_CONSTANT,
-            border,
         )?;
-        imgproc::morphology_ex(
-            &self.tmp,
-            &mut self.mask0,
-            imgproc::MORPH_CLOSE,
-            &self.kernel,
-            Point::new(-1, -1),
-            1,
-            cvcore::BORDER_CONSTANT,
-            border,
-        )?;
-        let contour0 = one_blob(&self.mask0, self.cfg.min_blob_area, self.view.res)?;
+        // The dough is the one plausible blob of the coarse view; in its box at full resolution
+        // it is the largest (a crumb next to it is not dough).
+        let contour0 = largest_contour(
+            &self.fine_mask,
+            cvcore::Rect::new(0, 0, fr.width, fr.height),
+        )?
+        .filter(|c| {
+            imgproc::contour_area(c, false).unwrap_or(0.0) * self.view.res * self.view.res
+                >= 0.5 * self.cfg.min_blob_area
+        })
+        .ok_or(PerceptionError::NoDough {
+            min_area_cm2: self.cfg.min_blob_area * 1e4,
+        })?;
         zeroed(&mut self.blob0, self.view.ny as i32, self.view.nx as i32)?;
-        fill_contour(&mut self.blob0, &contour0)?;
+        fill_contour(&mut self.blob0, &contour0, Point::new(fr.x, fr.y))?;
         let bb = imgproc::bounding_rect(&contour0)?;
-        let full = cvcore::Rect::new(0, 0, self.view.nx as i32, self.view.ny as i32);
+        let bb = cvcore::Rect::new(bb.x + fr.x, bb.y + fr.y, bb.width, bb.height);
         self.roi = cvcore::Rect::new(bb.x - 4, bb.y - 4, bb.width + 8, bb.height + 8) & full;
 
         // 6./7. Thickness and parallax, two rounds: each thickness estimate sharpens the outline,
@@ -785,18 +874,21 @@ impl Perception {
         k: &Pinhole,
     ) -> Result<Option<crate::depth::Plane>, PerceptionError> {
         let step = ((0.004 / self.view.res).round() as usize).max(1);
-        let guard = ((0.01 / self.view.res).round() as i64).max(1);
+        // Dough is looked for on the coarse mask (mask0), a guard of 10 mm around it.
+        let guard = ((0.01 / self.coarse.res).round() as i64).max(1);
         let mask = self.mask0.data_bytes()?;
         let zone = self.edge_zone.data_bytes()?;
         let (nx, ny) = (self.view.nx, self.view.ny);
+        let (cx, cy) = (self.coarse.nx, self.coarse.ny);
         let near_dough = |i: usize, j: usize| {
+            let (i, j) = (i / COARSE as usize, j / COARSE as usize);
             for (di, dj) in [(0, 0), (guard, 0), (-guard, 0), (0, guard), (0, -guard)] {
                 let (a, b) = (i as i64 + di, j as i64 + dj);
                 if a >= 0
                     && b >= 0
-                    && (a as usize) < nx
-                    && (b as usize) < ny
-                    && mask[b as usize * nx + a as usize] != 0
+                    && (a as usize) < cx
+                    && (b as usize) < cy
+                    && mask[b as usize * cx + a as usize] != 0
                 {
                     return true;
                 }
@@ -1014,7 +1106,7 @@ fn largest_contour(
     Ok(best.map(|b| b.1))
 }
 
-fn fill_contour(dst: &mut Mat, c: &Vector<Point>) -> Result<(), PerceptionError> {
+fn fill_contour(dst: &mut Mat, c: &Vector<Point>, offset: Point) -> Result<(), PerceptionError> {
     let mut cs = Vector::<Vector<Point>>::new();
     cs.push(c.clone());
     imgproc::draw_contours(
@@ -1026,7 +1118,38 @@ fn fill_contour(dst: &mut Mat, c: &Vector<Point>) -> Result<(), PerceptionError>
         imgproc::LINE_8,
         &cvcore::no_array(),
         i32::MAX,
-        Point::new(0, 0),
+        offset,
+    )?;
+    Ok(())
+}
+
+/// `out` = `raw` opened then closed with `kernel` (specks off, pinholes filled); `tmp` between.
+fn clean_mask(
+    raw: &Mat,
+    tmp: &mut Mat,
+    out: &mut Mat,
+    kernel: &Mat,
+) -> Result<(), PerceptionError> {
+    let border = imgproc::morphology_default_border_value()?;
+    imgproc::morphology_ex(
+        raw,
+        tmp,
+        imgproc::MORPH_OPEN,
+        kernel,
+        Point::new(-1, -1),
+        1,
+        cvcore::BORDER_CONSTANT,
+        border,
+    )?;
+    imgproc::morphology_ex(
+        &*tmp,
+        out,
+        imgproc::MORPH_CLOSE,
+        kernel,
+        Point::new(-1, -1),
+        1,
+        cvcore::BORDER_CONSTANT,
+        border,
     )?;
     Ok(())
 }
