@@ -175,6 +175,10 @@ pub struct ScoreTable {
     pub excluded: Excluded,
 }
 
+/// How far above the dough's thickness a pin height still counts as touching it, metres: the
+/// thickness is a mean (volume over area, or from depth), and rims stand higher.
+pub const ABOVE_DOUGH_MARGIN: f64 = 0.002;
+
 /// Counts of grid actions left out of a decision, by reason.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Excluded {
@@ -184,14 +188,17 @@ pub struct Excluded {
     pub no_transition: usize,
     /// The predicted dough would leave the plate (or its margin).
     pub off_plate: usize,
+    /// The pin would pass above the dough without touching it.
+    #[serde(default)]
+    pub above_dough: usize,
 }
 
 impl std::fmt::Display for Excluded {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} off the plate, {} out of reach, {} without a LUT transition",
-            self.off_plate, self.unreachable, self.no_transition
+            "{} off the plate, {} out of reach, {} without a LUT transition, {} above the dough",
+            self.off_plate, self.unreachable, self.no_transition, self.above_dough
         )
     }
 }
@@ -285,6 +292,13 @@ impl Problem<'_> {
                     height,
                     angle: wrap_angle(y.theta + local),
                 };
+                // A pin that passes above the sheet does nothing to it, whatever the table's
+                // kernel mixes in from thicker neighbours (seen in the demo: a 20 mm pass over a
+                // 12 mm sheet chosen ten times, predicted to help, observed to do nothing).
+                if height > y.thickness + ABOVE_DOUGH_MARGIN {
+                    table.excluded.above_dough += 1;
+                    continue;
+                }
                 if !self.bounds.pass_reachable(y, action) {
                     table.excluded.unreachable += 1;
                     continue;
@@ -590,5 +604,29 @@ mod tests {
             .cloned()
             .fold(f64::INFINITY, f64::min);
         assert_eq!(table.cost[best.cell.0][best.cell.1], Some(min));
+    }
+
+    #[test]
+    fn passes_above_a_thin_sheet_are_excluded_as_doing_nothing() {
+        let target = DoughShape::disk([0.0, 0.0], 0.09, 36, 0.01);
+        let (p, c, b) = setup(&target);
+        let pr = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+        };
+        // A 12 mm sheet: heights 16, 18 and 20 mm (3 rows of 8 angles) cannot touch it.
+        let mut sheet = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.012);
+        let (_, table) = pr.decide(&sheet).unwrap();
+        assert_eq!(table.excluded.above_dough, 3 * 8, "{}", table.excluded);
+        for (i, h) in table.heights_m.iter().enumerate() {
+            if *h > 0.014 + 1e-9 {
+                assert!(table.cost[i].iter().all(Option::is_none), "row {h}");
+            }
+        }
+        // The ball is taller than every height: nothing is excluded for that reason.
+        sheet = DoughShape::ball(300e-6, 36);
+        let (_, table) = pr.decide(&sheet).unwrap();
+        assert_eq!(table.excluded.above_dough, 0);
     }
 }

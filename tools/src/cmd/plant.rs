@@ -30,7 +30,8 @@ struct Args {
     #[arg(long)]
     map: Option<PathBuf>,
     /// SPH scenario of the plant. Default: the simulator parameters the LUT was made with
-    /// (`--lut`), at another resolution (`--particle-scale`), so that the LUT's predictions are
+    /// (`--lut`), with another viscosity (`--viscosity-scale`) and optionally another resolution
+    /// (`--particle-scale`), so that the LUT's predictions are
     /// close but not exact (DESIGN.md section 1).
     #[arg(long)]
     scenario: Option<PathBuf>,
@@ -38,8 +39,12 @@ struct Args {
     #[arg(long)]
     lut: Option<PathBuf>,
     /// Particle radius of the plant relative to the LUT's (ignored with --scenario).
-    #[arg(long, default_value_t = 1.1)]
+    #[arg(long, default_value_t = 1.0)]
     particle_scale: f64,
+    /// Viscosity of the plant's dough relative to the LUT's (ignored with --scenario): the real
+    /// dough is never the one the table was made with.
+    #[arg(long, default_value_t = 1.2)]
+    viscosity_scale: f64,
     /// Directory for the plant's own figures (dough after each pass).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -253,15 +258,22 @@ pub fn run(args: &[String]) -> Result<()> {
                         lut_path.display()
                     )
                 })?;
-            anyhow::ensure!(
-                a.particle_scale.is_finite() && a.particle_scale > 0.0,
-                "--particle-scale must be positive, got {}",
-                a.particle_scale
-            );
+            for (name, v) in [
+                ("--particle-scale", a.particle_scale),
+                ("--viscosity-scale", a.viscosity_scale),
+            ] {
+                anyhow::ensure!(v.is_finite() && v > 0.0, "{name} must be positive, got {v}");
+            }
             scn.solver.particle_radius *= a.particle_scale;
+            scn.solver.viscosity *= a.viscosity_scale;
             (
                 scn,
-                format!("{} x{} resolution", lut_path.display(), a.particle_scale),
+                format!(
+                    "{} with x{} particle radius, x{} viscosity",
+                    lut_path.display(),
+                    a.particle_scale,
+                    a.viscosity_scale
+                ),
             )
         }
     };
