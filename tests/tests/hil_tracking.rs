@@ -1,0 +1,315 @@
+//! HIL path tracking on vcan (issue 3): the emulated drives (`rodyman drives --transport
+//! socketcan`), the real `rt_control --transport socketcan` and `path_feeder` (the planner's
+//! stand-in: the ToolPath of one primitive action from `planner::pinpath`, RobotState recorded
+//! every cycle) on the hardware map's buses as vcan interfaces, created by `rodyman hil` natively
+//! or inside the virtme-ng VM; candump logs the bus and cantools decodes it with our DBC.
+//!
+//! Needs the release binaries (`cargo build --release --bins`: rodyman, rt_control,
+//! path_feeder), can-utils, python3 with cantools, and either a kernel with vcan or vng + qemu +
+//! a Debian kernel (`cargo xtask setup`). Skipped, with the reason printed, only where neither
+//! vcan nor the VM exists. One VM boot, a few minutes on this machine.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn bin(name: &str) -> PathBuf {
+    let p = root().join("target/release").join(name);
+    assert!(
+        p.is_file(),
+        "{} missing: run `cargo build --release --bins` first",
+        p.display()
+    );
+    p
+}
+
+/// `Some(mode)` where `rodyman hil` can run, `None` (reason printed) where it cannot.
+fn hil_mode() -> Option<String> {
+    let out = Command::new(bin("rodyman"))
+        .args(["hil", "--probe"])
+        .output()
+        .unwrap();
+    if out.status.success() {
+        Some(String::from_utf8_lossy(&out.stdout).trim().to_owned())
+    } else {
+        eprintln!(
+            "SKIPPED: neither native vcan nor the HIL VM is available: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+        None
+    }
+}
+
+/// Per (interface, node) of the candump log, decoded with cantools and the DBC: the RPDO1
+/// target positions (the setpoints rt_control sent) and TPDO1 actual positions (the drives'
+/// answers), in counts.
+const DECODE_SETPOINTS: &str = r###"
+import json, re, sys
+import cantools
+db = cantools.database.load_file(sys.argv[1])
+line = re.compile(r"^\((?P<ts>[0-9.]+)\)\s+(?P<iface>\S+)\s+(?P<id>[0-9A-Fa-f]+)(?P<sep>##?)(?P<rest>\S*)")
+nodes, errors = {}, 0
+for raw in open(sys.argv[2]):
+    m = line.match(raw.strip())
+    if not m:
+        continue
+    rest = m["rest"][1:] if m["sep"] == "##" else m["rest"]
+    try:
+        msg = db.get_message_by_frame_id(int(m["id"], 16))
+    except KeyError:
+        continue
+    kind = "rpdo" if msg.name.startswith("RPDO1") else "tpdo" if msg.name.startswith("TPDO1") else None
+    if kind is None:
+        continue
+    try:
+        sig = msg.decode(bytes.fromhex(rest), decode_choices=False)
+    except Exception:
+        errors += 1
+        continue
+    v = sig["TargetPosition" if kind == "rpdo" else "ActualPosition"]
+    n = nodes.setdefault(m["iface"] + "/" + str(int(m["id"], 16) & 0x7F), {})
+    k = n.setdefault(kind, {"n": 0, "min": v, "max": v, "first": v, "last": v, "changes": 0})
+    k["n"] += 1
+    k["min"] = min(k["min"], v)
+    k["max"] = max(k["max"], v)
+    k["changes"] += v != k["last"]
+    k["last"] = v
+json.dump({"decode_errors": errors, "nodes": nodes}, sys.stdout)
+"###;
+
+struct Run {
+    mode: String,
+    map: hw_config::map::HardwareMap,
+    feeder: Value,
+    feeder_rc: i32,
+    rt: Value,
+    rt_rc: i32,
+    bus: Value,
+    setpoints: Value,
+}
+
+fn python(args: &[&std::ffi::OsStr]) -> Value {
+    let out = Command::new("python3").args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "decoding candump with cantools failed (is cantools installed?): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// Runs tools/scripts/hil/run_tracking.sh through `rodyman hil` and decodes the bus log.
+///
+/// In the emulated VM (qemu without KVM, about 2.5x slower than real time, vCPUs descheduled
+/// for up to ~100 ms by a loaded host) the map runs at a 5 ms cycle, as in hil_can.rs, with the
+/// tolerances widened for the VM's scheduling hiccups: feedback timeout 60 cycles, 20
+/// consecutive overruns, ToolPath stale after 100 cycles. The path is planned at the map's
+/// period, so it is the same path sampled every 5 ms. Natively the map is used as shipped.
+fn run_tracking(feeder_args: &[&str]) -> Option<Run> {
+    let mode = hil_mode()?;
+    let out = tempfile::tempdir().unwrap();
+    let dir = out.path().to_str().unwrap().to_owned();
+    let mut map = hw_config::map::HardwareMap::default_map();
+    if mode == "vm" {
+        map.rt.period_us = 5000;
+        map.rt.feedback_timeout_cycles = 60;
+        map.rt.max_consecutive_overruns = 20;
+        map.rt.tool_path_stale_cycles = 100;
+    }
+    let map_path = out.path().join("map.toml");
+    std::fs::write(&map_path, map.to_toml_string()).unwrap();
+    let prefix = format!("hil_tracking_{}/", std::process::id());
+    let feeder_wait = if mode == "vm" { "300" } else { "60" };
+    let mut cmd = Command::new(bin("rodyman"));
+    cmd.current_dir(root())
+        .args(["hil", "--rwdir", &dir, "--", "bash"])
+        .arg("tools/scripts/hil/run_tracking.sh")
+        .arg(&dir)
+        .arg(&map_path)
+        .arg(&prefix)
+        .args(["--wait-s", feeder_wait])
+        .args(feeder_args)
+        .env("RODYMAN", bin("rodyman"))
+        .env("PATH_FEEDER", bin("path_feeder"));
+    // rt_control is looked up beside rodyman.
+    bin("rt_control");
+    let t0 = std::time::Instant::now();
+    let status = cmd.status().unwrap();
+    eprintln!("hil run ({mode}) took {:.1} s", t0.elapsed().as_secs_f64());
+    assert!(status.success(), "rodyman hil failed: {status}");
+    let read = |name: &str| {
+        std::fs::read_to_string(out.path().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+    };
+    for f in ["feeder.err", "rt_control.err", "drives.err"] {
+        let text = read(f);
+        // rt_control logs every mode change and scaled step: the tail is what matters.
+        let lines: Vec<&str> = text.lines().collect();
+        let tail = lines[lines.len().saturating_sub(40)..].join("\n");
+        eprintln!("--- {f} ({} lines, last 40)\n{tail}", lines.len());
+    }
+    let feeder_rc: i32 = read("feeder.rc").trim().parse().unwrap();
+    let rt_rc: i32 = read("rt_control.rc").trim().parse().unwrap();
+    let feeder: Value = serde_json::from_str(&read("feeder.json")).unwrap_or(Value::Null);
+    let rt: Value = serde_json::from_str(&read("rt_control.json")).unwrap_or(Value::Null);
+    let log = out.path().join("candump.log");
+    let dbc = root().join("hw_config/can/rodyman.dbc");
+    let bus = python(&[
+        root()
+            .join("tools/scripts/hil/decode_candump.py")
+            .as_os_str(),
+        "--dbc".as_ref(),
+        dbc.as_os_str(),
+        "--log".as_ref(),
+        log.as_os_str(),
+    ]);
+    let setpoints = python(&[
+        "-c".as_ref(),
+        DECODE_SETPOINTS.as_ref(),
+        dbc.as_os_str(),
+        log.as_os_str(),
+    ]);
+    if std::env::var_os("HIL_TRACKING_KEEP").is_some() {
+        let kept = out.keep();
+        eprintln!("results kept in {}", kept.display());
+    }
+    Some(Run {
+        mode,
+        map,
+        feeder,
+        feeder_rc,
+        rt,
+        rt_rc,
+        bus,
+        setpoints,
+    })
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+#[test]
+fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_on_the_grasp() {
+    // One primitive action on the default ball: 12 mm above the plate, rolling along +x of D.
+    let Some(run) = run_tracking(&["--height-mm", "12", "--angle-deg", "0"]) else {
+        return;
+    };
+    let s = &run.feeder;
+    assert_eq!(
+        run.feeder_rc, 0,
+        "path_feeder failed (see feeder.err above)"
+    );
+    let fig = |part: &str, what: &str| {
+        let v = &s[part][what];
+        (f(&v["max"]), f(&v["p99"]), f(&v["p50"]))
+    };
+    eprintln!(
+        "HIL tracking ({}, period {} s): path {} samples ({:.2} s), ended `{}`, final mode {}, \
+         faults {}; RobotState received {} of {} tracking cycles",
+        run.mode,
+        s["period_s"],
+        s["path"]["samples"],
+        f(&s["path"]["duration_s"]),
+        s["ended"],
+        s["final_mode"],
+        s["faults"],
+        s["tracking_states"],
+        s["tracking_cycles_span"],
+    );
+    for part in ["transient", "after_transient", "primitive", "connecting"] {
+        let (pm, p99, _) = fig(part, "pin_position_error_m");
+        let (om, o99, _) = fig(part, "pin_orientation_error_rad");
+        let (hm, h99, _) = fig(part, "hands_relative_error_m");
+        eprintln!(
+            "  {part:>15}: pin {:.3} mm max / {:.3} p99, orientation {:.3} deg max / {:.3} p99, \
+             hands {:.3} mm max / {:.3} p99",
+            pm * 1e3,
+            p99 * 1e3,
+            om.to_degrees(),
+            o99.to_degrees(),
+            hm * 1e3,
+            h99 * 1e3
+        );
+    }
+    eprintln!("rt_control: {}", run.rt);
+
+    // The whole path was tracked, without a fault, and rt_control is back to Holding.
+    assert_eq!(s["faults"].as_array().unwrap().len(), 0, "faults: {}", s);
+    assert_eq!(s["completed"], true, "path not consumed: {s}");
+    assert_eq!(s["ended"], "path done");
+    assert_eq!(s["final_mode"], "Holding");
+    assert_eq!(run.rt_rc, 0, "rt_control exit code");
+    assert_eq!(run.rt["faults"], 0, "{}", run.rt);
+    // The reader saw nearly every cycle (RobotState is latest-wins with a buffer of 2).
+    let seen = f(&s["tracking_states"]) / f(&s["tracking_cycles_span"]);
+    assert!(
+        seen > 0.9,
+        "RobotState seen in {:.1} % of the cycles",
+        seen * 100.0
+    );
+
+    // Issue 3's limits on the rolling primitive (the pin on the dough at fixed height and
+    // angle), after the transient: pin within 1 mm and 0.5 deg, hands within 0.5 mm of the grasp.
+    // These are errors of the pin from the MEASURED joints (drive feedback) against the
+    // reference of the cycle, so they include the drives' following lag.
+    let (pm, _, _) = fig("primitive", "pin_position_error_m");
+    let (om, _, _) = fig("primitive", "pin_orientation_error_rad");
+    let (hm, _, _) = fig("primitive", "hands_relative_error_m");
+    assert!(
+        s["primitive"]["pin_position_error_m"]["n"]
+            .as_u64()
+            .unwrap()
+            > 100,
+        "too few primitive samples: {s}"
+    );
+    assert!(pm <= 1e-3, "pin {pm} m off its reference on the primitive");
+    assert!(om <= 0.5f64.to_radians(), "pin orientation {om} rad off");
+    assert!(hm <= 0.5e-3, "hands {hm} m off the grasp on the primitive");
+    // At the end, holding still: the pin on its reference and the hands on the grasp.
+    assert!(f(&s["final_pin_position_error_m"]) <= 1e-3, "{s}");
+    assert!(f(&s["final_hands_relative_error_m"]) <= 0.5e-3, "{s}");
+
+    // The external peer: every frame decodes with the DBC, and the RPDO1 setpoints of the
+    // torso and arm drives moved on the bus as far as rt_control says it commanded.
+    let totals = &run.bus["totals"];
+    assert_eq!(totals["decode_errors"], 0, "{}", run.bus["errors"]);
+    assert_eq!(totals["unknown_ids"], 0);
+    assert_eq!(run.setpoints["decode_errors"], 0);
+    let q_range = s["q_cmd_range_rad"].as_array().unwrap();
+    let mut moved = 0;
+    for (j, joint) in hw_config::model::JOINT_NAMES.iter().enumerate().take(16) {
+        let d = run.map.drive_for_joint(joint).unwrap();
+        let bus = run.map.buses.iter().find(|b| b.name == d.bus).unwrap();
+        let key = format!("{}/{}", bus.interface, d.node_id);
+        let rpdo = &run.setpoints["nodes"][&key]["rpdo"];
+        assert!(!rpdo.is_null(), "no RPDO1 of {joint} ({key}) on the bus");
+        let bus_span = f(&rpdo["max"]) - f(&rpdo["min"]);
+        let cmd_span = (f(&q_range[j][1]) - f(&q_range[j][0])) * d.counts_per_joint_rad().abs();
+        eprintln!(
+            "  {joint:>18} {key:>7}: RPDO TargetPosition span {bus_span:.0} counts, {} changes; \
+             commanded while tracking {cmd_span:.0} counts",
+            rpdo["changes"]
+        );
+        // The bus saw at least the commanded excursion (it also carries the start-up and the
+        // hold), to within a count per end.
+        assert!(
+            bus_span + 2.0 >= cmd_span,
+            "{joint}: bus span {bus_span} < commanded {cmd_span}"
+        );
+        if cmd_span > 1000.0 && rpdo["changes"].as_u64().unwrap() > 100 {
+            moved += 1;
+        }
+    }
+    assert!(
+        moved >= 8,
+        "only {moved} of the 16 CLIK drives' setpoints moved on the bus during the path"
+    );
+}
