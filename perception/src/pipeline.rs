@@ -570,50 +570,65 @@ impl Perception {
             cb.width * COARSE + 2 * m,
             cb.height * COARSE + 2 * m,
         ) & full;
-        let shift = Matrix3::new(
-            1.0,
-            0.0,
-            -fr.x as f64,
-            0.0,
-            1.0,
-            -fr.y as f64,
-            0.0,
-            0.0,
-            1.0,
-        );
         let t_fine = Matrix3::from_fn(|r, c| self.view.plate_to_px()[r][c]) * h_ip;
         self.top_transform = Some(t_fine);
-        self.top_roi = fr;
-        imgproc::warp_perspective(
-            &color,
-            &mut self.top,
-            &mat3(&(shift * t_fine))?,
-            Size::new(fr.width, fr.height),
-            imgproc::INTER_LINEAR,
-            cvcore::BORDER_CONSTANT,
-            Scalar::all(0.0),
-        )?;
-        imgproc::cvt_color(&self.top, &mut self.hsv, hsv_code, 0)?;
-        cvcore::in_range(&self.hsv, &lo, &hi, &mut self.raw_mask)?;
-        clean_mask(
-            &self.raw_mask,
-            &mut self.tmp,
-            &mut self.fine_mask,
-            &self.kernel,
-        )?;
-        // The dough is the one plausible blob of the coarse view; in its box at full resolution
-        // it is the largest (a crumb next to it is not dough).
-        let contour0 = largest_contour(
-            &self.fine_mask,
-            cvcore::Rect::new(0, 0, fr.width, fr.height),
-        )?
-        .filter(|c| {
-            imgproc::contour_area(c, false).unwrap_or(0.0) * self.view.res * self.view.res
-                >= 0.5 * self.cfg.min_blob_area
-        })
-        .ok_or(PerceptionError::NoDough {
-            min_area_cm2: self.cfg.min_blob_area * 1e4,
-        })?;
+        let mut fr = fr;
+        let contour0 = loop {
+            let shift = Matrix3::new(
+                1.0,
+                0.0,
+                -fr.x as f64,
+                0.0,
+                1.0,
+                -fr.y as f64,
+                0.0,
+                0.0,
+                1.0,
+            );
+            self.top_roi = fr;
+            imgproc::warp_perspective(
+                &color,
+                &mut self.top,
+                &mat3(&(shift * t_fine))?,
+                Size::new(fr.width, fr.height),
+                imgproc::INTER_LINEAR,
+                cvcore::BORDER_CONSTANT,
+                Scalar::all(0.0),
+            )?;
+            imgproc::cvt_color(&self.top, &mut self.hsv, hsv_code, 0)?;
+            cvcore::in_range(&self.hsv, &lo, &hi, &mut self.raw_mask)?;
+            clean_mask(
+                &self.raw_mask,
+                &mut self.tmp,
+                &mut self.fine_mask,
+                &self.kernel,
+            )?;
+            // The dough is the one plausible blob of the coarse view; in its box at full
+            // resolution it is the largest (a crumb next to it is not dough).
+            let c = largest_contour(
+                &self.fine_mask,
+                cvcore::Rect::new(0, 0, fr.width, fr.height),
+            )?
+            .filter(|c| {
+                imgproc::contour_area(c, false).unwrap_or(0.0) * self.view.res * self.view.res
+                    >= 0.5 * self.cfg.min_blob_area
+            })
+            .ok_or(PerceptionError::NoDough {
+                min_area_cm2: self.cfg.min_blob_area * 1e4,
+            })?;
+            // A blob reaching a side of the box that is not the view's has a part the coarse
+            // view did not see (a thin tail its opening took off): the whole view, then.
+            let b = imgproc::bounding_rect(&c)?;
+            let cut = (b.x <= 0 && fr.x > 0)
+                || (b.y <= 0 && fr.y > 0)
+                || (b.x + b.width >= fr.width && fr.x + fr.width < full.width)
+                || (b.y + b.height >= fr.height && fr.y + fr.height < full.height);
+            if cut {
+                fr = full;
+                continue;
+            }
+            break c;
+        };
         zeroed(&mut self.blob0, self.view.ny as i32, self.view.nx as i32)?;
         fill_contour(&mut self.blob0, &contour0, Point::new(fr.x, fr.y))?;
         let bb = imgproc::bounding_rect(&contour0)?;
