@@ -123,12 +123,32 @@ fn run_tracking(feeder_args: &[&str]) -> Option<Run> {
         map.rt.feedback_timeout_cycles = 60;
         map.rt.max_consecutive_overruns = 20;
         map.rt.tool_path_stale_cycles = 100;
+        // rt_control judges a position jump over the cycles between two received TPDO1s. In
+        // the VM answers are often one cycle late and then catch up: the frame after the late
+        // one carries two periods of motion one receive cycle later, which is a PositionJump
+        // for any joint faster than 2 mrad per period plus its 1.5x margin, i.e. above about
+        // 0.4 rad/s at 5 ms (seen: the neck pointing at 1.35 rad/s faulted while holding).
+        // So in the VM the neck and the connecting moves are slowed below that; the rolling
+        // primitive keeps its speed.
+        for d in map.drives.iter_mut() {
+            if d.joint.starts_with("neck") {
+                d.max_velocity = d.max_velocity.min(0.3);
+            }
+        }
+        map.pin_path.max_velocity = [0.1, 0.4];
     }
     let map_path = out.path().join("map.toml");
     std::fs::write(&map_path, map.to_toml_string()).unwrap();
     let prefix = format!("hil_tracking_{}/", std::process::id());
     let feeder_wait = if mode == "vm" { "300" } else { "60" };
-    let mut cmd = Command::new(bin("rodyman"));
+    // A snapshot of the binaries: the target directory is shared with other builds, and a
+    // binary relinked while the VM pages it in crashed `rodyman drives` there (SIGSEGV).
+    let bins = out.path().join("bin");
+    std::fs::create_dir(&bins).unwrap();
+    for name in ["rodyman", "rt_control", "path_feeder"] {
+        std::fs::copy(bin(name), bins.join(name)).unwrap();
+    }
+    let mut cmd = Command::new(bins.join("rodyman"));
     cmd.current_dir(root())
         .args(["hil", "--rwdir", &dir, "--", "bash"])
         .arg("tools/scripts/hil/run_tracking.sh")
@@ -137,10 +157,8 @@ fn run_tracking(feeder_args: &[&str]) -> Option<Run> {
         .arg(&prefix)
         .args(["--wait-s", feeder_wait])
         .args(feeder_args)
-        .env("RODYMAN", bin("rodyman"))
-        .env("PATH_FEEDER", bin("path_feeder"));
-    // rt_control is looked up beside rodyman.
-    bin("rt_control");
+        .env("RODYMAN", bins.join("rodyman"))
+        .env("PATH_FEEDER", bins.join("path_feeder"));
     let t0 = std::time::Instant::now();
     let status = cmd.status().unwrap();
     eprintln!("hil run ({mode}) took {:.1} s", t0.elapsed().as_secs_f64());
@@ -176,6 +194,7 @@ fn run_tracking(feeder_args: &[&str]) -> Option<Run> {
         dbc.as_os_str(),
         log.as_os_str(),
     ]);
+    std::fs::remove_dir_all(&bins).unwrap();
     if std::env::var_os("HIL_TRACKING_KEEP").is_some() {
         let kept = out.keep();
         eprintln!("results kept in {}", kept.display());

@@ -97,7 +97,6 @@ fn parse_args() -> Result<Args> {
 /// One received RobotState, the fields the summary needs.
 #[derive(Debug, Clone, Copy)]
 struct Rec {
-    t_ns: u64,
     cycle: u64,
     mode: u32,
     phase: u32,
@@ -115,7 +114,6 @@ struct Rec {
 impl Rec {
     fn of(s: &RobotState) -> Self {
         Rec {
-            t_ns: s.timestamp_ns,
             cycle: s.cycle,
             mode: s.mode,
             phase: s.phase,
@@ -157,6 +155,38 @@ fn drain(sub: &Subscriber<RobotState>, out: &mut Vec<RobotState>) -> Result<()> 
     Ok(())
 }
 
+/// One CSV line of `--trace` (the header is written in `run`).
+fn trace_line(f: &mut impl Write, s: &RobotState) -> Result<()> {
+    let (worst, err) = (0..ROBOT_JOINTS)
+        .map(|j| (j, (s.q[j] - s.q_cmd[j]).abs()))
+        .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+    writeln!(
+        f,
+        "{},{},{},{},{},{},{},{:.9},{:.9},{:.9},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+        s.timestamp_ns,
+        s.cycle,
+        s.mode,
+        s.phase,
+        s.path_id,
+        s.tool_path_index,
+        s.tool_path_buffered,
+        s.pin_position_error,
+        s.pin_orientation_error,
+        s.hands_relative_error,
+        s.fault,
+        s.fault_index,
+        worst,
+        err,
+        s.q[16],
+        s.q_cmd[16],
+        s.dq[16],
+        s.q[17],
+        s.q_cmd[17],
+        s.dq[17]
+    )?;
+    Ok(())
+}
+
 fn main() {
     match run() {
         Ok(summary) => {
@@ -183,6 +213,21 @@ fn run() -> Result<Value> {
     let path_pub = ports::publisher::<ToolPath>(&node, &name(service::TOOL_PATH))?;
     let command = ports::publisher::<RtCommand>(&node, &name(service::RT_COMMAND))?;
     let mut inbox = Vec::with_capacity(8);
+    let mut trace = match &a.trace {
+        Some(p) => {
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(p).with_context(|| format!("--trace {p}"))?,
+            );
+            writeln!(
+                f,
+                "t_ns,cycle,mode,phase,path_id,index,buffered,pos_err,ori_err,hands_err,fault,\
+                 fault_index,worst_following_joint,worst_following_rad,neck1_q,neck1_q_cmd,\
+                 neck1_dq,neck2_q,neck2_q_cmd,neck2_dq"
+            )?;
+            Some(f)
+        }
+        None => None,
+    };
 
     // 1. rt_control up and holding.
     let t0 = Instant::now();
@@ -193,6 +238,9 @@ fn run() -> Result<Value> {
         inbox.clear();
         drain(&robot, &mut inbox)?;
         for s in &inbox {
+            if let Some(f) = trace.as_mut() {
+                trace_line(f, s)?;
+            }
             let m = mode_name(s.mode);
             if modes_seen.last() != Some(&m) {
                 eprintln!(
@@ -295,19 +343,6 @@ fn run() -> Result<Value> {
     let mut sent = 0usize;
     let mut consumed = 0u64;
     let mut recs: Vec<Rec> = Vec::with_capacity(len as usize * 2 + 1000);
-    let mut trace = match &a.trace {
-        Some(p) => {
-            let mut f = std::io::BufWriter::new(
-                std::fs::File::create(p).with_context(|| format!("--trace {p}"))?,
-            );
-            writeln!(
-                f,
-                "t_ns,cycle,mode,phase,path_id,index,buffered,pos_err,ori_err,hands_err,fault"
-            )?;
-            Some(f)
-        }
-        None => None,
-    };
     let t_path = Instant::now();
     // Generous: the path's duration at a quarter of real time, plus a minute.
     let give_up = Duration::from_secs_f64(path.duration() * 4.0 + 60.0);
@@ -319,21 +354,7 @@ fn run() -> Result<Value> {
         for s in &inbox {
             let r = Rec::of(s);
             if let Some(f) = trace.as_mut() {
-                writeln!(
-                    f,
-                    "{},{},{},{},{},{},{},{:.9},{:.9},{:.9},{}",
-                    r.t_ns,
-                    r.cycle,
-                    r.mode,
-                    r.phase,
-                    r.path_id,
-                    r.index,
-                    r.buffered,
-                    r.pos_err,
-                    r.ori_err,
-                    r.hands_err,
-                    r.fault
-                )?;
+                trace_line(f, s)?;
             }
             if r.path_id == path_id {
                 consumed = r.index;

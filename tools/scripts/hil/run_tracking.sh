@@ -15,7 +15,7 @@ prefix=$3
 shift 3
 bin=$(dirname "$(command -v "${RODYMAN:-target/release/rodyman}")")
 [ -x "$bin/rodyman" ] || bin=target/release
-feeder=${PATH_FEEDER:-$bin/path_feeder}
+feeder=${PATH_FEEDER:-$bin/path_feeder}  # rt_control is taken from beside rodyman
 
 # iceoryx2 needs a writable /dev/shm (and /tmp): inside the VM make sure there is one.
 if ! { : > /dev/shm/.rodyman-probe; } 2>/dev/null; then
