@@ -213,6 +213,9 @@ fn run() -> Result<Value> {
     let path_pub = ports::publisher::<ToolPath>(&node, &name(service::TOOL_PATH))?;
     let command = ports::publisher::<RtCommand>(&node, &name(service::RT_COMMAND))?;
     let mut inbox = Vec::with_capacity(8);
+    // RobotState keeps 2 samples per reader: polling at 0.4 periods sees every cycle without
+    // loading the (emulated) CPU more than needed.
+    let poll = Duration::from_secs_f64(dt * 0.4);
     let mut trace = match &a.trace {
         Some(p) => {
             let mut f = std::io::BufWriter::new(
@@ -388,7 +391,7 @@ fn run() -> Result<Value> {
         if end.is_none() && t_path.elapsed() > give_up {
             end = Some((Instant::now(), "time-out"));
         }
-        std::thread::sleep(Duration::from_micros(500));
+        std::thread::sleep(poll);
     }
     if let Some(mut f) = trace {
         f.flush()?;

@@ -30,7 +30,14 @@ log=$(mktemp /tmp/rodyman-candump.XXXXXX)
 trace=$(mktemp /tmp/rodyman-trace.XXXXXX)
 candump -L -r 16777216 any > "$log" 2> "$out/candump.err" &
 dump=$!
-"$bin/rodyman" drives --transport socketcan --map "$map" > "$out/drives.json" 2> "$out/drives.err" &
+# The emulated drives stand for hardware that is never descheduled: where permitted (root, as in
+# the VM) they run SCHED_FIFO just below rt_control (the map's rt.priority, 80), so that candump
+# and the feeder cannot starve them into answering a burst of SYNCs at once.
+rt_prio=()
+if chrt -f 70 true 2>/dev/null; then
+    rt_prio=(chrt -f 70)
+fi
+"${rt_prio[@]}" "$bin/rodyman" drives --transport socketcan --map "$map" > "$out/drives.json" 2> "$out/drives.err" &
 drives=$!
 for _ in $(seq 1 600); do
     grep -q "^drives: emulating" "$out/drives.err" 2>/dev/null && break
