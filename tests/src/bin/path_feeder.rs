@@ -13,7 +13,10 @@
 //! 3. Records every RobotState it receives (pin position and orientation error against the
 //!    reference of the cycle, hands' error against the grasp, mode, phase, fault) until the
 //!    path is consumed and rt_control is Holding again (or a fault, or a time-out), plus a short
-//!    tail, and prints a JSON summary on stdout. `--trace` writes one CSV line per state.
+//!    tail, and prints a JSON summary on stdout (figures for the transient, after it, the
+//!    primitive and the connecting moves; faults; final mode; the commanded joint ranges).
+//!    `--trace` writes one CSV line per state received, from the start. RobotState is polled
+//!    every 0.4 periods (a reader keeps 2 samples), so nearly every cycle is seen.
 //!
 //! Exit code 0 when the summary was printed, whatever it says (the test judges it); 1 on errors
 //! (no rt_control, IPC failure).
