@@ -13,8 +13,8 @@
 //! limits (pin 1 mm and 0.5 deg, hands 0.5 mm from the grasp) on the rolling primitive after the
 //! transient; loose bounds on the connecting moves, which do not keep them (see below); every
 //! frame decodes with the DBC and the enabled RPDO1 setpoints of the 16 CLIK drives span on the
-//! bus what rt_control reports it commanded. Measured in the VM at 5 ms (3 runs): primitive pin
-//! 0.47 to 0.72 mm max, 0.036 to 0.055 deg, hands 0.39 to 0.42 mm max (p99 0.04 to 0.33 mm);
+//! bus what rt_control reports it commanded. Measured in the VM at 5 ms (4 runs): primitive pin
+//! 0.47 to 0.72 mm max, 0.036 to 0.055 deg, hands 0.39 to 0.42 mm max (p99 0.04 to 0.36 mm);
 //! connecting moves pin 2.1 to 3.6 mm max, 0.59 to 1.06 deg, hands 2.9 to 5.2 mm.
 
 use std::path::{Path, PathBuf};
@@ -307,7 +307,7 @@ fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_
     // nor with the in-process emulated rig at 1 ms (1.65 mm, 0.38 deg, hands 2.0 mm): the pin is
     // judged from the measured joints, which follow the setpoints with the emulated drives' lag
     // (40 Hz position loop) plus a feedback cycle, and the two arms' lags differ; in the VM a
-    // late TPDO adds a cycle or more (maxima of 3 runs: 2.1 to 3.6 mm, 0.59 to 1.06 deg, hands
+    // late TPDO adds a cycle or more (maxima of 4 runs: 2.1 to 3.6 mm, 0.59 to 1.06 deg, hands
     // 2.9 to 5.2 mm; p99 1.1 to 1.5 mm, 0.39 to 0.54 deg, hands 1.6 to 2.8 mm). Loose bounds on
     // the p99, which the VM's stalls move less than the maxima, to catch regressions.
     let (_, c99, _) = fig("connecting", "pin_position_error_m");
