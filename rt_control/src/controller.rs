@@ -787,12 +787,14 @@ impl<D: Drives> Controller<D> {
                 self.raise(FaultCode::JointVelocityLimit, j32, 0);
                 return;
             }
-            // The jump is judged over the time between the two feedback frames, not one cycle:
-            // a TPDO that arrives late, followed by the next on time, carries two cycles of
-            // motion (seen on the shared-memory bus under load: a neck move faulted at once).
+            // The jump is judged over the time between the two feedback frames, not one cycle,
+            // plus one cycle of slack: a TPDO that arrives late, followed by the next on time,
+            // carries two cycles of motion in one (seen on the shared-memory bus and on vcan in
+            // the VM: the neck, pointing at 1.35 rad/s, faulted while holding). A real jump (an
+            // encoder glitch, 0.05 rad in the tests) is still far above this.
             let frames_apart = match (f.last_rx_cycle, self.rx_prev[j]) {
-                (Some(now), Some(before)) => now.saturating_sub(before).max(1),
-                _ => 1,
+                (Some(now), Some(before)) => now.saturating_sub(before).max(1) + 1,
+                _ => 2,
             };
             let jumped = self.have_prev
                 && (f.position - self.q_meas_prev[j]).abs()
