@@ -136,7 +136,34 @@ pub fn axis_yaw(phi: f64) -> f64 {
     a
 }
 
-type Waypoint = ([f64; 3], f64);
+/// A pin pose in D: midpoint and axis yaw.
+pub type Waypoint = ([f64; 3], f64);
+
+/// The measured pin pose of a RobotState (base frame: position and orientation as x, y, z, w) as a
+/// waypoint in D: where a new path must start when the pin is not at the ready pose (a planner
+/// restarted after the pin stopped mid-action). The yaw is the pin's x axis folded into
+/// (-pi/2, pi/2], the pin being symmetric.
+pub fn waypoint_in_plate(
+    plate_in_base: &nalgebra::Isometry3<f64>,
+    position: [f64; 3],
+    orientation_xyzw: [f64; 4],
+) -> Waypoint {
+    let p = plate_in_base.inverse_transform_point(&nalgebra::Point3::from(position));
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        orientation_xyzw[3],
+        orientation_xyzw[0],
+        orientation_xyzw[1],
+        orientation_xyzw[2],
+    ));
+    let axis = plate_in_base.rotation.inverse() * (q * nalgebra::Vector3::x());
+    let mut yaw = axis.y.atan2(axis.x);
+    if yaw > PI / 2.0 {
+        yaw -= PI;
+    } else if yaw <= -PI / 2.0 {
+        yaw += PI;
+    }
+    ([p.x, p.y, p.z], yaw)
+}
 
 /// Plans the routine of `action` on the dough `y` (in D), starting from `from` (pin midpoint and
 /// axis yaw in D; the ready pose between actions).
@@ -501,6 +528,37 @@ mod tests {
             total += tp.n_samples as usize;
         }
         assert_eq!(total, path.points.len());
+    }
+
+    #[test]
+    fn a_measured_pin_pose_in_the_base_frame_is_the_same_waypoint_in_d() {
+        let map = HardwareMap::default_map();
+        let plate = map.plate_in_base.isometry();
+        let w: Waypoint = ([0.03, -0.05, 0.07], 0.4);
+        let r = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, w.1);
+        let pose = plate
+            * nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::from(nalgebra::Vector3::from(w.0)),
+                r,
+            );
+        let q = pose.rotation;
+        let back = waypoint_in_plate(
+            &plate,
+            [pose.translation.x, pose.translation.y, pose.translation.z],
+            [q.i, q.j, q.k, q.w],
+        );
+        for k in 0..3 {
+            assert!((back.0[k] - w.0[k]).abs() < 1e-12);
+        }
+        assert!((back.1 - w.1).abs() < 1e-12);
+        // The axis reversed is the same pin pose.
+        let flipped = q * nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, PI);
+        let back = waypoint_in_plate(
+            &plate,
+            [pose.translation.x, pose.translation.y, pose.translation.z],
+            [flipped.i, flipped.j, flipped.k, flipped.w],
+        );
+        assert!((back.1 - w.1).abs() < 1e-9, "{}", back.1);
     }
 
     #[test]

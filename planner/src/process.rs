@@ -72,6 +72,14 @@ pub struct DecisionLog {
     pub table: crate::search::ScoreTable,
 }
 
+/// The pin pose in D from the latest RobotState, if one is waiting.
+fn measured_pin(ports: &Ports, map: &hw_config::map::HardwareMap) -> Option<pinpath::Waypoint> {
+    let s = ports::receive_latest(&ports.robot).ok()??;
+    let m = s.payload().pin_measured;
+    let w = pinpath::waypoint_in_plate(&map.plate_in_base(), m.position, m.orientation_xyzw);
+    (w.0.iter().all(|v| v.is_finite()) && w.1.is_finite()).then_some(w)
+}
+
 fn write_decision(dir: &std::path::Path, d: &DecisionLog) -> anyhow::Result<()> {
     let path = dir.join(format!("decision_{:02}.json", d.action_index));
     let json = serde_json::to_string_pretty(d)?;
@@ -403,7 +411,10 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             )?;
         }
         path_id += 1;
-        let path = pinpath::plan(&params, &y, step.action, None)?;
+        // From where the pin is: after a restart it may have stopped mid-action, far from the
+        // ready pose, and a path starting at the ready pose would open with a jump.
+        let from = measured_pin(&ports, &map);
+        let path = pinpath::plan(&params, &y, step.action, from)?;
         eprintln!(
             "planner: action {}: height {:.1} mm, angle {:.1} deg, {:.2} s path",
             st.done + 1,

@@ -164,7 +164,7 @@ pub struct ScoreTable {
     pub heights_m: Vec<f64>,
     /// Columns: local angles (relative to the longest ray), degrees.
     pub angles_deg: Vec<f64>,
-    /// theta of the state decided on: column `j` is phi = theta + angles_deg[j] in D.
+    /// theta of the state decided on: column `j` is `phi = theta + angles_deg[j]` in D.
     pub theta: f64,
     /// Cost (raw) before the action.
     pub cost_before: f64,

@@ -4,7 +4,7 @@
 //! local frame). A prediction for a state y of C_Y and an action phi in the plate frame D is made
 //! in that local frame (projection: drop centre and theta, turn phi into phi - theta) and carried
 //! back to D (extension: rotate the predicted centre offset by theta, add the centre, add theta to
-//! the predicted angle, and re-canonicalise so radii[0] stays the longest ray).
+//! the predicted angle, and re-canonicalise so `radii[0]` stays the longest ray).
 
 use std::f64::consts::PI;
 

@@ -1,5 +1,5 @@
 //! Bimanual closed-loop inverse kinematics (CLIK) in the cooperative task space (chapter 9.7,
-//! seed ref. [284], Siciliano et al.; DESIGN.md section 4).
+//! seed ref. \[284\], Siciliano et al.; DESIGN.md section 4).
 //!
 //! Place in the data flow: the controller hands each 1 kHz cycle the rolling-pin reference
 //! (a ToolPath sample) and the commanded joint state; [`BimanualClik::step`] returns the joint
@@ -445,7 +445,7 @@ impl BimanualClik {
     }
 
     /// Projects `z` onto the null space of `j`: z - J^T (J J^T)^-1 J z (regularised by
-    /// [`PROJECTOR_EPS`]), so that J times the result is zero up to rounding.
+    /// `PROJECTOR_EPS`), so that J times the result is zero up to rounding.
     pub fn project_null(j: &TaskJacobian, z: &JointVec) -> Option<JointVec> {
         let a =
             j * j.transpose() + SMatrix::<f64, TASK_ROWS, TASK_ROWS>::identity() * PROJECTOR_EPS;

@@ -32,7 +32,6 @@ use ipc_schema::{
     monotonic_ns, service, PathPhase, RobotState, RtCommand, RtCommandKind, RtMode, ToolPath,
     ROBOT_JOINTS, SCHEMA_VERSION, TOOL_PATH_CHUNK,
 };
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use planner::pinpath::{self, PinPathParams};
 use planner::state::Action;
 use serde_json::{json, Value};
@@ -303,22 +302,8 @@ fn run() -> Result<Value> {
     };
     let plate = map.plate_in_base();
     let m = start.pin_measured;
-    let p_in_d = plate.inverse_transform_point(&nalgebra::Point3::from(m.position));
-    let q = UnitQuaternion::from_quaternion(Quaternion::new(
-        m.orientation_xyzw[3],
-        m.orientation_xyzw[0],
-        m.orientation_xyzw[1],
-        m.orientation_xyzw[2],
-    ));
-    let axis_in_d = plate.rotation.inverse() * (q * Vector3::x());
-    let mut yaw = axis_in_d.y.atan2(axis_in_d.x);
-    // The pin is symmetric: the same axis folded into (-90, 90] degrees, as the planner's.
-    if yaw > std::f64::consts::FRAC_PI_2 {
-        yaw -= std::f64::consts::PI;
-    } else if yaw <= -std::f64::consts::FRAC_PI_2 {
-        yaw += std::f64::consts::PI;
-    }
-    let from = ([p_in_d.x, p_in_d.y, p_in_d.z], yaw);
+    let from = pinpath::waypoint_in_plate(&plate, m.position, m.orientation_xyzw);
+    let yaw = from.1;
     let ready = params.ready;
     let start_offset = ((from.0[0] - ready[0]).powi(2)
         + (from.0[1] - ready[1]).powi(2)

@@ -175,6 +175,9 @@ fn run_demo(a: &Args) -> Result<()> {
                 let verdict = monitor.expect_controlled_stop(Duration::from_secs(5))?;
                 drill_notes.push(verdict);
                 sup.wait_for("planner", Duration::from_secs(2));
+                let recovered = monitor.recover_after_planner_loss(Duration::from_secs(15))?;
+                eprintln!("\n[demo] drill: {recovered}; restarting the planner");
+                drill_notes.push(recovered);
                 sup.restart("planner", &sibling("planner")?, &plan.planner)?;
             }
         }

@@ -320,7 +320,8 @@ pub fn command_kind(name: &str) -> Result<ipc_schema::RtCommandKind> {
     })
 }
 
-fn send_command(kind: ipc_schema::RtCommandKind) -> Result<()> {
+/// Sends an operator command to rt_control (also the demo's fault drills).
+pub fn send_command(kind: ipc_schema::RtCommandKind) -> Result<()> {
     use ipc_schema::{ports, service, RtCommand, SCHEMA_VERSION};
     let node = ports::open_node("rodyman_up_operator")?;
     let publisher = ports::publisher::<RtCommand>(&node, service::RT_COMMAND)?;

@@ -332,6 +332,47 @@ impl Monitor {
         }
     }
 
+    /// After the planner was killed and the pin stopped: rt_control either holds, or (the path
+    /// ran dry mid-action) is in the StaleToolPath fault, which the operator resets here, as on
+    /// the robot (`rodyman up --send reset-fault`). Waits until rt_control holds again; any other
+    /// fault fails the drill.
+    pub fn recover_after_planner_loss(&mut self, timeout: Duration) -> Result<String> {
+        let t = Instant::now();
+        let mut reset_sent = None;
+        loop {
+            self.poll()?;
+            let r = self.last_robot.context("no RobotState")?;
+            let mode = RtMode::try_from(r.mode);
+            let fault = FaultCode::try_from(r.fault);
+            match (mode, fault) {
+                (Ok(RtMode::Holding), _) => {
+                    return Ok(match reset_sent {
+                        None => "rt_control held the pin without a fault".into(),
+                        Some(at) => format!(
+                            "the StaleToolPath fault was reset; rt_control holding again {:.0} ms after the reset",
+                            (t.elapsed() - at).as_secs_f64() * 1e3
+                        ),
+                    });
+                }
+                (Ok(RtMode::Fault), Ok(FaultCode::StaleToolPath)) if reset_sent.is_none() => {
+                    crate::cmd::up::send_command(ipc_schema::RtCommandKind::ResetFault)?;
+                    reset_sent = Some(t.elapsed());
+                }
+                (Ok(RtMode::Fault), Ok(code)) if code != FaultCode::StaleToolPath => {
+                    anyhow::bail!(
+                        "drill failed: rt_control fault {code:?} after killing the planner"
+                    );
+                }
+                _ => {}
+            }
+            anyhow::ensure!(
+                t.elapsed() < timeout,
+                "drill failed: rt_control not holding {timeout:?} after the planner was killed (mode {mode:?}, fault {fault:?})"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
     /// After perception was killed: nothing may move for `window`.
     pub fn expect_no_motion(&mut self, window: Duration) -> Result<String> {
         let t = Instant::now();

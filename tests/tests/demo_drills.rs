@@ -1,0 +1,58 @@
+//! The fault drills of the whole stack (issue 7), as `rodyman demo` runs them: every process on
+//! its own, over iceoryx2. Killing the planner in the middle of action 1 must bring the pin to
+//! rest under rt_control's control; after the operator's reset and a planner restart the run
+//! resumes from a fresh observation. Killing perception after action 2 must leave the robot
+//! still while the planner waits. Needs the release binaries.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin(name: &str) -> PathBuf {
+    // target/release/deps/<test> -> target/release/<name>
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().unwrap().parent().unwrap().join(name)
+}
+
+#[test]
+fn killing_the_planner_stops_the_pin_and_the_run_resumes_killing_perception_moves_nothing() {
+    let rodyman = bin("rodyman");
+    assert!(
+        rodyman.exists(),
+        "build first: cargo build --release --workspace --bins"
+    );
+    let out = tempfile::tempdir().unwrap();
+    let run = Command::new(&rodyman)
+        .args([
+            "demo",
+            "--max-actions",
+            "3",
+            "--kill-planner-at",
+            "1",
+            "--kill-perception-at",
+            "2",
+            "--check",
+            "--out",
+        ])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "demo with drills failed:\n{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.path().join("summary.json")).unwrap()).unwrap();
+    // The run went on after the planner was killed in action 1: all three actions were done.
+    assert_eq!(summary["actions"], 3, "{summary}");
+    // No jump when the restarted planner took over from where the pin had stopped.
+    let err = summary["max_tracking_error_m"].as_f64().unwrap();
+    assert!(err < 0.01, "tracking error {err} m");
+    let report = std::fs::read_to_string(out.path().join("report.html")).unwrap();
+    for verdict in [
+        "planner killed mid-action: rt_control left Tracking",
+        "rt_control holding again",
+        "perception killed: the planner waited",
+    ] {
+        assert!(report.contains(verdict), "report lacks `{verdict}`");
+    }
+    assert!(stderr.contains("drill: killing the planner during action 1"));
+    assert!(stderr.contains("drill: killing perception after action 2"));
+}
