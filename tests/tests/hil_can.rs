@@ -187,9 +187,17 @@ fn on_vcan_every_drive_is_enabled_through_the_state_machine_and_holds_as_candump
     let totals = &run.bus["totals"];
     assert_eq!(totals["decode_errors"], 0, "{}", run.bus["errors"]);
     assert_eq!(totals["unknown_ids"], 0);
+    // One SYNC per cycle on each of the 5 buses, over the 3 s hold at the run's period (1 ms
+    // natively, 5 ms in the VM: see run_hil).
+    let period_ms = if run.mode == "vm" { 5.0 } else { 1.0 };
+    let cycles = m["cycles"].as_u64().unwrap();
     assert!(
-        totals["sync"].as_u64().unwrap() >= 5 * 1000,
-        "SYNCs on 5 buses for 3 s: {totals}"
+        cycles as f64 >= 0.9 * 3000.0 / period_ms,
+        "{cycles} cycles of {period_ms} ms in a 3 s hold"
+    );
+    assert!(
+        totals["sync"].as_u64().unwrap() * 100 >= 5 * cycles * 95,
+        "SYNCs on 5 buses for {cycles} cycles: {totals}"
     );
     let drives = m["drives"].as_array().unwrap();
     assert_eq!(drives.len(), 18);
