@@ -132,7 +132,26 @@ fn run_demo(a: &Args) -> Result<()> {
     let mut monitor = Monitor::open(&target)?;
     // Order matters: drives answer before rt_control enables them; rt_control holds before the
     // planner streams; the plant's first frame exists before perception and the planner start.
-    sup.spawn("drives", &rodyman, &plan.drives)?;
+    // The emulated drives stand for hardware that is never descheduled: where permitted they
+    // run SCHED_FIFO just below rt_control (the map's rt.priority, 80). Under normal scheduling
+    // a compiler beside the demo starved them into a feedback timeout.
+    let fifo_ok = std::process::Command::new("chrt")
+        .args(["-f", "70", "true"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if fifo_ok {
+        let mut args = vec!["-f".to_string(), "70".into(), rodyman.display().to_string()];
+        args.extend(plan.drives.iter().cloned());
+        sup.spawn("drives", Path::new("chrt"), &args)?;
+    } else {
+        eprintln!(
+            "[demo] SCHED_FIFO not permitted: the drive emulator runs under normal scheduling"
+        );
+        sup.spawn("drives", &rodyman, &plan.drives)?;
+    }
     sup.spawn("rt_control", &sibling("rt_control")?, &plan.rt_control)?;
     monitor.wait_for_holding(&mut sup, Duration::from_secs(30))?;
     sup.spawn("plant", &rodyman, &plan.plant)?;

@@ -83,8 +83,17 @@ pub fn all(
             "Observed by perception (red, first ray as a line) over the target (black).",
         );
     }
-    let cost: Vec<f64> = m.actions.iter().map(|a| a.cost).collect();
-    let iou: Vec<f64> = m.actions.iter().map(|a| a.iou).collect();
+    // Point 0 is the first observation, point k the observation after action k.
+    let start = m.initial_cost.into_iter();
+    let cost: Vec<f64> = start
+        .clone()
+        .map(|c| c.0)
+        .chain(m.actions.iter().map(|a| a.cost))
+        .collect();
+    let iou: Vec<f64> = start
+        .map(|c| c.1)
+        .chain(m.actions.iter().map(|a| a.iou))
+        .collect();
     crate::figures::cost_iou(&out.join("cost_iou.png"), &cost, &iou, 0.1)?;
     fig(
         figures,

@@ -79,6 +79,9 @@ pub struct ActionRecord {
     pub iou: f64,
     /// Observed dough state after the action.
     pub shape: Option<DoughShape>,
+    /// Whether cost, IoU and shape are the observation after the action (false until the
+    /// planner has it: the status that counts the action done still carries the cost before).
+    pub observed: bool,
 }
 
 /// The observer.
@@ -106,6 +109,8 @@ pub struct Monitor {
     pub last_dough: Option<DoughShape>,
     /// Initial observation (before the first action).
     pub initial_dough: Option<DoughShape>,
+    /// Cost and IoU of the first observation, before any action (from the planner's status).
+    pub initial_cost: Option<(f64, f64)>,
     /// Perception latency (frame timestamp to DoughState), microseconds.
     pub perception_latency_us: Vec<f64>,
     /// Per-action records.
@@ -149,6 +154,7 @@ impl Monitor {
             fault_history: Vec::new(),
             last_dough: None,
             initial_dough: None,
+            initial_cost: None,
             perception_latency_us: Vec::new(),
             actions: Vec::new(),
             last_progress: Instant::now(),
@@ -213,7 +219,22 @@ impl Monitor {
                     cost: p.cost,
                     iou: p.iou,
                     shape: self.last_dough.clone(),
+                    observed: false,
                 });
+            } else if PlanPhase::try_from(p.phase) != Ok(PlanPhase::WaitingObservation) {
+                if p.actions_done == 0 && self.initial_cost.is_none() {
+                    self.initial_cost = Some((p.cost, p.iou));
+                }
+                // The first status after the fresh observation (planning, executing the next
+                // action, done or failed) carries that observation's cost: the action's result.
+                if let Some(last) = self.actions.last_mut() {
+                    if last.index == p.actions_done && !last.observed {
+                        last.cost = p.cost;
+                        last.iou = p.iou;
+                        last.shape = self.last_dough.clone();
+                        last.observed = true;
+                    }
+                }
             }
             self.last_plan = Some(p);
         }
