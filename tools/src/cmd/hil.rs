@@ -17,7 +17,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use hw_config::map::HardwareMap;
@@ -39,6 +39,13 @@ struct Args {
     /// Use the VM even where the kernel has vcan.
     #[arg(long)]
     force_vm: bool,
+    /// Seconds a VM run may take (boot, set-up and CMD) before it is killed.
+    #[arg(long, default_value_t = 300.0)]
+    vm_timeout: f64,
+    /// Times a VM run that exceeded --vm-timeout is started again (an emulated boot without KVM
+    /// occasionally hangs before it runs anything).
+    #[arg(long, default_value_t = 1)]
+    vm_retries: u32,
     /// Print `native` or `vm` (how CMD would run) and exit; exit code 1 with the reason on
     /// stderr when neither is possible.
     #[arg(long)]
@@ -248,24 +255,55 @@ fn run_in_vm(a: &Args) -> Result<i32> {
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
+    // Its own process group, so that a hung VM (vng, virtme-run, qemu) is killed as a whole.
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
     let t0 = Instant::now();
-    let mut child = cmd
-        .spawn()
-        .with_context(|| format!("cannot run {}", vng.display()))?;
-    let forward_out = child
-        .stdout
-        .take()
-        .map(|mut o| std::thread::spawn(move || std::io::copy(&mut o, &mut std::io::stdout())));
-    let forward_err = child
-        .stderr
-        .take()
-        .map(|mut e| std::thread::spawn(move || std::io::copy(&mut e, &mut std::io::stderr())));
-    let status = child
-        .wait()
-        .with_context(|| format!("waiting for {}", vng.display()))?;
-    for t in [forward_out, forward_err].into_iter().flatten() {
-        let _ = t.join();
-    }
+    let mut attempt = 0u32;
+    let status = loop {
+        attempt += 1;
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("cannot run {}", vng.display()))?;
+        let forward_out = child
+            .stdout
+            .take()
+            .map(|mut o| std::thread::spawn(move || std::io::copy(&mut o, &mut std::io::stdout())));
+        let forward_err = child
+            .stderr
+            .take()
+            .map(|mut e| std::thread::spawn(move || std::io::copy(&mut e, &mut std::io::stderr())));
+        let started = Instant::now();
+        let finished = loop {
+            if let Some(st) = child
+                .try_wait()
+                .with_context(|| format!("waiting for {}", vng.display()))?
+            {
+                break Some(st);
+            }
+            if started.elapsed().as_secs_f64() > a.vm_timeout {
+                // SAFETY: kill(2) of the process group we created for this child.
+                unsafe { libc::kill(-(child.id() as libc::pid_t), libc::SIGKILL) };
+                let _ = child.wait();
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        for t in [forward_out, forward_err].into_iter().flatten() {
+            let _ = t.join();
+        }
+        match finished {
+            Some(st) => break st,
+            None if attempt <= a.vm_retries => eprintln!(
+                "rodyman hil: the VM run exceeded {:.0} s and was killed; starting it again ({} of {})",
+                a.vm_timeout, attempt, a.vm_retries
+            ),
+            None => bail!(
+                "the VM run exceeded {:.0} s {} time(s) and was killed (raise --vm-timeout if CMD needs longer)",
+                a.vm_timeout,
+                attempt
+            ),
+        }
+    };
     let code = exit_code(status);
     eprintln!(
         "rodyman hil: VM run took {:.1} s (boot, set-up and command), exit code {code}",
@@ -277,6 +315,11 @@ fn run_in_vm(a: &Args) -> Result<i32> {
 /// Entry point.
 pub fn run(args: &[String]) -> Result<()> {
     let a: Args = crate::cli::parse("hil", args)?;
+    anyhow::ensure!(
+        a.vm_timeout.is_finite() && a.vm_timeout > 0.0,
+        "--vm-timeout must be positive seconds, got {}",
+        a.vm_timeout
+    );
     if a.probe {
         match availability() {
             Ok(mode) => {
@@ -322,6 +365,16 @@ mod tests {
         assert_eq!(shell_quote("a b"), "'a b'");
         assert_eq!(shell_quote("it's"), "'it'\\''s'");
         assert_eq!(shell_quote(""), "''");
+    }
+
+    #[test]
+    fn a_non_positive_vm_timeout_is_refused() {
+        let args: Vec<String> = ["--vm-timeout", "0", "--", "true"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let e = run(&args).unwrap_err().to_string();
+        assert!(e.contains("--vm-timeout must be positive"), "{e}");
     }
 
     #[test]
