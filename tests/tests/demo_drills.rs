@@ -4,22 +4,14 @@
 //! resumes from a fresh observation. Killing perception after action 2 must leave the robot
 //! still while the planner waits. Needs the release binaries.
 
-use std::path::PathBuf;
 use std::process::Command;
 
-fn bin(name: &str) -> PathBuf {
-    // target/release/deps/<test> -> target/release/<name>
-    let exe = std::env::current_exe().unwrap();
-    exe.parent().unwrap().parent().unwrap().join(name)
-}
+use tests::bin;
 
 #[test]
 fn killing_the_planner_stops_the_pin_and_the_run_resumes_killing_perception_moves_nothing() {
+    // `bin` says how to build the binaries when they are missing.
     let rodyman = bin("rodyman");
-    assert!(
-        rodyman.exists(),
-        "build first: cargo build --release --workspace --bins"
-    );
     let out = tempfile::tempdir().unwrap();
     let run = Command::new(&rodyman)
         .args([

@@ -5,20 +5,15 @@
 //! perception (its own process) must then see a flattened dough, pushed towards +x, longer along
 //! x than across, in a frame newer than the pass.
 
-use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+
 use std::time::{Duration, Instant};
+use tests::bin;
 
 use hw_config::dough::DoughShape;
 use hw_config::map::HardwareMap;
 use ipc_schema::{ports, service, DoughState, PerceptionStatus, RobotState};
 use nalgebra::{Point3, UnitQuaternion};
-
-fn bin(name: &str) -> PathBuf {
-    // target/release/deps/<test> -> target/release/<name>
-    let exe = std::env::current_exe().unwrap();
-    exe.parent().unwrap().parent().unwrap().join(name)
-}
 
 struct Kill(Child);
 impl Drop for Kill {
@@ -48,14 +43,8 @@ fn shape(d: &DoughState) -> Option<DoughShape> {
 
 #[test]
 fn a_pin_rolled_through_the_ball_along_x_flattens_and_stretches_it_along_x_as_perception_sees_it() {
+    // `bin` says how to build the binaries when they are missing.
     let (rodyman, perception) = (bin("rodyman"), bin("perception"));
-    if !rodyman.exists() || !perception.exists() {
-        panic!(
-            "build the binaries first (cargo build --release --workspace --bins): {} / {}",
-            rodyman.display(),
-            perception.display()
-        );
-    }
     let out = tempfile::tempdir().unwrap();
     let node = ports::open_node("test_demo_plant").unwrap();
     let robot = ports::publisher::<RobotState>(&node, service::ROBOT_STATE).unwrap();

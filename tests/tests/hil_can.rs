@@ -8,44 +8,10 @@
 //! installs them). Skipped, with the reason printed, only where neither vcan nor the VM exists.
 //! One VM boot per test, about 40 to 60 s on this machine.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use serde_json::Value;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn bin(name: &str) -> PathBuf {
-    let p = root().join("target/release").join(name);
-    assert!(
-        p.is_file(),
-        "{} missing: run `cargo build --release -p tools --bins` first",
-        p.display()
-    );
-    p
-}
-
-/// `Some(mode)` where `rodyman hil` can run, `None` (reason printed) where it cannot.
-fn hil_mode() -> Option<String> {
-    let out = Command::new(bin("rodyman"))
-        .args(["hil", "--probe"])
-        .output()
-        .unwrap();
-    if out.status.success() {
-        Some(String::from_utf8_lossy(&out.stdout).trim().to_owned())
-    } else {
-        eprintln!(
-            "SKIPPED: neither native vcan nor the HIL VM is available: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
-        None
-    }
-}
+use tests::{bin, hil_mode, root};
 
 struct Run {
     mode: String,

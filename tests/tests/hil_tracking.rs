@@ -17,44 +17,10 @@
 //! 0.47 to 0.72 mm max, 0.036 to 0.055 deg, hands 0.39 to 0.42 mm max (p99 0.04 to 0.36 mm);
 //! connecting moves pin 2.1 to 3.6 mm max, 0.59 to 1.06 deg, hands 2.9 to 5.2 mm.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use serde_json::Value;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn bin(name: &str) -> PathBuf {
-    let p = root().join("target/release").join(name);
-    assert!(
-        p.is_file(),
-        "{} missing: run `cargo build --release --bins` first",
-        p.display()
-    );
-    p
-}
-
-/// `Some(mode)` where `rodyman hil` can run, `None` (reason printed) where it cannot.
-fn hil_mode() -> Option<String> {
-    let out = Command::new(bin("rodyman"))
-        .args(["hil", "--probe"])
-        .output()
-        .unwrap();
-    if out.status.success() {
-        Some(String::from_utf8_lossy(&out.stdout).trim().to_owned())
-    } else {
-        eprintln!(
-            "SKIPPED: neither native vcan nor the HIL VM is available: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
-        None
-    }
-}
+use tests::{bin, hil_mode, root};
 
 /// Per (interface, node) of the candump log, decoded with cantools and the DBC: the RPDO1
 /// target positions (the setpoints rt_control sent with Enable Operation set) and TPDO1 actual
