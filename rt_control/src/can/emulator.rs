@@ -5,11 +5,18 @@
 //! Each [`EmulatedDrive`] has the CiA 402 state machine ([`super::cia402::drive_transition`]),
 //! NMT (TPDOs only when Operational, heartbeat with its NMT state), and a position loop with
 //! realistic lag: a second-order response to the CSP target (natural frequency
-//! [`DriveDynamics::bandwidth_hz`], damping [`DriveDynamics::damping`]; default 40 Hz, 0.9, i.e.
-//! about 7 ms of lag on a ramp), the drive's own velocity limit and software position limits
+//! [`DriveDynamics::bandwidth_hz`], damping [`DriveDynamics::damping`]; default 40 Hz, 0.9), the
+//! drive's own velocity limit and software position limits
 //! (0x607D) with the "internal limit active" bit. Targets are applied at SYNC (CSP), controlwords
 //! on receipt. One SYNC advances the model by one control period, so in-process runs are
 //! deterministic whatever the wall clock.
+//!
+//! As CSP drives do, the emulated drive interpolates linearly from the previous target to the new
+//! one over the period and feeds the velocity of that segment forward into its loop
+//! ([`DriveDynamics::velocity_feedforward`], 1 by default): on a ramp it then follows the targets
+//! with no steady lag, where the bare loop (`velocity_feedforward = 0`, targets applied as steps)
+//! trails by 2 zeta / omega_n, 7.2 ms at 40 Hz (1.8 mm of pin at 0.25 m/s). A target written before
+//! SYNC k is reached at SYNC k + 1, which is the position the TPDO after SYNC k reports.
 //!
 //! Fault injection ([`InjectedFault`]): stop answering, EMCY + fault, position jump, late TPDO.
 //! No allocation after construction (fixed arrays and `heapless` queues).
@@ -41,6 +48,10 @@ pub struct DriveDynamics {
     pub position_limit_margin: f64,
     /// Integration sub-steps per control period (semi-implicit Euler).
     pub substeps: u32,
+    /// Gain of the velocity feedforward from the target increments, 0 to 1 (0: the bare position
+    /// loop with the target applied as a step at SYNC; 1: interpolated target and full
+    /// feedforward, no steady lag on a ramp).
+    pub velocity_feedforward: f64,
 }
 
 impl Default for DriveDynamics {
@@ -51,6 +62,7 @@ impl Default for DriveDynamics {
             velocity_limit_factor: 1.2,
             position_limit_margin: 0.02,
             substeps: 10,
+            velocity_feedforward: 1.0,
         }
     }
 }
@@ -97,6 +109,8 @@ pub struct EmulatedDrive {
     q: f64,
     dq: f64,
     target: f64,
+    /// Target at the previous SYNC: the start of the interpolated segment.
+    segment_start: f64,
     internal_limit: bool,
     silent: bool,
     delay: u8,
@@ -150,6 +164,7 @@ impl EmulatedDrive {
             q: q0,
             dq: 0.0,
             target: q0,
+            segment_start: q0,
             internal_limit: false,
             silent: false,
             delay: 0,
@@ -249,6 +264,7 @@ impl EmulatedDrive {
         if after == Cia402State::OperationEnabled && before != Cia402State::OperationEnabled {
             // Enabling starts from where the joint is, whatever target came with the command.
             self.target = self.q;
+            self.segment_start = self.q;
             self.stats.enables += 1;
         } else if after == Cia402State::OperationEnabled {
             let t = self.to_joint(target_counts);
@@ -257,6 +273,7 @@ impl EmulatedDrive {
         }
         if after == Cia402State::QuickStopActive && before != Cia402State::QuickStopActive {
             self.target = self.q; // ramp down on the loop to a hold
+            self.segment_start = self.q;
         }
         if before == Cia402State::Fault && after != Cia402State::Fault {
             self.fault_code = 0;
@@ -272,12 +289,26 @@ impl EmulatedDrive {
                 let wn = 2.0 * core::f64::consts::PI * self.dyn_.bandwidth_hz;
                 let n = self.dyn_.substeps.max(1);
                 let h = dt / f64::from(n);
-                for _ in 0..n {
-                    let a =
-                        wn * wn * (self.target - self.q) - 2.0 * self.dyn_.damping * wn * self.dq;
+                let ff = self.dyn_.velocity_feedforward.clamp(0.0, 1.0);
+                let (start, end) = (self.segment_start, self.target);
+                // A target jump (a software limit, a fault reset) is not a velocity to follow.
+                let v_segment = if ff > 0.0 && dt > 0.0 {
+                    ((end - start) / dt).clamp(-self.vmax, self.vmax)
+                } else {
+                    0.0
+                };
+                for i in 1..=n {
+                    let r = if ff > 0.0 {
+                        start + (end - start) * f64::from(i) / f64::from(n)
+                    } else {
+                        end
+                    };
+                    let a = wn * wn * (r - self.q)
+                        + 2.0 * self.dyn_.damping * wn * (ff * v_segment - self.dq);
                     self.dq = (self.dq + a * h).clamp(-self.vmax, self.vmax);
                     self.q += self.dq * h;
                 }
+                self.segment_start = end;
             }
             FaultReactionActive => {
                 // Fault reaction: brake to standstill, then Fault (transition 14).

@@ -24,6 +24,10 @@ impl Rig {
     }
 
     fn with_map(map: &HardwareMap) -> Self {
+        Self::with_dynamics(map, DriveDynamics::default())
+    }
+
+    fn with_dynamics(map: &HardwareMap, dynamics: DriveDynamics) -> Self {
         let q0 = initial_posture(map);
         let mut masters = Vec::new();
         let mut emulators = Vec::new();
@@ -33,7 +37,7 @@ impl Rig {
             masters.push(bus.endpoint());
             emulators.push((
                 bus.endpoint(),
-                BusEmulator::from_map(map, i, &q0, DriveDynamics::default()).unwrap(),
+                BusEmulator::from_map(map, i, &q0, dynamics).unwrap(),
             ));
             peers.push(bus.endpoint());
         }
@@ -201,6 +205,82 @@ fn the_emulated_position_loop_matches_the_second_order_frequency_response() {
         "gain {measured} vs theory {theory}"
     );
     assert_eq!(rig.master.check(rig.cycle), Ok(()));
+}
+
+/// Amplitude gain of the emulated loop at `f` Hz for a sine of the targets, measured after the
+/// transient.
+fn measured_gain(dynamics: DriveDynamics, f: f64) -> f64 {
+    let mut rig = Rig::with_dynamics(&HardwareMap::default_map(), dynamics);
+    rig.enable();
+    let j = 0; // torso_1_joint: 0.9 rad/s limit, 0.002 rad at 20 Hz stays far below it
+    let base = rig.master.positions();
+    let amp = 0.002;
+    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+    for k in 0..2000 {
+        let t = k as f64 * 1e-3;
+        let mut q = base;
+        q[j] = base[j] + amp * (2.0 * std::f64::consts::PI * f * t).sin();
+        rig.cycle(&q, false);
+        if k > 1000 {
+            let y = rig.emulated(j).position() - base[j];
+            lo = lo.min(y);
+            hi = hi.max(y);
+        }
+    }
+    (hi - lo) / 2.0 / amp
+}
+
+#[test]
+fn velocity_feedforward_gives_the_gain_of_its_transfer_function() {
+    // With feedforward gain c the loop is (wn^2 + 2 zeta wn c s) / (s^2 + 2 zeta wn s + wn^2):
+    // at 20 Hz against 40 Hz the bare loop (c = 0) attenuates to 0.854 and the full feedforward
+    // (c = 1) overshoots to 1.148, so the two settings cannot be mistaken for each other.
+    for c in [0.0, 1.0] {
+        let d = DriveDynamics {
+            velocity_feedforward: c,
+            ..DriveDynamics::default()
+        };
+        let f = 20.0;
+        let r = f / d.bandwidth_hz;
+        let num = (1.0 + (2.0 * d.damping * c * r).powi(2)).sqrt();
+        let den = ((1.0 - r * r).powi(2) + (2.0 * d.damping * r).powi(2)).sqrt();
+        let theory = num / den;
+        let measured = measured_gain(d, f);
+        assert!(
+            (measured - theory).abs() < 0.015 * theory,
+            "feedforward {c}: gain {measured} vs theory {theory}"
+        );
+    }
+}
+
+#[test]
+fn with_feedforward_a_ramp_is_followed_without_the_bare_loops_lag() {
+    // Ramp following error behind the last target: 2 zeta / wn * v for a continuous ramp (7.2 ms at
+    // 40 Hz, 0.9), less half a period for the bare loop because its staircase of targets, each
+    // held for the period, runs on average dt / 2 ahead of the ramp; none with feedforward,
+    // where the target written before a SYNC is reached by the next one.
+    let v = 0.4;
+    for c in [0.0, 1.0] {
+        let d = DriveDynamics {
+            velocity_feedforward: c,
+            ..DriveDynamics::default()
+        };
+        let mut rig = Rig::with_dynamics(&HardwareMap::default_map(), d);
+        rig.enable();
+        let j = 3;
+        let mut q = rig.master.positions();
+        for _ in 0..600 {
+            q[j] += v * 1e-3;
+            rig.cycle(&q, false);
+        }
+        let lag = q[j] - rig.emulated(j).position();
+        let wn = 2.0 * std::f64::consts::PI * d.bandwidth_hz;
+        let theory = (1.0 - c) * (2.0 * d.damping / wn - 0.5e-3) * v;
+        assert!(
+            (lag - theory).abs() < 0.02 * (2.0 * d.damping / wn * v),
+            "feedforward {c}: lag {lag} rad vs theory {theory} rad"
+        );
+    }
 }
 
 #[test]

@@ -48,6 +48,11 @@ struct Args {
     /// Position-loop bandwidth of the emulated drives, Hz.
     #[arg(long, default_value_t = 40.0)]
     bandwidth: f64,
+    /// Velocity feedforward of the drives' position loop from the CSP target increments, 0 to 1
+    /// (1: interpolated targets followed with no steady lag, as CSP drives do; 0: the bare loop,
+    /// 7 ms behind a ramp at 40 Hz).
+    #[arg(long, default_value_t = 1.0)]
+    velocity_feedforward: f64,
     /// Write the DBC of this map to FILE and exit.
     #[arg(long, value_name = "FILE")]
     write_dbc: Option<std::path::PathBuf>,
@@ -211,6 +216,12 @@ pub fn run(args: &[String]) -> Result<()> {
     if !(a.bandwidth.is_finite() && a.bandwidth > 0.0 && a.bandwidth < 500.0) {
         bail!("--bandwidth {} must be in (0, 500) Hz", a.bandwidth);
     }
+    if !(0.0..=1.0).contains(&a.velocity_feedforward) {
+        bail!(
+            "--velocity-feedforward {} must be in [0, 1]",
+            a.velocity_feedforward
+        );
+    }
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration {d} must be a positive number of seconds");
@@ -223,6 +234,7 @@ pub fn run(args: &[String]) -> Result<()> {
         .collect::<Result<_>>()?;
     let dynamics = DriveDynamics {
         bandwidth_hz: a.bandwidth,
+        velocity_feedforward: a.velocity_feedforward,
         ..DriveDynamics::default()
     };
 
