@@ -6,6 +6,11 @@
 //!
 //! `--quick` uses short settings (loop 3 s per phase, SPH at the shipped LUT's resolution only,
 //! fewer samples elsewhere). `--out DIR` also writes `DIR/bench.md` and `DIR/bench.json`.
+//!
+//! After the loop kind, the same loop over vcan inside the emulated VM
+//! ([`crate::bench::rt_loop::vm_run`], minutes for the boot) goes into the loop's JSON as
+//! `"vcan_vm"` and into the table as rows marked emulated. `--skip-vm` leaves it out, and so does
+//! a machine where `rodyman hil` cannot run; either way a row says so and why.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -39,6 +44,9 @@ struct Args {
     /// 3600 without).
     #[arg(long)]
     timeout: Option<f64>,
+    /// Leave out the loop over vcan inside the emulated VM (which boots a VM: minutes).
+    #[arg(long)]
+    skip_vm: bool,
 }
 
 /// Arguments after `--json` for one kind.
@@ -406,7 +414,8 @@ fn loop_rows(v: &Value, emulated: bool, label: &str) -> anyhow::Result<Vec<Row>>
     let period = num(v, "/period_us").unwrap_or(1000.0);
     let fifo = v.pointer("/sched_fifo").and_then(Value::as_bool);
     let transport = v
-        .pointer("/transport")
+        .pointer("/transport_detail")
+        .or_else(|| v.pointer("/transport"))
         .and_then(Value::as_str)
         .unwrap_or("?");
     let note = format!(
@@ -500,6 +509,15 @@ pub fn rows_of(kind: &str, v: &Value) -> anyhow::Result<Vec<Row>> {
             for key in ["vm", "vcan_vm", "emulated_vcan"] {
                 if let Some(vm) = v.get(key).filter(|x| x.is_object()) {
                     rows.extend(loop_rows(vm, true, " (vcan in VM)")?);
+                }
+            }
+            // The VM run left out or failed: one row saying so, so the table is not silent.
+            for (key, what) in [("vcan_vm_skipped", "not run"), ("vcan_vm_error", "FAILED")] {
+                if let Some(why) = v.get(key).and_then(Value::as_str) {
+                    let mut row = Row::new(kind, "the loop over vcan in VM", "")
+                        .note(format!("{what}: {why}"));
+                    row.emulated = true;
+                    rows.push(row);
                 }
             }
         }
@@ -684,6 +702,10 @@ pub fn assemble(machine: &Machine, runs: &[KindRun], quick: bool) -> (String, Va
         };
         match parsed {
             Ok((rows, raw)) => {
+                // A VM run that was asked for and failed counts as a failed kind of its own.
+                if raw.get("vcan_vm_error").is_some() {
+                    failed.push(format!("{} (vcan in VM)", r.kind));
+                }
                 for row in &rows {
                     match row.met {
                         Some(true) => met += 1,
@@ -865,6 +887,11 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
                 r.seconds
             ),
         }
+        let r = if *kind == "loop" {
+            with_vm_loop(r, &a)
+        } else {
+            r
+        };
         runs.push(r);
     }
     let m = Machine {
@@ -889,11 +916,10 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     } else {
         print!("{md}");
     }
-    let failed: Vec<&str> = runs
-        .iter()
-        .filter(|r| matches!(r.outcome, Outcome::Failed(_)))
-        .map(|r| r.kind.as_str())
-        .collect();
+    let failed: Vec<&str> = json["summary"]["failed_kinds"]
+        .as_array()
+        .map(|f| f.iter().filter_map(Value::as_str).collect())
+        .unwrap_or_default();
     if !failed.is_empty() {
         anyhow::bail!(
             "{} of {} kinds failed ({}); the others are in the table",
@@ -903,6 +929,43 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The loop kind's run with the loop over vcan in the emulated VM added to its JSON: its
+/// figures as "vcan_vm", or why not as "vcan_vm_skipped" / "vcan_vm_error".
+fn with_vm_loop(mut r: KindRun, a: &Args) -> KindRun {
+    let Outcome::Ok(v) = &mut r.outcome else {
+        eprintln!("bench all: the loop over vcan in the VM is not run: the loop itself failed");
+        return r;
+    };
+    if a.skip_vm {
+        v["vcan_vm_skipped"] = Value::from("--skip-vm given");
+        return r;
+    }
+    if let Err(why) = crate::cmd::hil::availability() {
+        eprintln!("bench all: the loop over vcan in the VM is skipped: `rodyman hil` cannot run here: {why}");
+        v["vcan_vm_skipped"] = Value::from(format!("`rodyman hil` cannot run here: {why}"));
+        return r;
+    }
+    // The same seconds per phase as the loop kind (the boot comes on top).
+    let seconds = if a.quick { 3.0 } else { 10.0 };
+    eprintln!("bench all: loop over vcan in the emulated VM, {seconds} s per phase (the boot takes minutes) ...");
+    let t0 = Instant::now();
+    match crate::bench::rt_loop::vm_run(&hw_config::map::HardwareMap::default_map(), seconds, None)
+    {
+        Ok(vm) => {
+            eprintln!(
+                "bench all: loop over vcan in the VM: done in {:.1} s",
+                t0.elapsed().as_secs_f64()
+            );
+            v["vcan_vm"] = vm;
+        }
+        Err(e) => {
+            eprintln!("bench all: loop over vcan in the VM: FAILED: {e:#}");
+            v["vcan_vm_error"] = Value::from(format!("{e:#}"));
+        }
+    }
+    r
 }
 
 #[cfg(test)]
@@ -1090,6 +1153,37 @@ mod tests {
         v["native"] = json!(false);
         let rows = rows_of("loop", v).unwrap();
         assert!(rows.iter().all(|r| r.emulated));
+    }
+
+    #[test]
+    fn a_vm_loop_left_out_or_failed_gets_a_row_and_a_failure_only_when_it_failed() {
+        let mut runs = canned();
+        let Outcome::Ok(v) = &mut runs[1].outcome else {
+            unreachable!()
+        };
+        let mut loop_json = v.clone();
+        loop_json.as_object_mut().unwrap().remove("vm");
+        loop_json["vcan_vm_skipped"] = json!("`rodyman hil` cannot run here: no vng");
+        let (md, j) = assemble(&machine(), &[ok("loop", loop_json.clone())], true);
+        assert!(
+            md.contains("not run: `rodyman hil` cannot run here: no vng"),
+            "{md}"
+        );
+        assert_eq!(j["summary"]["failed_kinds"], json!([]));
+        loop_json.as_object_mut().unwrap().remove("vcan_vm_skipped");
+        loop_json["vcan_vm_error"] = json!("the VM run failed (exit status: 1)");
+        let (md, j) = assemble(&machine(), &[ok("loop", loop_json)], true);
+        let row = md
+            .lines()
+            .find(|l| l.contains("the loop over vcan in VM"))
+            .unwrap_or_else(|| panic!("{md}"));
+        assert!(
+            row.contains("[emulated]") && row.contains("FAILED: the VM run failed"),
+            "{row}"
+        );
+        assert_eq!(j["summary"]["failed_kinds"], json!(["loop (vcan in VM)"]));
+        // The native loop's own figures are still there.
+        assert!(md.contains("| missed deadlines |"), "{md}");
     }
 
     #[test]
