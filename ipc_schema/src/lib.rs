@@ -22,7 +22,7 @@ use iceoryx2::prelude::*;
 pub mod ports;
 
 /// Bumped whenever any payload's layout or meaning changes.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Service names. One constant per arrow of DESIGN.md section 1.
 pub mod service {
@@ -311,6 +311,11 @@ pub struct RobotState {
     pub fault: u32,
     /// Drive or joint index the fault refers to (u32::MAX when none).
     pub fault_index: u32,
+    /// Age of the oldest drive feedback of this cycle, in SYNCs (0: every drive answered the
+    /// last SYNC). `q`, `pin_measured` and the errors are from feedback this old: on a bus whose
+    /// answers come late (a loaded VM) a large error can be the age of the measurement, not of
+    /// the motion.
+    pub feedback_lag: u32,
 }
 
 /// Percentiles over a statistics window, microseconds.
@@ -577,7 +582,7 @@ const _: () = {
     assert!(core::mem::size_of::<Percentiles>() == 24);
     assert!(core::mem::size_of::<ToolPath>() == 27_048);
     assert!(core::mem::size_of::<PlanStatus>() == 72);
-    assert!(core::mem::size_of::<RobotState>() == 624);
+    assert!(core::mem::size_of::<RobotState>() == 632);
     assert!(core::mem::size_of::<RtStats>() == 104);
     assert!(core::mem::size_of::<FaultReport>() == 32);
     assert!(core::mem::size_of::<EStop>() == 24);

@@ -1115,6 +1115,7 @@ impl<D: Drives> Controller<D> {
         s.phase = self.phase;
         s.fault = self.fault.code();
         s.fault_index = self.fault_index;
+        s.feedback_lag = fb.iter().map(|f| u32::from(f.sync_lag)).max().unwrap_or(0);
     }
 }
 
@@ -1138,5 +1139,6 @@ fn empty_state() -> RobotState {
         phase: PathPhase::Hold.code(),
         fault: FaultCode::None.code(),
         fault_index: u32::MAX,
+        feedback_lag: 0,
     }
 }

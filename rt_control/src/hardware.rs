@@ -23,6 +23,8 @@ pub struct DriveFeedback {
     pub emcy: Option<u16>,
     /// The drive is in Operation Enabled.
     pub enabled: bool,
+    /// SYNCs between the one this feedback answered and the last one sent (0: fresh).
+    pub sync_lag: u8,
 }
 
 /// Progress of bringing the drives up.
@@ -186,6 +188,7 @@ impl Drives for SimulatedDrives {
             fault: self.fault[j],
             emcy: self.emcy[j],
             enabled: self.enabled && !self.fault[j],
+            sync_lag: 0,
         }
     }
 
@@ -232,6 +235,7 @@ impl<T: crate::can::CanTransport> Drives for crate::can::DriveSet<T> {
             fault: f.fault,
             emcy: f.last_emcy,
             enabled: f.state == crate::can::Cia402State::OperationEnabled,
+            sync_lag: f.sync_lag,
         }
     }
 

@@ -203,10 +203,6 @@ fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_
         run.feeder_rc, 0,
         "path_feeder failed (see feeder.err above)"
     );
-    let fig = |part: &str, what: &str| {
-        let v = &s[part][what];
-        (f(&v["max"]), f(&v["p99"]), f(&v["p50"]))
-    };
     eprintln!(
         "HIL tracking ({}, period {} s): path {} samples ({:.2} s), ended `{}`, final mode {}, \
          faults {}; RobotState received {} of {} tracking cycles",
@@ -221,18 +217,27 @@ fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_
         s["tracking_cycles_span"],
     );
     for part in ["transient", "after_transient", "primitive", "connecting"] {
-        let (pm, p99, _) = fig(part, "pin_position_error_m");
-        let (om, o99, _) = fig(part, "pin_orientation_error_rad");
-        let (hm, h99, _) = fig(part, "hands_relative_error_m");
+        for (label, v) in [("all", &s[part]), ("fresh", &s[part]["fresh"])] {
+            let g = |what: &str| (f(&v[what]["max"]), f(&v[what]["p99"]));
+            let (pm, p99) = g("pin_position_error_m");
+            let (om, o99) = g("pin_orientation_error_rad");
+            let (hm, h99) = g("hands_relative_error_m");
+            eprintln!(
+                "  {part:>15} {label:>5}: pin {:.3} mm max / {:.3} p99, orientation {:.3} deg \
+                 max / {:.3} p99, hands {:.3} mm max / {:.3} p99 ({} cycles)",
+                pm * 1e3,
+                p99 * 1e3,
+                om.to_degrees(),
+                o99.to_degrees(),
+                hm * 1e3,
+                h99 * 1e3,
+                v["pin_position_error_m"]["n"]
+            );
+        }
         eprintln!(
-            "  {part:>15}: pin {:.3} mm max / {:.3} p99, orientation {:.3} deg max / {:.3} p99, \
-             hands {:.3} mm max / {:.3} p99",
-            pm * 1e3,
-            p99 * 1e3,
-            om.to_degrees(),
-            o99.to_degrees(),
-            hm * 1e3,
-            h99 * 1e3
+            "  {part:>15}: fresh feedback in {:.1} % of the cycles, oldest {} SYNCs",
+            f(&s[part]["fresh_share"]) * 100.0,
+            s[part]["feedback_lag_max"]
         );
     }
     eprintln!("rt_control: {}", run.rt);
@@ -252,53 +257,42 @@ fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_
         seen * 100.0
     );
 
-    // Issue 3's limits on the rolling primitive (the pin on the dough at fixed height and
-    // angle), after the transient: pin within 1 mm and 0.5 deg, hands within 0.5 mm of the grasp.
-    // These are errors of the pin from the MEASURED joints (drive feedback) against the
-    // reference of the cycle, so they include the drives' following lag.
-    let (pm, _, _) = fig("primitive", "pin_position_error_m");
-    let (om, _, _) = fig("primitive", "pin_orientation_error_rad");
-    let (hm, h99, _) = fig("primitive", "hands_relative_error_m");
-    assert!(
-        s["primitive"]["pin_position_error_m"]["n"]
-            .as_u64()
-            .unwrap()
-            > 100,
-        "too few primitive samples: {s}"
-    );
-    assert!(pm <= 1e-3, "pin {pm} m off its reference on the primitive");
-    assert!(om <= 0.5f64.to_radians(), "pin orientation {om} rad off");
-    // Hands: the issue's 0.5 mm on the p99; the maximum came out 0.39-0.56 mm over the VM runs
-    // (one late TPDO at 5 ms is a cycle of one arm's motion), so the VM's maximum is held to
-    // 1 mm and the excess is reported on issue 3, not hidden.
-    assert!(
-        h99 <= 0.5e-3,
-        "hands p99 {h99} m off the grasp on the primitive"
-    );
-    let hands_max_limit = if run.mode == "vm" { 1.0e-3 } else { 0.5e-3 };
-    assert!(
-        hm <= hands_max_limit,
-        "hands {hm} m off the grasp on the primitive"
-    );
-    // The connecting moves (up to 0.25 m/s and 1 m/s^2) do not keep the issue's limits, here
-    // nor with the in-process emulated rig at 1 ms (1.65 mm, 0.38 deg, hands 2.0 mm): the pin is
-    // judged from the measured joints, which follow the setpoints with the emulated drives' lag
-    // (40 Hz position loop) plus a feedback cycle, and the two arms' lags differ; in the VM a
-    // late TPDO adds a cycle or more (maxima of 4 runs: 2.1 to 3.6 mm, 0.59 to 1.06 deg, hands
-    // 2.9 to 5.2 mm; p99 1.1 to 1.5 mm, 0.39 to 0.54 deg, hands 1.6 to 2.8 mm). Loose bounds on
-    // the p99, which the VM's stalls move less than the maxima, to catch regressions.
-    let (_, c99, _) = fig("connecting", "pin_position_error_m");
-    let (_, o99, _) = fig("connecting", "pin_orientation_error_rad");
-    let (_, h99, _) = fig("connecting", "hands_relative_error_m");
-    assert!(c99 <= 3e-3, "pin p99 {c99} m off on the connecting moves");
-    assert!(
-        o99 <= 1.5f64.to_radians(),
-        "pin orientation p99 {o99} rad off while connecting"
-    );
-    assert!(
-        h99 <= 5e-3,
-        "hands p99 {h99} m off the grasp on the connecting moves"
-    );
+    // Issue 3's limits over the whole path after the transient, the rolling primitive (the pin
+    // on the dough at fixed height and angle) and the connecting moves (up to 0.25 m/s and
+    // 1 m/s^2): pin within 1 mm and 0.5 deg, hands within 0.5 mm of the grasp. These are errors
+    // of the pin from the MEASURED joints (drive feedback) against the reference of the cycle,
+    // so they include the drives' following error; they are judged on the cycles whose
+    // feedback answered the last SYNC (RobotState.feedback_lag 0). In the VM a descheduled
+    // emulator answers a SYNC or more late, and such a cycle measures where the joints were a
+    // period (5 ms, 1.25 mm at 0.25 m/s) earlier: those cycles are counted and bounded loosely
+    // below, not judged against the limits. Natively every cycle is fresh.
+    for part in ["primitive", "connecting"] {
+        let fresh = &s[part]["fresh"];
+        let n = fresh["pin_position_error_m"]["n"].as_u64().unwrap_or(0);
+        let all = s[part]["pin_position_error_m"]["n"].as_u64().unwrap_or(0);
+        assert!(all > 100, "too few {part} samples: {s}");
+        // Most cycles are fresh even in a loaded VM (70-95 % seen); fewer means the emulator
+        // is starved, and the limits below would be judged on a biased few.
+        assert!(
+            n as f64 >= 0.5 * all as f64,
+            "{part}: only {n} of {all} cycles with fresh feedback"
+        );
+        let pm = f(&fresh["pin_position_error_m"]["max"]);
+        let om = f(&fresh["pin_orientation_error_rad"]["max"]);
+        let hm = f(&fresh["hands_relative_error_m"]["max"]);
+        assert!(pm <= 1e-3, "{part}: pin {pm} m off its reference");
+        assert!(om <= 0.5f64.to_radians(), "{part}: pin orientation {om} rad off");
+        assert!(hm <= 0.5e-3, "{part}: hands {hm} m off the grasp");
+        // Every cycle, late feedback included: a regression bound on the p99 (the VM's stalls
+        // move it less than the maximum).
+        let p99 = f(&s[part]["pin_position_error_m"]["p99"]);
+        let h99 = f(&s[part]["hands_relative_error_m"]["p99"]);
+        assert!(p99 <= 3e-3, "{part}: pin p99 {p99} m over all cycles");
+        assert!(h99 <= 5e-3, "{part}: hands p99 {h99} m over all cycles");
+        if run.mode != "vm" {
+            assert_eq!(n, all, "{part}: late feedback on a native bus");
+        }
+    }
     // At the end, holding still: the pin on its reference and the hands on the grasp.
     assert!(f(&s["final_pin_position_error_m"]) <= 1e-3, "{s}");
     assert!(f(&s["final_hands_relative_error_m"]) <= 0.5e-3, "{s}");

@@ -64,6 +64,7 @@ fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
         phase: 0,
         fault: 0,
         fault_index: u32::MAX,
+        feedback_lag: 0,
     }
 }
 

@@ -110,6 +110,7 @@ struct Rec {
     hands_err: f64,
     fault: u32,
     fault_index: u32,
+    feedback_lag: u32,
     q_cmd: [f64; ROBOT_JOINTS],
 }
 
@@ -127,6 +128,7 @@ impl Rec {
             hands_err: s.hands_relative_error,
             fault: s.fault,
             fault_index: s.fault_index,
+            feedback_lag: s.feedback_lag,
             q_cmd: s.q_cmd,
         }
     }
@@ -164,7 +166,7 @@ fn trace_line(f: &mut impl Write, s: &RobotState) -> Result<()> {
         .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
     writeln!(
         f,
-        "{},{},{},{},{},{},{},{:.9},{:.9},{:.9},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+        "{},{},{},{},{},{},{},{:.9},{:.9},{:.9},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
         s.timestamp_ns,
         s.cycle,
         s.mode,
@@ -184,7 +186,8 @@ fn trace_line(f: &mut impl Write, s: &RobotState) -> Result<()> {
         s.dq[16],
         s.q[17],
         s.q_cmd[17],
-        s.dq[17]
+        s.dq[17],
+        s.feedback_lag
     )?;
     Ok(())
 }
@@ -227,7 +230,7 @@ fn run() -> Result<Value> {
                 f,
                 "t_ns,cycle,mode,phase,path_id,index,buffered,pos_err,ori_err,hands_err,fault,\
                  fault_index,worst_following_joint,worst_following_rad,neck1_q,neck1_q_cmd,\
-                 neck1_dq,neck2_q,neck2_q_cmd,neck2_dq"
+                 neck1_dq,neck2_q,neck2_q_cmd,neck2_dq,feedback_lag"
             )?;
             Some(f)
         }
@@ -405,12 +408,27 @@ fn run() -> Result<Value> {
         .copied()
         .filter(|r| r.phase != PathPhase::Primitive.code())
         .collect();
+    // All cycles, and the cycles whose feedback answered the last SYNC: a TPDO that comes a
+    // SYNC late (a descheduled emulator in the VM) reports where the joints were a period
+    // earlier, an error of the measurement's age rather than of the motion.
     let figures = |rs: &[&Rec]| {
-        json!({
-            "pin_position_error_m": stats(rs.iter().map(|r| r.pos_err).collect()),
-            "pin_orientation_error_rad": stats(rs.iter().map(|r| r.ori_err).collect()),
-            "hands_relative_error_m": stats(rs.iter().map(|r| r.hands_err).collect()),
-        })
+        let fresh: Vec<&Rec> = rs.iter().copied().filter(|r| r.feedback_lag == 0).collect();
+        let of = |rs: &[&Rec]| {
+            json!({
+                "pin_position_error_m": stats(rs.iter().map(|r| r.pos_err).collect()),
+                "pin_orientation_error_rad": stats(rs.iter().map(|r| r.ori_err).collect()),
+                "hands_relative_error_m": stats(rs.iter().map(|r| r.hands_err).collect()),
+            })
+        };
+        let mut v = of(rs);
+        v["fresh"] = of(&fresh);
+        v["fresh_share"] = json!(if rs.is_empty() {
+            0.0
+        } else {
+            fresh.len() as f64 / rs.len() as f64
+        });
+        v["feedback_lag_max"] = json!(rs.iter().map(|r| r.feedback_lag).max().unwrap_or(0));
+        v
     };
     let transient_recs: Vec<&Rec> = tracked
         .iter()
