@@ -1115,7 +1115,17 @@ impl<D: Drives> Controller<D> {
         s.phase = self.phase;
         s.fault = self.fault.code();
         s.fault_index = self.fault_index;
-        s.feedback_lag = fb.iter().map(|f| u32::from(f.sync_lag)).max().unwrap_or(0);
+        // A drive whose TPDO did not come this cycle still holds the last one: its age grows by
+        // the cycles since, on top of how late it already was when it came.
+        let cycle = self.cycle;
+        s.feedback_lag = fb
+            .iter()
+            .map(|f| {
+                let since = f.last_rx_cycle.map_or(cycle, |c| cycle.saturating_sub(c));
+                u32::from(f.sync_lag).saturating_add(u32::try_from(since).unwrap_or(u32::MAX))
+            })
+            .max()
+            .unwrap_or(0);
     }
 }
 

@@ -23,7 +23,8 @@ pub struct DriveFeedback {
     pub emcy: Option<u16>,
     /// The drive is in Operation Enabled.
     pub enabled: bool,
-    /// SYNCs between the one this feedback answered and the last one sent (0: fresh).
+    /// SYNCs between the one this feedback answered and the last one sent, when it was received
+    /// (0: fresh then; it ages by the cycles since `last_rx_cycle`).
     pub sync_lag: u8,
 }
 

@@ -183,6 +183,36 @@ fn a_silent_drive_stops_every_axis_with_a_feedback_timeout() {
 }
 
 #[test]
+fn robot_state_reports_the_age_of_the_oldest_drive_feedback() {
+    let (_, mut c) = holding();
+    assert_eq!(
+        c.robot_state().feedback_lag,
+        0,
+        "every drive answers each SYNC"
+    );
+    // Two SYNCs late: within the map's tolerance for late TPDOs or not, the age is reported.
+    c.drives_mut()
+        .emulated_drive_mut(7)
+        .unwrap()
+        .inject(InjectedFault::LateTpdo { syncs: 2 });
+    run(&mut c, 10);
+    assert_eq!(c.robot_state().feedback_lag, 2);
+    c.drives_mut()
+        .emulated_drive_mut(7)
+        .unwrap()
+        .inject(InjectedFault::Heal);
+    run(&mut c, 3);
+    assert_eq!(c.robot_state().feedback_lag, 0);
+    // A silent drive: its last feedback ages by one every cycle until the timeout.
+    c.drives_mut()
+        .emulated_drive_mut(3)
+        .unwrap()
+        .inject(InjectedFault::Silent);
+    run(&mut c, 4);
+    assert_eq!(c.robot_state().feedback_lag, 4);
+}
+
+#[test]
 fn an_emcy_from_a_drive_stops_every_axis_with_a_drive_fault_naming_the_code() {
     let (_map, mut c) = holding();
     c.drives_mut()

@@ -249,10 +249,13 @@ fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_
     assert_eq!(s["final_mode"], "Holding");
     assert_eq!(run.rt_rc, 0, "rt_control exit code");
     assert_eq!(run.rt["faults"], 0, "{}", run.rt);
-    // The reader saw nearly every cycle (RobotState is latest-wins with a buffer of 2).
+    // The reader saw nearly every cycle (RobotState is latest-wins with a buffer of 2); in the
+    // VM, on a loaded host, the feeder is descheduled past two cycles often enough to miss
+    // 10-25 % of them (76-86 % seen over 4 runs), which thins the statistics but biases none.
     let seen = f(&s["tracking_states"]) / f(&s["tracking_cycles_span"]);
+    let seen_min = if run.mode == "vm" { 0.6 } else { 0.9 };
     assert!(
-        seen > 0.9,
+        seen > seen_min,
         "RobotState seen in {:.1} % of the cycles",
         seen * 100.0
     );
@@ -281,7 +284,10 @@ fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_
         let om = f(&fresh["pin_orientation_error_rad"]["max"]);
         let hm = f(&fresh["hands_relative_error_m"]["max"]);
         assert!(pm <= 1e-3, "{part}: pin {pm} m off its reference");
-        assert!(om <= 0.5f64.to_radians(), "{part}: pin orientation {om} rad off");
+        assert!(
+            om <= 0.5f64.to_radians(),
+            "{part}: pin orientation {om} rad off"
+        );
         assert!(hm <= 0.5e-3, "{part}: hands {hm} m off the grasp");
         // Every cycle, late feedback included: a regression bound on the p99 (the VM's stalls
         // move it less than the maximum).
