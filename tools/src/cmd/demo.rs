@@ -37,6 +37,11 @@ pub struct Args {
     /// Plant scenario (SPH parameters; default: the demo scenario, which differs from the LUT's).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    /// CPU reserved for the rt_control loop: `auto` (the last one, where there are two or more),
+    /// `none`, or a CPU number. Every other process of the demo runs on the remaining CPUs, so
+    /// that the SPH plant and perception never share a core with the 1 kHz loop.
+    #[arg(long, default_value = "auto")]
+    pub rt_cpu: String,
     /// Give up after this many seconds.
     #[arg(long, default_value_t = 600.0)]
     pub timeout: f64,
@@ -70,6 +75,42 @@ fn sibling(name: &str) -> Result<PathBuf> {
         p.display()
     );
     Ok(p)
+}
+
+/// Reserves a CPU for the rt_control loop (`--rt-cpu`): this process, and so every child it
+/// starts, is restricted to the other CPUs; rt_control pins its loop thread to the reserved one
+/// (`--cpu`). Without it the loop thread shares both cores of this machine with the SPH plant's
+/// rayon workers and perception, whose kernel time (page faults, munmap of frame buffers) delays
+/// its wake-up even at SCHED_FIFO on a kernel without PREEMPT_RT.
+fn reserve_rt_cpu(spec: &str) -> Result<Option<usize>> {
+    let allowed = rt_control::rt::allowed_cpus().context("reading this process's CPU set")?;
+    let cpu = match spec {
+        "none" => return Ok(None),
+        "auto" => match allowed.last() {
+            Some(&c) if allowed.len() >= 2 => c,
+            _ => {
+                eprintln!(
+                    "[demo] one CPU only: the rt_control loop shares it with the other processes"
+                );
+                return Ok(None);
+            }
+        },
+        n => {
+            let c: usize = n.parse().map_err(|_| {
+                anyhow::anyhow!("--rt-cpu takes auto, none or a CPU number, not `{n}`")
+            })?;
+            anyhow::ensure!(
+                allowed.contains(&c) && allowed.len() >= 2,
+                "--rt-cpu {c}: this process may run on CPUs {allowed:?}; the reserved CPU must be one \
+                 of them and another must remain for the rest"
+            );
+            c
+        }
+    };
+    let rest: Vec<usize> = allowed.iter().copied().filter(|&c| c != cpu).collect();
+    rt_control::rt::restrict_to(&rest).context("restricting the demo to the other CPUs")?;
+    eprintln!("[demo] CPU {cpu} reserved for the rt_control loop; the other processes on {rest:?}");
+    Ok(Some(cpu))
 }
 
 /// Chooses the CAN carrier and says why.
@@ -113,6 +154,7 @@ fn run_demo(a: &Args) -> Result<()> {
             cleaned.removed
         );
     }
+    let rt_cpu = reserve_rt_cpu(&a.rt_cpu)?;
     let (transport, can_note) = choose_can(&a.can)?;
     eprintln!("[demo] CAN: {can_note}");
     let target = crate::demo::parse_target(&a.target)?;
@@ -126,7 +168,11 @@ fn run_demo(a: &Args) -> Result<()> {
         None => crate::demo::default_lut_path()?,
     };
     let rodyman = std::env::current_exe()?;
-    let plan = crate::demo::ChildPlan::new(a, &map_args, &transport, &lut, &out)?;
+    let mut plan = crate::demo::ChildPlan::new(a, &map_args, &transport, &lut, &out)?;
+    if let Some(cpu) = rt_cpu {
+        plan.rt_control
+            .extend(["--cpu".to_string(), cpu.to_string()]);
+    }
 
     let mut sup = Supervisor::new(&out.join("logs"))?;
     let mut monitor = Monitor::open(&target)?;
@@ -267,5 +313,39 @@ fn break_with_log(out: &Path, name: &str) {
         for l in tail.into_iter().rev() {
             eprintln!("    {l}");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::reserve_rt_cpu;
+
+    #[test]
+    fn a_bad_rt_cpu_is_refused_naming_what_it_takes() {
+        let e = reserve_rt_cpu("fast").unwrap_err().to_string();
+        assert!(e.contains("auto, none or a CPU number"), "{e}");
+        let e = reserve_rt_cpu("4095").unwrap_err().to_string();
+        assert!(
+            e.contains("--rt-cpu 4095") && e.contains("may run on CPUs"),
+            "{e}"
+        );
+        assert_eq!(reserve_rt_cpu("none").unwrap(), None);
+    }
+
+    #[test]
+    fn reserving_a_cpu_restricts_this_thread_to_the_others() {
+        // On this thread only (sched_setaffinity on pid 0 is per thread), so the other tests
+        // keep their CPUs.
+        let before = rt_control::rt::allowed_cpus().unwrap();
+        std::thread::spawn(move || match reserve_rt_cpu("auto").unwrap() {
+            Some(cpu) => {
+                let now = rt_control::rt::allowed_cpus().unwrap();
+                assert!(!now.contains(&cpu));
+                assert_eq!(now.len(), before.len() - 1);
+            }
+            None => assert_eq!(before.len(), 1),
+        })
+        .join()
+        .unwrap();
     }
 }

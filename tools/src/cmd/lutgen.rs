@@ -162,6 +162,15 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             "shard"
         });
         bar.set_position(p.done as u64);
+        // Discovery has no known end (the states found decide it): a line every 5 expansions.
+        if !tty && p.discovering && p.done >= last_line + 5 {
+            last_line = p.done;
+            eprintln!(
+                "lutgen: discovering the states: {} expansion passes simulated, {:.0} s elapsed",
+                p.done,
+                t0.elapsed().as_secs_f64()
+            );
+        }
         let step = (p.total / 10).max(1);
         if !tty && !p.discovering && (p.done >= last_line + step || p.done == p.total) {
             last_line = p.done;
