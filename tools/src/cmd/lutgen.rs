@@ -149,6 +149,9 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut phase = true;
     let mut last_line = 0usize;
+    // Transitions already in the checkpoint when the shard phase began, and when: a resumed run's
+    // rate counts only what it simulates (indicatif's counts the jump to the checkpoint's end).
+    let mut resumed: Option<(usize, std::time::Instant)> = None;
     let out = run_shard(&scn, spec, n_states, &ck, &mut |p| {
         if p.discovering != phase || bar.length() != Some(p.total as u64) {
             phase = p.discovering;
@@ -171,11 +174,20 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
                 t0.elapsed().as_secs_f64()
             );
         }
+        if !p.discovering && resumed.is_none() {
+            resumed = Some((p.done, std::time::Instant::now()));
+        }
         let step = (p.total / 10).max(1);
         if !tty && !p.discovering && (p.done >= last_line + step || p.done == p.total) {
             last_line = p.done;
             let el = t0.elapsed().as_secs_f64();
-            let rate = bar.per_sec();
+            let (done0, since) = resumed.unwrap_or((p.done, std::time::Instant::now()));
+            let secs = since.elapsed().as_secs_f64();
+            let rate = if secs > 0.0 {
+                (p.done - done0) as f64 / secs
+            } else {
+                0.0
+            };
             let eta = if rate > 0.0 {
                 (p.total - p.done) as f64 / rate
             } else {
