@@ -32,10 +32,16 @@ fn assert_within(r: &CaseResult) {
 }
 
 // Known failure, reported on issue 4: the colour-field volume after a pass over a 2 mm-particle
-// disk reads 2.4 % low (the solver's own density-based volume says 0.04 %); run it with
+// disk reads 2.4 % HIGH (6.1 % with the Uzawa coupling). Diagnosed 2026-12-15: the body
+// expands. The estimator is within 0.1 % on the undeformed lattice and within 1.4 % under a
+// random jitter of 0.2 spacings, but during the pass the median particle density falls to
+// 0.84-0.89 rho0 (0.75-0.77 with Uzawa) and the mean of the denser half to 0.97 (0.90): IISPH
+// clamps pressure at zero, so nothing pulls apart particles back together where the pin
+// stretches the sheet. A fix (bounded tension away from the free surface, or particle
+// shifting) changes every transition, so it comes with a regenerated LUT. Run it with
 // `cargo test --release -p dough_sim --test validation -- --ignored`.
 #[test]
-#[ignore = "known failure: colour-field volume 2.4 % off after a pass (limit 1 %), issue 4"]
+#[ignore = "known failure: the body expands 2.4 % (colour field) over a pass (limit 1 %), issue 4"]
 fn a_rolling_pin_pass_keeps_the_dough_volume_within_one_percent() {
     assert_within(&case("volume"));
 }
