@@ -162,6 +162,8 @@ fn fresh_observation(
     timeout: Duration,
 ) -> anyhow::Result<DoughShape> {
     let t0 = Instant::now();
+    // The last failure perception reported, for the error when no valid state comes.
+    let mut last_failure: Option<(PerceptionStatus, u64)> = None;
     loop {
         while let Some(s) = ports
             .dough
@@ -176,7 +178,15 @@ fn fresh_observation(
             match PerceptionStatus::try_from(m.status) {
                 Ok(PerceptionStatus::Ok) => {}
                 Ok(other) => {
-                    eprintln!("planner: perception reports {other:?}; waiting");
+                    let n = match last_failure {
+                        Some((s, n)) if s == other => n + 1,
+                        _ => 1,
+                    };
+                    // A line when the failure starts and every 50 frames after, not per frame.
+                    if n == 1 || n % 50 == 0 {
+                        eprintln!("planner: perception reports {other:?} ({n} frames); waiting");
+                    }
+                    last_failure = Some((other, n));
                     continue;
                 }
                 Err(e) => {
@@ -193,10 +203,17 @@ fn fresh_observation(
             }
         }
         if t0.elapsed() > timeout {
-            bail!(
-                "no fresh valid DoughState within {:.0} s",
-                timeout.as_secs_f64()
-            );
+            match last_failure {
+                Some((s, n)) => bail!(
+                    "no fresh valid DoughState within {:.0} s: perception reported {s:?} on the \
+                     last {n} frames",
+                    timeout.as_secs_f64()
+                ),
+                None => bail!(
+                    "no fresh valid DoughState within {:.0} s",
+                    timeout.as_secs_f64()
+                ),
+            }
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -302,7 +319,16 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
     let mut after_ns = 0u64;
     let mut path_id = 0u64;
     loop {
-        let y = fresh_observation(&ports, after_ns, timeout)?;
+        let y = match fresh_observation(&ports, after_ns, timeout) {
+            Ok(y) => y,
+            Err(e) => {
+                // Said, then published: a supervisor that sees `Failed` finds the reason logged.
+                eprintln!("planner: {e:#}");
+                st.phase = PlanPhase::Failed.code();
+                publish(&ports.status, &st)?;
+                return Err(e);
+            }
+        };
         let c = planner.cost.cost(&y);
         st.cost = c.raw;
         st.iou = c.iou;

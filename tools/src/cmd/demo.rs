@@ -218,6 +218,14 @@ fn run_demo(a: &Args) -> Result<()> {
             break crate::demo::Outcome::TimedOut;
         }
         if let Some((name, st)) = sup.reap().into_iter().next() {
+            // The planner exits right after it publishes Done or Failed: an outcome, not a crash.
+            if name == "planner" {
+                match monitor.poll()? {
+                    MonitorEvent::Done => break crate::demo::Outcome::Done,
+                    MonitorEvent::Failed => break crate::demo::Outcome::PlannerGaveUp,
+                    _ => {}
+                }
+            }
             monitor.finish();
             break_with_log(&out, &name);
             return Err(anyhow::anyhow!(
