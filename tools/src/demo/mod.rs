@@ -133,6 +133,11 @@ impl ChildPlan {
                 &a.max_actions.to_string(),
                 "--log-dir",
                 &out.join("planner").display().to_string(),
+                // A plant pass takes 2-7 s here and perception answers at the camera rate: 20 s
+                // without a valid observation is a dough perception cannot describe (a strip
+                // torn off by a pass: SeveralBlobs), which ends the run instead of idling 60 s.
+                "--timeout-s",
+                "20",
             ])),
         })
     }
