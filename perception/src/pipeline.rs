@@ -5,19 +5,22 @@
 //!    still ~30 px wide) and their corners refined on the full image.
 //! 3. Homography image -> plate from all corners found (>= 3 markers = 12 points), with its
 //!    reprojection error; the camera pose follows from it and the intrinsics.
-//! 4. Warp to a coarse top view of the whole plate (plate frame D, twice `top_view_resolution`):
-//!    clipped-white share, HSV segmentation, opening + closing, exactly one blob of plausible size.
+//! 4. Warp (nearest-neighbour) to a coarse top view of the whole plate (plate frame D, twice
+//!    `top_view_resolution`): clipped-white share, HSV segmentation, opening + closing, exactly
+//!    one blob of plausible size.
 //! 5. Warp the blob's box (+4 mm) alone to the metric top view (`top_view_resolution` m/px) and
 //!    segment it the same way: the dough is the largest blob there.
 //! 6. Parallax: the homography is exact on the plate (z = 0) only. Seen from a tilted camera the
 //!    top face of a dough of thickness h lands farther out than its base; the silhouette mapped to
 //!    z = 0 contains the base outline, mapped to z = h it contains the top outline. For a slab both
 //!    are the outline S, so S = (silhouette at z = 0) AND (silhouette at z = h); between the two
-//!    planes a pinhole view is a scaling about the camera's nadir by Z / (Z - h), one `warpAffine`.
+//!    planes a pinhole view is a scaling about the camera's nadir by Z / (Z - h), one
+//!    nearest-neighbour pass over the blob's box.
 //! 7. Describe: centroid, theta, radii ([`crate::describe`]); thickness from depth
 //!    ([`crate::depth`]) or dough volume / area, iterated with step 6.
 //!
-//! Buffers are kept across frames, so the steady state re-allocates only OpenCV's small vectors.
+//! Buffers are kept across frames, so the steady state re-allocates only OpenCV's own temporaries
+//! (and the fine box's buffers when its size changes).
 
 use crate::depth::{fit_plane, interquartile_mean, DepthView, Pinhole};
 use crate::describe::{describe, MaskView, TopView};
@@ -176,6 +179,9 @@ struct Pose {
 }
 
 impl Pose {
+    /// Image point of `p` (in D). The per-frame loops project rows of points incrementally
+    /// instead (`HeightLookup::row`); this is the reference they follow, checked in the tests.
+    #[cfg(test)]
     fn project(&self, p: Vector3<f64>) -> Option<[f64; 2]> {
         let c = self.r * p + self.t;
         (c.z > 1e-6).then(|| {
@@ -205,6 +211,11 @@ pub struct Perception {
     edge_zone: Mat,
     /// Top-view pixels of the plate inside the edge band.
     plate_px: f64,
+    /// The plane fit's 4 mm sample grid outside the edge zone, fixed by the plate: rows
+    /// `(j, range in plate_grid_cols)`, so a frame does not read `edge_zone` at every sample.
+    plate_grid_rows: GridRows,
+    /// Columns of the rows of `plate_grid_rows`.
+    plate_grid_cols: Vec<usize>,
     gray: Mat,
     small: Mat,
     /// The whole top view at the coarse resolution.
@@ -216,17 +227,31 @@ pub struct Perception {
     top_transform: Option<Matrix3<f64>>,
     /// The cleaned dough mask of `top`.
     fine_mask: Mat,
-    hsv: Mat,
-    raw_mask: Mat,
+    /// HSV, raw dough mask and morphology temporary of the coarse view and of the fine box:
+    /// one set each, so that neither is reallocated at the other's size twice a frame.
+    coarse_hsv: Mat,
+    coarse_raw: Mat,
+    coarse_tmp: Mat,
+    fine_hsv: Mat,
+    fine_raw: Mat,
+    fine_tmp: Mat,
     mask0: Mat,
     blob0: Mat,
-    blob_h: Mat,
+    /// Where `blob0` may be non-zero.
+    blob0_dirty: cvcore::Rect,
+    /// Source column of each box column of the parallax scaling, kept across frames.
+    cols: Vec<usize>,
     final_mask: Mat,
+    /// Where `final_mask` may be non-zero.
+    final_dirty: cvcore::Rect,
     /// Bounding box of the dough blob in the top view (+4 px).
     roi: cvcore::Rect,
     /// Height samples of the interior and the rim, kept across frames.
     heights: [Vec<f64>; 2],
-    tmp: Mat,
+    /// Bare-plate points of the plane fit, kept across frames.
+    plane_pts: Vec<Vector3<f64>>,
+    /// Clipped pixels of the half-size image.
+    small_tmp: Mat,
     trace: Trace,
 }
 
@@ -338,6 +363,7 @@ impl Perception {
             );
             imgproc::rectangle(&mut edge_zone, r, white, -1, imgproc::LINE_8, 0)?;
         }
+        let (plate_grid_rows, plate_grid_cols) = plate_grid(&view, &edge_zone)?;
         // Coarse pixel (i, j) covers fine pixels 2i..2i+1, 2j..2j+1 (one more column or row of
         // table when the fine view's size is odd).
         let coarse = TopView {
@@ -351,6 +377,8 @@ impl Perception {
             view,
             coarse,
             plate_px,
+            plate_grid_rows,
+            plate_grid_cols,
             dict,
             params,
             kernel,
@@ -362,15 +390,22 @@ impl Perception {
             top_roi: cvcore::Rect::default(),
             top_transform: None,
             fine_mask: Mat::default(),
-            hsv: Mat::default(),
-            raw_mask: Mat::default(),
+            coarse_hsv: Mat::default(),
+            coarse_raw: Mat::default(),
+            coarse_tmp: Mat::default(),
+            fine_hsv: Mat::default(),
+            fine_raw: Mat::default(),
+            fine_tmp: Mat::default(),
             mask0: Mat::default(),
             blob0: Mat::default(),
-            blob_h: Mat::default(),
+            blob0_dirty: cvcore::Rect::default(),
+            cols: Vec::new(),
             final_mask: Mat::default(),
+            final_dirty: cvcore::Rect::default(),
             roi: cvcore::Rect::default(),
             heights: [Vec::new(), Vec::new()],
-            tmp: Mat::default(),
+            plane_pts: Vec::new(),
+            small_tmp: Mat::default(),
             trace: Trace::default(),
         })
     }
@@ -485,12 +520,12 @@ impl Perception {
         }
         imgproc::threshold(
             &self.small,
-            &mut self.tmp,
+            &mut self.small_tmp,
             249.0,
             255.0,
             imgproc::THRESH_BINARY,
         )?;
-        let sat = cvcore::count_non_zero(&self.tmp)? as f64 / self.small.total() as f64;
+        let sat = cvcore::count_non_zero(&self.small_tmp)? as f64 / self.small.total() as f64;
         if sat > self.cfg.max_saturated_frame_fraction {
             return Err(PerceptionError::Overexposed {
                 percent: 100.0 * sat,
@@ -531,35 +566,45 @@ impl Perception {
             0.0,
         );
         let t_coarse = Matrix3::from_fn(|r, c| self.coarse.plate_to_px()[r][c]) * h_ip;
+        // Nearest-neighbour: the coarse view only finds the one blob, its box, the clipped share
+        // and the bare plate; the outline is measured on the fine view, bilinear. Its 1 mm
+        // pixels sample the ~0.6 mm image pixels sparsely either way, and nearest costs about
+        // half of bilinear (0.5 -> 0.3 ms). On the accuracy scenes the states moved by ~1 um
+        // (thickness, via the plane fit's bare-plate samples), both ways.
         imgproc::warp_perspective(
             &color,
             &mut self.coarse_top,
             &mat3(&t_coarse)?,
             Size::new(self.coarse.nx as i32, self.coarse.ny as i32),
-            imgproc::INTER_LINEAR,
+            imgproc::INTER_NEAREST,
             cvcore::BORDER_CONSTANT,
             Scalar::all(0.0),
         )?;
         lap(&mut self.trace, 2);
-        imgproc::cvt_color(&self.coarse_top, &mut self.hsv, hsv_code, 0)?;
+        imgproc::cvt_color(&self.coarse_top, &mut self.coarse_hsv, hsv_code, 0)?;
         // Clipped white on the plate (low saturation, value at the top): edge pixels that mix
         // dough and clipped plate shift the outline, so such a frame is refused.
         cvcore::in_range(
-            &self.hsv,
+            &self.coarse_hsv,
             &Scalar::new(0.0, 0.0, 250.0, 0.0),
             &Scalar::new(180.0, 40.0, 255.0, 0.0),
-            &mut self.tmp,
+            &mut self.coarse_tmp,
         )?;
-        let clipped =
-            cvcore::count_non_zero(&self.tmp)? as f64 * (COARSE * COARSE) as f64 / self.plate_px;
+        let clipped = cvcore::count_non_zero(&self.coarse_tmp)? as f64 * (COARSE * COARSE) as f64
+            / self.plate_px;
         if clipped > self.cfg.max_saturated_fraction {
             return Err(PerceptionError::Overexposed {
                 percent: 100.0 * clipped,
                 limit: 100.0 * self.cfg.max_saturated_fraction,
             });
         }
-        cvcore::in_range(&self.hsv, &lo, &hi, &mut self.raw_mask)?;
-        clean_mask(&self.raw_mask, &mut self.tmp, &mut self.mask0, &self.kernel)?;
+        cvcore::in_range(&self.coarse_hsv, &lo, &hi, &mut self.coarse_raw)?;
+        clean_mask(
+            &self.coarse_raw,
+            &mut self.coarse_tmp,
+            &mut self.mask0,
+            &self.kernel,
+        )?;
         let coarse_blob = one_blob(&self.mask0, self.cfg.min_blob_area, self.coarse.res)?;
         let cb = imgproc::bounding_rect(&coarse_blob)?;
         let full = cvcore::Rect::new(0, 0, self.view.nx as i32, self.view.ny as i32);
@@ -595,11 +640,11 @@ impl Perception {
                 cvcore::BORDER_CONSTANT,
                 Scalar::all(0.0),
             )?;
-            imgproc::cvt_color(&self.top, &mut self.hsv, hsv_code, 0)?;
-            cvcore::in_range(&self.hsv, &lo, &hi, &mut self.raw_mask)?;
+            imgproc::cvt_color(&self.top, &mut self.fine_hsv, hsv_code, 0)?;
+            cvcore::in_range(&self.fine_hsv, &lo, &hi, &mut self.fine_raw)?;
             clean_mask(
-                &self.raw_mask,
-                &mut self.tmp,
+                &self.fine_raw,
+                &mut self.fine_tmp,
                 &mut self.fine_mask,
                 &self.kernel,
             )?;
@@ -629,10 +674,17 @@ impl Perception {
             }
             break c;
         };
-        zeroed(&mut self.blob0, self.view.ny as i32, self.view.nx as i32)?;
-        fill_contour(&mut self.blob0, &contour0, Point::new(fr.x, fr.y))?;
         let bb = imgproc::bounding_rect(&contour0)?;
         let bb = cvcore::Rect::new(bb.x + fr.x, bb.y + fr.y, bb.width, bb.height);
+        zeroed(
+            &mut self.blob0,
+            self.view.ny as i32,
+            self.view.nx as i32,
+            &mut self.blob0_dirty,
+        )?;
+        // The filled contour lies in its bounding box.
+        self.blob0_dirty = bb;
+        fill_contour(&mut self.blob0, &contour0, Point::new(fr.x, fr.y))?;
         self.roi = cvcore::Rect::new(bb.x - 4, bb.y - 4, bb.width + 8, bb.height + 8) & full;
 
         // 6./7. Thickness and parallax, two rounds: each thickness estimate sharpens the outline,
@@ -643,7 +695,7 @@ impl Perception {
             height: h,
         });
         let plane = match (&depth, &pose) {
-            (Some(d), Some(p)) => self.plate_plane(d, p, &k)?,
+            (Some(d), Some(p)) => self.plate_plane(d, p)?,
             _ => None,
         };
         lap(&mut self.trace, 3);
@@ -676,7 +728,9 @@ impl Perception {
             &mut self.final_mask,
             self.view.ny as i32,
             self.view.nx as i32,
+            &mut self.final_dirty,
         )?;
+        self.final_dirty = roi;
         // Fixed point: outline(rim height) -> heights. Converges in 2 to 4 rounds.
         let mut rim = top;
         let mut settled = false;
@@ -684,7 +738,7 @@ impl Perception {
             correct_parallax(
                 &self.blob0,
                 &mut self.final_mask,
-                &mut self.blob_h,
+                &mut self.cols,
                 roi,
                 &self.view,
                 pose.as_ref(),
@@ -714,7 +768,7 @@ impl Perception {
             correct_parallax(
                 &self.blob0,
                 &mut self.final_mask,
-                &mut self.blob_h,
+                &mut self.cols,
                 roi,
                 &self.view,
                 pose.as_ref(),
@@ -730,13 +784,7 @@ impl Perception {
         // Edge check on the corrected outline: the parallax of a thick dough must not make a dough
         // 5 mm from the edge look like it touches it.
         // (final_mask is empty outside the box.)
-        cvcore::bitwise_and(
-            &Mat::roi(&self.final_mask, roi)?,
-            &Mat::roi(&self.edge_zone, roi)?,
-            &mut self.tmp,
-            &cvcore::no_array(),
-        )?;
-        if cvcore::count_non_zero(&self.tmp)? > 0 {
+        if overlap(&self.final_mask, &self.edge_zone, roi)? {
             return Err(PerceptionError::TouchesEdge {
                 margin_mm: self.cfg.plate.edge_margin * 1e3,
             });
@@ -883,77 +931,125 @@ impl Perception {
     /// The plate plane from depth at bare-plate top-view pixels (not dough, not markers, not the
     /// edge band), every 4 mm.
     fn plate_plane(
-        &self,
+        &mut self,
         d: &DepthView,
         pose: &Pose,
-        k: &Pinhole,
     ) -> Result<Option<crate::depth::Plane>, PerceptionError> {
-        let step = ((0.004 / self.view.res).round() as usize).max(1);
         // Dough is looked for on the coarse mask (mask0), a guard of 10 mm around it.
         let guard = ((0.01 / self.coarse.res).round() as i64).max(1);
         let mask = self.mask0.data_bytes()?;
-        let zone = self.edge_zone.data_bytes()?;
-        let (nx, ny) = (self.view.nx, self.view.ny);
         let (cx, cy) = (self.coarse.nx, self.coarse.ny);
-        let near_dough = |i: usize, j: usize| {
-            let (i, j) = (i / COARSE as usize, j / COARSE as usize);
-            for (di, dj) in [(0, 0), (guard, 0), (-guard, 0), (0, guard), (0, -guard)] {
-                let (a, b) = (i as i64 + di, j as i64 + dj);
-                if a >= 0
-                    && b >= 0
-                    && (a as usize) < cx
-                    && (b as usize) < cy
-                    && mask[b as usize * cx + a as usize] != 0
-                {
-                    return true;
-                }
+        let coarse_row = |b: i64| -> &[u8] {
+            if b >= 0 && (b as usize) < cy {
+                &mask[b as usize * cx..(b as usize + 1) * cx]
+            } else {
+                &[]
             }
-            false
         };
-        let mut pts = Vec::new();
-        for j in (0..ny).step_by(step) {
-            for i in (0..nx).step_by(step) {
-                if zone[j * nx + i] != 0 || near_dough(i, j) {
+        let k = &pose.k;
+        let pts = &mut self.plane_pts;
+        pts.clear();
+        for (j, cols) in &self.plate_grid_rows {
+            let j = *j;
+            let b = (j / COARSE as usize) as i64;
+            let (here, up, down) = (coarse_row(b), coarse_row(b - guard), coarse_row(b + guard));
+            // Camera-frame point of column i on the plate: c0 + i dc (see HeightLookup::row).
+            let p0 = self.view.to_plate(0.0, j as f64);
+            let c0 = pose.r * Vector3::new(p0[0], p0[1], 0.0) + pose.t;
+            let dc = pose.r.column(0) * self.view.res;
+            for &i in &self.plate_grid_cols[cols.clone()] {
+                let a = (i / COARSE as usize) as i64;
+                let near_dough = px(here, a)
+                    | px(here, a + guard)
+                    | px(here, a - guard)
+                    | px(down, a)
+                    | px(up, a);
+                if near_dough != 0 {
                     continue;
                 }
-                let p = self.view.to_plate(i as f64, j as f64);
-                let Some(uv) = pose.project(Vector3::new(p[0], p[1], 0.0)) else {
+                let c = c0 + dc * i as f64;
+                if c.z <= 1e-6 {
                     continue;
-                };
-                if let Some(z) = d.at(uv[0], uv[1]) {
-                    pts.push(k.backproject(uv[0], uv[1], z));
+                }
+                let inv = 1.0 / c.z;
+                if let Some(z) = d.at(k.fx * c.x * inv + k.cx, k.fy * c.y * inv + k.cy) {
+                    // The back-projection of the reading: on c's ray, at depth z.
+                    let s = z * inv;
+                    pts.push(Vector3::new(c.x * s, c.y * s, z));
                 }
             }
         }
         Ok(if pts.len() >= 50 {
-            fit_plane(&pts)
+            fit_plane(pts)
         } else {
             None
         })
     }
 }
 
+/// Rows of a sample grid: the row and its range of columns in a separate column list.
+type GridRows = Vec<(usize, std::ops::Range<usize>)>;
+
+/// The 4 mm grid of top-view pixels outside `zone` (the plane fit's samples), by rows.
+fn plate_grid(view: &TopView, zone: &Mat) -> Result<(GridRows, Vec<usize>), PerceptionError> {
+    let step = ((0.004 / view.res).round() as usize).max(1);
+    let data = zone.data_bytes()?;
+    let (mut rows, mut cols) = (Vec::new(), Vec::new());
+    for j in (0..view.ny).step_by(step) {
+        let start = cols.len();
+        cols.extend(
+            (0..view.nx)
+                .step_by(step)
+                .filter(|&i| data[j * view.nx + i] == 0),
+        );
+        if cols.len() > start {
+            rows.push((j, start..cols.len()));
+        }
+    }
+    Ok((rows, cols))
+}
+
+/// Byte `i` of `row`, 0 outside it (rows off the image are empty slices): neighbourhood tests
+/// as a few ANDs or ORs of bytes, without a branch per neighbour.
+fn px(row: &[u8], i: i64) -> u8 {
+    usize::try_from(i)
+        .ok()
+        .and_then(|i| row.get(i))
+        .copied()
+        .unwrap_or(0)
+}
+
+/// OpenCV's `saturate_cast<int>(double)`: round half to even.
+fn cv_round(v: f64) -> i32 {
+    v.round_ties_even() as i32
+}
+
 /// `final_mask` = `blob0` AND (`blob0` mapped from z = 0 to z = h), written on the box `roi` only:
 /// `blob0` is empty outside it and `final_mask` must be too (the caller zeroes it once a frame).
+///
+/// The mapping is a scaling about the camera's nadir, read nearest-neighbour. It is done here in
+/// one pass, lookup and AND together, instead of `warpAffine` + `bitwise_and` into a temporary:
+/// on the bench frame's 0.19 Mpx box that took 0.27-0.30 ms a round against about 0.1 ms now
+/// (measured side by side on the loaded machine), and the loop runs two or more rounds a frame.
+/// The source pixels are the ones OpenCV's `warpAffine(INTER_NEAREST | WARP_INVERSE_MAP)`
+/// picks (each term `cvRound`ed to 1/1024 px, then rounded half up), so the mask is the one the
+/// warp gave, pixel for pixel (checked against it on the accuracy scenes).
 fn correct_parallax(
     blob0: &Mat,
     final_mask: &mut Mat,
-    blob_h: &mut Mat,
+    cols: &mut Vec<usize>,
     roi: cvcore::Rect,
     view: &TopView,
     pose: Option<&Pose>,
     h: f64,
 ) -> Result<(), PerceptionError> {
-    let src = Mat::roi(blob0, roi)?;
-    let mut dst = Mat::roi_mut(final_mask, roi)?;
-    let Some(p) = pose else {
-        src.copy_to(&mut dst)?;
-        return Ok(());
+    let p = match pose {
+        Some(p) => p,
+        None => return copy_roi(blob0, final_mask, roi),
     };
     let c = p.centre();
     if !(h > 0.0 && c.z > h * 1.5) {
-        src.copy_to(&mut dst)?;
-        return Ok(());
+        return copy_roi(blob0, final_mask, roi);
     }
     // A point at height h seen at top-view pixel q on the plate really lies above
     // n + (q - n) (Z - h) / Z; the top-h mask at pixel x reads blob0 at n + (x - n) Z / (Z - h).
@@ -962,28 +1058,86 @@ fn correct_parallax(
     let kk = c.z / (c.z - h);
     let n = view.to_px(c.x, c.y);
     let (nx, ny) = (n[0] - roi.x as f64, n[1] - roi.y as f64);
-    let m = Mat::from_slice_2d(&[[kk, 0.0, (1.0 - kk) * nx], [0.0, kk, (1.0 - kk) * ny]])?;
-    imgproc::warp_affine(
-        &src,
-        blob_h,
-        &m,
-        Size::new(roi.width, roi.height),
-        imgproc::INTER_NEAREST | imgproc::WARP_INVERSE_MAP,
-        cvcore::BORDER_CONSTANT,
-        Scalar::all(0.0),
-    )?;
-    cvcore::bitwise_and(&src, &*blob_h, &mut dst, &cvcore::no_array())?;
+    let (m2, m5) = ((1.0 - kk) * nx, (1.0 - kk) * ny);
+    let (w, hh) = (roi.width.max(0) as usize, roi.height.max(0) as usize);
+    const AB_BITS: i32 = 10;
+    const AB_SCALE: f64 = (1 << AB_BITS) as f64;
+    const ROUND: i32 = 1 << (AB_BITS - 1);
+    // Source column of each box column (usize::MAX: outside the box, reads 0).
+    let x0 = cv_round(m2 * AB_SCALE) + ROUND;
+    cols.clear();
+    cols.extend((0..w).map(|x| {
+        let sx = (x0 + cv_round(kk * x as f64 * AB_SCALE)) >> AB_BITS;
+        if sx >= 0 && (sx as usize) < w {
+            sx as usize
+        } else {
+            usize::MAX
+        }
+    }));
+    let stride = blob0.step1(0)?;
+    debug_assert_eq!(stride, final_mask.step1(0)?);
+    let base = roi.y.max(0) as usize * stride + roi.x.max(0) as usize;
+    let src = &blob0.data_bytes()?[base..];
+    let dst = &mut final_mask.data_bytes_mut()?[base..];
+    for y in 0..hh {
+        let out = &mut dst[y * stride..y * stride + w];
+        let sy = (cv_round((kk * y as f64 + m5) * AB_SCALE) + ROUND) >> AB_BITS;
+        if sy < 0 || sy as usize >= hh {
+            out.fill(0);
+            continue;
+        }
+        let row = &src[y * stride..y * stride + w];
+        let top = &src[sy as usize * stride..sy as usize * stride + w];
+        for ((o, &a), &sx) in out.iter_mut().zip(row).zip(cols.iter()) {
+            *o = if sx == usize::MAX { 0 } else { a & top[sx] };
+        }
+    }
     Ok(())
 }
 
-/// `m` as a zeroed `rows x cols` 8-bit mask, reusing its buffer when the size is right.
-fn zeroed(m: &mut Mat, rows: i32, cols: i32) -> Result<(), PerceptionError> {
+/// `dst` = `src` on the box `roi`.
+fn copy_roi(src: &Mat, dst: &mut Mat, roi: cvcore::Rect) -> Result<(), PerceptionError> {
+    let s = Mat::roi(src, roi)?;
+    let mut d = Mat::roi_mut(dst, roi)?;
+    s.copy_to(&mut d)?;
+    Ok(())
+}
+
+/// `m` as a zeroed `rows x cols` 8-bit mask, reusing its buffer when the size is right. `dirty`
+/// holds what may be non-zero in `m` (it is zero outside): only that box is cleared, not the
+/// whole 0.6 Mpx view; it is empty afterwards.
+fn zeroed(
+    m: &mut Mat,
+    rows: i32,
+    cols: i32,
+    dirty: &mut cvcore::Rect,
+) -> Result<(), PerceptionError> {
     if m.rows() == rows && m.cols() == cols && m.typ() == cvcore::CV_8UC1 {
-        m.set_to(&Scalar::all(0.0), &cvcore::no_array())?;
+        let d = *dirty & cvcore::Rect::new(0, 0, cols, rows);
+        if d.area() > 0 {
+            Mat::roi_mut(m, d)?.set_to(&Scalar::all(0.0), &cvcore::no_array())?;
+        }
     } else {
         *m = Mat::new_rows_cols_with_default(rows, cols, cvcore::CV_8UC1, Scalar::all(0.0))?;
     }
+    *dirty = cvcore::Rect::default();
     Ok(())
+}
+
+/// Whether `a` and `b` (same-size 8-bit masks) are both non-zero at some pixel of `roi`.
+fn overlap(a: &Mat, b: &Mat, roi: cvcore::Rect) -> Result<bool, PerceptionError> {
+    let r = roi & cvcore::Rect::new(0, 0, a.cols(), a.rows());
+    let (sa, sb) = (a.step1(0)?, b.step1(0)?);
+    let (da, db) = (a.data_bytes()?, b.data_bytes()?);
+    let (x0, x1) = (r.x.max(0) as usize, (r.x + r.width).max(0) as usize);
+    Ok(
+        (r.y.max(0) as usize..(r.y + r.height).max(0) as usize).any(|y| {
+            da[y * sa + x0..y * sa + x1]
+                .iter()
+                .zip(&db[y * sb + x0..y * sb + x1])
+                .any(|(&p, &q)| p & q != 0)
+        }),
+    )
 }
 
 /// Non-zero pixels of `m` inside `roi`.
@@ -998,6 +1152,33 @@ struct HeightLookup<'a> {
     d: &'a DepthView<'a>,
     pose: &'a Pose,
     plane: &'a crate::depth::Plane,
+}
+
+impl HeightLookup<'_> {
+    /// The camera-frame points of grid row `j` at height `h` above the plate: column `i` is at
+    /// `c0 + i dc`. The camera frame is affine in the plate point, so a row costs one product
+    /// and each pixel two multiply-adds per axis.
+    fn row(&self, j: i64, h: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let p = self.view.to_plate(0.0, j as f64);
+        let c0 = self.pose.r * Vector3::new(p[0], p[1], h) + self.pose.t;
+        (c0, self.pose.r.column(0) * self.view.res)
+    }
+
+    /// Height above the plane of the depth reading where camera-frame point `c` projects.
+    ///
+    /// The reading's back-projection is `c * z / c.z` (the pixel's ray is `c`'s), so the height
+    /// is `z / c.z * (n . c) - offset`: one division per lookup, none in the back-projection.
+    fn height(&self, c: &Vector3<f64>) -> Option<f64> {
+        if c.z <= 1e-6 {
+            return None;
+        }
+        let inv = 1.0 / c.z;
+        let k = &self.pose.k;
+        let z = self
+            .d
+            .at(k.fx * c.x * inv + k.cx, k.fy * c.y * inv + k.cy)?;
+        Some(z * inv * self.plane.normal.dot(c) - self.plane.offset)
+    }
 }
 
 /// Median heights above the plate plane of the dough's top face over the top-view pixels of
@@ -1024,17 +1205,13 @@ fn dough_heights(
     let inset = ((INTERIOR[0] / view.res).round() as i64).max(1);
     let rim_inset = ((RIM[0] / view.res).round() as i64).max(1);
     let rim_outer = (RIM[1] / view.res).round() as i64;
-    let inside = |i: i64, j: i64| {
-        i >= 0 && j >= 0 && i < nx && j < ny && data[j as usize * stride + i as usize] != 0
-    };
-    let cross = |a: i64, b: i64, r: i64| {
-        inside(a + r, b) && inside(a - r, b) && inside(a, b + r) && inside(a, b - r)
-    };
-    let lookup = |x: f64, y: f64, h: f64, out: &mut Vec<f64>| {
-        if let Some(uv) = q.pose.project(Vector3::new(x, y, h)) {
-            if let Some(z) = q.d.at(uv[0], uv[1]) {
-                out.push(q.plane.height(&q.pose.k.backproject(uv[0], uv[1], z)));
-            }
+    // Mask rows as slices (empty off the view) and pixels as bytes (0 off the row): the four
+    // neighbours of a cross are ANDed without a branch each.
+    let row = |j: i64| -> &[u8] {
+        if j >= 0 && j < ny {
+            &data[j as usize * stride..j as usize * stride + nx as usize]
+        } else {
+            &[]
         }
     };
     let [top, rim] = buf;
@@ -1048,16 +1225,30 @@ fn dough_heights(
     );
     let mut b = first(roi.y);
     while b < j_end {
+        let mid = row(b);
+        let (iu, id) = (row(b - inset), row(b + inset));
+        let (ru, rd) = (row(b - rim_inset), row(b + rim_inset));
+        let (ou, od) = (row(b - rim_outer), row(b + rim_outer));
+        let cross = |a: i64, r: i64, up: &[u8], down: &[u8]| {
+            px(mid, a - r) & px(mid, a + r) & px(up, a) & px(down, a) != 0
+        };
+        let (t0, dt) = q.row(b, top_prior);
+        let (r0, dr) = q.row(b, rim_prior.unwrap_or(0.0));
         let mut a = first(roi.x);
         while a < i_end {
-            if inside(a, b) {
-                let p = view.to_plate(a as f64, b as f64);
-                if cross(a, b, inset) {
-                    lookup(p[0], p[1], top_prior, top);
+            if px(mid, a) != 0 {
+                let fa = a as f64;
+                if cross(a, inset, iu, id) {
+                    if let Some(v) = q.height(&(t0 + dt * fa)) {
+                        top.push(v);
+                    }
                 }
-                if let Some(h) = rim_prior {
-                    if cross(a, b, rim_inset) && !cross(a, b, rim_outer) {
-                        lookup(p[0], p[1], h, rim);
+                if rim_prior.is_some()
+                    && cross(a, rim_inset, ru, rd)
+                    && !cross(a, rim_outer, ou, od)
+                {
+                    if let Some(v) = q.height(&(r0 + dr * fa)) {
+                        rim.push(v);
                     }
                 }
             }
@@ -1237,6 +1428,131 @@ mod tests {
         assert!((p.centre() - c).norm() < 1e-9, "{:?}", p.centre());
         let uv = p.project(Vector3::new(0.0, 0.0, 0.0)).unwrap();
         assert!((uv[0] - 640.0).abs() < 1e-6 && (uv[1] - 480.0).abs() < 1e-6);
+    }
+
+    /// A camera 0.6 m above the plate, tilted 30 degrees about x (see the pose test above).
+    fn tilted_pose() -> Pose {
+        let k = Pinhole::new([1000.0, 1000.0, 640.0, 480.0]);
+        let a = 30f64.to_radians();
+        let r = Matrix3::new(
+            1.0,
+            0.0,
+            0.0,
+            0.0,
+            -a.cos(),
+            -a.sin(),
+            0.0,
+            a.sin(),
+            -a.cos(),
+        );
+        let c = Vector3::new(0.0, -0.6 * a.sin(), 0.6 * a.cos());
+        Pose { r, t: -(r * c), k }
+    }
+
+    #[test]
+    fn the_parallax_pass_gives_the_mask_of_warp_affine_and_bitwise_and() {
+        let view = TopView::of_plate(0.40, 0.30, TABLE_MARGIN, 0.0005);
+        let pose = tilted_pose();
+        let (nx, ny) = (view.nx as i32, view.ny as i32);
+        let mut blob0 =
+            Mat::new_rows_cols_with_default(ny, nx, cvcore::CV_8UC1, Scalar::all(0.0)).unwrap();
+        imgproc::ellipse(
+            &mut blob0,
+            Point::new(470, 300),
+            Size::new(230, 160),
+            20.0,
+            0.0,
+            360.0,
+            Scalar::all(255.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+        let roi = cvcore::Rect::new(220, 120, 500, 360);
+        let mut cols = Vec::new();
+        for h in [0.004, 0.0087, 0.025] {
+            let mut fast =
+                Mat::new_rows_cols_with_default(ny, nx, cvcore::CV_8UC1, Scalar::all(0.0)).unwrap();
+            correct_parallax(&blob0, &mut fast, &mut cols, roi, &view, Some(&pose), h).unwrap();
+            // The reference: the scaling as an OpenCV warp, then the AND.
+            let c = pose.centre();
+            let kk = c.z / (c.z - h);
+            let n = view.to_px(c.x, c.y);
+            let (cx, cy) = (n[0] - roi.x as f64, n[1] - roi.y as f64);
+            let m = Mat::from_slice_2d(&[[kk, 0.0, (1.0 - kk) * cx], [0.0, kk, (1.0 - kk) * cy]])
+                .unwrap();
+            let src = Mat::roi(&blob0, roi).unwrap();
+            let mut warped = Mat::default();
+            imgproc::warp_affine(
+                &src,
+                &mut warped,
+                &m,
+                Size::new(roi.width, roi.height),
+                imgproc::INTER_NEAREST | imgproc::WARP_INVERSE_MAP,
+                cvcore::BORDER_CONSTANT,
+                Scalar::all(0.0),
+            )
+            .unwrap();
+            let mut want = Mat::default();
+            cvcore::bitwise_and(&src, &warped, &mut want, &cvcore::no_array()).unwrap();
+            let got = Mat::roi(&fast, roi).unwrap().try_clone().unwrap();
+            assert_eq!(
+                got.data_bytes().unwrap(),
+                want.data_bytes().unwrap(),
+                "h = {h}"
+            );
+            assert!(cvcore::count_non_zero(&want).unwrap() > 50_000);
+            // Nothing is written outside the box.
+            let total = cvcore::count_non_zero(&fast).unwrap();
+            assert_eq!(total, cvcore::count_non_zero(&got).unwrap());
+        }
+    }
+
+    #[test]
+    fn row_lookups_read_the_depth_pixels_of_the_projection_and_back_projection() {
+        let view = TopView::of_plate(0.40, 0.30, TABLE_MARGIN, 0.0005);
+        let pose = tilted_pose();
+        let (w, h) = (1280, 960);
+        let mm: Vec<u16> = (0..w * h).map(|i| 500 + (i % 997) as u16 / 4).collect();
+        let d = DepthView {
+            mm: &mm,
+            width: w,
+            height: h,
+        };
+        let plane = crate::depth::Plane {
+            normal: Vector3::new(0.1, -0.4, -0.9).normalize(),
+            offset: -0.5,
+        };
+        let q = HeightLookup {
+            view: &view,
+            d: &d,
+            pose: &pose,
+            plane: &plane,
+        };
+        let mut n = 0;
+        for j in (0..view.ny as i64).step_by(7) {
+            for hgt in [0.0, 0.012] {
+                let (c0, dc) = q.row(j, hgt);
+                for i in (0..view.nx).step_by(5) {
+                    let got = q.height(&(c0 + dc * i as f64));
+                    // The per-point computation the row form replaces.
+                    let p = view.to_plate(i as f64, j as f64);
+                    let want = pose.project(Vector3::new(p[0], p[1], hgt)).and_then(|uv| {
+                        d.at(uv[0], uv[1])
+                            .map(|z| plane.height(&pose.k.backproject(uv[0], uv[1], z)))
+                    });
+                    match (got, want) {
+                        (Some(a), Some(b)) => {
+                            assert!((a - b).abs() < 1e-12, "{a} vs {b} at {i}, {j}");
+                            n += 1;
+                        }
+                        (a, b) => assert_eq!(a.is_some(), b.is_some(), "at {i}, {j}"),
+                    }
+                }
+            }
+        }
+        assert!(n > 10_000, "{n} lookups compared");
     }
 
     #[test]
