@@ -19,6 +19,24 @@ pub mod source;
 
 pub use pipeline::{ChannelOrder, FrameView, Observation, Perception, PerceptionConfig, Quality};
 
+/// Keeps freed heap memory in the process instead of returning it to the kernel (glibc
+/// `mallopt`: no mmap for large blocks, no trimming). OpenCV allocates and frees its temporaries
+/// on every frame; with glibc's defaults the larger ones are mmapped and unmapped each time, about
+/// 270 page faults per 1280x960 frame, which in this VM land in the latency tail. A process that
+/// runs the pipeline at the camera rate (the `perception` process, `rodyman bench perception`)
+/// calls this once at start; a library user decides for their own process. Returns whether
+/// glibc accepted both settings.
+pub fn keep_heap() -> bool {
+    // 1 GiB: above any frame temporary, so nothing is mmapped or trimmed per frame; the heap then
+    // stays at its high-water mark (tens of MB for this pipeline).
+    const LIMIT: libc::c_int = 1 << 30;
+    // SAFETY: mallopt only sets glibc allocator parameters; called before the pipeline runs.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, LIMIT) == 1
+            && libc::mallopt(libc::M_TRIM_THRESHOLD, LIMIT) == 1
+    }
+}
+
 use ipc_schema::PerceptionStatus;
 
 /// Why a frame gave no state. Each variant maps to the status code published in its place.

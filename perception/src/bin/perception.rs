@@ -142,6 +142,11 @@ fn main() {
 
 fn run() -> anyhow::Result<()> {
     let a = Args::parse();
+    if !perception::keep_heap() {
+        eprintln!(
+            "perception: warning: the allocator settings were refused (page faults per frame)"
+        );
+    }
     anyhow::ensure!(
         a.rate > 0.0 && a.rate.is_finite(),
         "--rate must be positive, got {}",

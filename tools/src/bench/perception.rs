@@ -123,6 +123,8 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     if a.frames == 0 {
         anyhow::bail!("--frames must be at least 1");
     }
+    // As the perception process does (see perception::keep_heap).
+    let kept = perception::keep_heap();
     eprintln!("bench perception: rendering one 1280x960 frame ...");
     let f = frame()?;
     let mut p = Perception::new(PerceptionConfig::default()).context("perception")?;
@@ -174,6 +176,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             "camera": "head camera as configured (tilted, looking at the plate centre), sim_camera render with depth noise",
         },
         "frames": a.frames,
+        "heap_kept": kept,
         "frame_to_state_rgbd_ms": summary_json(&rgbd),
         "frame_to_state_rgb_ms": summary_json(&rgb),
         "baseline_rgb_to_gray_ms": summary_json(&base),
