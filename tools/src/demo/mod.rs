@@ -21,7 +21,8 @@ pub const DEFAULT_TARGET: &str = "circle:0.16";
 pub enum Outcome {
     /// The planner reached the target.
     Done,
-    /// The planner stopped: action budget spent or nothing left to do.
+    /// The planner stopped short of the target: action budget spent, no action predicted to
+    /// improve, or no valid observation in time (its log says which).
     PlannerGaveUp,
     /// rt_control stopped on a fault.
     Fault(ipc_schema::FaultCode),
@@ -35,7 +36,11 @@ impl std::fmt::Display for Outcome {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Outcome::Done => write!(f, "target reached"),
-            Outcome::PlannerGaveUp => write!(f, "planner finished its budget"),
+            Outcome::PlannerGaveUp => write!(
+                f,
+                "planner stopped short of the target (budget spent, no improving action or no \
+                 valid observation: logs/planner.log says which)"
+            ),
             Outcome::Fault(c) => write!(f, "rt_control fault {c:?}"),
             Outcome::Interrupted => write!(f, "interrupted"),
             Outcome::TimedOut => write!(f, "timed out"),
