@@ -1404,22 +1404,9 @@ mod tests {
     #[test]
     fn the_pose_of_a_synthetic_homography_is_recovered() {
         // Camera 0.6 m above the plate centre, tilted 30 degrees about x.
-        let k = Pinhole::new([1000.0, 1000.0, 640.0, 480.0]);
+        let Pose { r, t, k } = tilted_pose();
         let a = 30f64.to_radians();
-        // Rows: camera axes in D (x right = +x, y down, z forward toward the plate).
-        let r = Matrix3::new(
-            1.0,
-            0.0,
-            0.0,
-            0.0,
-            -a.cos(),
-            -a.sin(),
-            0.0,
-            a.sin(),
-            -a.cos(),
-        );
         let c = Vector3::new(0.0, -0.6 * a.sin(), 0.6 * a.cos());
-        let t = -(r * c);
         let kmat = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
         let h_pi =
             kmat * Matrix3::from_columns(&[r.column(0).into_owned(), r.column(1).into_owned(), t]);
@@ -1430,7 +1417,8 @@ mod tests {
         assert!((uv[0] - 640.0).abs() < 1e-6 && (uv[1] - 480.0).abs() < 1e-6);
     }
 
-    /// A camera 0.6 m above the plate, tilted 30 degrees about x (see the pose test above).
+    /// A camera 0.6 m above the plate, tilted 30 degrees about x. Rows of `r`: the camera axes
+    /// in D (x right = +x, y down, z forward toward the plate).
     fn tilted_pose() -> Pose {
         let k = Pinhole::new([1000.0, 1000.0, 640.0, 480.0]);
         let a = 30f64.to_radians();

@@ -49,6 +49,14 @@ fn holding() -> (HardwareMap, Controller<EmulatedRig>) {
     (map, c)
 }
 
+/// Injects `fault` into the emulated drive of joint `j`.
+fn inject(c: &mut Controller<EmulatedRig>, j: usize, fault: InjectedFault) {
+    c.drives_mut()
+        .emulated_drive_mut(j)
+        .expect("an emulated drive per joint")
+        .inject(fault);
+}
+
 fn pin_now(c: &Controller<EmulatedRig>) -> Isometry3<f64> {
     let p = c.robot_state().pin_measured;
     Isometry3::from_parts(
@@ -170,10 +178,7 @@ fn a_stale_tool_path_holds_the_pin_then_stops_with_a_fault() {
 #[test]
 fn a_silent_drive_stops_every_axis_with_a_feedback_timeout() {
     let (map, mut c) = holding();
-    c.drives_mut()
-        .emulated_drive_mut(5)
-        .unwrap()
-        .inject(InjectedFault::Silent);
+    inject(&mut c, 5, InjectedFault::Silent);
     let timeout = u64::from(map.rt.feedback_timeout_cycles) as usize;
     run(&mut c, timeout + 3);
     assert_eq!(c.fault(), FaultCode::FeedbackTimeout);
@@ -191,23 +196,14 @@ fn robot_state_reports_the_age_of_the_oldest_drive_feedback() {
         "every drive answers each SYNC"
     );
     // Two SYNCs late: within the map's tolerance for late TPDOs or not, the age is reported.
-    c.drives_mut()
-        .emulated_drive_mut(7)
-        .unwrap()
-        .inject(InjectedFault::LateTpdo { syncs: 2 });
+    inject(&mut c, 7, InjectedFault::LateTpdo { syncs: 2 });
     run(&mut c, 10);
     assert_eq!(c.robot_state().feedback_lag, 2);
-    c.drives_mut()
-        .emulated_drive_mut(7)
-        .unwrap()
-        .inject(InjectedFault::Heal);
+    inject(&mut c, 7, InjectedFault::Heal);
     run(&mut c, 3);
     assert_eq!(c.robot_state().feedback_lag, 0);
     // A silent drive: its last feedback ages by one every cycle until the timeout.
-    c.drives_mut()
-        .emulated_drive_mut(3)
-        .unwrap()
-        .inject(InjectedFault::Silent);
+    inject(&mut c, 3, InjectedFault::Silent);
     run(&mut c, 4);
     assert_eq!(c.robot_state().feedback_lag, 4);
 }
@@ -215,10 +211,7 @@ fn robot_state_reports_the_age_of_the_oldest_drive_feedback() {
 #[test]
 fn an_emcy_from_a_drive_stops_every_axis_with_a_drive_fault_naming_the_code() {
     let (_map, mut c) = holding();
-    c.drives_mut()
-        .emulated_drive_mut(9)
-        .unwrap()
-        .inject(InjectedFault::Emcy { code: 0x2310 });
+    inject(&mut c, 9, InjectedFault::Emcy { code: 0x2310 });
     run(&mut c, 10);
     assert_eq!(c.fault(), FaultCode::DriveFault);
     let r = c.take_fault().unwrap();
@@ -230,10 +223,7 @@ fn an_emcy_from_a_drive_stops_every_axis_with_a_drive_fault_naming_the_code() {
 #[test]
 fn a_position_jump_of_a_drive_is_a_fault() {
     let (_map, mut c) = holding();
-    c.drives_mut()
-        .emulated_drive_mut(3)
-        .unwrap()
-        .inject(InjectedFault::PositionJump { rad: 0.3 });
+    inject(&mut c, 3, InjectedFault::PositionJump { rad: 0.3 });
     run(&mut c, 5);
     assert_eq!(c.fault(), FaultCode::PositionJump);
     assert_eq!(c.robot_state().fault_index, 3);

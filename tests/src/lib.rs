@@ -40,3 +40,74 @@ pub fn hil_mode() -> Option<String> {
         None
     }
 }
+
+/// The stand-in world of the planner-process tests (plan_process.rs, plan_process_blind.rs): a
+/// stand-in LUT, the planner run on a thread, and DoughState messages from shapes.
+pub mod planner_world {
+    use std::path::Path;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    use std::thread::JoinHandle;
+
+    use hw_config::dough::DoughShape;
+    use ipc_schema::{DoughState, MAX_RADII};
+    use planner::lut::ActionGrid;
+    use planner::process::{run, Outcome, ProcessOptions};
+
+    /// Writes the analytic stand-in LUT (TEST FIXTURE) of `states` states around `ball` to
+    /// `dir/standin.lut` and returns planner options on it: target circle:0.18, 12 actions,
+    /// 500 ms look-ahead, no log directory; the caller sets search, timeout and node name.
+    pub fn standin_options(dir: &Path, ball: &DoughShape, states: usize) -> ProcessOptions {
+        let lut = dir.join("standin.lut");
+        planner::standin::lut(ball, states, &ActionGrid::default())
+            .write(&lut)
+            .unwrap();
+        ProcessOptions {
+            lut,
+            target: "circle:0.18".into(),
+            map: None,
+            config: None,
+            max_actions: 12,
+            beam: true,
+            lookahead_ms: 500,
+            timeout_s: 20.0,
+            node_name: "planner_world_planner".into(),
+            log_dir: None,
+        }
+    }
+
+    /// Runs the planner process loop on a thread; the flag turns true when it returns.
+    pub fn spawn(opts: ProcessOptions) -> (Arc<AtomicBool>, JoinHandle<anyhow::Result<Outcome>>) {
+        let finished = Arc::new(AtomicBool::new(false));
+        let f2 = finished.clone();
+        let planner = std::thread::spawn(move || {
+            let r = run(&opts);
+            f2.store(true, Ordering::SeqCst);
+            r
+        });
+        (finished, planner)
+    }
+
+    /// A valid DoughState of `y` from a frame taken at `frame_ns` (4 markers, convexity 1).
+    pub fn dough_state(y: &DoughShape, frame_ns: u64, seq: u64) -> DoughState {
+        let mut radii = [0.0; MAX_RADII];
+        radii[..y.radii.len()].copy_from_slice(&y.radii);
+        DoughState {
+            version: ipc_schema::SCHEMA_VERSION,
+            status: 0,
+            seq,
+            frame_timestamp_ns: frame_ns,
+            timestamp_ns: ipc_schema::monotonic_ns(),
+            n_radii: y.radii.len() as u32,
+            markers_used: 4,
+            radii,
+            center: y.center,
+            theta: y.theta,
+            thickness: y.thickness,
+            area: y.area(),
+            reprojection_error_px: 0.0,
+            mask_area_px: 0.0,
+            convexity: 1.0,
+        }
+    }
+}

@@ -86,34 +86,19 @@ fn python(args: &[&std::ffi::OsStr]) -> Value {
 ///
 /// In the emulated VM (qemu without KVM, about 2.5x slower than real time, vCPUs descheduled
 /// for up to ~100 ms by a loaded host) the map runs at a 5 ms cycle, as in hil_can.rs, with the
-/// tolerances widened for the VM's scheduling hiccups: feedback timeout 60 cycles, 100
-/// consecutive overruns (seen: 28 in a row, 140 ms, faulted a run holding after the path),
-/// ToolPath stale after 100 cycles. The path is planned at the map's
+/// tolerances widened for the VM's scheduling hiccups (`tools::bench::rt_loop::vm_map`, shared
+/// with `rodyman bench loop --vm`). The path is planned at the map's
 /// period, so it is the same path sampled every 5 ms. Natively the map is used as shipped.
 fn run_tracking(feeder_args: &[&str]) -> Option<Run> {
     let mode = hil_mode()?;
     let out = tempfile::tempdir().unwrap();
     let dir = out.path().to_str().unwrap().to_owned();
-    let mut map = hw_config::map::HardwareMap::default_map();
-    if mode == "vm" {
-        map.rt.period_us = 5000;
-        map.rt.feedback_timeout_cycles = 60;
-        map.rt.max_consecutive_overruns = 100;
-        map.rt.tool_path_stale_cycles = 100;
-        // rt_control judges a position jump over the cycles between two received TPDO1s. In
-        // the VM an answer is often one cycle late and the next one catches up: that frame
-        // carries two periods of motion one receive cycle after the previous one, a
-        // PositionJump for any joint faster than 2 mrad per period over its 1.5x margin, i.e.
-        // above ~0.4 rad/s at 5 ms. The neck pointing at the plate at its 1.35 rad/s faulted
-        // so while holding (2 runs of 4; bursts after a stalled emulator faulted even at
-        // 0.3 rad/s before the script ran it SCHED_FIFO). So in the VM the neck is slowed to
-        // 0.3 rad/s; the torso and arms keep their limits and the path its speeds.
-        for d in map.drives.iter_mut() {
-            if d.joint.starts_with("neck") {
-                d.max_velocity = d.max_velocity.min(0.3);
-            }
-        }
-    }
+    let shipped = hw_config::map::HardwareMap::default_map();
+    let map = if mode == "vm" {
+        tools::bench::rt_loop::vm_map(&shipped)
+    } else {
+        shipped
+    };
     let map_path = out.path().join("map.toml");
     std::fs::write(&map_path, map.to_toml_string()).unwrap();
     let prefix = format!("hil_tracking_{}/", std::process::id());

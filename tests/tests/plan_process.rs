@@ -5,40 +5,15 @@
 //! every action it first publishes a STALE observation (a frame taken before the action ended,
 //! with a wrong shape) that the planner must ignore, then the fresh one.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use hw_config::dough::DoughShape;
 use ipc_schema::ports;
-use ipc_schema::{
-    service, DoughState, PlanPhase, PlanStatus, Pose, RobotState, ToolPath, MAX_RADII,
-};
-use planner::lut::ActionGrid;
-use planner::process::{run, ProcessOptions};
+use ipc_schema::{service, DoughState, PlanPhase, PlanStatus, Pose, RobotState, ToolPath};
+use planner::process::ProcessOptions;
 use planner::state::{extend, local_angle};
-
-fn dough_state(y: &DoughShape, frame_ns: u64, seq: u64) -> DoughState {
-    let mut radii = [0.0; MAX_RADII];
-    radii[..y.radii.len()].copy_from_slice(&y.radii);
-    DoughState {
-        version: ipc_schema::SCHEMA_VERSION,
-        status: 0,
-        seq,
-        frame_timestamp_ns: frame_ns,
-        timestamp_ns: ipc_schema::monotonic_ns(),
-        n_radii: y.radii.len() as u32,
-        markers_used: 4,
-        radii,
-        center: y.center,
-        theta: y.theta,
-        thickness: y.thickness,
-        area: y.area(),
-        reprojection_error_px: 0.0,
-        mask_area_px: 0.0,
-        convexity: 1.0,
-    }
-}
+use tests::planner_world::{dough_state, spawn, standin_options};
 
 fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
     let pose = Pose {
@@ -72,30 +47,13 @@ fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
 fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches_the_target() {
     let dir = tempfile::tempdir().unwrap();
     let ball = DoughShape::ball(300e-6, 36);
-    let lut_path = dir.path().join("standin.lut");
     let log_dir = tempfile::tempdir().unwrap();
-    planner::standin::lut(&ball, 400, &ActionGrid::default())
-        .write(&lut_path)
-        .unwrap();
     let opts = ProcessOptions {
-        lut: lut_path,
-        target: "circle:0.18".into(),
-        map: None,
-        config: None,
-        max_actions: 12,
-        beam: true,
-        lookahead_ms: 500,
-        timeout_s: 20.0,
         node_name: "plan_process_test_planner".into(),
         log_dir: Some(log_dir.path().to_path_buf()),
+        ..standin_options(dir.path(), &ball, 400)
     };
-    let finished = Arc::new(AtomicBool::new(false));
-    let f2 = finished.clone();
-    let planner = std::thread::spawn(move || {
-        let r = run(&opts);
-        f2.store(true, Ordering::SeqCst);
-        r
-    });
+    let (finished, planner) = spawn(opts);
 
     let node = ports::open_node("plan_process_test_world").unwrap();
     let dough_pub = ports::publisher::<DoughState>(&node, service::DOUGH_STATE).unwrap();

@@ -5,45 +5,26 @@
 //! instead of finding a crashed planner. Its own binary: the planner's services are the stack's
 //! global names, shared with plan_process.rs's world.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use hw_config::dough::DoughShape;
 use ipc_schema::ports;
-use ipc_schema::{
-    service, DoughState, PerceptionStatus, PlanPhase, PlanStatus, ToolPath, MAX_RADII,
-};
-use planner::lut::ActionGrid;
-use planner::process::{run, ProcessOptions};
+use ipc_schema::{service, DoughState, PerceptionStatus, PlanPhase, PlanStatus, ToolPath};
+use planner::process::ProcessOptions;
+use tests::planner_world::{dough_state, spawn, standin_options};
 
 #[test]
 fn a_planner_that_sees_only_failed_frames_waits_then_fails_naming_perceptions_report() {
     let dir = tempfile::tempdir().unwrap();
     let ball = DoughShape::ball(300e-6, 36);
-    let lut_path = dir.path().join("standin.lut");
-    planner::standin::lut(&ball, 100, &ActionGrid::default())
-        .write(&lut_path)
-        .unwrap();
     let opts = ProcessOptions {
-        lut: lut_path,
-        target: "circle:0.18".into(),
-        map: None,
-        config: None,
-        max_actions: 12,
         beam: false,
-        lookahead_ms: 500,
         timeout_s: 2.0,
         node_name: "plan_process_blind_planner".into(),
-        log_dir: None,
+        ..standin_options(dir.path(), &ball, 100)
     };
-    let finished = Arc::new(AtomicBool::new(false));
-    let f2 = finished.clone();
-    let planner = std::thread::spawn(move || {
-        let r = run(&opts);
-        f2.store(true, Ordering::SeqCst);
-        r
-    });
+    let (finished, planner) = spawn(opts);
 
     let node = ports::open_node("plan_process_blind_world").unwrap();
     let dough_pub = ports::publisher::<DoughState>(&node, service::DOUGH_STATE).unwrap();
@@ -51,25 +32,8 @@ fn a_planner_that_sees_only_failed_frames_waits_then_fails_naming_perceptions_re
     let status_sub = ports::subscriber::<PlanStatus>(&node, service::PLAN_STATUS).unwrap();
     // Perception sees two blobs on every frame (a torn-off piece): a valid-looking shape with the
     // failure status, which must not be planned from.
-    let mut radii = [0.0; MAX_RADII];
-    radii[..36].copy_from_slice(&ball.radii);
-    let mut frame = DoughState {
-        version: ipc_schema::SCHEMA_VERSION,
-        status: PerceptionStatus::SeveralBlobs as u32,
-        seq: 0,
-        frame_timestamp_ns: 0,
-        timestamp_ns: 0,
-        n_radii: 36,
-        markers_used: 4,
-        radii,
-        center: ball.center,
-        theta: ball.theta,
-        thickness: ball.thickness,
-        area: ball.area(),
-        reprojection_error_px: 0.0,
-        mask_area_px: 0.0,
-        convexity: 1.0,
-    };
+    let mut frame = dough_state(&ball, 0, 0);
+    frame.status = PerceptionStatus::SeveralBlobs as u32;
     let mut last_status: Option<PlanStatus> = None;
     let deadline = Instant::now() + Duration::from_secs(30);
     while !finished.load(Ordering::SeqCst) {

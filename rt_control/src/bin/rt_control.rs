@@ -180,13 +180,7 @@ fn run() -> Result<()> {
                              (no kernel CAN here)"
                         );
                     }
-                    let mut transports = Vec::with_capacity(map.buses.len());
-                    for b in &map.buses {
-                        transports.push(
-                            AnyTransport::open(kind, &b.name, &b.interface, b.fd, "rt_control")
-                                .with_context(|| format!("bus {} ({})", b.name, b.interface))?,
-                        );
-                    }
+                    let transports = AnyTransport::open_map(kind, &map, "rt_control")?;
                     let drives = DriveSet::new(&map, transports).context("drives")?;
                     go(&map, &robot, drives, &ports, &options, startup, producer)
                 }

@@ -178,26 +178,13 @@ fn counts_and_radians_convert_with_gear_sign_and_offset() {
 
 #[test]
 fn the_emulated_position_loop_matches_the_second_order_frequency_response() {
-    let mut rig = Rig::new();
-    rig.enable();
-    let j = 0; // torso_1_joint, 0.9 rad/s limit
-    let base = rig.master.positions();
-    let (amp, f) = (0.05, 2.0);
-    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-    let n = 3000;
-    for k in 0..n {
-        let t = k as f64 * 1e-3;
-        let mut q = base;
-        q[j] = base[j] + amp * (2.0 * std::f64::consts::PI * f * t).sin();
-        rig.cycle(&q, false);
-        if k > 1000 {
-            let y = rig.emulated(j).position() - base[j];
-            lo = lo.min(y);
-            hi = hi.max(y);
-        }
-    }
-    let measured = (hi - lo) / 2.0 / amp;
-    let d = DriveDynamics::default();
+    // The bare loop (no feedforward), whose response is the plain second-order one.
+    let d = DriveDynamics {
+        velocity_feedforward: 0.0,
+        ..DriveDynamics::default()
+    };
+    let f = 2.0;
+    let (measured, rig) = measured_gain(d, f, 0.05, 3000);
     let r = f / d.bandwidth_hz;
     let theory = 1.0 / ((1.0 - r * r).powi(2) + (2.0 * d.damping * r).powi(2)).sqrt();
     assert!(
@@ -207,16 +194,16 @@ fn the_emulated_position_loop_matches_the_second_order_frequency_response() {
     assert_eq!(rig.master.check(rig.cycle), Ok(()));
 }
 
-/// Amplitude gain of the emulated loop at `f` Hz for a sine of the targets, measured after the
-/// transient.
-fn measured_gain(dynamics: DriveDynamics, f: f64) -> f64 {
+/// Amplitude gain of the emulated loop of torso_1_joint (0.9 rad/s limit) at `f` Hz for a sine
+/// of the targets of amplitude `amp` rad, over `steps` 1 ms cycles, measured after the first
+/// 1000 (the transient); the rig is returned for further checks.
+fn measured_gain(dynamics: DriveDynamics, f: f64, amp: f64, steps: usize) -> (f64, Rig) {
     let mut rig = Rig::with_dynamics(&HardwareMap::default_map(), dynamics);
     rig.enable();
-    let j = 0; // torso_1_joint: 0.9 rad/s limit, 0.002 rad at 20 Hz stays far below it
+    let j = 0;
     let base = rig.master.positions();
-    let amp = 0.002;
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-    for k in 0..2000 {
+    for k in 0..steps {
         let t = k as f64 * 1e-3;
         let mut q = base;
         q[j] = base[j] + amp * (2.0 * std::f64::consts::PI * f * t).sin();
@@ -227,7 +214,7 @@ fn measured_gain(dynamics: DriveDynamics, f: f64) -> f64 {
             hi = hi.max(y);
         }
     }
-    (hi - lo) / 2.0 / amp
+    ((hi - lo) / 2.0 / amp, rig)
 }
 
 #[test]
@@ -245,7 +232,8 @@ fn velocity_feedforward_gives_the_gain_of_its_transfer_function() {
         let num = (1.0 + (2.0 * d.damping * c * r).powi(2)).sqrt();
         let den = ((1.0 - r * r).powi(2) + (2.0 * d.damping * r).powi(2)).sqrt();
         let theory = num / den;
-        let measured = measured_gain(d, f);
+        // 0.002 rad at 20 Hz stays far below the joint's velocity limit.
+        let (measured, _) = measured_gain(d, f, 0.002, 2000);
         assert!(
             (measured - theory).abs() < 0.015 * theory,
             "feedforward {c}: gain {measured} vs theory {theory}"

@@ -588,6 +588,19 @@ impl AnyTransport {
         })
     }
 
+    /// Opens every bus of `map` on `kind`, in the map's order (what [`super::DriveSet::new`]
+    /// takes); the error names the interface or bus that failed.
+    pub fn open_map(
+        kind: TransportKind,
+        map: &hw_config::map::HardwareMap,
+        role: &str,
+    ) -> Result<Vec<Self>, OpenError> {
+        map.buses
+            .iter()
+            .map(|b| AnyTransport::open(kind, &b.name, &b.interface, b.fd, role))
+            .collect()
+    }
+
     /// The socket's fd for `poll(2)`, `None` for the stand-ins.
     pub fn raw_fd(&self) -> Option<std::os::fd::RawFd> {
         match self {

@@ -264,22 +264,13 @@ struct DrivesChild {
     stdout: Option<std::thread::JoinHandle<String>>,
 }
 
-/// SCHED_FIFO priority of the drives process where permitted: just below the loop's (the map's
-/// 80), because the emulator stands for hardware that is never descheduled (as in
-/// tools/scripts/hil/run_tracking.sh).
-const DRIVES_PRIORITY: &str = "70";
-
 impl DrivesChild {
     fn spawn(exe: &Path, transport: &str, map: &Path) -> Result<DrivesChild> {
-        let fifo = Command::new("chrt")
-            .args(["-f", DRIVES_PRIORITY, "true"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success());
+        let fifo = crate::cmd::drives::emulator_fifo_permitted();
         let mut cmd = if fifo {
             let mut c = Command::new("chrt");
-            c.args(["-f", DRIVES_PRIORITY]).arg(exe);
+            c.args(["-f", crate::cmd::drives::EMULATOR_PRIORITY])
+                .arg(exe);
             c
         } else {
             Command::new(exe)
@@ -524,13 +515,7 @@ fn measure(
                     }
                     // Built on this thread: the stand-in's iceoryx2 ports stay on the thread
                     // that created them.
-                    let mut transports = Vec::with_capacity(map.buses.len());
-                    for b in &map.buses {
-                        transports.push(
-                            AnyTransport::open(kind, &b.name, &b.interface, b.fd, "bench_loop")
-                                .with_context(|| format!("bus {} ({})", b.name, b.interface))?,
-                        );
-                    }
+                    let transports = AnyTransport::open_map(kind, &map, "bench_loop")?;
                     let drives = DriveSet::new(&map, transports).context("drives")?;
                     controlled(&map, drives, cycles, period_ns)?
                 }
@@ -591,11 +576,15 @@ fn measure(
     }))
 }
 
-/// The map as run in the VM: qemu TCG without KVM (about 2.5x slower than real time, vCPUs
-/// descheduled for up to ~100 ms by a loaded host) cannot hold 1 ms, so the cycle is 5 ms and the
-/// tolerances are those of the HIL tracking test (tests/tests/hil_tracking.rs): feedback timeout
-/// 60 cycles, 100 consecutive overruns, ToolPath stale after 100 cycles, the neck at 0.3 rad/s
-/// (a TPDO one cycle late and caught up by the next looks like a position jump above ~0.4 rad/s).
+/// The map as run in the VM, by `bench loop --vm` and the HIL tracking test
+/// (tests/tests/hil_tracking.rs): qemu TCG without KVM (about 2.5x slower than real time, vCPUs
+/// descheduled for up to ~100 ms by a loaded host) cannot hold 1 ms, so the cycle is 5 ms, with
+/// feedback timeout 60 cycles, 100 consecutive overruns (seen: 28 in a row, 140 ms, faulted a run
+/// holding after the path) and ToolPath stale after 100 cycles. The neck is slowed to 0.3 rad/s:
+/// rt_control judges a position jump over the cycles between two received TPDO1s, and a TPDO one
+/// cycle late caught up by the next carries two periods of motion in one receive cycle, a
+/// PositionJump for any joint above ~0.4 rad/s at 5 ms (the neck at its 1.35 rad/s faulted so
+/// while holding in 2 runs of 4). The torso and arms keep their limits and the path its speeds.
 pub fn vm_map(base: &HardwareMap) -> HardwareMap {
     let mut map = base.clone();
     map.rt.period_us = 5000;

@@ -178,18 +178,13 @@ fn run_demo(a: &Args) -> Result<()> {
     let mut monitor = Monitor::open(&target)?;
     // Order matters: drives answer before rt_control enables them; rt_control holds before the
     // planner streams; the plant's first frame exists before perception and the planner start.
-    // The emulated drives stand for hardware that is never descheduled: where permitted they
-    // run SCHED_FIFO just below rt_control (the map's rt.priority, 80). Under normal scheduling
-    // a compiler beside the demo starved them into a feedback timeout.
-    let fifo_ok = std::process::Command::new("chrt")
-        .args(["-f", "70", "true"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if fifo_ok {
-        let mut args = vec!["-f".to_string(), "70".into(), rodyman.display().to_string()];
+    // The emulated drives run SCHED_FIFO where permitted (see drives::EMULATOR_PRIORITY).
+    if crate::cmd::drives::emulator_fifo_permitted() {
+        let mut args = vec![
+            "-f".to_string(),
+            crate::cmd::drives::EMULATOR_PRIORITY.into(),
+            rodyman.display().to_string(),
+        ];
         args.extend(plan.drives.iter().cloned());
         sup.spawn("drives", Path::new("chrt"), &args)?;
     } else {

@@ -188,6 +188,22 @@ fn install_signal_handlers() {
 }
 
 /// Entry point.
+/// SCHED_FIFO priority the emulated drives run at where permitted, by the demo and `bench loop`
+/// (and tools/scripts/hil/*.sh): just below rt_control's (the map's 80), because the emulator
+/// stands for hardware that is never descheduled. Under normal scheduling a compiler beside the
+/// demo starved it into a feedback timeout.
+pub const EMULATOR_PRIORITY: &str = "70";
+
+/// Whether `chrt -f EMULATOR_PRIORITY` is permitted here (root, or CAP_SYS_NICE).
+pub fn emulator_fifo_permitted() -> bool {
+    std::process::Command::new("chrt")
+        .args(["-f", EMULATOR_PRIORITY, "true"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
 pub fn run(args: &[String]) -> Result<()> {
     let a: Args = crate::cli::parse("drives", args)?;
     let map = match &a.map {
