@@ -124,6 +124,7 @@ fn rodyman_drives_refuses_bad_arguments_with_one_line() {
         vec!["drives", "--fault", "nose_joint:silent@1"],
         vec!["drives", "--transport", "carrier-pigeon"],
         vec!["drives", "--duration", "-3"],
+        vec!["drives", "--velocity-feedforward", "1.5"],
         vec!["drives", "--map", "/nonexistent/map.toml"],
     ] {
         let out = Command::new(rodyman()).args(&args).output().unwrap();
