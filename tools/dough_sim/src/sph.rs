@@ -454,8 +454,13 @@ impl Sim {
     /// continuum body ends, and a compressed body covers less space.
     pub fn colour_volume(&self, voxel: f64) -> f64 {
         let h = self.kernel.h;
+        // Voxels span the body, not the strays (as the neighbour grid does): a particle thrown
+        // far off made the grid ask for terabytes and abort the process. A stray alone cannot
+        // reach c = 1/2 (its own peak is V W(0), about 0.3), so leaving it out changes nothing.
+        let mid = self.median_position();
+        let near = |x: &&V3| (*x - mid).amax() <= STRAY_REACH;
         let (mut lo, mut hi) = (V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY));
-        for x in &self.x {
+        for x in self.x.iter().filter(near) {
             lo = lo.inf(x);
             hi = hi.sup(x);
         }
@@ -466,7 +471,7 @@ impl Sim {
         let vol = self.mass / self.params.density;
         let mut c = vec![0.0f64; nx * ny * nz];
         let reach = (h / voxel).ceil() as i64;
-        for x in &self.x {
+        for x in self.x.iter().filter(near) {
             let ci = ((x - lo) / voxel).map(|v| v.floor() as i64);
             for dk in -reach..=reach {
                 let k = ci.z + dk;
@@ -1161,6 +1166,39 @@ mod tests {
         assert!((v - vol).abs() / vol < 0.01, "volume {v} vs {vol}");
         assert!(sim.x.iter().all(|x| x.z > 0.0));
         assert_eq!(sim.stats.neighbour_overflows, 0);
+    }
+
+    #[test]
+    fn a_stray_particle_far_off_leaves_the_colour_volume_as_it_was() {
+        let params = SolverParams {
+            particle_radius: 2e-3,
+            ..SolverParams::default()
+        };
+        let s = params.spacing();
+        let body = block(&params, 8, 8, 4);
+        let n = body.len() as f64;
+        let vol = n * s * s * s;
+        let alone = Sim::new(
+            params.clone(),
+            body.clone(),
+            vol * params.density,
+            vec![plate()],
+        )
+        .unwrap();
+        // Same mass per particle, plus one particle ten kilometres away (a diverging run's stray):
+        // the voxel grid would have been some 10^10 cells (120 GB, refused by the allocator).
+        let mut with_stray = body;
+        with_stray.push(V3::new(1.0e4, 0.0, 0.5 * s));
+        let strayed = Sim::new(
+            params.clone(),
+            with_stray,
+            vol * (n + 1.0) / n * params.density,
+            vec![plate()],
+        )
+        .unwrap();
+        let v = alone.colour_volume(0.25 * s);
+        assert!((v - vol).abs() / vol < 0.01, "lattice block {v} vs {vol}");
+        assert_eq!(strayed.colour_volume(0.25 * s), v);
     }
 
     #[test]
