@@ -38,7 +38,13 @@ fn assert_within(r: &CaseResult) {
 // 0.84-0.89 rho0 (0.75-0.77 with Uzawa) and the mean of the denser half to 0.97 (0.90): IISPH
 // clamps pressure at zero, so nothing pulls apart particles back together where the pin
 // stretches the sheet. A fix (bounded tension away from the free surface, or particle
-// shifting) changes every transition, so it comes with a regenerated LUT. Run it with
+// shifting) changes every transition, so it comes with a regenerated LUT. Tried in session 6
+// and not kept: IISPH two-sided (tension) for particles whose colour gradient is under a
+// threshold, Monaghan's artificial pressure against pairing, the free surface kept clamped. Every
+// layer of the rolled sheet then reads 1.000 rho0 (0.69-0.93 before), yet the colour volume still
+// reads +2.4 to +4.3 % (the rolled surface is rough at the particle scale), and with tension the
+// sheet follows the no-slip pin up: calendering exit 0.5-31 % off and step-size collapse,
+// depending on a threshold between 0.25 and 1 of the flat-surface value. Run it with
 // `cargo test --release -p dough_sim --test validation -- --ignored`.
 #[test]
 #[ignore = "known failure: the body expands 2.4 % (colour field) over a pass (limit 1 %), issue 4"]
