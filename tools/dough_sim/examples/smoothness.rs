@@ -1,0 +1,100 @@
+//! How smooth a transition is in its action, at several particle radii: from the state a first
+//! pass (8 mm along 0 degrees) leaves on the default ball, a second pass at 12 mm is rolled at
+//! 90 degrees plus 0, 2, 4, 6 and 8 degrees, and the footprints of neighbouring results are
+//! compared (1 - IoU on a 1 mm grid) against what the pass itself changed. A table interpolated
+//! between neighbours (eq. 9.13) can only be as good as this is small.
+//!
+//! `smoothness [SCENARIO.toml] [RADIUS_M ...]` (default: tools/scenarios/default_lut.toml at
+//! 3 mm and 2 mm).
+
+use dough_sim::scenario::{InitialShape, Scenario};
+use dough_sim::transition::{simulate_transition, Action};
+use hw_config::dough::DoughShape;
+
+/// 1 - IoU of two footprints on a 1 mm grid over the plate.
+fn one_minus_iou(a: &DoughShape, b: &DoughShape) -> f64 {
+    let (mut inter, mut union) = (0usize, 0usize);
+    for i in -200..200 {
+        for j in -150..150 {
+            let p = [(i as f64 + 0.5) * 1e-3, (j as f64 + 0.5) * 1e-3];
+            let (ia, ib) = (a.contains(p), b.contains(p));
+            inter += usize::from(ia && ib);
+            union += usize::from(ia || ib);
+        }
+    }
+    1.0 - inter as f64 / union.max(1) as f64
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (path, radii): (String, Vec<f64>) = match args.first() {
+        Some(p) if p.ends_with(".toml") => (
+            p.clone(),
+            args[1..].iter().filter_map(|s| s.parse().ok()).collect(),
+        ),
+        _ => (
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/default_lut.toml").to_string(),
+            args.iter().filter_map(|s| s.parse().ok()).collect(),
+        ),
+    };
+    let radii = if radii.is_empty() {
+        vec![0.003, 0.002]
+    } else {
+        radii
+    };
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+        eprintln!("smoothness: {path}: {e}");
+        std::process::exit(2)
+    });
+    let base = Scenario::from_toml_str(&text, &path).unwrap_or_else(|e| {
+        eprintln!("smoothness: {e}");
+        std::process::exit(2)
+    });
+    println!("| particle radius | particles | first pass: 1-IoU start/result | second pass: 1-IoU start/result | neighbours 2 deg apart: 1-IoU (0-2, 2-4, 4-6, 6-8) | mean neighbour / effect | wall s |");
+    println!("| ---: | ---: | ---: | ---: | --- | ---: | ---: |");
+    for r in radii {
+        let mut scn = base.clone();
+        scn.solver.particle_radius = r;
+        let t0 = std::time::Instant::now();
+        let run = |start: &InitialShape, height: f64, deg: f64| {
+            simulate_transition(
+                &scn,
+                start,
+                Action {
+                    height,
+                    angle: deg.to_radians(),
+                },
+            )
+            .unwrap_or_else(|e| {
+                eprintln!("smoothness: {e}");
+                std::process::exit(1)
+            })
+        };
+        let first = run(&InitialShape::Ball { volume: 300e-6 }, 0.008, 0.0);
+        let start = InitialShape::State {
+            state: first.result.clone(),
+        };
+        let results: Vec<_> = (0..5)
+            .map(|k| run(&start, 0.012, 90.0 + 2.0 * k as f64))
+            .collect();
+        let effect = one_minus_iou(&first.result, &results[0].result);
+        let nb: Vec<f64> = results
+            .windows(2)
+            .map(|w| one_minus_iou(&w[0].result, &w[1].result))
+            .collect();
+        let mean = nb.iter().sum::<f64>() / nb.len() as f64;
+        println!(
+            "| {:.2} mm | {} | {:.3} | {:.3} | {} | {:.2} | {:.0} |",
+            r * 1e3,
+            first.particles,
+            one_minus_iou(&first.start, &first.result),
+            effect,
+            nb.iter()
+                .map(|v| format!("{v:.3}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            mean / effect,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+}
