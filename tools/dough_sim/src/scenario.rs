@@ -182,6 +182,13 @@ pub struct Scenario {
     pub n_radii: usize,
     /// LUT generation.
     pub lut: LutSpec,
+    /// Smooth the particles' top-view footprint over half a spacing before it is described
+    /// ([`crate::transition::describe_particles`]). Off by default, the shipped table's setting:
+    /// on, the description turns with the particles (1 - IoU 0.005 instead of 0.061 for a
+    /// turned lattice slab) and a table made with it cross-validates better (eq. 9.13 mean
+    /// 1 - IoU 0.141 against 0.149), but closed-loop `stretch` and the demo ended worse on 5 of
+    /// 8 runs (issue 5 note, session 6).
+    pub smooth_footprint: bool,
 }
 
 impl Default for Scenario {
@@ -196,6 +203,7 @@ impl Default for Scenario {
             pin: PinSpec::default(),
             n_radii: d.n_radii,
             lut: LutSpec::default(),
+            smooth_footprint: false,
         }
     }
 }

@@ -204,7 +204,8 @@ pub fn main_body(x: &[V3], spacing: f64) -> Vec<V3> {
 ///
 /// Each particle covers a disk of radius 0.55 spacing on a top-view grid of spacing / 4 (the
 /// continuum edge of a particle body lies half a spacing beyond the outermost centres; the extra
-/// 0.05 closes the gaps between neighbours at the edge). The radii, centre and angle are then
+/// 0.05 closes the gaps between neighbours at the edge), and the grid is smoothed over half a
+/// spacing so that the edge is the body's, not its particles'. The radii, centre and angle are then
 /// those of [`DoughShape::from_grid`]; the thickness is volume / area (DESIGN.md section 6: the
 /// thickness from depth, else volume over area), the volume being what incompressibility keeps.
 pub fn describe_particles(
@@ -212,6 +213,7 @@ pub fn describe_particles(
     spacing: f64,
     n_radii: usize,
     volume: f64,
+    smooth: bool,
 ) -> Result<DoughShape, DoughError> {
     if x.is_empty() {
         return Err(DoughError::EmptyGrid);
@@ -244,10 +246,60 @@ pub fn describe_particles(
             }
         }
     }
+    // The stamped edge is rough at the particle scale (notches between edge particles, single
+    // particles standing out), and the 36 rays sample it at the longest ray's angle: a 2 degree
+    // rotation of the same particles moved the footprint by 1 - IoU 0.019 (0.039 at 4 degrees),
+    // as much as a 2 degree change of the pass itself. Smoothing to the particle scale (two
+    // box passes, a triangle of standard deviation half a spacing, which keeps a straight
+    // edge's 0.5 crossing where it was) brings that to 0.003-0.008 (and see the test
+    // `turning_the_particles_turns_their_description_with_them`).
+    if smooth {
+        box_blur(&mut g, BLUR_CELLS);
+        box_blur(&mut g, BLUR_CELLS);
+    }
     let mut s = DoughShape::from_grid(&g, n_radii, 0.0)?;
     let a = s.area();
     s.thickness = if a > 0.0 { volume / a } else { 0.0 };
     Ok(s)
+}
+
+/// Half-width of the footprint's box filter, cells of a quarter spacing.
+const BLUR_CELLS: usize = 2;
+
+/// Separable box filter of half-width `w` cells (zero outside the grid), in place.
+fn box_blur(g: &mut ScalarGrid, w: usize) {
+    let (nx, ny) = (g.nx, g.ny);
+    let norm = 1.0 / (2 * w + 1) as f32;
+    let mut row = vec![0.0f32; nx.max(ny)];
+    for j in 0..ny {
+        let line = &mut g.data[j * nx..(j + 1) * nx];
+        let mut acc: f32 = line[..w.min(nx)].iter().sum();
+        for i in 0..nx {
+            if i + w < nx {
+                acc += line[i + w];
+            }
+            if i > w {
+                acc -= line[i - w - 1];
+            }
+            row[i] = acc * norm;
+        }
+        line.copy_from_slice(&row[..nx]);
+    }
+    for i in 0..nx {
+        let mut acc: f32 = (0..w.min(ny)).map(|j| g.data[j * nx + i]).sum();
+        for (j, out) in row[..ny].iter_mut().enumerate() {
+            if j + w < ny {
+                acc += g.data[(j + w) * nx + i];
+            }
+            if j > w {
+                acc -= g.data[(j - w - 1) * nx + i];
+            }
+            *out = acc * norm;
+        }
+        for (j, v) in row[..ny].iter().enumerate() {
+            g.data[j * nx + i] = *v;
+        }
+    }
 }
 
 /// Simulates `action` on `start` with the scenario's solver, pin and rest time.
@@ -267,7 +319,7 @@ pub fn simulate_transition(
     if pts.is_empty() {
         return Err(SolverError::NoParticles.into());
     }
-    let start_state = describe_particles(&pts, s, scn.n_radii, volume)?;
+    let start_state = describe_particles(&pts, s, scn.n_radii, volume, scn.smooth_footprint)?;
     let plate = Wall::Plane {
         point: V3::zeros(),
         normal: V3::new(0.0, 0.0, 1.0),
@@ -352,7 +404,7 @@ pub fn simulate_transition(
     }
     let body = main_body(&sim.x, s);
     let debris = sim.len() - body.len();
-    let result = describe_particles(&body, s, scn.n_radii, volume)?;
+    let result = describe_particles(&body, s, scn.n_radii, volume, scn.smooth_footprint)?;
     let volume_error = sim.measured_volume() / sim.rest_volume() - 1.0;
     let ps = |t: f64| [c0.x + dir.x * t, c0.y + dir.y * t];
     Ok(TransitionOutcome {
@@ -381,13 +433,121 @@ mod tests {
         let s = 0.004;
         let (pts, vol) = particles_for(&InitialShape::State { state: e.clone() }, s);
         assert!((vol - e.volume()).abs() / e.volume() < 0.05, "{vol}");
-        let d = describe_particles(&pts, s, 36, vol).unwrap();
+        let d = describe_particles(&pts, s, 36, vol, false).unwrap();
         // The lattice edge is within a spacing of the polygon.
         for k in 0..36 {
             let a = d.ray_angle(k);
             assert!((d.radii[k] - e.radius_at(a)).abs() < s, "ray {k}");
         }
         assert!((d.thickness - 0.01).abs() < 0.0015, "{}", d.thickness);
+    }
+
+    #[test]
+    fn the_box_filter_is_the_windowed_mean_with_zeros_outside() {
+        let mut g = ScalarGrid::new(0.0, 0.0, 1.0, 7, 5);
+        for (k, v) in g.data.iter_mut().enumerate() {
+            *v = ((k * 37) % 11) as f32;
+        }
+        let orig = g.clone();
+        box_blur(&mut g, 2);
+        for j in 0..5i64 {
+            for i in 0..7i64 {
+                // Separable: the mean over rows of the means over columns, zeros outside.
+                let mut sum = 0.0f32;
+                for dj in -2..=2i64 {
+                    for di in -2..=2i64 {
+                        let (x, y) = (i + di, j + dj);
+                        if (0..7).contains(&x) && (0..5).contains(&y) {
+                            sum += orig.get(x as usize, y as usize);
+                        }
+                    }
+                }
+                let want = sum / 25.0;
+                let got = g.get(i as usize, j as usize);
+                assert!((got - want).abs() < 1e-4, "({i}, {j}): {got} vs {want}");
+            }
+        }
+    }
+
+    /// 1 - IoU of two footprints sampled on a 0.5 mm grid.
+    fn one_minus_iou(a: &DoughShape, b: &DoughShape) -> f64 {
+        let (mut inter, mut union) = (0usize, 0usize);
+        for i in -300..300 {
+            for j in -300..300 {
+                let p = [(i as f64 + 0.5) * 5e-4, (j as f64 + 0.5) * 5e-4];
+                let (ia, ib) = (a.contains(p), b.contains(p));
+                inter += usize::from(ia && ib);
+                union += usize::from(ia || ib);
+            }
+        }
+        1.0 - inter as f64 / union as f64
+    }
+
+    /// Worst 1 - IoU over turns of 1-5 degrees between the description of turned particles and
+    /// the turned description of the particles, for a plate-aligned lattice slab of an ellipse
+    /// (the staircase edge of a particle body).
+    fn worst_turn_error(smooth: bool) -> f64 {
+        let e = DoughShape::ellipse([0.0, 0.0], 0.10, 0.065, 0.3, 36, 0.012);
+        let s = 0.006;
+        let (pts, vol) = particles_for(&InitialShape::State { state: e }, s);
+        let d0 = describe_particles(&pts, s, 36, vol, smooth).unwrap();
+        let c = d0.center;
+        let mut worst = 0.0f64;
+        for deg in 1..=5 {
+            let a = (deg as f64).to_radians();
+            let (sn, cs) = a.sin_cos();
+            let turned: Vec<V3> = pts
+                .iter()
+                .map(|p| {
+                    let (dx, dy) = (p.x - c[0], p.y - c[1]);
+                    V3::new(c[0] + cs * dx - sn * dy, c[1] + sn * dx + cs * dy, p.z)
+                })
+                .collect();
+            let d1 = describe_particles(&turned, s, 36, vol, smooth).unwrap();
+            let expected = DoughShape {
+                theta: d0.theta + a,
+                ..d0.clone()
+            };
+            worst = worst.max(one_minus_iou(&d1, &expected));
+        }
+        worst
+    }
+
+    #[test]
+    fn the_scenario_switch_smooths_what_a_transition_reports() {
+        let mut scn =
+            Scenario::from_toml_str("smooth_footprint = true\n[pin]\nrest_time = 0.0\n", "test")
+                .unwrap();
+        assert!(scn.smooth_footprint);
+        scn.solver.particle_radius = 0.003;
+        let start = InitialShape::Ball { volume: 20e-6 };
+        let pass = Action {
+            height: 0.012,
+            angle: 0.0,
+        };
+        let on = simulate_transition(&scn, &start, pass).unwrap();
+        scn.smooth_footprint = false;
+        let off = simulate_transition(&scn, &start, pass).unwrap();
+        // Each run reports its particles described its own way (the pass goes through the
+        // described centre, so the particles themselves differ in the last digits too).
+        let s = scn.solver.spacing();
+        let (_, vol) = particles_for(&start, s);
+        let described = |x: &[V3], smooth| describe_particles(x, s, scn.n_radii, vol, smooth);
+        assert_eq!(on.result, described(&on.after, true).unwrap());
+        assert_eq!(off.result, described(&off.after, false).unwrap());
+        assert_ne!(on.result, described(&on.after, false).unwrap());
+    }
+
+    #[test]
+    fn with_a_smoothed_footprint_turning_the_particles_turns_their_description() {
+        // Measured: 0.0053 smoothed, 0.061 as the particles stamp it (the default, which the
+        // shipped table was made with).
+        let (smoothed, raw) = (worst_turn_error(true), worst_turn_error(false));
+        assert!(smoothed < 0.01, "smoothed: worst 1 - IoU {smoothed:.4}");
+        assert!(
+            raw > 3.0 * smoothed,
+            "raw {raw:.4} against smoothed {smoothed:.4}"
+        );
     }
 
     #[test]

@@ -222,7 +222,7 @@ fn gravity_slump(level: Level, base: &SolverParams) -> Result<CaseResult, Solver
     while sim.time < t_end {
         sim.step()?;
     }
-    let s = describe_particles(&sim.x, params.spacing(), 72, vol)
+    let s = describe_particles(&sim.x, params.spacing(), 72, vol, false)
         .map_err(|_| SolverError::NoParticles)?;
     let measured = (s.area() / PI).sqrt();
     let theory = 0.894
