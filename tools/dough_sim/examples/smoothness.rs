@@ -8,21 +8,12 @@
 //! 3 mm and 2 mm).
 
 use dough_sim::scenario::{InitialShape, Scenario};
-use dough_sim::transition::{simulate_transition, Action};
+use dough_sim::transition::{footprint_iou, simulate_transition, Action};
 use hw_config::dough::DoughShape;
 
-/// 1 - IoU of two footprints on a 1 mm grid over the plate.
+/// 1 - IoU of two footprints on a 1 mm grid.
 fn one_minus_iou(a: &DoughShape, b: &DoughShape) -> f64 {
-    let (mut inter, mut union) = (0usize, 0usize);
-    for i in -200..200 {
-        for j in -150..150 {
-            let p = [(i as f64 + 0.5) * 1e-3, (j as f64 + 0.5) * 1e-3];
-            let (ia, ib) = (a.contains(p), b.contains(p));
-            inter += usize::from(ia && ib);
-            union += usize::from(ia || ib);
-        }
-    }
-    1.0 - inter as f64 / union.max(1) as f64
+    1.0 - footprint_iou(a, b, 1e-3)
 }
 
 fn main() {

@@ -263,6 +263,41 @@ pub fn describe_particles(
     Ok(s)
 }
 
+/// Intersection over union of two footprints, sampled at the centres of a grid of `cell` metres
+/// over the box that holds both.
+pub fn footprint_iou(a: &DoughShape, b: &DoughShape, cell: f64) -> f64 {
+    let reach = |s: &DoughShape| s.radii.iter().cloned().fold(0.0, f64::max);
+    let (ra, rb) = (reach(a), reach(b));
+    let lo = [
+        (a.center[0] - ra).min(b.center[0] - rb),
+        (a.center[1] - ra).min(b.center[1] - rb),
+    ];
+    let hi = [
+        (a.center[0] + ra).max(b.center[0] + rb),
+        (a.center[1] + ra).max(b.center[1] + rb),
+    ];
+    let (nx, ny) = (
+        ((hi[0] - lo[0]) / cell).ceil() as usize,
+        ((hi[1] - lo[1]) / cell).ceil() as usize,
+    );
+    let (mut inter, mut union) = (0usize, 0usize);
+    for j in 0..ny {
+        for i in 0..nx {
+            let p = [
+                lo[0] + (i as f64 + 0.5) * cell,
+                lo[1] + (j as f64 + 0.5) * cell,
+            ];
+            let (ia, ib) = (a.contains(p), b.contains(p));
+            inter += usize::from(ia && ib);
+            union += usize::from(ia || ib);
+        }
+    }
+    if union == 0 {
+        return 0.0;
+    }
+    inter as f64 / union as f64
+}
+
 /// Half-width of the footprint's box filter, cells of a quarter spacing.
 const BLUR_CELLS: usize = 2;
 
@@ -443,6 +478,21 @@ mod tests {
     }
 
     #[test]
+    fn footprint_iou_of_two_offset_disks_is_the_lens_formula() {
+        // Two disks of radius r, centres d apart: the lens area 2 r^2 acos(d / 2r) - d/2
+        // sqrt(4 r^2 - d^2) over the union 2 pi r^2 - lens.
+        let (r, d) = (0.05f64, 0.03f64);
+        let a = DoughShape::disk([0.0, 0.0], r, 72, 0.01);
+        let b = DoughShape::disk([d, 0.0], r, 72, 0.01);
+        let lens = 2.0 * r * r * (d / (2.0 * r)).acos() - 0.5 * d * (4.0 * r * r - d * d).sqrt();
+        let theory = lens / (2.0 * std::f64::consts::PI * r * r - lens);
+        let got = footprint_iou(&a, &b, 2e-4);
+        // The 72-gon inscribed in the circle loses 0.13 % of its area.
+        assert!((got - theory).abs() < 0.005, "{got} vs {theory}");
+        assert_eq!(footprint_iou(&a, &a, 1e-3), 1.0);
+    }
+
+    #[test]
     fn the_box_filter_is_the_windowed_mean_with_zeros_outside() {
         let mut g = ScalarGrid::new(0.0, 0.0, 1.0, 7, 5);
         for (k, v) in g.data.iter_mut().enumerate() {
@@ -467,20 +517,6 @@ mod tests {
                 assert!((got - want).abs() < 1e-4, "({i}, {j}): {got} vs {want}");
             }
         }
-    }
-
-    /// 1 - IoU of two footprints sampled on a 0.5 mm grid.
-    fn one_minus_iou(a: &DoughShape, b: &DoughShape) -> f64 {
-        let (mut inter, mut union) = (0usize, 0usize);
-        for i in -300..300 {
-            for j in -300..300 {
-                let p = [(i as f64 + 0.5) * 5e-4, (j as f64 + 0.5) * 5e-4];
-                let (ia, ib) = (a.contains(p), b.contains(p));
-                inter += usize::from(ia && ib);
-                union += usize::from(ia || ib);
-            }
-        }
-        1.0 - inter as f64 / union as f64
     }
 
     /// Worst 1 - IoU over turns of 1-5 degrees between the description of turned particles and
@@ -508,7 +544,7 @@ mod tests {
                 theta: d0.theta + a,
                 ..d0.clone()
             };
-            worst = worst.max(one_minus_iou(&d1, &expected));
+            worst = worst.max(1.0 - footprint_iou(&d1, &expected, 5e-4));
         }
         worst
     }
