@@ -3,12 +3,13 @@
 //! sample inside iceoryx2 0.10 (measured here exactly, so that a change is noticed); and large
 //! payloads are initialised in shared memory, not on the stack.
 //!
-//! A counting global allocator sees every heap allocation of this test binary, so the tests here
-//! run one after another on a lock to keep each count to its own test.
+//! A counting global allocator counts the heap allocations of the thread that asked for a count
+//! and of no other: with a process-wide count, the test harness spawning the next test's thread
+//! while one test counted put about 15 foreign allocations into that test's figure (seen once in
+//! CI, on `write_frame`), and the panic then poisoned the lock that serialised the others.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Mutex;
+use std::cell::Cell;
 
 use ipc_schema::frame::{loan_frame, write_frame, FrameImage};
 use ipc_schema::ports;
@@ -16,17 +17,24 @@ use ipc_schema::{RgbdFrame, RobotState, ToolPath, MAX_IMAGE_PIXELS, SCHEMA_VERSI
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-static SERIAL: Mutex<()> = Mutex::new(());
+thread_local! {
+    // Const-initialised and without destructors: reading them never allocates and works while a
+    // thread is being torn down.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count_one() {
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+    }
+}
 
 // SAFETY: forwards every call unchanged to the system allocator; the counter has no effect on
 // the memory handed out.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
         // SAFETY: same contract as our caller's.
         unsafe { System.alloc(layout) }
     }
@@ -35,9 +43,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
         // SAFETY: same contract as our caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -50,18 +56,17 @@ fn unique(tag: &str) -> String {
     format!("rodyman/hot_path/{}/{tag}", std::process::id())
 }
 
-/// Counts heap allocations made by `f` alone.
+/// Counts the heap allocations `f` makes on this thread.
 fn allocations_in<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTING.store(true, Ordering::Relaxed);
+    let before = ALLOCATIONS.with(Cell::get);
+    COUNTING.with(|c| c.set(true));
     let r = f();
-    COUNTING.store(false, Ordering::Relaxed);
-    (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+    COUNTING.with(|c| c.set(false));
+    (r, ALLOCATIONS.with(Cell::get) - before)
 }
 
 #[test]
 fn ten_thousand_cycles_of_polled_and_latest_wins_receives_allocate_nothing() {
-    let _serial = SERIAL.lock().unwrap();
     let node = ports::open_node("hot_path_receive").unwrap();
     let states_name = unique("robot_state");
     let path_name = unique("tool_path");
@@ -113,7 +118,6 @@ fn each_publish_costs_exactly_one_small_heap_block_in_iceoryx2_0_10() {
     // one block, freed on send. rt_control must therefore publish from a non-RT thread (or accept
     // one malloc/free per cycle). If an iceoryx2 upgrade removes the allocation this test fails:
     // then drop the caveat in ports.rs and README.md.
-    let _serial = SERIAL.lock().unwrap();
     let node = ports::open_node("hot_path_publish").unwrap();
     let name = unique("publish");
     let subscriber = ports::subscriber::<RobotState>(&node, &name).unwrap();
@@ -140,7 +144,6 @@ fn each_publish_costs_exactly_one_small_heap_block_in_iceoryx2_0_10() {
 
 #[test]
 fn a_frame_is_initialised_in_shared_memory_on_a_stack_smaller_than_the_frame() {
-    let _serial = SERIAL.lock().unwrap();
     // 4 MiB of stack cannot hold a 6.1 MB temporary: building the frame anywhere but in the
     // loaned chunk overflows it and aborts this test binary.
     let handle = std::thread::Builder::new()
@@ -167,7 +170,6 @@ fn a_frame_is_initialised_in_shared_memory_on_a_stack_smaller_than_the_frame() {
 
 #[test]
 fn a_camera_frame_is_written_without_allocating_and_loaned_with_iceoryx2s_one_block() {
-    let _serial = SERIAL.lock().unwrap();
     let (w, h) = (1280u32, 960u32);
     let n = (w * h) as usize;
     let rgb: Vec<u8> = (0..n * 3).map(|i| i as u8).collect();
