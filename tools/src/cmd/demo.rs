@@ -214,11 +214,11 @@ fn run_demo(a: &Args) -> Result<()> {
         }
         if let Some((name, st)) = sup.reap().into_iter().next() {
             // The planner exits right after it publishes Done or Failed: an outcome, not a crash.
+            // It also exits when rt_control reports a fault: then the fault is the outcome.
             if name == "planner" {
-                match monitor.poll()? {
-                    MonitorEvent::Done => break crate::demo::Outcome::Done,
-                    MonitorEvent::Failed => break crate::demo::Outcome::PlannerGaveUp,
-                    _ => {}
+                let event = monitor.poll()?;
+                if let Some(o) = crate::demo::planner_exit_outcome(event, monitor.rt_fault()) {
+                    break o;
                 }
             }
             monitor.finish();

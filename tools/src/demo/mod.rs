@@ -48,6 +48,25 @@ impl std::fmt::Display for Outcome {
     }
 }
 
+/// What the end of the planner process means, from the monitor's poll right after it (`event`)
+/// and the fault rt_control reports in any mode (`rt_fault`): the planner's own Done or Failed;
+/// or rt_control's fault, since the planner stops by design when rt_control reports one
+/// (planner/src/process.rs), usually before rt_control's controlled stop has reached Fault mode
+/// (a CI run's host stall ended as "planner exited unexpectedly" instead of the Overrun that the
+/// short demo's single rerun is for). `None`: the planner crashed.
+pub fn planner_exit_outcome(
+    event: monitor::MonitorEvent,
+    rt_fault: Option<ipc_schema::FaultCode>,
+) -> Option<Outcome> {
+    use monitor::MonitorEvent;
+    match event {
+        MonitorEvent::Done => Some(Outcome::Done),
+        MonitorEvent::Failed => Some(Outcome::PlannerGaveUp),
+        MonitorEvent::Fault(c) => Some(Outcome::Fault(c)),
+        MonitorEvent::Running => rt_fault.map(Outcome::Fault),
+    }
+}
+
 /// Whether this kernel can create vcan interfaces (module present or built in).
 pub fn native_vcan_available() -> bool {
     if Path::new("/sys/module/vcan").exists() {
@@ -145,5 +164,35 @@ impl ChildPlan {
                 "20",
             ])),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::monitor::MonitorEvent;
+    use super::*;
+    use ipc_schema::FaultCode;
+
+    #[test]
+    fn a_planner_that_exits_on_an_rt_control_fault_ends_the_run_in_that_fault() {
+        // rt_control still in its controlled stop: the poll says Running, the state has the code.
+        assert_eq!(
+            planner_exit_outcome(MonitorEvent::Running, Some(FaultCode::Overrun)),
+            Some(Outcome::Fault(FaultCode::Overrun))
+        );
+        assert_eq!(
+            planner_exit_outcome(MonitorEvent::Fault(FaultCode::StaleToolPath), None),
+            Some(Outcome::Fault(FaultCode::StaleToolPath))
+        );
+        assert_eq!(
+            planner_exit_outcome(MonitorEvent::Done, None),
+            Some(Outcome::Done)
+        );
+        assert_eq!(
+            planner_exit_outcome(MonitorEvent::Failed, Some(FaultCode::Overrun)),
+            Some(Outcome::PlannerGaveUp)
+        );
+        // No outcome and no fault: the planner crashed.
+        assert_eq!(planner_exit_outcome(MonitorEvent::Running, None), None);
     }
 }

@@ -308,6 +308,14 @@ impl Monitor {
         self.last_plan.map(|p| p.actions_done).unwrap_or(0)
     }
 
+    /// The fault rt_control reports in its latest RobotState, whatever its mode: the controlled
+    /// stop runs in Stopping before the mode reads Fault (34 ms in a CI run).
+    pub fn rt_fault(&self) -> Option<FaultCode> {
+        self.last_robot
+            .and_then(|r| FaultCode::try_from(r.fault).ok())
+            .filter(|c| *c != FaultCode::None)
+    }
+
     /// Whether the planner waits for an observation.
     pub fn waiting_observation(&self) -> bool {
         self.last_plan.map(|p| PlanPhase::try_from(p.phase))
