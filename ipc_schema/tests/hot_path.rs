@@ -4,9 +4,9 @@
 //! payloads are initialised in shared memory, not on the stack.
 //!
 //! A counting global allocator counts the heap allocations of the thread that asked for a count
-//! and of no other: with a process-wide count, the test harness spawning the next test's thread
-//! while one test counted put about 15 foreign allocations into that test's figure (seen once in
-//! CI, on `write_frame`), and the panic then poisoned the lock that serialised the others.
+//! and of no other: with a process-wide count, another thread's allocations (most likely the
+//! test harness spawning the next test) once put 15 into `write_frame`'s figure in CI, and the
+//! panic then poisoned the lock that serialised the other tests.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

@@ -44,6 +44,18 @@ fn mismatch(predicted: &DoughShape, simulated: &DoughShape) -> f64 {
     }
 }
 
+/// The `f` quantile of sorted `v` (NaN when empty: a table with only the ball has no case).
+fn quantile(v: &[f64], f: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[((v.len() - 1) as f64 * f) as usize]
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let path = args
@@ -57,20 +69,27 @@ fn main() {
     });
     println!("| beta | change | predicted | out of support | no transition | mean 1-IoU | median | p90 | no-change mean, same cases |");
     println!("| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
-    // Baseline: a model that predicts no change at all (the start state itself).
+    // Baseline: a model that predicts no change at all (the start state itself), once per
+    // transition; each variant's row compares with it on the cases it could predict.
+    let still_of: Vec<f64> = lut
+        .transitions
+        .iter()
+        .map(|t| mismatch(&lut.states[t.state], &t.result))
+        .collect();
     let mut still: Vec<f64> = lut
         .transitions
         .iter()
-        .filter(|t| t.state != 0)
-        .map(|t| mismatch(&lut.states[t.state], &t.result))
+        .zip(&still_of)
+        .filter(|(t, _)| t.state != 0)
+        .map(|(_, m)| *m)
         .collect();
     still.sort_by(f64::total_cmp);
     println!(
         "| - | no change, every transition | {} | - | - | {:.3} | {:.3} | {:.3} | - |",
         still.len(),
-        still.iter().sum::<f64>() / still.len().max(1) as f64,
-        still[still.len() / 2],
-        still[(still.len() - 1) * 9 / 10]
+        mean(&still),
+        still.get(still.len() / 2).copied().unwrap_or(f64::NAN),
+        quantile(&still, 0.9)
     );
     for beta in [10.0, 100.0, 1000.0] {
         for change in [false, true] {
@@ -90,31 +109,28 @@ fn main() {
                         continue;
                     }
                 };
-                for t in lut.transitions.iter().filter(|t| t.state == out) {
+                for (t, still) in lut.transitions.iter().zip(&still_of) {
+                    if t.state != out {
+                        continue;
+                    }
                     let (h, deg) = lut.header.grid.action(t.action);
                     match p.predict_local(&nb, h, deg.to_radians()) {
                         Ok(pred) => {
                             errs.push(mismatch(&pred, &t.result));
-                            base.push(mismatch(q, &t.result));
+                            base.push(*still);
                         }
                         Err(_) => nt += 1,
                     }
                 }
             }
             errs.sort_by(f64::total_cmp);
-            let n = errs.len().max(1);
-            let mean = errs.iter().sum::<f64>() / n as f64;
-            let q = |f: f64| {
-                errs.get(((errs.len() as f64 - 1.0) * f) as usize)
-                    .copied()
-                    .unwrap_or(f64::NAN)
-            };
             println!(
-                "| {beta} | {change} | {} | {oos} | {nt} | {mean:.3} | {:.3} | {:.3} | {:.3} |",
+                "| {beta} | {change} | {} | {oos} | {nt} | {:.3} | {:.3} | {:.3} | {:.3} |",
                 errs.len(),
-                q(0.5),
-                q(0.9),
-                base.iter().sum::<f64>() / base.len().max(1) as f64
+                mean(&errs),
+                quantile(&errs, 0.5),
+                quantile(&errs, 0.9),
+                mean(&base)
             );
         }
     }

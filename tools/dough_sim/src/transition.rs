@@ -252,7 +252,7 @@ pub fn describe_particles(
     // as much as a 2 degree change of the pass itself. Smoothing to the particle scale (two
     // box passes, a triangle of standard deviation half a spacing, which keeps a straight
     // edge's 0.5 crossing where it was) brings that to 0.003-0.008 (and see the test
-    // `turning_the_particles_turns_their_description_with_them`).
+    // `with_a_smoothed_footprint_turning_the_particles_turns_their_description`).
     if smooth {
         box_blur(&mut g, BLUR_CELLS);
         box_blur(&mut g, BLUR_CELLS);
