@@ -23,7 +23,7 @@ pub mod frame;
 pub mod ports;
 
 /// Bumped whenever any payload's layout or meaning changes.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// Service names. One constant per arrow of DESIGN.md section 1.
 pub mod service {
@@ -169,6 +169,11 @@ pub struct DoughState {
     pub mask_area_px: f64,
     /// Area of the blob over the area of its convex hull.
     pub convexity: f64,
+    /// Area of the other, smaller blobs on the plate (fragments of the dough: a torn strip, a
+    /// dropped piece), m^2; not part of `area` or the radii.
+    pub fragment_area: f64,
+    /// How many such fragments.
+    pub fragments: u64,
 }
 
 /// One 1 kHz reference sample of the rolling pin.
@@ -578,7 +583,7 @@ const _: () = {
     assert!(core::mem::size_of::<Pose>() == 56);
     assert!(core::mem::size_of::<PinSample>() == 104);
     assert!(core::mem::size_of::<RgbdFrame>() == 64 + MAX_IMAGE_PIXELS * 5);
-    assert!(core::mem::size_of::<DoughState>() == 40 + MAX_RADII * 8 + 64);
+    assert!(core::mem::size_of::<DoughState>() == 40 + MAX_RADII * 8 + 80);
     assert!(core::mem::size_of::<CanFrameMsg>() == 88);
     assert!(core::mem::size_of::<Percentiles>() == 24);
     assert!(core::mem::size_of::<ToolPath>() == 27_048);

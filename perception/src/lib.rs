@@ -62,13 +62,19 @@ pub enum PerceptionError {
         /// Smallest blob area accepted, cm^2.
         min_area_cm2: f64,
     },
-    /// More than one plausible blob: which one is the dough is a guess.
-    #[error("several dough blobs: {count} blobs of at least {min_area_cm2:.1} cm^2")]
+    /// More than one plausible blob and none that dominates: which one is the dough is a guess.
+    #[error(
+        "several dough blobs: {count} blobs of at least {min_area_cm2:.1} cm^2, the others \
+         together {rest_percent:.0} % of the largest (fragments may hold up to \
+         max_fragment_share of it)"
+    )]
     SeveralBlobs {
         /// Blobs found.
         count: usize,
         /// Smallest blob area counted, cm^2.
         min_area_cm2: f64,
+        /// Area of all but the largest over the largest's, percent.
+        rest_percent: f64,
     },
     /// The dough reaches the plate edge or a marker: part of its outline is not seen.
     #[error("the dough touches the plate edge or a marker (within {margin_mm:.1} mm)")]
@@ -128,6 +134,8 @@ pub fn fill_dough_state(
     out.reprojection_error_px = 0.0;
     out.mask_area_px = 0.0;
     out.convexity = 0.0;
+    out.fragment_area = 0.0;
+    out.fragments = 0;
     match result {
         Ok(obs) => {
             out.status = PerceptionStatus::Ok.code();
@@ -142,6 +150,8 @@ pub fn fill_dough_state(
             out.reprojection_error_px = obs.quality.reprojection_error_px;
             out.mask_area_px = obs.quality.mask_area_px;
             out.convexity = obs.quality.convexity;
+            out.fragment_area = obs.quality.fragment_area;
+            out.fragments = obs.quality.fragments as u64;
         }
         Err(e) => {
             out.status = e.status().code();

@@ -82,6 +82,11 @@ pub struct PerceptionConfig {
     pub max_saturated_frame_fraction: f64,
     /// Smallest blob counted as dough, m^2 (crumbs and specks are smaller).
     pub min_blob_area: f64,
+    /// Largest share of the dough blob's area that the other plausible blobs may hold together
+    /// and still be fragments of it (a strip torn off by a pass, a dropped piece): within it the
+    /// largest blob is the dough and the rest are counted in [`Quality::fragments`]; beyond it
+    /// which blob is the dough would be a guess, and the frame is [`PerceptionError::SeveralBlobs`].
+    pub max_fragment_share: f64,
     /// Image scale at which markers are searched (1 = full size).
     pub marker_search_scale: f64,
     /// Intrinsics assumed for frames that carry none, at `default_size` (scaled to the frame).
@@ -114,6 +119,9 @@ impl Default for PerceptionConfig {
             max_saturated_fraction: 0.2,
             max_saturated_frame_fraction: 0.5,
             min_blob_area: 4e-4,
+            // A strip a coarse SPH pass tears off measured 4-12 % of the dough; two doughs side
+            // by side are comparable in size. 0.25 keeps both readings far from the line.
+            max_fragment_share: 0.25,
             marker_search_scale: 0.5,
             default_intrinsics: cam.intrinsics,
             default_size: [cam.width, cam.height],
@@ -168,6 +176,12 @@ pub struct Quality {
     pub mask_area_px: f64,
     /// Blob area over its convex hull's area (1 for a convex blob).
     pub convexity: f64,
+    /// Other plausible blobs on the plate, smaller than the dough by
+    /// [`PerceptionConfig::max_fragment_share`] together (0 for one blob): not described, not in
+    /// `area`.
+    pub fragments: usize,
+    /// Their area, m^2 (coarse top view).
+    pub fragment_area: f64,
     /// Whether the thickness came from depth (else volume / area).
     pub thickness_from_depth: bool,
 }
@@ -689,7 +703,12 @@ impl Perception {
             &mut self.mask0,
             &self.kernel,
         )?;
-        let coarse_blob = one_blob(&self.mask0, self.cfg.min_blob_area, self.coarse.res)?;
+        let (coarse_blob, fragments) = one_blob(
+            &self.mask0,
+            self.cfg.min_blob_area,
+            self.cfg.max_fragment_share,
+            self.coarse.res,
+        )?;
         let cb = imgproc::bounding_rect(&coarse_blob)?;
         let full = cvcore::Rect::new(0, 0, self.view.nx as i32, self.view.ny as i32);
         let m = FINE_MARGIN_PX;
@@ -996,6 +1015,8 @@ impl Perception {
                 reprojection_error_px: reproj,
                 mask_area_px: area_px,
                 convexity,
+                fragments: fragments.count,
+                fragment_area: fragments.area,
                 thickness_from_depth: from_depth,
             },
         })
@@ -1789,8 +1810,23 @@ fn dough_heights(
     Ok((med(top), med(rim)))
 }
 
-/// Exactly one plausible blob in `mask`: its contour, or the failure.
-fn one_blob(mask: &Mat, min_blob_area: f64, res: f64) -> Result<Vector<Point>, PerceptionError> {
+/// Plausible blobs besides the dough.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Fragments {
+    /// How many.
+    count: usize,
+    /// Their area together, m^2.
+    area: f64,
+}
+
+/// The dough's blob in `mask`: the one plausible blob, or the largest when the others together
+/// hold at most `max_fragment_share` of its area (fragments, counted); else the failure.
+fn one_blob(
+    mask: &Mat,
+    min_blob_area: f64,
+    max_fragment_share: f64,
+    res: f64,
+) -> Result<(Vector<Point>, Fragments), PerceptionError> {
     let mut contours = Vector::<Vector<Point>>::new();
     imgproc::find_contours(
         mask,
@@ -1802,19 +1838,30 @@ fn one_blob(mask: &Mat, min_blob_area: f64, res: f64) -> Result<Vector<Point>, P
     let min_px = min_blob_area / (res * res);
     let mut blobs = Vec::new();
     for c in contours.iter() {
-        if imgproc::contour_area(&c, false)? >= min_px {
-            blobs.push(c);
+        let a = imgproc::contour_area(&c, false)?;
+        if a >= min_px {
+            blobs.push((a, c));
         }
     }
     let min_area_cm2 = min_blob_area * 1e4;
-    match blobs.len() {
-        0 => Err(PerceptionError::NoDough { min_area_cm2 }),
-        1 => Ok(blobs.pop().unwrap_or_default()),
-        count => Err(PerceptionError::SeveralBlobs {
-            count,
+    // Largest first; contour areas are finite, so the order is total.
+    blobs.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let Some((largest, _)) = blobs.first() else {
+        return Err(PerceptionError::NoDough { min_area_cm2 });
+    };
+    let rest: f64 = blobs[1..].iter().map(|b| b.0).sum();
+    if rest > max_fragment_share * largest {
+        return Err(PerceptionError::SeveralBlobs {
+            count: blobs.len(),
             min_area_cm2,
-        }),
+            rest_percent: 100.0 * rest / largest,
+        });
     }
+    let fragments = Fragments {
+        count: blobs.len() - 1,
+        area: rest * res * res,
+    };
+    Ok((blobs.swap_remove(0).1, fragments))
 }
 
 /// The outer contour (in whole-mask pixels) of the largest blob of `mask`, which is empty outside

@@ -198,7 +198,18 @@ fn fresh_observation(
                 continue;
             }
             match shape_of(&m) {
-                Ok(y) => return Ok(y),
+                Ok(y) => {
+                    if m.fragments > 0 {
+                        // Said, because the dough lost that area: the cost sees only the dough.
+                        eprintln!(
+                            "planner: perception sees {} fragment(s) of {:.1} cm^2 beside the \
+                             dough; planning on the dough alone",
+                            m.fragments,
+                            m.fragment_area * 1e4
+                        );
+                    }
+                    return Ok(y);
+                }
                 Err(e) => eprintln!("planner: ignoring DoughState: {e:#}"),
             }
         }

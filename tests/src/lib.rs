@@ -120,6 +120,8 @@ pub mod planner_world {
             reprojection_error_px: 0.0,
             mask_area_px: 0.0,
             convexity: 1.0,
+            fragment_area: 0.0,
+            fragments: 0,
         }
     }
 }

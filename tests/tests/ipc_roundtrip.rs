@@ -178,6 +178,8 @@ fn every_payload_crosses_to_another_process_and_back_with_every_field_intact() {
                 d.reprojection_error_px = r.f64();
                 d.mask_area_px = r.f64();
                 d.convexity = r.f64();
+                d.fragment_area = r.f64();
+                d.fragments = r.u64();
             },
             |d| d.timestamp_ns,
             |d, t| d.timestamp_ns = t,

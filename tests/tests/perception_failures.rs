@@ -73,6 +73,53 @@ fn two_pieces_of_dough_are_several_blobs() {
     let (s, msg) = status_of(perceive(&r, true));
     assert_eq!(s, PerceptionStatus::SeveralBlobs, "{msg}");
     assert!(msg.contains("2 blobs"), "{msg}");
+    // 4 cm beside 5 cm: the smaller is 64 % of the larger, no fragment.
+    assert!(msg.contains("together 6"), "{msg}");
+}
+
+#[test]
+fn a_strip_torn_off_the_dough_is_a_fragment_and_the_dough_is_described_alone() {
+    // A 7 cm dough and a 2 cm piece beside it (8 % of its area): what a pass that tears a strip
+    // off a coarse SPH dough leaves on the plate.
+    let alone = shoot(
+        &scene(vec![sheet([-0.02, 0.0], 0.07)]),
+        &camera_at(HEAD, [0.0; 3]),
+        12,
+    );
+    let torn = shoot(
+        &scene(vec![sheet([-0.02, 0.0], 0.07), sheet([0.09, 0.06], 0.02)]),
+        &camera_at(HEAD, [0.0; 3]),
+        12,
+    );
+    let a = perceive(&alone, true).expect("one dough");
+    let t = perceive(&torn, true).expect("the dough, with a fragment beside it");
+    assert_eq!((a.quality.fragments, t.quality.fragments), (0, 1));
+    let piece = std::f64::consts::PI * 0.02 * 0.02;
+    assert!(
+        (t.quality.fragment_area - piece).abs() < 0.2 * piece,
+        "fragment area {} m^2, drawn {piece}",
+        t.quality.fragment_area
+    );
+    // The description is the dough's alone: the same as without the piece, to a pixel.
+    let worst = a
+        .shape
+        .radii
+        .iter()
+        .zip(&t.shape.radii)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1.5e-3, "radii moved {worst} m by the fragment");
+    assert!(
+        (a.area - t.area).abs() < 0.01 * a.area,
+        "{} vs {}",
+        a.area,
+        t.area
+    );
+    // And the DoughState carries it.
+    let mut st = zeroed_state();
+    perception::fill_dough_state(&mut st, &Ok(t), 1, 2);
+    assert_eq!((st.status, st.fragments), (PerceptionStatus::Ok.code(), 1));
+    assert!((st.fragment_area - piece).abs() < 0.2 * piece);
 }
 
 #[test]
@@ -162,5 +209,7 @@ fn zeroed_state() -> DoughState {
         reprojection_error_px: 0.0,
         mask_area_px: 0.0,
         convexity: 0.0,
+        fragment_area: 0.0,
+        fragments: 0,
     }
 }

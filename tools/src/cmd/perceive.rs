@@ -128,6 +128,13 @@ pub fn perceive(a: &Args) -> anyhow::Result<Output> {
         eprintln!("perceive: debug picture written to {path}");
     }
     let o = result.with_context(|| format!("image `{}`", a.image))?;
+    if o.quality.fragments > 0 {
+        eprintln!(
+            "perceive: {} smaller blob(s) of {:.1} cm^2 together beside the dough, not part of it",
+            o.quality.fragments,
+            o.quality.fragment_area * 1e4
+        );
+    }
     Ok(Output {
         center: o.shape.center,
         theta: o.shape.theta,
