@@ -22,7 +22,7 @@ use crate::cost::{CostConfig, CostModel};
 use crate::interp::{InterpConfig, Predictor};
 use crate::lut::{ActionGrid, Lut, LutError};
 use crate::monitor::MonitorConfig;
-use crate::search::{Bounds, Plan, PlanError, Problem, SearchConfig};
+use crate::search::{ActionLattice, Bounds, Plan, PlanError, Problem, SearchConfig};
 
 /// Every tunable of the planner, with the defaults documented on each part.
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -67,6 +67,10 @@ pub struct Planner {
     pub config: PlannerConfig,
     /// Volume of the dough, m^3.
     pub dough_volume: f64,
+    /// The actions each decision scores: the LUT's grid.
+    pub actions: ActionLattice,
+    /// The finer lattice of the fallback search (`config.search.fine_*`), when it is finer.
+    pub fine_actions: Option<ActionLattice>,
 }
 
 impl Planner {
@@ -86,7 +90,15 @@ impl Planner {
         );
         bounds.check_target(target, map.dough.volume, config.cost.saturation)?;
         let cost = CostModel::new(&map.plate, target, config.cost.clone())?;
+        let actions = ActionLattice::refine(&lut.header.grid, 1, 1);
+        let fine = ActionLattice::refine(
+            &lut.header.grid,
+            config.search.fine_angle_subdivisions,
+            config.search.fine_height_subdivisions,
+        );
         Ok(Planner {
+            fine_actions: (fine != actions).then_some(fine),
+            actions,
             predictor: Predictor::new(lut, config.interp.clone()),
             cost,
             bounds,
@@ -101,15 +113,38 @@ impl Planner {
             predictor: &self.predictor,
             cost: &self.cost,
             bounds: &self.bounds,
+            actions: &self.actions,
         }
     }
 
-    /// A plan from `start` with the greedy (`beam == false`) or the beam search.
+    /// A plan from `start` with the greedy (`beam == false`) or the beam search over the grid
+    /// actions; when that finds no action predicted to improve and a finer lattice is configured,
+    /// the same search again over the finer lattice (its plan says so in `search`).
     pub fn plan(&self, start: &DoughShape, beam: bool) -> Result<Plan, PlanError> {
-        if beam {
-            self.problem().beam(start, &self.config.search)
-        } else {
-            self.problem().greedy(start, &self.config.search)
+        let run = |p: Problem<'_>| {
+            if beam {
+                p.beam(start, &self.config.search)
+            } else {
+                p.greedy(start, &self.config.search)
+            }
+        };
+        let plan = run(self.problem())?;
+        match &self.fine_actions {
+            Some(fine) if plan.steps.is_empty() && !plan.reached => {
+                let mut p = run(Problem {
+                    actions: fine,
+                    ..self.problem()
+                })?;
+                if p.steps.is_empty() {
+                    return Ok(plan);
+                }
+                p.search = format!(
+                    "{} over the finer action lattice (the grid's found none)",
+                    p.search
+                );
+                Ok(p)
+            }
+            _ => Ok(plan),
         }
     }
 }

@@ -13,6 +13,7 @@ use hw_config::plate::PlateConfig;
 
 use crate::cost::{Cost, CostModel};
 use crate::interp::{sim_x, InterpError, Predictor};
+use crate::lut::ActionGrid;
 use crate::state::Action;
 
 /// Why no plan could be made.
@@ -138,6 +139,7 @@ impl Bounds {
 
 /// Search settings.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SearchConfig {
     /// Most actions in a plan.
     pub max_actions: usize,
@@ -145,6 +147,14 @@ pub struct SearchConfig {
     pub beam_width: usize,
     /// Smallest predicted cost decrease for greedy to take an action.
     pub min_gain: f64,
+    /// When no sequence of the LUT's grid actions is predicted to improve the cost, search again
+    /// with this many actions per step of the angle grid (1: no second search). Between grid
+    /// angles the prediction is eq. 9.14's kernel mix of the two neighbouring transitions, which
+    /// is why it is a fallback and not the first search: from the ball, off-grid actions
+    /// predicted a plan to 0.078 and the demo's plant ended at 0.38.
+    pub fine_angle_subdivisions: usize,
+    /// The same for the height grid.
+    pub fine_height_subdivisions: usize,
 }
 
 impl Default for SearchConfig {
@@ -153,6 +163,8 @@ impl Default for SearchConfig {
             max_actions: 12,
             beam_width: 6,
             min_gain: 1e-3,
+            fine_angle_subdivisions: 1,
+            fine_height_subdivisions: 1,
         }
     }
 }
@@ -256,6 +268,53 @@ pub struct Problem<'a> {
     pub cost: &'a CostModel,
     /// Feasibility.
     pub bounds: &'a Bounds,
+    /// The actions searched: the LUT's grid, or a finer lattice over it
+    /// ([`ActionLattice::refine`]).
+    pub actions: &'a ActionLattice,
+}
+
+/// The heights and local angles a decision scores: the LUT's action grid (eq. 9.8's
+/// discretisation), optionally subdivided.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActionLattice {
+    /// Pin heights, metres, ascending.
+    pub heights_m: Vec<f64>,
+    /// Local angles (relative to the longest ray), degrees, ascending over one turn.
+    pub angles_deg: Vec<f64>,
+}
+
+impl ActionLattice {
+    /// `grid` with `angle_sub` actions per angle step (wrapping over the turn when the grid
+    /// covers it) and `height_sub` per height step (the top height kept once); 0 counts as 1.
+    pub fn refine(grid: &ActionGrid, angle_sub: usize, height_sub: usize) -> ActionLattice {
+        let (na, nh) = (angle_sub.max(1), height_sub.max(1));
+        let mut heights_m = Vec::new();
+        for w in grid.heights_m.windows(2) {
+            heights_m.extend((0..nh).map(|k| w[0] + (w[1] - w[0]) * k as f64 / nh as f64));
+        }
+        heights_m.extend(grid.heights_m.last().copied());
+        let a = &grid.angles_deg;
+        let mut angles_deg = Vec::new();
+        for (j, &a0) in a.iter().enumerate() {
+            // The step to the next grid angle; past the last one, round the turn to the first
+            // when the grid is evenly spread over it (else the last angle stands alone).
+            let next = match a.get(j + 1) {
+                Some(&n) => Some(n),
+                None if a.len() > 1 && ((a[0] + 360.0 - a0) - (a[1] - a[0])).abs() < 1e-6 => {
+                    Some(a[0] + 360.0)
+                }
+                None => None,
+            };
+            match next {
+                Some(n) => angles_deg.extend((0..na).map(|k| a0 + (n - a0) * k as f64 / na as f64)),
+                None => angles_deg.push(a0),
+            }
+        }
+        ActionLattice {
+            heights_m,
+            angles_deg,
+        }
+    }
 }
 
 struct Child {
@@ -272,7 +331,7 @@ impl Problem<'_> {
         y: &DoughShape,
         cost_y: &Cost,
     ) -> Result<(Vec<Child>, ScoreTable), InterpError> {
-        let grid = &self.predictor.lut().header.grid;
+        let grid = self.actions;
         let nb = self.predictor.neighbours(y)?;
         let (nh, na) = (grid.heights_m.len(), grid.angles_deg.len());
         let mut table = ScoreTable {
@@ -504,9 +563,8 @@ mod tests {
     use super::*;
     use crate::cost::CostConfig;
     use crate::interp::InterpConfig;
-    use crate::lut::ActionGrid;
 
-    fn setup(target: &DoughShape) -> (Predictor, CostModel, Bounds) {
+    fn setup(target: &DoughShape) -> (Predictor, CostModel, Bounds, ActionLattice) {
         let ball = DoughShape::ball(300e-6, 36);
         let lut = crate::standin::lut(&ball, 400, &ActionGrid::default());
         let plate = PlateConfig::default();
@@ -514,17 +572,19 @@ mod tests {
             Predictor::new(lut, InterpConfig::default()),
             CostModel::new(&plate, target, CostConfig::default()).unwrap(),
             Bounds::new(&plate, 0.30, 0.03),
+            ActionLattice::refine(&ActionGrid::default(), 1, 1),
         )
     }
 
     #[test]
     fn greedy_and_beam_plans_reach_a_coverable_disk_and_beam_is_not_longer() {
         let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
-        let (p, c, b) = setup(&target);
+        let (p, c, b, l) = setup(&target);
         let pr = Problem {
             predictor: &p,
             cost: &c,
             bounds: &b,
+            actions: &l,
         };
         let ball = DoughShape::ball(300e-6, 36);
         let g = pr.greedy(&ball, &SearchConfig::default()).unwrap();
@@ -546,7 +606,7 @@ mod tests {
     #[test]
     fn a_target_larger_than_the_dough_can_cover_is_infeasible() {
         let target = DoughShape::ellipse([0.0, 0.0], 0.14, 0.12, 0.0, 36, 0.01);
-        let (_, _, b) = setup(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.01));
+        let (_, _, b, _) = setup(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.01));
         let e = b.check_target(&target, 300e-6, 0.1).unwrap_err();
         assert!(matches!(e, PlanError::Infeasible(_)), "{e}");
         assert!(e.to_string().contains("cm^2"), "{e}");
@@ -562,11 +622,12 @@ mod tests {
     #[test]
     fn a_start_state_with_the_wrong_radius_count_is_refused() {
         let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
-        let (p, c, b) = setup(&target);
+        let (p, c, b, l) = setup(&target);
         let pr = Problem {
             predictor: &p,
             cost: &c,
             bounds: &b,
+            actions: &l,
         };
         let e = pr
             .greedy(&DoughShape::ball(300e-6, 24), &SearchConfig::default())
@@ -586,11 +647,12 @@ mod tests {
     #[test]
     fn the_score_table_has_every_grid_cell_and_the_choice_is_its_best() {
         let target = DoughShape::ellipse([0.0, 0.0], 0.11, 0.07, 0.5, 36, 0.01);
-        let (p, c, b) = setup(&target);
+        let (p, c, b, l) = setup(&target);
         let pr = Problem {
             predictor: &p,
             cost: &c,
             bounds: &b,
+            actions: &l,
         };
         let (best, table) = pr.decide(&DoughShape::ball(300e-6, 36)).unwrap();
         let best = best.unwrap();
@@ -609,11 +671,12 @@ mod tests {
     #[test]
     fn passes_above_a_thin_sheet_are_excluded_as_doing_nothing() {
         let target = DoughShape::disk([0.0, 0.0], 0.09, 36, 0.01);
-        let (p, c, b) = setup(&target);
+        let (p, c, b, l) = setup(&target);
         let pr = Problem {
             predictor: &p,
             cost: &c,
             bounds: &b,
+            actions: &l,
         };
         // A 12 mm sheet: heights 16, 18 and 20 mm (3 rows of 8 angles) cannot touch it.
         let mut sheet = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.012);
@@ -628,5 +691,71 @@ mod tests {
         sheet = DoughShape::ball(300e-6, 36);
         let (_, table) = pr.decide(&sheet).unwrap();
         assert_eq!(table.excluded.above_dough, 0);
+    }
+
+    #[test]
+    fn a_refined_lattice_subdivides_every_step_and_wraps_the_angles_round_the_turn() {
+        let g = ActionGrid::default();
+        let l = ActionLattice::refine(&g, 5, 4);
+        // 7 heights, 6 steps of 2 mm in quarters, the top kept once; 8 angles round the turn in
+        // fifths of 45 degrees.
+        assert_eq!((l.heights_m.len(), l.angles_deg.len()), (6 * 4 + 1, 8 * 5));
+        for w in l.heights_m.windows(2) {
+            assert!((w[1] - w[0] - 0.0005).abs() < 1e-12, "{w:?}");
+        }
+        for w in l.angles_deg.windows(2) {
+            assert!((w[1] - w[0] - 9.0).abs() < 1e-9, "{w:?}");
+        }
+        assert_eq!(*l.angles_deg.last().unwrap(), 315.0 + 36.0);
+        // Every grid action is on the lattice, and 1 x 1 is the grid itself.
+        for h in &g.heights_m {
+            assert!(l.heights_m.iter().any(|x| (x - h).abs() < 1e-12));
+        }
+        assert_eq!(
+            ActionLattice::refine(&g, 1, 0),
+            ActionLattice {
+                heights_m: g.heights_m.clone(),
+                angles_deg: g.angles_deg.clone()
+            }
+        );
+        // A grid that does not go round the turn is not wrapped.
+        let half = ActionGrid {
+            angles_deg: vec![0.0, 45.0, 90.0],
+            ..g.clone()
+        };
+        assert_eq!(
+            ActionLattice::refine(&half, 3, 1).angles_deg,
+            vec![0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0]
+        );
+    }
+
+    #[test]
+    fn the_score_table_of_a_refined_search_has_every_lattice_action() {
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let (p, c, b, _) = setup(&target);
+        let fine = ActionLattice::refine(&ActionGrid::default(), 3, 2);
+        let pr = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+            actions: &fine,
+        };
+        let (best, table) = pr.decide(&DoughShape::ball(300e-6, 36)).unwrap();
+        assert_eq!(table.heights_m, fine.heights_m);
+        assert_eq!(table.angles_deg, fine.angles_deg);
+        assert_eq!(table.cost.len(), 13);
+        assert!(table.cost.iter().all(|r| r.len() == 24));
+        // Off-grid cells are predicted (eq. 9.14 between grid neighbours), not left empty.
+        let off_grid = table.cost[1].iter().filter(|c| c.is_some()).count();
+        assert!(off_grid > 0, "{:?}", table.cost[1]);
+        let best = best.unwrap();
+        let min = table
+            .cost
+            .iter()
+            .flatten()
+            .flatten()
+            .cloned()
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(best.cost.raw, min);
     }
 }

@@ -37,6 +37,9 @@ pub struct Args {
     /// Plant scenario (SPH parameters; default: the demo scenario, which differs from the LUT's).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    /// Planner settings (TOML, planner::PlannerConfig; default: built-in), passed to the planner.
+    #[arg(long)]
+    pub planner_config: Option<PathBuf>,
     /// CPU reserved for the rt_control loop: `auto` (the last one, where there are two or more),
     /// `none`, or a CPU number. Every other process of the demo runs on the remaining CPUs, so
     /// that the SPH plant and perception never share a core with the 1 kHz loop.

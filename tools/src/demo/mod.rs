@@ -142,27 +142,31 @@ impl ChildPlan {
         if let Some(sc) = &a.scenario {
             plant.extend(s(&["--scenario", &sc.display().to_string()]));
         }
+        let mut planner = with_map(s(&[
+            "--lut",
+            &lut.display().to_string(),
+            "--target",
+            &a.target,
+            "--max-actions",
+            &a.max_actions.to_string(),
+            "--log-dir",
+            &out.join("planner").display().to_string(),
+            // A plant pass takes 2-7 s here and perception answers at the camera rate: 20 s
+            // without a valid observation is a dough perception cannot describe (two pieces of
+            // comparable size: SeveralBlobs), which ends the run instead of idling 60 s.
+            "--timeout-s",
+            "20",
+        ]));
+        if let Some(c) = &a.planner_config {
+            planner.extend(s(&["--config", &c.display().to_string()]));
+        }
         Ok(ChildPlan {
             drives: with_map(s(&["drives", "--transport", transport])),
             rt_control: with_map(s(&["--transport", transport])),
             plant,
             // Perception reads the plate from its own --plate file (default: the shipped plate).
             perception: s(&["--source", "iceoryx2"]),
-            planner: with_map(s(&[
-                "--lut",
-                &lut.display().to_string(),
-                "--target",
-                &a.target,
-                "--max-actions",
-                &a.max_actions.to_string(),
-                "--log-dir",
-                &out.join("planner").display().to_string(),
-                // A plant pass takes 2-7 s here and perception answers at the camera rate: 20 s
-                // without a valid observation is a dough perception cannot describe (a strip
-                // torn off by a pass: SeveralBlobs), which ends the run instead of idling 60 s.
-                "--timeout-s",
-                "20",
-            ])),
+            planner,
         })
     }
 }
