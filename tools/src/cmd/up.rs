@@ -219,16 +219,8 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
     if let Some(p) = &a.plate {
         perception.extend(s(&["--plate", &p.display().to_string()]));
     }
-    let mut planner = s(&[
-        "--lut",
-        &lut.display().to_string(),
-        "--target",
-        &a.target,
-        "--max-actions",
-        &a.max_actions.to_string(),
-        "--log-dir",
-        &a.out.join("planner").display().to_string(),
-    ]);
+    let mut planner =
+        crate::demo::planner_args(&lut, &a.target, a.max_actions, &a.out.join("planner"));
     planner.extend(map_args.iter().cloned());
     let children = vec![
         ChildLine {

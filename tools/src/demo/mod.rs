@@ -103,6 +103,21 @@ pub fn default_lut_path() -> Result<PathBuf> {
         .context("no LUT found (planner/data/default.lut); pass --lut FILE")
 }
 
+/// The planner's arguments shared by the demo and `rodyman up`: LUT, target, action budget and
+/// the directory of its decision logs.
+pub fn planner_args(lut: &Path, target: &str, max_actions: u32, log_dir: &Path) -> Vec<String> {
+    vec![
+        "--lut".into(),
+        lut.display().to_string(),
+        "--target".into(),
+        target.into(),
+        "--max-actions".into(),
+        max_actions.to_string(),
+        "--log-dir".into(),
+        log_dir.display().to_string(),
+    ]
+}
+
 /// Command lines of the demo's children.
 #[derive(Debug, Clone)]
 pub struct ChildPlan {
@@ -142,21 +157,16 @@ impl ChildPlan {
         if let Some(sc) = &a.scenario {
             plant.extend(s(&["--scenario", &sc.display().to_string()]));
         }
-        let mut planner = with_map(s(&[
-            "--lut",
-            &lut.display().to_string(),
-            "--target",
+        // A plant pass takes 2-7 s here and perception answers at the camera rate: 20 s without
+        // a valid observation is a dough perception cannot describe (two pieces of comparable
+        // size: SeveralBlobs), which ends the run instead of idling 60 s.
+        let mut planner = with_map(planner_args(
+            lut,
             &a.target,
-            "--max-actions",
-            &a.max_actions.to_string(),
-            "--log-dir",
-            &out.join("planner").display().to_string(),
-            // A plant pass takes 2-7 s here and perception answers at the camera rate: 20 s
-            // without a valid observation is a dough perception cannot describe (two pieces of
-            // comparable size: SeveralBlobs), which ends the run instead of idling 60 s.
-            "--timeout-s",
-            "20",
-        ]));
+            a.max_actions,
+            &out.join("planner"),
+        ));
+        planner.extend(s(&["--timeout-s", "20"]));
         if let Some(c) = &a.planner_config {
             planner.extend(s(&["--config", &c.display().to_string()]));
         }
