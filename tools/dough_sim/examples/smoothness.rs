@@ -2,7 +2,10 @@
 //! pass (8 mm along 0 degrees) leaves on the default ball, a second pass at 12 mm is rolled at
 //! 90 degrees plus 0, 2, 4, 6 and 8 degrees, and the footprints of neighbouring results are
 //! compared (1 - IoU on a 1 mm grid) against what the pass itself changed. A table interpolated
-//! between neighbours (eq. 9.13) can only be as good as this is small.
+//! between neighbours (eq. 9.13) can only be as good as this is small. The last column rolls the
+//! 90 degree pass again on the particle lattice turned by 15, 30, 45, 60 and 75 degrees (the
+//! same dough and pass, other particles): how far those results lie from the unturned one is
+//! the discretisation's share of the neighbour differences.
 //!
 //! `smoothness [SCENARIO.toml] [RADIUS_M ...]` (default: tools/scenarios/default_lut.toml at
 //! 3 mm and 2 mm).
@@ -41,8 +44,8 @@ fn main() {
         eprintln!("smoothness: {e}");
         std::process::exit(2)
     });
-    println!("| particle radius | particles | first pass: 1-IoU start/result | second pass: 1-IoU start/result | neighbours 2 deg apart: 1-IoU (0-2, 2-4, 4-6, 6-8) | mean neighbour / effect | wall s |");
-    println!("| ---: | ---: | ---: | ---: | --- | ---: | ---: |");
+    println!("| particle radius | particles | first pass: 1-IoU start/result | second pass: 1-IoU start/result | neighbours 2 deg apart: 1-IoU (0-2, 2-4, 4-6, 6-8) | mean neighbour / effect | lattice turned 15-75 deg: 1-IoU to unturned | wall s |");
+    println!("| ---: | ---: | ---: | ---: | --- | ---: | --- | ---: |");
     for r in radii {
         let mut scn = base.clone();
         scn.solver.particle_radius = r;
@@ -74,8 +77,28 @@ fn main() {
             .map(|w| one_minus_iou(&w[0].result, &w[1].result))
             .collect();
         let mean = nb.iter().sum::<f64>() / nb.len() as f64;
+        let turned: Vec<f64> = [15.0, 30.0, 45.0, 60.0, 75.0]
+            .iter()
+            .map(|t| {
+                let mut st = scn.clone();
+                st.lattice_turn_deg = *t;
+                let out = simulate_transition(
+                    &st,
+                    &start,
+                    Action {
+                        height: 0.012,
+                        angle: 90f64.to_radians(),
+                    },
+                )
+                .unwrap_or_else(|e| {
+                    eprintln!("smoothness: {e}");
+                    std::process::exit(1)
+                });
+                one_minus_iou(&results[0].result, &out.result)
+            })
+            .collect();
         println!(
-            "| {:.2} mm | {} | {:.3} | {:.3} | {} | {:.2} | {:.0} |",
+            "| {:.2} mm | {} | {:.3} | {:.3} | {} | {:.2} | {} | {:.0} |",
             r * 1e3,
             first.particles,
             one_minus_iou(&first.start, &first.result),
@@ -85,6 +108,11 @@ fn main() {
                 .collect::<Vec<_>>()
                 .join(", "),
             mean / effect,
+            turned
+                .iter()
+                .map(|v| format!("{v:.3}"))
+                .collect::<Vec<_>>()
+                .join(", "),
             t0.elapsed().as_secs_f64()
         );
     }

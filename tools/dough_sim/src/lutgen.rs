@@ -28,7 +28,7 @@ use std::path::Path;
 use hw_config::dough::DoughShape;
 
 use crate::scenario::{shape_distance, InitialShape, Scenario};
-use crate::transition::{simulate_transition, Action, TransitionError};
+use crate::transition::{mean_footprint, simulate_transition, Action, TransitionError};
 
 /// Errors of a generation run.
 #[derive(Debug, thiserror::Error)]
@@ -333,18 +333,47 @@ pub fn run_shard(
         if let Some(e) = ck.done.get(&(s, a)) {
             return Ok(e.clone());
         }
-        let out = simulate_transition(scn, &start_shape(scn, states, s), action_of(scn, a))
-            .map_err(|source| LutgenError::Transition {
-                state: s,
-                action: a,
-                source,
-            })?;
-        let e = Entry {
+        let fail = |source| LutgenError::Transition {
             state: s,
             action: a,
-            result: out.result,
-            wall_seconds: out.wall_seconds,
-            particle_steps: out.stats.particle_steps,
+            source,
+        };
+        let start = start_shape(scn, states, s);
+        let action = action_of(scn, a);
+        let e = if scn.lut.lattice_turns_deg.is_empty() {
+            let out = simulate_transition(scn, &start, action).map_err(fail)?;
+            Entry {
+                state: s,
+                action: a,
+                result: out.result,
+                wall_seconds: out.wall_seconds,
+                particle_steps: out.stats.particle_steps,
+            }
+        } else {
+            // The table's entry is the mean over lattices: at 3 mm one lattice's result lies
+            // 0.04-0.08 (1 - IoU) from another's for the same pass (examples/smoothness.rs).
+            let mut results = Vec::with_capacity(scn.lut.lattice_turns_deg.len());
+            let (mut wall, mut steps) = (0.0, 0u64);
+            for &t in &scn.lut.lattice_turns_deg {
+                let turned = Scenario {
+                    lattice_turn_deg: t,
+                    ..scn.clone()
+                };
+                let out = simulate_transition(&turned, &start, action).map_err(fail)?;
+                results.push(out.result);
+                wall += out.wall_seconds;
+                steps += out.stats.particle_steps;
+            }
+            let cell = 0.25 * scn.solver.spacing();
+            let result = mean_footprint(&results, cell, scn.n_radii)
+                .map_err(|e| fail(TransitionError::Dough(e)))?;
+            Entry {
+                state: s,
+                action: a,
+                result,
+                wall_seconds: wall,
+                particle_steps: steps,
+            }
         };
         ck.record(&e)?;
         *simulated += 1;
@@ -483,6 +512,41 @@ mod tests {
         other.pin.speed = 0.2;
         let e = run_shard(&other, spec, 2, &ck, &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("another scenario"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn with_lattice_turns_an_entry_is_the_mean_footprint_of_the_turned_runs() {
+        let mut scn = tiny();
+        scn.lut.heights_m = vec![0.008];
+        scn.lut.angles_deg = vec![0.0];
+        scn.lut.states = 1;
+        scn.lut.lattice_turns_deg = vec![0.0, 45.0];
+        let dir = std::env::temp_dir().join(format!("lutgen_turns_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ck = dir.join("t.ckpt");
+        let _ = std::fs::remove_file(&ck);
+        let out = run_shard(&scn, ShardSpec::ALL, 1, &ck, &mut |_| {}).unwrap();
+        assert_eq!(out.entries.len(), 1);
+        let runs: Vec<_> = [0.0, 45.0]
+            .iter()
+            .map(|&t| {
+                let turned = Scenario {
+                    lattice_turn_deg: t,
+                    ..scn.clone()
+                };
+                simulate_transition(&turned, &scn.dough, action_of(&scn, 0)).unwrap()
+            })
+            .collect();
+        let shapes: Vec<_> = runs.iter().map(|r| r.result.clone()).collect();
+        // The two lattices really are two samplings of the pass, and the entry is their mean.
+        assert_ne!(shapes[0], shapes[1]);
+        let mean = mean_footprint(&shapes, 0.25 * scn.solver.spacing(), scn.n_radii).unwrap();
+        assert_eq!(out.entries[0].result, mean);
+        assert_eq!(
+            out.entries[0].particle_steps,
+            runs.iter().map(|r| r.stats.particle_steps).sum::<u64>()
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

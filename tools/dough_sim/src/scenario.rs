@@ -139,6 +139,11 @@ pub struct LutSpec {
     /// expansion from the ball may take many levels to find. Written into the LUT's header with
     /// the rest of the scenario, so a table regenerates from its own header.
     pub seeds: Vec<hw_config::dough::DoughShape>,
+    /// When not empty, every transition is simulated once per lattice turn listed (degrees, see
+    /// [`Scenario::lattice_turn_deg`]) and the table holds the mean footprint
+    /// ([`crate::transition::mean_footprint`]): the pass's result, less the particular
+    /// lattice's. Costs one simulation per turn. Empty: one simulation on the scenario's lattice.
+    pub lattice_turns_deg: Vec<f64>,
 }
 
 impl Default for LutSpec {
@@ -163,6 +168,7 @@ impl Default for LutSpec {
             beta: 10.0,
             min_similarity: 0.12,
             seeds: Vec::new(),
+            lattice_turns_deg: Vec::new(),
         }
     }
 }
@@ -189,6 +195,11 @@ pub struct Scenario {
     /// 1 - IoU 0.141 against 0.149), but closed-loop `stretch` and the demo ended worse on 5 of
     /// 8 runs (issue 5 note, session 6).
     pub smooth_footprint: bool,
+    /// Turn of the particle lattice against the dough's own frame, degrees (0: the shipped
+    /// table's lattice). The same dough and pass on a turned lattice are the same physics on
+    /// other particles: the spread of the results over turns is the discretisation's share of
+    /// a transition (`examples/smoothness.rs`).
+    pub lattice_turn_deg: f64,
 }
 
 impl Default for Scenario {
@@ -204,6 +215,7 @@ impl Default for Scenario {
             n_radii: d.n_radii,
             lut: LutSpec::default(),
             smooth_footprint: false,
+            lattice_turn_deg: 0.0,
         }
     }
 }
@@ -263,6 +275,12 @@ impl Scenario {
         if !(p.rest_time.is_finite() && p.rest_time >= 0.0) {
             return bad(format!("pin.rest_time = {} must be >= 0", p.rest_time));
         }
+        if !self.lattice_turn_deg.is_finite() {
+            return bad(format!(
+                "lattice_turn_deg = {} must be finite",
+                self.lattice_turn_deg
+            ));
+        }
         if !(3..=hw_config::dough::MAX_RADII).contains(&self.n_radii) {
             return bad(format!("n_radii = {} out of 3..=72", self.n_radii));
         }
@@ -272,6 +290,12 @@ impl Scenario {
         }
         if l.heights_m.iter().any(|h| !(h.is_finite() && *h > 0.0)) {
             return bad(format!("lut.heights_m {:?} must be > 0", l.heights_m));
+        }
+        if l.lattice_turns_deg.iter().any(|t| !t.is_finite()) {
+            return bad(format!(
+                "lut.lattice_turns_deg {:?} must be finite",
+                l.lattice_turns_deg
+            ));
         }
         if l.states == 0 {
             return bad("lut.states must be >= 1".into());
@@ -379,6 +403,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("cube"), "{e}");
+        let e = Scenario::from_toml_str("lattice_turn_deg = inf\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("lattice_turn_deg"), "{e}");
+        let e = Scenario::from_toml_str("[lut]\nlattice_turns_deg = [0.0, nan]\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("lut.lattice_turns_deg"), "{e}");
         let e = Scenario::from_file(Path::new("/nonexistent/x.toml"))
             .unwrap_err()
             .to_string();

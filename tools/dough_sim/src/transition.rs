@@ -76,7 +76,15 @@ pub struct TransitionOutcome {
 /// Particles for a start shape on a lattice of `spacing`; returns positions and the volume the
 /// lattice represents (particle count times cell volume).
 pub fn particles_for(shape: &InitialShape, spacing: f64) -> (Vec<V3>, f64) {
+    particles_for_turned(shape, spacing, 0.0)
+}
+
+/// [`particles_for`] with the lattice turned by `turn` radians about the vertical through the
+/// dough's centre (the shape stays where it is): the same dough sampled into other particles, to
+/// tell what a pass does from what the lattice does. `turn = 0` is [`particles_for`] to the bit.
+pub fn particles_for_turned(shape: &InitialShape, spacing: f64, turn: f64) -> (Vec<V3>, f64) {
     let s = spacing;
+    let (tsn, tcs) = turn.sin_cos();
     let mut pts = Vec::new();
     match shape {
         InitialShape::Ball { volume } => {
@@ -86,7 +94,12 @@ pub fn particles_for(shape: &InitialShape, spacing: f64) -> (Vec<V3>, f64) {
                 let z = (k as f64 + 0.5) * s;
                 for j in -n..n {
                     for i in -n..n {
-                        let (x, y) = ((i as f64 + 0.5) * s, (j as f64 + 0.5) * s);
+                        let (u, v) = ((i as f64 + 0.5) * s, (j as f64 + 0.5) * s);
+                        let (x, y) = if turn == 0.0 {
+                            (u, v)
+                        } else {
+                            (u * tcs - v * tsn, u * tsn + v * tcs)
+                        };
                         if x * x + y * y + (z - r) * (z - r) <= r * r {
                             pts.push(V3::new(x, y, z));
                         }
@@ -96,11 +109,12 @@ pub fn particles_for(shape: &InitialShape, spacing: f64) -> (Vec<V3>, f64) {
             let v = pts.len() as f64 * s * s * s;
             (pts, v)
         }
-        InitialShape::Disk { radius, thickness } => particles_for(
+        InitialShape::Disk { radius, thickness } => particles_for_turned(
             &InitialShape::State {
                 state: DoughShape::disk([0.0, 0.0], *radius, 72, *thickness),
             },
             spacing,
+            turn,
         ),
         InitialShape::State { state } => {
             // Layers of equal height so that the slab has exactly the state's thickness.
@@ -117,7 +131,8 @@ pub fn particles_for(shape: &InitialShape, spacing: f64) -> (Vec<V3>, f64) {
             // at the LUT's own resolution and parameters gave 0.178 for a pass the table (built
             // in the local frame of eq. 9.10) predicted at 0.079. In the local frame (theta = 0)
             // this is the plate-aligned lattice to the bit, so tables made before still hold.
-            let (sn, cs) = state.theta.sin_cos();
+            // `theta + 0.0` is `theta`: the unturned lattice is the one tables were made with.
+            let (sn, cs) = (state.theta + turn).sin_cos();
             for k in 0..nz {
                 let z = (k as f64 + 0.5) * sz;
                 for j in -n..n {
@@ -298,6 +313,46 @@ pub fn footprint_iou(a: &DoughShape, b: &DoughShape, cell: f64) -> f64 {
     inter as f64 / union as f64
 }
 
+/// The mean of several descriptions of one dough (the same transition on turned lattices): the
+/// footprint where at least half of them cover the plate, described on a grid of `cell` metres
+/// (the 0.5 level of the covering fraction), with the mean volume spread over its area.
+pub fn mean_footprint(
+    shapes: &[DoughShape],
+    cell: f64,
+    n_radii: usize,
+) -> Result<DoughShape, DoughError> {
+    let Some(first) = shapes.first() else {
+        return Err(DoughError::EmptyGrid);
+    };
+    if shapes.len() == 1 {
+        return Ok(first.clone());
+    }
+    let reach = |s: &DoughShape| s.radii.iter().cloned().fold(0.0, f64::max);
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for s in shapes {
+        let r = reach(s);
+        lo = [lo[0].min(s.center[0] - r), lo[1].min(s.center[1] - r)];
+        hi = [hi[0].max(s.center[0] + r), hi[1].max(s.center[1] + r)];
+    }
+    let pad = 3.0 * cell;
+    let nx = ((hi[0] - lo[0] + 2.0 * pad) / cell).ceil() as usize;
+    let ny = ((hi[1] - lo[1] + 2.0 * pad) / cell).ceil() as usize;
+    let mut g = ScalarGrid::new(lo[0] - pad, lo[1] - pad, cell, nx, ny);
+    let w = 1.0 / shapes.len() as f32;
+    for j in 0..ny {
+        for i in 0..nx {
+            let c = g.cell_center(i, j);
+            let covered = shapes.iter().filter(|s| s.contains(c)).count();
+            g.set(i, j, covered as f32 * w);
+        }
+    }
+    let mut m = DoughShape::from_grid(&g, n_radii, 0.0)?;
+    let volume = shapes.iter().map(|s| s.volume()).sum::<f64>() / shapes.len() as f64;
+    let a = m.area();
+    m.thickness = if a > 0.0 { volume / a } else { 0.0 };
+    Ok(m)
+}
+
 /// Half-width of the footprint's box filter, cells of a quarter spacing.
 const BLUR_CELLS: usize = 2;
 
@@ -350,7 +405,7 @@ pub fn simulate_transition(
     let t0 = Instant::now();
     let sp = &scn.solver;
     let s = sp.spacing();
-    let (pts, volume) = particles_for(start, s);
+    let (pts, volume) = particles_for_turned(start, s, scn.lattice_turn_deg.to_radians());
     if pts.is_empty() {
         return Err(SolverError::NoParticles.into());
     }
@@ -490,6 +545,62 @@ mod tests {
         // The 72-gon inscribed in the circle loses 0.13 % of its area.
         assert!((got - theory).abs() < 0.005, "{got} vs {theory}");
         assert_eq!(footprint_iou(&a, &a, 1e-3), 1.0);
+    }
+
+    #[test]
+    fn a_turned_lattice_samples_the_same_dough_into_other_particles() {
+        let s = 0.004;
+        let slab = InitialShape::State {
+            state: DoughShape::ellipse([0.01, -0.02], 0.09, 0.06, 0.3, 36, 0.012),
+        };
+        let (a, va) = particles_for(&slab, s);
+        let (b, vb) = particles_for_turned(&slab, s, 30f64.to_radians());
+        assert_ne!(a, b);
+        // The same dough: volume within a few particles' worth, footprints alike.
+        assert!((va - vb).abs() < 0.03 * va, "{va} vs {vb}");
+        let da = describe_particles(&a, s, 36, va, true).unwrap();
+        let db = describe_particles(&b, s, 36, vb, true).unwrap();
+        assert!(footprint_iou(&da, &db, 5e-4) > 0.95);
+        // The ball too.
+        let ball = InitialShape::Ball { volume: 300e-6 };
+        let (c, vc) = particles_for(&ball, s);
+        let (d, vd) = particles_for_turned(&ball, s, 30f64.to_radians());
+        assert_ne!(c, d);
+        assert!((vc - vd).abs() < 0.03 * vc, "{vc} vs {vd}");
+    }
+
+    #[test]
+    fn the_mean_footprint_of_three_offset_disks_is_where_two_of_them_overlap() {
+        // Disks L, M, R of radius r at x = -d, 0, d. Covered by at least two of three:
+        // (L n M) u (M n R), as L n R lies inside M; its area is 2 lens(d) - lens(2d), with
+        // lens(c) = 2 r^2 acos(c / 2r) - c/2 sqrt(4 r^2 - c^2).
+        let (r, d) = (0.08f64, 0.02f64);
+        let lens =
+            |c: f64| 2.0 * r * r * (c / (2.0 * r)).acos() - 0.5 * c * (4.0 * r * r - c * c).sqrt();
+        let disks: Vec<DoughShape> = [-d, 0.0, d]
+            .iter()
+            .map(|&x| DoughShape::disk([x, 0.0], r, 72, 0.01))
+            .collect();
+        let m = mean_footprint(&disks, 2.5e-4, 72).unwrap();
+        let theory = 2.0 * lens(d) - lens(2.0 * d);
+        assert!(
+            (m.area() - theory).abs() < 0.01 * theory,
+            "area {} vs {theory}",
+            m.area()
+        );
+        assert!(
+            m.center[0].abs() < 5e-4 && m.center[1].abs() < 5e-4,
+            "{:?}",
+            m.center
+        );
+        // The volume is the disks' (each pi r^2 x 1 cm), spread over the smaller footprint.
+        let v = disks[0].volume();
+        assert!((m.volume() - v).abs() < 0.01 * v, "{} vs {v}", m.volume());
+        // One shape is itself; identical shapes give themselves back to the grid's accuracy.
+        assert_eq!(mean_footprint(&disks[..1], 1e-3, 72).unwrap(), disks[0]);
+        let same = mean_footprint(&[disks[1].clone(), disks[1].clone()], 2.5e-4, 72).unwrap();
+        assert!(footprint_iou(&same, &disks[1], 2e-4) > 0.995);
+        assert!(mean_footprint(&[], 1e-3, 36).is_err());
     }
 
     #[test]
