@@ -49,6 +49,11 @@ struct Args {
     /// CPU to pin the loop to (default: the map's rt.cpu).
     #[arg(long)]
     cpu: Option<usize>,
+    /// Consecutive deadline overruns that are a fault (default: the map's
+    /// rt.max_consecutive_overruns). The demo raises it on a virtual machine, whose host stalls
+    /// the guest for several milliseconds now and then.
+    #[arg(long)]
+    max_consecutive_overruns: Option<u32>,
     /// Prefix of every service name (to run beside another stack, e.g. in tests).
     #[arg(long, default_value = "")]
     service_prefix: String,
@@ -106,10 +111,16 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = Args::parse();
-    let map = match &args.map {
+    let mut map = match &args.map {
         Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
         None => HardwareMap::default_map(),
     };
+    if let Some(n) = args.max_consecutive_overruns {
+        if n == 0 {
+            bail!("--max-consecutive-overruns must be at least 1, got 0");
+        }
+        map.rt.max_consecutive_overruns = n;
+    }
     let robot = map.robot().context("robot model")?;
     map.validate(&robot).context("hardware map")?;
     if let Some(d) = args.duration {

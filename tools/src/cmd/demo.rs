@@ -45,6 +45,11 @@ pub struct Args {
     /// that the SPH plant and perception never share a core with the 1 kHz loop.
     #[arg(long, default_value = "auto")]
     pub rt_cpu: String,
+    /// Consecutive deadline overruns that make rt_control raise its Overrun fault: `auto` (the
+    /// map's on bare metal; 50 on a virtual machine, whose host stalls the guest for several
+    /// milliseconds now and then: the drives here are emulated), or a number.
+    #[arg(long, default_value = "auto")]
+    pub overrun_fault_after: String,
     /// Give up after this many seconds.
     #[arg(long, default_value_t = 600.0)]
     pub timeout: f64,
@@ -116,6 +121,43 @@ fn reserve_rt_cpu(spec: &str) -> Result<Option<usize>> {
     Ok(Some(cpu))
 }
 
+/// Consecutive overruns tolerated on a virtual machine by `--overrun-fault-after auto`: the
+/// longest run seen in this VM's demos was 14 (a stall of ~14 ms, 2026-12-15), an empty loop
+/// stalls up to ~10 ms (`rodyman bench loop`).
+const VM_OVERRUN_FAULT_AFTER: u32 = 50;
+
+/// The `--max-consecutive-overruns` rt_control gets, if any, and a line saying why, from the
+/// `--overrun-fault-after` spec and the text of /proc/cpuinfo.
+fn overrun_fault_after(spec: &str, cpuinfo: &str) -> Result<(Option<u32>, Option<String>)> {
+    match spec {
+        "auto" => {
+            let vm = cpuinfo
+                .lines()
+                .filter(|l| l.starts_with("flags"))
+                .any(|l| l.split_whitespace().any(|f| f == "hypervisor"));
+            Ok(if vm {
+                (
+                    Some(VM_OVERRUN_FAULT_AFTER),
+                    Some(format!(
+                        "virtual machine (cpuinfo flag `hypervisor`): rt_control faults after \
+                         {VM_OVERRUN_FAULT_AFTER} consecutive overruns instead of the map's, \
+                         as the host stalls this guest for milliseconds; missed deadlines are \
+                         still counted (--overrun-fault-after N to choose)"
+                    )),
+                )
+            } else {
+                (None, None)
+            })
+        }
+        n => {
+            let v: u32 = n.parse().ok().filter(|v| *v >= 1).ok_or_else(|| {
+                anyhow::anyhow!("--overrun-fault-after takes auto or a count >= 1, not `{n}`")
+            })?;
+            Ok((Some(v), None))
+        }
+    }
+}
+
 /// Chooses the CAN carrier and says why.
 fn choose_can(requested: &str) -> Result<(String, String)> {
     match requested {
@@ -176,6 +218,15 @@ fn run_demo(a: &Args) -> Result<()> {
         plan.rt_control
             .extend(["--cpu".to_string(), cpu.to_string()]);
     }
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let (overruns, overrun_note) = overrun_fault_after(&a.overrun_fault_after, &cpuinfo)?;
+    if let Some(n) = overruns {
+        plan.rt_control
+            .extend(["--max-consecutive-overruns".to_string(), n.to_string()]);
+    }
+    if let Some(note) = &overrun_note {
+        eprintln!("[demo] {note}");
+    }
 
     let mut sup = Supervisor::new(&out.join("logs"))?;
     let mut monitor = Monitor::open(&target)?;
@@ -207,7 +258,7 @@ fn run_demo(a: &Args) -> Result<()> {
     // of a child is unexpected.
     let mut planner_drilled = false;
     let mut perception_drilled = false;
-    let mut drill_notes = Vec::new();
+    let mut drill_notes: Vec<String> = overrun_note.into_iter().collect();
     let outcome = loop {
         if stop_requested() {
             break crate::demo::Outcome::Interrupted;
@@ -327,7 +378,25 @@ fn break_with_log(out: &Path, name: &str) {
 
 #[cfg(test)]
 mod tests {
-    use super::reserve_rt_cpu;
+    use super::{overrun_fault_after, reserve_rt_cpu, VM_OVERRUN_FAULT_AFTER};
+
+    #[test]
+    fn overrun_tolerance_is_the_maps_on_bare_metal_and_wider_on_a_virtual_machine() {
+        let metal = "processor\t: 0\nflags\t\t: fpu vme sse2 avx2\n";
+        let vm = "processor\t: 0\nflags\t\t: fpu vme sse2 hypervisor avx2\n";
+        assert_eq!(overrun_fault_after("auto", metal).unwrap(), (None, None));
+        let (n, note) = overrun_fault_after("auto", vm).unwrap();
+        assert_eq!(n, Some(VM_OVERRUN_FAULT_AFTER));
+        assert!(note.unwrap().contains("hypervisor"));
+        // A flag is a whole word: `hypervisor_x` is not it.
+        let other = "flags\t\t: fpu hypervisor_x\n";
+        assert_eq!(overrun_fault_after("auto", other).unwrap(), (None, None));
+        assert_eq!(overrun_fault_after("7", vm).unwrap(), (Some(7), None));
+        for bad in ["0", "-3", "many", ""] {
+            let e = overrun_fault_after(bad, vm).unwrap_err().to_string();
+            assert!(e.contains("--overrun-fault-after"), "{bad}: {e}");
+        }
+    }
 
     #[test]
     fn a_bad_rt_cpu_is_refused_naming_what_it_takes() {
