@@ -119,8 +119,9 @@ impl Default for PerceptionConfig {
             max_saturated_fraction: 0.2,
             max_saturated_frame_fraction: 0.5,
             min_blob_area: 4e-4,
-            // A strip a coarse SPH pass tears off measured 4-12 % of the dough; two doughs side
-            // by side are comparable in size. 0.25 keeps both readings far from the line.
+            // A torn strip or a dropped piece is a small part of the dough, two doughs side by
+            // side are of comparable size (the test scene of two pieces: 64 %); a quarter lies
+            // between the two.
             max_fragment_share: 0.25,
             marker_search_scale: 0.5,
             default_intrinsics: cam.intrinsics,

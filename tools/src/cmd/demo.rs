@@ -121,9 +121,9 @@ fn reserve_rt_cpu(spec: &str) -> Result<Option<usize>> {
     Ok(Some(cpu))
 }
 
-/// Consecutive overruns tolerated on a virtual machine by `--overrun-fault-after auto`: the
-/// longest run seen in this VM's demos was 14 (a stall of ~14 ms, 2026-12-15), an empty loop
-/// stalls up to ~10 ms (`rodyman bench loop`).
+/// Consecutive overruns tolerated on a virtual machine by `--overrun-fault-after auto`: runs of
+/// 5 to 18 were seen in this VM's demos (2026-12-15), an empty loop stalls up to ~10 ms
+/// (`rodyman bench loop`); one run in about fifteen still went past 50.
 const VM_OVERRUN_FAULT_AFTER: u32 = 50;
 
 /// The `--max-consecutive-overruns` rt_control gets, if any, and a line saying why, from the
