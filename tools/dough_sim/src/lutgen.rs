@@ -340,40 +340,36 @@ pub fn run_shard(
         };
         let start = start_shape(scn, states, s);
         let action = action_of(scn, a);
-        let e = if scn.lut.lattice_turns_deg.is_empty() {
-            let out = simulate_transition(scn, &start, action).map_err(fail)?;
-            Entry {
-                state: s,
-                action: a,
-                result: out.result,
-                wall_seconds: out.wall_seconds,
-                particle_steps: out.stats.particle_steps,
-            }
+        // One simulation on the scenario's lattice, or, with `lut.lattice_turns_deg`, one per
+        // turn and the mean footprint: at 3 mm one lattice's result lies 0.04-0.08 (1 - IoU)
+        // from another's for the same pass (examples/smoothness.rs). The mean of one result is
+        // that result.
+        let own = [scn.lattice_turn_deg];
+        let turns = if scn.lut.lattice_turns_deg.is_empty() {
+            &own[..]
         } else {
-            // The table's entry is the mean over lattices: at 3 mm one lattice's result lies
-            // 0.04-0.08 (1 - IoU) from another's for the same pass (examples/smoothness.rs).
-            let mut results = Vec::with_capacity(scn.lut.lattice_turns_deg.len());
-            let (mut wall, mut steps) = (0.0, 0u64);
-            for &t in &scn.lut.lattice_turns_deg {
-                let turned = Scenario {
-                    lattice_turn_deg: t,
-                    ..scn.clone()
-                };
-                let out = simulate_transition(&turned, &start, action).map_err(fail)?;
-                results.push(out.result);
-                wall += out.wall_seconds;
-                steps += out.stats.particle_steps;
-            }
-            let cell = 0.25 * scn.solver.spacing();
-            let result = mean_footprint(&results, cell, scn.n_radii)
-                .map_err(|e| fail(TransitionError::Dough(e)))?;
-            Entry {
-                state: s,
-                action: a,
-                result,
-                wall_seconds: wall,
-                particle_steps: steps,
-            }
+            &scn.lut.lattice_turns_deg[..]
+        };
+        let mut results = Vec::with_capacity(turns.len());
+        let (mut wall, mut steps) = (0.0, 0u64);
+        for &t in turns {
+            let turned = Scenario {
+                lattice_turn_deg: t,
+                ..scn.clone()
+            };
+            let out = simulate_transition(&turned, &start, action).map_err(fail)?;
+            results.push(out.result);
+            wall += out.wall_seconds;
+            steps += out.stats.particle_steps;
+        }
+        let result = mean_footprint(&results, 0.25 * scn.solver.spacing(), scn.n_radii)
+            .map_err(|e| fail(TransitionError::Dough(e)))?;
+        let e = Entry {
+            state: s,
+            action: a,
+            result,
+            wall_seconds: wall,
+            particle_steps: steps,
         };
         ck.record(&e)?;
         *simulated += 1;

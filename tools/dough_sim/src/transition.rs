@@ -95,11 +95,8 @@ pub fn particles_for_turned(shape: &InitialShape, spacing: f64, turn: f64) -> (V
                 for j in -n..n {
                     for i in -n..n {
                         let (u, v) = ((i as f64 + 0.5) * s, (j as f64 + 0.5) * s);
-                        let (x, y) = if turn == 0.0 {
-                            (u, v)
-                        } else {
-                            (u * tcs - v * tsn, u * tsn + v * tcs)
-                        };
+                        // sin 0 = 0 and cos 0 = 1 exactly: unturned, this is (u, v) to the bit.
+                        let (x, y) = (u * tcs - v * tsn, u * tsn + v * tcs);
                         if x * x + y * y + (z - r) * (z - r) <= r * r {
                             pts.push(V3::new(x, y, z));
                         }
@@ -219,8 +216,8 @@ pub fn main_body(x: &[V3], spacing: f64) -> Vec<V3> {
 ///
 /// Each particle covers a disk of radius 0.55 spacing on a top-view grid of spacing / 4 (the
 /// continuum edge of a particle body lies half a spacing beyond the outermost centres; the extra
-/// 0.05 closes the gaps between neighbours at the edge), and the grid is smoothed over half a
-/// spacing so that the edge is the body's, not its particles'. The radii, centre and angle are then
+/// 0.05 closes the gaps between neighbours at the edge); with `smooth` the grid is smoothed over
+/// half a spacing so that the edge is the body's, not its particles'. The radii, centre and angle are then
 /// those of [`DoughShape::from_grid`]; the thickness is volume / area (DESIGN.md section 6: the
 /// thickness from depth, else volume over area), the volume being what incompressibility keeps.
 pub fn describe_particles(
@@ -278,19 +275,21 @@ pub fn describe_particles(
     Ok(s)
 }
 
+/// The box (lower and upper corner) that holds every shape's longest ray around its centre.
+fn footprint_box<'a>(shapes: impl IntoIterator<Item = &'a DoughShape>) -> ([f64; 2], [f64; 2]) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for s in shapes {
+        let r = s.radii.iter().cloned().fold(0.0, f64::max);
+        lo = [lo[0].min(s.center[0] - r), lo[1].min(s.center[1] - r)];
+        hi = [hi[0].max(s.center[0] + r), hi[1].max(s.center[1] + r)];
+    }
+    (lo, hi)
+}
+
 /// Intersection over union of two footprints, sampled at the centres of a grid of `cell` metres
 /// over the box that holds both.
 pub fn footprint_iou(a: &DoughShape, b: &DoughShape, cell: f64) -> f64 {
-    let reach = |s: &DoughShape| s.radii.iter().cloned().fold(0.0, f64::max);
-    let (ra, rb) = (reach(a), reach(b));
-    let lo = [
-        (a.center[0] - ra).min(b.center[0] - rb),
-        (a.center[1] - ra).min(b.center[1] - rb),
-    ];
-    let hi = [
-        (a.center[0] + ra).max(b.center[0] + rb),
-        (a.center[1] + ra).max(b.center[1] + rb),
-    ];
+    let (lo, hi) = footprint_box([a, b]);
     let (nx, ny) = (
         ((hi[0] - lo[0]) / cell).ceil() as usize,
         ((hi[1] - lo[1]) / cell).ceil() as usize,
@@ -327,13 +326,7 @@ pub fn mean_footprint(
     if shapes.len() == 1 {
         return Ok(first.clone());
     }
-    let reach = |s: &DoughShape| s.radii.iter().cloned().fold(0.0, f64::max);
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for s in shapes {
-        let r = reach(s);
-        lo = [lo[0].min(s.center[0] - r), lo[1].min(s.center[1] - r)];
-        hi = [hi[0].max(s.center[0] + r), hi[1].max(s.center[1] + r)];
-    }
+    let (lo, hi) = footprint_box(shapes);
     let pad = 3.0 * cell;
     let nx = ((hi[0] - lo[0] + 2.0 * pad) / cell).ceil() as usize;
     let ny = ((hi[1] - lo[1] + 2.0 * pad) / cell).ceil() as usize;
