@@ -148,3 +148,31 @@ impl Planner {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::PlannerConfig;
+
+    #[test]
+    fn a_settings_file_may_name_one_search_field_and_a_typo_is_refused_by_name() {
+        let c: PlannerConfig = toml::from_str("[search]\nfine_angle_subdivisions = 5\n").unwrap();
+        assert_eq!(c.search.fine_angle_subdivisions, 5);
+        let d = PlannerConfig::default();
+        assert_eq!(
+            (
+                c.search.max_actions,
+                c.search.beam_width,
+                c.search.fine_height_subdivisions
+            ),
+            (
+                d.search.max_actions,
+                d.search.beam_width,
+                d.search.fine_height_subdivisions
+            )
+        );
+        let e = toml::from_str::<PlannerConfig>("[search]\nbeam_widht = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("beam_widht"), "{e}");
+    }
+}
