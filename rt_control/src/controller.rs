@@ -439,6 +439,13 @@ pub struct Controller<D: Drives> {
     step_scale: f64,
 }
 
+/// The master cycle whose SYNC `f` answered: its arrival less its SYNC lag at arrival. The motion
+/// between two frames happened between the SYNCs they answer, whenever they arrive.
+fn answered_sync(f: &DriveFeedback) -> Option<u64> {
+    f.last_rx_cycle
+        .map(|rx| rx.saturating_sub(u64::from(f.sync_lag)))
+}
+
 fn pose_of(iso: &Isometry3<f64>) -> Pose {
     let q = iso.rotation.coords;
     Pose {
@@ -787,12 +794,14 @@ impl<D: Drives> Controller<D> {
                 self.raise(FaultCode::JointVelocityLimit, j32, 0);
                 return;
             }
-            // The jump is judged over the time between the two feedback frames, not one cycle,
-            // plus one cycle of slack: a TPDO that arrives late, followed by the next on time,
-            // carries two cycles of motion in one (seen on the shared-memory bus and on vcan in
-            // the VM: the neck, pointing at 1.35 rad/s, faulted while holding). A real jump (an
-            // encoder glitch, 0.05 rad in the tests) is still far above this.
-            let frames_apart = match (f.last_rx_cycle, self.rx_prev[j]) {
+            // The jump is judged over the SYNCs between the two frames' answers (their SYNC
+            // echoes), not the cycles between their arrivals, plus one cycle of slack. A TPDO
+            // answers a SYNC some cycles before it arrives: after a stall of the drive's side,
+            // a frame 3 SYNCs old followed by a fresh one carries four cycles of motion in one
+            // arrival (the neck, pointing at 1.35 rad/s, faulted so in the emulated VM, with
+            // arrival cycles alone). A real jump (an encoder glitch, 0.05 rad in the tests) is
+            // still far above this.
+            let frames_apart = match (answered_sync(f), self.rx_prev[j]) {
                 (Some(now), Some(before)) => now.saturating_sub(before).max(1) + 1,
                 _ => 2,
             };
@@ -859,7 +868,7 @@ impl<D: Drives> Controller<D> {
         };
         for (j, f) in fb.iter().enumerate() {
             self.q_meas_prev[j] = f.position;
-            self.rx_prev[j] = f.last_rx_cycle;
+            self.rx_prev[j] = answered_sync(f);
         }
         self.have_prev = fb.iter().all(|f| f.last_rx_cycle.is_some());
         self.fill_state(&fb);

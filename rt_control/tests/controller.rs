@@ -10,6 +10,7 @@ use ipc_schema::{FaultCode, RtMode, ToolPath, SCHEMA_VERSION};
 use nalgebra::{Isometry3, Vector3};
 use rt_control::can::emulator::InjectedFault;
 use rt_control::controller::{Controller, PathRefusal};
+use rt_control::hardware::{DriveFeedback, Drives, EnableStatus, WriteError, DRIVES};
 use rt_control::rig::EmulatedRig;
 
 const PERIOD_NS: u64 = 1_000_000;
@@ -227,6 +228,121 @@ fn a_position_jump_of_a_drive_is_a_fault() {
     run(&mut c, 5);
     assert_eq!(c.fault(), FaultCode::PositionJump);
     assert_eq!(c.robot_state().fault_index, 3);
+}
+
+/// The emulated rig, except that joint `joint` reads as moving at `speed` rad/s from cycle
+/// `from` on, with its frames answering the SYNC `lag` cycles before they arrive (plus `glitch`
+/// rad on the encoder): what the controller sees of a fast joint when the drives' side of the bus
+/// stalls and then catches up.
+struct LateAndMoving {
+    rig: EmulatedRig,
+    joint: usize,
+    speed: f64,
+    from: u64,
+    lag: u8,
+    glitch: f64,
+    cycle: u64,
+}
+
+impl Drives for LateAndMoving {
+    fn start(&mut self, cycle: u64) {
+        self.rig.start(cycle);
+    }
+    fn poll(&mut self, cycle: u64) {
+        self.cycle = cycle;
+        self.rig.poll(cycle);
+    }
+    fn enable_step(&mut self, cycle: u64) -> EnableStatus {
+        self.rig.enable_step(cycle)
+    }
+    fn write(&mut self, q_cmd: &[f64; DRIVES], cycle: u64) -> Result<(), WriteError> {
+        self.rig.write(q_cmd, cycle)
+    }
+    fn feedback(&self, joint: usize) -> DriveFeedback {
+        let mut f = self.rig.feedback(joint);
+        if joint == self.joint && self.cycle >= self.from {
+            let answered = self.cycle.saturating_sub(u64::from(self.lag));
+            let moved = answered.saturating_sub(self.from) as f64 * PERIOD_NS as f64 * 1e-9;
+            f.position += self.speed * moved + self.glitch;
+            f.velocity += self.speed;
+            f.sync_lag = self.lag;
+        }
+        f
+    }
+    fn quick_stop(&mut self, cycle: u64) {
+        self.rig.quick_stop(cycle);
+    }
+    fn disable(&mut self, cycle: u64) {
+        self.rig.disable(cycle);
+    }
+}
+
+const NECK: usize = 16;
+
+/// A holding robot whose neck reads as moving at its speed limit, its frames 3 SYNCs late for
+/// 20 cycles; then the backlog and a fresh frame arrive in one cycle (`glitch` on that frame).
+fn late_then_caught_up(glitch: f64) -> Controller<LateAndMoving> {
+    let map = HardwareMap::default_map();
+    let robot = hw_config::model::rodyman_urdf();
+    let speed = kinematics().1.velocity_limits[NECK];
+    let drives = LateAndMoving {
+        rig: EmulatedRig::at(&map, &grasp_posture()).expect("rig"),
+        joint: NECK,
+        speed,
+        from: u64::MAX,
+        lag: 0,
+        glitch: 0.0,
+        cycle: 0,
+    };
+    let mut c = Controller::from_map(&map, &robot, drives).expect("controller");
+    c.start();
+    let step = |c: &mut Controller<LateAndMoving>, n: usize| {
+        for _ in 0..n {
+            let now = c.cycle() * PERIOD_NS;
+            c.update(now, PERIOD_NS);
+        }
+    };
+    for _ in 0..3000 {
+        step(&mut c, 1);
+        if c.mode() == RtMode::Holding {
+            break;
+        }
+    }
+    assert_eq!(c.mode(), RtMode::Holding, "{:?}", c.fault());
+    let now = c.cycle();
+    let d = c.drives_mut();
+    d.from = now;
+    d.lag = 3;
+    step(&mut c, 20);
+    assert_eq!(
+        c.fault(),
+        FaultCode::None,
+        "late frames alone are not a fault"
+    );
+    assert_eq!(c.robot_state().feedback_lag, 3);
+    let d = c.drives_mut();
+    d.lag = 0;
+    d.glitch = glitch;
+    step(&mut c, 5);
+    c
+}
+
+#[test]
+fn late_feedback_that_catches_up_in_one_cycle_is_motion_not_a_position_jump() {
+    // Seen in the emulated VM: a slewing neck's frames arrived 3 SYNCs old, then the backlog and
+    // a fresh frame in one cycle. The reading moved 4 SYNCs' worth between two cycles, which the
+    // arrival cycles (one apart, one cycle of slack) called a jump at the speed limit.
+    let c = late_then_caught_up(0.0);
+    assert_eq!(c.fault(), FaultCode::None);
+    assert_eq!(c.mode(), RtMode::Holding);
+    assert_eq!(c.robot_state().feedback_lag, 0);
+}
+
+#[test]
+fn an_encoder_glitch_when_late_feedback_catches_up_is_still_a_position_jump() {
+    let c = late_then_caught_up(0.05);
+    assert_eq!(c.fault(), FaultCode::PositionJump);
+    assert_eq!(c.robot_state().fault_index, NECK as u32);
 }
 
 #[test]

@@ -52,6 +52,8 @@ pub struct JointFeedback {
     pub received: bool,
     /// SYNCs between the one this TPDO1 answered (its echo) and the last one sent: 0 is fresh.
     pub sync_lag: u8,
+    /// Cycle whose SYNC the last TPDO1 answered (`last_rx_cycle - sync_lag`).
+    pub answered_cycle: u64,
     /// TPDO1s received late (lag > 0) since start.
     pub late_tpdos: u32,
     /// The position moved more between two TPDO1s than the joint's velocity limit allows
@@ -77,6 +79,7 @@ impl Default for JointFeedback {
             last_rx_cycle: 0,
             received: false,
             sync_lag: 0,
+            answered_cycle: 0,
             late_tpdos: 0,
             position_jump: false,
             nmt: NmtState::PreOperational,
@@ -536,21 +539,28 @@ impl<T: CanTransport> DriveSet<T> {
                 let fb = &mut self.feedback[j];
                 let prev_state = fb.state;
                 let position = d.to_joint(pdo.position);
-                if fb.received {
-                    // Largest plausible motion since the last TPDO: the velocity limit with margin
-                    // over the elapsed cycles, plus a tolerance for encoder noise and lag.
-                    let dt = (cycle.saturating_sub(fb.last_rx_cycle)).max(1) as f64 * self.period_s;
-                    let allowed = d.max_velocity * 1.5 * dt + self.limits.jump_tolerance;
-                    if (position - fb.position).abs() > allowed {
-                        fb.position_jump = true;
-                    }
-                }
                 let echo = statusword::sync_echo(pdo.statusword);
-                fb.sync_lag = if self.first_sync_cycle.is_some() {
+                let sync_lag = if self.first_sync_cycle.is_some() {
                     (self.sync_counter.wrapping_sub(echo)) & 7
                 } else {
                     0
                 };
+                // The cycle whose SYNC this TPDO answers: the drive moved between the SYNCs two
+                // TPDOs answer, not between their arrivals (a late TPDO followed by a fresh one
+                // arrives one cycle apart with several cycles of motion between them).
+                let answered = cycle.saturating_sub(u64::from(sync_lag));
+                if fb.received {
+                    // Largest plausible motion since the last TPDO: the velocity limit with margin
+                    // over the elapsed SYNCs, plus a tolerance for encoder noise and lag.
+                    let syncs = answered.saturating_sub(fb.answered_cycle).max(1);
+                    let allowed = d.max_velocity * 1.5 * syncs as f64 * self.period_s
+                        + self.limits.jump_tolerance;
+                    if (position - fb.position).abs() > allowed {
+                        fb.position_jump = true;
+                    }
+                }
+                fb.sync_lag = sync_lag;
+                fb.answered_cycle = answered;
                 if fb.sync_lag > 0 {
                     fb.late_tpdos = fb.late_tpdos.saturating_add(1);
                 }

@@ -445,6 +445,52 @@ fn a_position_jump_is_detected_on_the_next_tpdo() {
 }
 
 #[test]
+fn motion_between_tpdos_is_judged_over_the_syncs_they_answer_not_their_arrivals() {
+    // A joint at 90 % of its speed limit; its TPDOs come 3 SYNCs late, then not at all for 5
+    // cycles, then the drive heals and its backlog and a fresh TPDO arrive in one cycle. The
+    // last two frames arrive in the same cycle but answer SYNCs 8 apart: 8 cycles of motion,
+    // more than the velocity limit allows over one cycle plus the tolerance.
+    let map = HardwareMap::default_map();
+    let mut rig = Rig::with_map(&map);
+    rig.enable();
+    let j = 2;
+    let vmax = map.drives_in_joint_order()[j].expect("drive").max_velocity;
+    let step = 0.9 * vmax * 1e-3;
+    let mut q = rig.master.positions();
+    let run = |rig: &mut Rig, q: &mut [f64; JOINTS], n: usize| {
+        for _ in 0..n {
+            q[j] += step;
+            rig.cycle(q, false);
+        }
+    };
+    run(&mut rig, &mut q, 200);
+    rig.emulated(j).inject(InjectedFault::LateTpdo { syncs: 3 });
+    run(&mut rig, &mut q, 10);
+    rig.emulated(j).inject(InjectedFault::Silent);
+    run(&mut rig, &mut q, 5);
+    rig.emulated(j).inject(InjectedFault::Heal);
+    run(&mut rig, &mut q, 3);
+    let fb = rig.master.feedback()[j];
+    assert_eq!(fb.sync_lag, 0);
+    assert!(
+        (fb.position - q[j]).abs() < 50.0 * step,
+        "the joint did not follow"
+    );
+    assert!(!fb.position_jump, "motion at 0.9 x the limit called a jump");
+    assert_eq!(rig.master.check(rig.cycle), Ok(()));
+    // The same gap with a 0.05 rad glitch on the fresh frame is still a jump.
+    rig.emulated(j).inject(InjectedFault::LateTpdo { syncs: 3 });
+    run(&mut rig, &mut q, 10);
+    rig.emulated(j).inject(InjectedFault::Silent);
+    run(&mut rig, &mut q, 5);
+    rig.emulated(j)
+        .inject(InjectedFault::PositionJump { rad: 0.05 });
+    rig.emulated(j).inject(InjectedFault::Heal);
+    run(&mut rig, &mut q, 3);
+    assert!(rig.master.feedback()[j].position_jump);
+}
+
+#[test]
 fn late_tpdos_are_recognised_by_the_sync_echo_even_when_they_keep_coming_every_cycle() {
     let mut rig = Rig::new();
     rig.enable();
