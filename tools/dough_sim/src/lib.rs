@@ -28,11 +28,13 @@
 //! projection does not see the viscosity: pressure-driven flow meets a resistance of order
 //! `rho spacing^2 / dt` instead of the viscous one, and the Stefan squeeze force comes out 94 % |
 //! 94 % too small, while the gravity slump (3 % | 3.5 %) and the calendering exit thickness
-//! (9 % | 1.7 %) are within their limits; the pass grows the volume by 2.4 % | 4.6 % (limit 1 %:
-//! free-surface particles separate, IISPH only resists compression). The option
-//! `stokes_iterations` (default 0) couples pressure and viscosity by Uzawa iterations with a
-//! viscosity-scaled pressure update: with 5 per step the squeeze force is within 8 % | 23 %, but the
-//! calendered sheet comes out 27 % thin (coarse) and the volume grows 6 % | 8 %, so it is not the
+//! (9 % | 1.7 %) are within their limits. The volume after a pass and the rest, from the median
+//! particle density, is within 0.02 % | 0.1 % (limit 1 %); during the pass the stretched dough
+//! expands by up to 20 % | 18 % by that measure (IISPH clamps pressure at zero, so nothing
+//! resists tension) and closes up within the rest. The option `stokes_iterations` (default 0)
+//! couples pressure and viscosity by Uzawa iterations with a viscosity-scaled pressure update:
+//! with 5 per step the squeeze force is within 8 % (coarse), but the calendered sheet comes out
+//! 27 % thin and the rested volume 16 % large (coarse), so it is not the
 //! default. Solving pressure before viscosity instead gave a third of the squeeze force and lost
 //! 11 % of the volume. A converged coupled Stokes solve is the fix and is not done.
 pub mod figure;

@@ -447,6 +447,24 @@ impl Sim {
         self.rest_volume() * self.params.density / mean
     }
 
+    /// Volume measured from the densities: total mass over the median particle density.
+    /// Incompressibility is about the density of the dough's interior, and the median reads it
+    /// as long as fewer than half the particles sit in the two layers whose sums are off by
+    /// construction: the free surface, whose kernel sums miss neighbours (low, 0.6-0.85 rho0),
+    /// and the layer on the plate, whose wall term reads a lattice up to 4 % high. Unlike the
+    /// colour volume it does not depend on where the free surface is drawn: over a second of
+    /// rest after a pass, at a constant median density, the colour volume of the same dough
+    /// drifted by 3 % as its rough surface settled (`lutgen validate`'s volume case).
+    pub fn median_density_volume(&self) -> f64 {
+        let mut r: Vec<f64> = self.rho.iter().copied().filter(|v| v.is_finite()).collect();
+        if r.is_empty() {
+            return f64::NAN;
+        }
+        let m = r.len() / 2;
+        let (_, median, _) = r.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
+        self.mass_total / *median
+    }
+
     /// Volume of the dough as the region where the SPH colour field
     /// `c(x) = sum_j (m_j / rho0) W(x - x_j) + sum_walls phi(d)` is at least one half, counted on
     /// voxels of `voxel` metres. Independent of the particles' own density estimates: a flat free
@@ -1166,6 +1184,35 @@ mod tests {
         assert!((v - vol).abs() / vol < 0.01, "volume {v} vs {vol}");
         assert!(sim.x.iter().all(|x| x.z > 0.0));
         assert_eq!(sim.stats.neighbour_overflows, 0);
+    }
+
+    #[test]
+    fn the_median_density_volume_reads_a_lattice_and_sees_its_expansion() {
+        // Bodies at rest density by construction (cubic lattice of the spacing on the plate),
+        // 4 to 8 layers thick like the rolled sheets, and the same bodies spread 1 % along each
+        // axis: a 3.03 % larger volume at the same mass, which the estimator must see. A body of
+        // 3 layers has no interior (every particle is in the surface or the plate layer) and
+        // reads 10 % high: the estimator needs 4 layers, 16 mm at 2 mm particles.
+        let params = SolverParams {
+            particle_radius: 2e-3,
+            ..SolverParams::default()
+        };
+        let s = params.spacing();
+        for nz in 4..=8 {
+            let body = block(&params, 12, 12, nz);
+            let vol = body.len() as f64 * s * s * s;
+            let mass = vol * params.density;
+            let at_rest = Sim::new(params.clone(), body.clone(), mass, vec![plate()]).unwrap();
+            let v = at_rest.median_density_volume();
+            assert!((v / vol - 1.0).abs() < 0.005, "{nz} layers: {v} vs {vol}");
+            let spread: Vec<V3> = body.iter().map(|x| x * 1.01).collect();
+            let spread = Sim::new(params.clone(), spread, mass, vec![plate()]).unwrap();
+            let ratio = spread.median_density_volume() / v;
+            assert!(
+                (ratio - 1.01f64.powi(3)).abs() < 0.002,
+                "{nz} layers spread 1 %: volume x {ratio}"
+            );
+        }
     }
 
     #[test]

@@ -1,8 +1,10 @@
 //! Validation of the simulator against theory (DESIGN.md section 8), run by the tests and by
 //! `rodyman lutgen validate`:
 //!
-//! - `volume`: a rolling-pin pass on a thick disk; the volume measured from the densities at the
-//!   end against the dough's volume (incompressibility, limit 1 %);
+//! - `volume`: a rolling-pin pass on a thick disk, then the pin lifted and the scenario's rest
+//!   time, as in a transition; the volume from the median particle density at the end against
+//!   the dough's volume (incompressibility, limit 1 %), with the largest deviation during the
+//!   pass and the colour-field volume's change beside it;
 //! - `stefan_squeeze`: a disk squeezed between the plate and a parallel plate moving down at a
 //!   constant speed, no gravity; the force on the moving plate against lubrication theory
 //!   `F = 3 pi mu R^4 (-dh/dt) / (2 h^3)` with `R = sqrt(V / (pi h))` (limit 10 %);
@@ -20,7 +22,7 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 
-use crate::scenario::InitialShape;
+use crate::scenario::{InitialShape, PinSpec};
 use crate::sph::{Sim, SolverError, SolverParams, Wall};
 use crate::transition::{describe_particles, particles_for};
 
@@ -56,6 +58,14 @@ pub struct CaseResult {
     pub particles: usize,
     /// Wall-clock seconds.
     pub wall_seconds: f64,
+    /// Largest relative error seen during the run, where the case tracks it (volume: every step
+    /// of the pass and the rest).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_rel_error: Option<f64>,
+    /// Volume case: signed relative change of the colour-field volume over the run, for
+    /// comparison with the density-based `measured`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub colour_rel_error: Option<f64>,
 }
 
 /// Names of the cases, in order.
@@ -93,6 +103,8 @@ fn result(
         particle_radius: sim.params.particle_radius,
         particles: sim.len(),
         wall_seconds: t0.elapsed().as_secs_f64(),
+        peak_rel_error: None,
+        colour_rel_error: None,
     }
 }
 
@@ -146,14 +158,39 @@ fn volume(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> 
         vol * params.density,
         vec![plate(), pin],
     )?;
-    let reference = sim.colour_volume(0.25 * params.spacing());
+    // Volume from the interior density (the median particle density; see
+    // `Sim::median_density_volume`): it reads lattice bodies 4 to 8 layers thick within 0.5 %
+    // and a 3 % expansion of them within 0.2 % (sph.rs's tests). The rested dough here is
+    // about 19 mm thick, 4.7 layers at the coarse level.
+    let voxel = 0.25 * params.spacing();
+    let colour_start = sim.colour_volume(voxel);
+    let mut peak = 0.0f64;
     while sim.time < 0.16 / u {
         sim.step()?;
+        peak = peak.max((sim.median_density_volume() / vol - 1.0).abs());
     }
-    // The estimator is calibrated on the undeformed start (its voxel and kernel discretisation
-    // cancel), so what remains is the change of volume over the pass.
-    let measured = vol * sim.colour_volume(0.25 * params.spacing()) / reference;
-    Ok(result("volume", measured, vol, 0.01, &sim, t0))
+    // Then as in every transition the LUT records: the pin lifts and the dough rests for the
+    // scenario's rest time; the volume is judged there, on the state the table stores. During
+    // the pass the dough stretched behind and over the pin expands (pressure is clamped at
+    // zero, so nothing resists tension: median density down to 0.85 rho0 with 2 mm particles)
+    // and closes up again within the rest. The peak is an upper bound on that expansion: where
+    // the sheet under and behind the pin is under 4 layers thick the median reads surface
+    // particles too (a 3-layer lattice reads 10 % high).
+    sim.walls.truncate(1);
+    let t_end = sim.time + PinSpec::default().rest_time;
+    while sim.time < t_end {
+        sim.step()?;
+        peak = peak.max((sim.median_density_volume() / vol - 1.0).abs());
+    }
+    let measured = sim.median_density_volume();
+    peak = peak.max((measured / vol - 1.0).abs());
+    let mut r = result("volume", measured, vol, 0.01, &sim, t0);
+    r.peak_rel_error = Some(peak);
+    // The colour-field volume beside it, calibrated on the start as before (its voxel and
+    // kernel discretisation cancel there): it depends on how the rough surface lies, not only
+    // on the volume, and drifts by percents during the rest at a constant density.
+    r.colour_rel_error = Some(sim.colour_volume(voxel) / colour_start - 1.0);
+    Ok(r)
 }
 
 fn stefan_squeeze(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> {

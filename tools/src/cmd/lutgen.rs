@@ -323,6 +323,13 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
             100.0 * r.rel_error,
             r.wall_seconds
         );
+        if let (Some(peak), Some(colour)) = (r.peak_rel_error, r.colour_rel_error) {
+            eprintln!(
+                "validate: {n}: largest error during the run {:.1} %, colour-field volume {:+.1} %",
+                100.0 * peak,
+                100.0 * colour
+            );
+        }
         if !r.passed {
             failed.push(format!(
                 "{n} ({:.1} % > {:.0} %)",
