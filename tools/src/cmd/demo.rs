@@ -200,6 +200,14 @@ fn run_demo(a: &Args) -> Result<()> {
         );
     }
     let rt_cpu = reserve_rt_cpu(&a.rt_cpu)?;
+    // Host steal on the loop's CPU, to tell the VM's stalls from the stack's (demo::steal).
+    let steal = rt_cpu.and_then(|cpu| match crate::demo::steal::StealClock::start(cpu) {
+        Ok(c) => Some(c),
+        Err(e) => {
+            eprintln!("[demo] host steal time not measured: {e}");
+            None
+        }
+    });
     let (transport, can_note) = choose_can(&a.can)?;
     eprintln!("[demo] CAN: {can_note}");
     let target = crate::demo::parse_target(&a.target)?;
@@ -329,6 +337,7 @@ fn run_demo(a: &Args) -> Result<()> {
             duration_s: t0.elapsed().as_secs_f64(),
             notes: &drill_notes,
             outcome: &outcome,
+            rt_cpu_steal_ms: steal.as_ref().and_then(|c| c.elapsed_ms().ok()),
         },
         &sup,
     )?;
@@ -345,14 +354,22 @@ fn run_demo(a: &Args) -> Result<()> {
         anyhow::ensure!(summary.actions > 0, "check: no action was executed");
         // A shared 2-core VM (no PREEMPT_RT, the SPH plant beside the loop) misses 1 kHz
         // deadlines whatever the priority: `rodyman bench loop` measured an EMPTY loop missing
-        // 0.3 % of them here. The check allows 1 % of the cycles and the summary reports the
-        // count; a run of consecutive overruns is a controller fault, which fails the check.
+        // 0.3 % of them here, and the host takes the loop's CPU away for milliseconds at a time
+        // (3.4 % of a run once). The check allows 1 % of the cycles plus one per millisecond
+        // stolen from the loop's CPU (demo::steal) and the summary reports both; a run of
+        // consecutive overruns is a controller fault, which fails the check.
         let cycles = summary.duration_s * 1000.0;
+        let allowed = crate::demo::steal::allowed_missed_deadlines(cycles, summary.rt_cpu_steal_ms);
         anyhow::ensure!(
-            (summary.missed_deadlines as f64) <= 1e-2 * cycles,
-            "check: {} missed deadlines in about {:.0} cycles (more than 1 %)",
+            (summary.missed_deadlines as f64) <= allowed,
+            "check: {} missed deadlines in about {:.0} cycles, more than 1 % plus the {} stolen \
+             from the loop's CPU by the host",
             summary.missed_deadlines,
-            cycles
+            cycles,
+            summary
+                .rt_cpu_steal_ms
+                .map(|ms| format!("{ms:.0} ms"))
+                .unwrap_or_else(|| "(unmeasured) time".into())
         );
         if a.max_actions >= 12 {
             anyhow::ensure!(

@@ -6,6 +6,7 @@ pub mod monitor;
 pub mod pass_detector;
 pub mod plots;
 pub mod report;
+pub mod steal;
 pub mod supervisor;
 
 use std::path::{Path, PathBuf};

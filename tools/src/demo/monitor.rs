@@ -97,6 +97,9 @@ pub struct RunEnd<'a> {
     pub notes: &'a [String],
     /// The outcome.
     pub outcome: &'a super::Outcome,
+    /// Milliseconds the host took from the rt_control CPU during the run, where one was
+    /// reserved and `/proc/stat` tells (see [`super::steal`]).
+    pub rt_cpu_steal_ms: Option<f64>,
 }
 
 /// The observer.
@@ -516,6 +519,7 @@ impl Monitor {
             duration_s,
             notes,
             outcome,
+            rt_cpu_steal_ms,
         } = *run;
         let p = self.last_plan;
         let final_cost = p.map(|p| p.cost).unwrap_or(f64::NAN);
@@ -525,6 +529,7 @@ impl Monitor {
             actions: p.map(|p| p.actions_done).unwrap_or(0),
             replans: p.map(|p| p.replans).unwrap_or(0),
             missed_deadlines: self.missed_deadlines(),
+            rt_cpu_steal_ms,
             max_tracking_error_m: self.max_tracking_error(),
             duration_s,
             target: target_spec.into(),

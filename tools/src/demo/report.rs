@@ -20,6 +20,10 @@ pub struct DemoSummary {
     pub replans: u32,
     /// Deadlines rt_control missed (overruns) over the run.
     pub missed_deadlines: u64,
+    /// Milliseconds the hypervisor took from the CPU reserved for the 1 kHz loop (`/proc/stat`
+    /// steal; null when no CPU was reserved or the kernel does not tell): on a virtual machine
+    /// most missed deadlines are this, and the check allows one per stolen millisecond.
+    pub rt_cpu_steal_ms: Option<f64>,
     /// Largest pin position tracking error while tracking, metres.
     pub max_tracking_error_m: f64,
     /// Wall time of the run, seconds.
@@ -64,7 +68,7 @@ pub fn write_report(
         table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 10px;text-align:left}\
         figure{margin:2em 0}img{max-width:100%;border:1px solid #ddd}figcaption{color:#555}</style></head><body>\n");
     html.push_str("<h1>RoDyMan dough stretching &mdash; simulation run</h1>\n<table>\n");
-    let rows: [(&str, String); 10] = [
+    let rows: [(&str, String); 11] = [
         ("target", escape(&summary.target)),
         ("reached", summary.reached.to_string()),
         ("final cost (eq. 9.6)", format!("{:.3}", summary.final_cost)),
@@ -74,6 +78,13 @@ pub fn write_report(
         (
             "missed deadlines (1 kHz loop)",
             summary.missed_deadlines.to_string(),
+        ),
+        (
+            "host steal on the loop's CPU",
+            summary
+                .rt_cpu_steal_ms
+                .map(|ms| format!("{ms:.0} ms"))
+                .unwrap_or_else(|| "not measured".into()),
         ),
         (
             "max pin tracking error",
@@ -127,6 +138,7 @@ mod tests {
             actions: 5,
             replans: 1,
             missed_deadlines: 0,
+            rt_cpu_steal_ms: Some(12.0),
             max_tracking_error_m: 0.0004,
             duration_s: 120.0,
             target: "circle:0.18".into(),
@@ -156,9 +168,11 @@ mod tests {
         }
         assert_eq!(v["actions"], 5);
         assert_eq!(v["outcome"], "target reached");
+        assert_eq!(v["rt_cpu_steal_ms"], 12.0);
         let html = std::fs::read_to_string(d.path().join("report.html")).unwrap();
         assert!(html.contains("src=\"shapes.png\""));
         assert!(html.contains("Shapes &lt;after&gt; actions"));
         assert!(html.contains("note &amp; more"));
+        assert!(html.contains("<td>12 ms</td>"), "{html}");
     }
 }
