@@ -33,9 +33,9 @@
 //! expands by up to 20 % | 18 % by that measure (IISPH clamps pressure at zero, so nothing
 //! resists tension) and closes up within the rest. The option `stokes_iterations` (default 0)
 //! couples pressure and viscosity by Uzawa iterations with a viscosity-scaled pressure update:
-//! with 5 per step the squeeze force is within 8 % (coarse), but the calendered sheet comes out
-//! 27 % thin and the rested volume 16 % large (coarse), so it is not the
-//! default. Solving pressure before viscosity instead gave a third of the squeeze force and lost
+//! with 5 per step the squeeze force is within 8 % | 23 %, but the calendered sheet comes out
+//! 27 % | 16.5 % thin and the rested volume 16 % | 12 % large (the loop meets its compression
+//! tolerance after two iterations, so 10 or 20 change nothing), and it is not the default. Solving pressure before viscosity instead gave a third of the squeeze force and lost
 //! 11 % of the volume. A converged coupled Stokes solve is the fix and is not done.
 pub mod figure;
 pub mod kernel;
