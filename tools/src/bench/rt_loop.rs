@@ -73,7 +73,7 @@ struct Args {
     out: Option<PathBuf>,
 }
 
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 struct Phase {
     lateness_us: Vec<f64>,
     compute_us: Vec<f64>,
@@ -236,6 +236,12 @@ fn controlled<D: Drives>(
     p.skipped = ticker.skipped();
     p.faults = c.faults_raised();
     Ok(p)
+}
+
+fn timed_json((p, steal): &Timed<Phase>) -> Value {
+    let mut v = phase_json(p);
+    v["host_steal_ms"] = json!(steal);
+    v
 }
 
 fn phase_json(p: &Phase) -> Value {
@@ -457,7 +463,18 @@ fn transport_detail(t: Transport, map: &HardwareMap) -> String {
     }
 }
 
-type LoopResult = Result<(rt_control::rt::RtSetupReport, Phase, Phase)>;
+type LoopResult = Result<(rt_control::rt::RtSetupReport, Timed<Phase>, Timed<Phase>)>;
+
+/// A phase's result and the milliseconds the host took from the loop's CPU meanwhile (where the
+/// loop is pinned and `/proc/stat` tells): on a virtual machine most missed deadlines are that,
+/// and a published figure should say how much of it there was (crate::demo::steal).
+type Timed<T> = (T, Option<f64>);
+
+fn with_steal<T>(cpu: Option<usize>, f: impl FnOnce() -> T) -> Timed<T> {
+    let clock = cpu.and_then(|c| crate::demo::steal::StealClock::start(c).ok());
+    let out = f();
+    (out, clock.and_then(|c| c.elapsed_ms().ok()))
+}
 
 /// One measurement on this machine (baseline, then the controller), as the JSON object of
 /// `bench loop --json` without "vcan_vm".
@@ -500,11 +517,14 @@ fn measure(
         .spawn(move || -> LoopResult {
             let map = thread_map;
             let report = prepare_thread(&request);
-            let base = baseline(cycles, period_ns);
+            let steal_cpu = request.cpu.filter(|_| report.pinned);
+            let base = with_steal(steal_cpu, || baseline(cycles, period_ns));
             let ctl = match transport {
                 Transport::Memory => {
                     let rig = EmulatedRig::new(&map).context("emulated drives")?;
-                    controlled(&map, rig, cycles, period_ns)?
+                    let (ctl, steal) =
+                        with_steal(steal_cpu, || controlled(&map, rig, cycles, period_ns));
+                    (ctl?, steal)
                 }
                 Transport::Can(kind) => {
                     let _ = baseline_done.send(());
@@ -517,7 +537,9 @@ fn measure(
                     // that created them.
                     let transports = AnyTransport::open_map(kind, &map, "bench_loop")?;
                     let drives = DriveSet::new(&map, transports).context("drives")?;
-                    controlled(&map, drives, cycles, period_ns)?
+                    let (ctl, steal) =
+                        with_steal(steal_cpu, || controlled(&map, drives, cycles, period_ns));
+                    (ctl?, steal)
                 }
             };
             Ok((report, base, ctl))
@@ -570,8 +592,8 @@ fn measure(
         "sched_fifo": report.fifo,
         "memory_locked": report.memory_locked,
         "pinned": report.pinned,
-        "controller": phase_json(&ctl),
-        "baseline_empty_loop": phase_json(&base),
+        "controller": timed_json(&ctl),
+        "baseline_empty_loop": timed_json(&base),
         "drives_process": drives_json,
     }))
 }
@@ -683,7 +705,7 @@ pub fn vm_run(base: &HardwareMap, seconds: f64, priority: Option<i32>) -> Result
 fn show(name: &str, p: &Value) {
     let f = |ptr: &str| p.pointer(ptr).and_then(Value::as_f64).unwrap_or(f64::NAN);
     println!(
-        "{name:<10} jitter p50 {:6.1} p99 {:7.1} max {:8.1} us | compute p50 {:5.1} p99 {:6.1} max {:7.1} us | missed {} (skipped {}) of {} cycles",
+        "{name:<10} jitter p50 {:6.1} p99 {:7.1} max {:8.1} us | compute p50 {:5.1} p99 {:6.1} max {:7.1} us | missed {} (skipped {}) of {} cycles | host steal {}",
         f("/wakeup_jitter_us/p50"),
         f("/wakeup_jitter_us/p99"),
         f("/wakeup_jitter_us/max"),
@@ -693,6 +715,10 @@ fn show(name: &str, p: &Value) {
         p["missed_deadlines"],
         p["skipped_periods"],
         p["cycles"],
+        p["host_steal_ms"]
+            .as_f64()
+            .map(|ms| format!("{ms:.0} ms"))
+            .unwrap_or_else(|| "not measured".into()),
     );
 }
 
@@ -800,6 +826,23 @@ mod tests {
                 assert_eq!(a.max_velocity, b.max_velocity);
             }
         }
+    }
+
+    #[test]
+    fn a_phase_reports_the_host_steal_beside_its_figures_or_null_when_unmeasured() {
+        let p = Phase {
+            lateness_us: vec![10.0, 20.0, 1500.0],
+            compute_us: vec![5.0, 6.0, 7.0],
+            overruns: 1,
+            max_consecutive: 1,
+            skipped: 0,
+            faults: 0,
+            tracking_cycles: 3,
+        };
+        let v = timed_json(&(p.clone(), Some(40.0)));
+        assert_eq!(v["host_steal_ms"], 40.0);
+        assert_eq!(v["missed_deadlines"], 1, "{v}");
+        assert!(timed_json(&(p, None))["host_steal_ms"].is_null());
     }
 
     #[test]
