@@ -451,8 +451,13 @@ fn loop_rows(v: &Value, emulated: bool, label: &str) -> anyhow::Result<Vec<Row>>
             ))
             .goal("0", missed == 0.0)
             .note(format!(
-                "{} cycles",
-                fmt_num(num(v, "/controller/cycles").unwrap_or(f64::NAN))
+                "{} cycles{}",
+                fmt_num(num(v, "/controller/cycles").unwrap_or(f64::NAN)),
+                // What the hypervisor took from the loop's CPU meanwhile (bench loop pins it).
+                v.pointer("/controller/host_steal_ms")
+                    .and_then(Value::as_f64)
+                    .map(|ms| format!("; host steal on the loop's CPU {ms:.0} ms"))
+                    .unwrap_or_default()
             )),
     );
     for r in &mut rows {
@@ -1012,7 +1017,8 @@ mod tests {
                 json!({"transport": "memory", "emulated_hardware": true, "native": true,
                        "period_us": 1000, "sched_fifo": false,
                        "controller": {"cycles": 3000, "wakeup_jitter_us": lat(50.0, 120.0, 900.0),
-                                      "compute_us": lat(20.0, 40.0, 300.0), "missed_deadlines": 2},
+                                      "compute_us": lat(20.0, 40.0, 300.0), "missed_deadlines": 2,
+                                      "host_steal_ms": 35.0},
                        "baseline_empty_loop": {"cycles": 3000, "wakeup_jitter_us": lat(45.0, 100.0, 800.0),
                                                "compute_us": lat(0.1, 0.2, 3.0), "missed_deadlines": 0},
                        "vm": {"transport": "vcan", "period_us": 5000,
@@ -1075,8 +1081,14 @@ mod tests {
         let missed = row("| missed deadlines |");
         assert!(missed.contains("**missed**"), "{missed}");
         assert!(!missed.contains("[emulated]"), "{missed}");
+        assert!(
+            missed.contains("3000 cycles; host steal on the loop's CPU 35 ms"),
+            "{missed}"
+        );
         let vm = row("missed deadlines (vcan in VM)");
         assert!(vm.contains("[emulated]") && vm.contains("| met |"), "{vm}");
+        // The VM's JSON has no steal figure, and its row says nothing of one.
+        assert!(!vm.contains("host steal"), "{vm}");
         // The failed kind: one row, its error, the pipe escaped; the others still there.
         let ipc = row("| ipc |");
         assert!(
