@@ -439,13 +439,6 @@ pub struct Controller<D: Drives> {
     step_scale: f64,
 }
 
-/// The master cycle whose SYNC `f` answered: its arrival less its SYNC lag at arrival. The motion
-/// between two frames happened between the SYNCs they answer, whenever they arrive.
-fn answered_sync(f: &DriveFeedback) -> Option<u64> {
-    f.last_rx_cycle
-        .map(|rx| rx.saturating_sub(u64::from(f.sync_lag)))
-}
-
 fn pose_of(iso: &Isometry3<f64>) -> Pose {
     let q = iso.rotation.coords;
     Pose {
@@ -801,7 +794,7 @@ impl<D: Drives> Controller<D> {
             // arrival (the neck, pointing at 1.35 rad/s, faulted so in the emulated VM, with
             // arrival cycles alone). A real jump (an encoder glitch, 0.05 rad in the tests) is
             // still far above this.
-            let frames_apart = match (answered_sync(f), self.rx_prev[j]) {
+            let frames_apart = match (f.answered_cycle(), self.rx_prev[j]) {
                 (Some(now), Some(before)) => now.saturating_sub(before).max(1) + 1,
                 _ => 2,
             };
@@ -868,7 +861,7 @@ impl<D: Drives> Controller<D> {
         };
         for (j, f) in fb.iter().enumerate() {
             self.q_meas_prev[j] = f.position;
-            self.rx_prev[j] = answered_sync(f);
+            self.rx_prev[j] = f.answered_cycle();
         }
         self.have_prev = fb.iter().all(|f| f.last_rx_cycle.is_some());
         self.fill_state(&fb);

@@ -28,6 +28,15 @@ pub struct DriveFeedback {
     pub sync_lag: u8,
 }
 
+impl DriveFeedback {
+    /// The master cycle whose SYNC this frame answered: its arrival less its SYNC lag then. The
+    /// motion between two frames happened between the SYNCs they answer, whenever they arrive.
+    pub fn answered_cycle(&self) -> Option<u64> {
+        self.last_rx_cycle
+            .map(|rx| rx.saturating_sub(u64::from(self.sync_lag)))
+    }
+}
+
 /// Progress of bringing the drives up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EnableStatus {

@@ -52,8 +52,6 @@ pub struct JointFeedback {
     pub received: bool,
     /// SYNCs between the one this TPDO1 answered (its echo) and the last one sent: 0 is fresh.
     pub sync_lag: u8,
-    /// Cycle whose SYNC the last TPDO1 answered (`last_rx_cycle - sync_lag`).
-    pub answered_cycle: u64,
     /// TPDO1s received late (lag > 0) since start.
     pub late_tpdos: u32,
     /// The position moved more between two TPDO1s than the joint's velocity limit allows
@@ -65,6 +63,13 @@ pub struct JointFeedback {
     pub last_heartbeat_cycle: u64,
     /// Last actual position in encoder counts.
     pub position_counts: i32,
+}
+
+impl JointFeedback {
+    /// Cycle whose SYNC the last TPDO1 answered: its arrival less its SYNC lag then.
+    pub fn answered_cycle(&self) -> u64 {
+        self.last_rx_cycle.saturating_sub(u64::from(self.sync_lag))
+    }
 }
 
 impl Default for JointFeedback {
@@ -79,7 +84,6 @@ impl Default for JointFeedback {
             last_rx_cycle: 0,
             received: false,
             sync_lag: 0,
-            answered_cycle: 0,
             late_tpdos: 0,
             position_jump: false,
             nmt: NmtState::PreOperational,
@@ -552,7 +556,7 @@ impl<T: CanTransport> DriveSet<T> {
                 if fb.received {
                     // Largest plausible motion since the last TPDO: the velocity limit with margin
                     // over the elapsed SYNCs, plus a tolerance for encoder noise and lag.
-                    let syncs = answered.saturating_sub(fb.answered_cycle).max(1);
+                    let syncs = answered.saturating_sub(fb.answered_cycle()).max(1);
                     let allowed = d.max_velocity * 1.5 * syncs as f64 * self.period_s
                         + self.limits.jump_tolerance;
                     if (position - fb.position).abs() > allowed {
@@ -560,7 +564,6 @@ impl<T: CanTransport> DriveSet<T> {
                     }
                 }
                 fb.sync_lag = sync_lag;
-                fb.answered_cycle = answered;
                 if fb.sync_lag > 0 {
                     fb.late_tpdos = fb.late_tpdos.saturating_add(1);
                 }

@@ -165,10 +165,15 @@ fn volume(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> 
     let voxel = 0.25 * params.spacing();
     let colour_start = sim.colour_volume(voxel);
     let mut peak = 0.0f64;
-    while sim.time < 0.16 / u {
-        sim.step()?;
-        peak = peak.max((sim.median_density_volume() / vol - 1.0).abs());
-    }
+    // Steps to `until`, keeping the largest volume error seen.
+    let run_to = |sim: &mut Sim, until: f64, peak: &mut f64| -> Result<(), SolverError> {
+        while sim.time < until {
+            sim.step()?;
+            *peak = peak.max((sim.median_density_volume() / vol - 1.0).abs());
+        }
+        Ok(())
+    };
+    run_to(&mut sim, 0.16 / u, &mut peak)?;
     // Then as in every transition the LUT records: the pin lifts and the dough rests for the
     // scenario's rest time; the volume is judged there, on the state the table stores. During
     // the pass the dough stretched behind and over the pin expands (pressure is clamped at
@@ -178,10 +183,7 @@ fn volume(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> 
     // particles too (a 3-layer lattice reads 10 % high).
     sim.walls.truncate(1);
     let t_end = sim.time + PinSpec::default().rest_time;
-    while sim.time < t_end {
-        sim.step()?;
-        peak = peak.max((sim.median_density_volume() / vol - 1.0).abs());
-    }
+    run_to(&mut sim, t_end, &mut peak)?;
     let measured = sim.median_density_volume();
     peak = peak.max((measured / vol - 1.0).abs());
     let mut r = result("volume", measured, vol, 0.01, &sim, t0);

@@ -715,10 +715,7 @@ fn show(name: &str, p: &Value) {
         p["missed_deadlines"],
         p["skipped_periods"],
         p["cycles"],
-        p["host_steal_ms"]
-            .as_f64()
-            .map(|ms| format!("{ms:.0} ms"))
-            .unwrap_or_else(|| "not measured".into()),
+        crate::demo::steal::fmt_ms(p["host_steal_ms"].as_f64()),
     );
 }
 

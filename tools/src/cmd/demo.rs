@@ -362,14 +362,11 @@ fn run_demo(a: &Args) -> Result<()> {
         let allowed = crate::demo::steal::allowed_missed_deadlines(cycles, summary.rt_cpu_steal_ms);
         anyhow::ensure!(
             (summary.missed_deadlines as f64) <= allowed,
-            "check: {} missed deadlines in about {:.0} cycles, more than 1 % plus the {} stolen \
-             from the loop's CPU by the host",
+            "check: {} missed deadlines in about {:.0} cycles, more than 1 % plus one per \
+             millisecond the host took from the loop's CPU (host steal {})",
             summary.missed_deadlines,
             cycles,
-            summary
-                .rt_cpu_steal_ms
-                .map(|ms| format!("{ms:.0} ms"))
-                .unwrap_or_else(|| "(unmeasured) time".into())
+            crate::demo::steal::fmt_ms(summary.rt_cpu_steal_ms)
         );
         if a.max_actions >= 12 {
             anyhow::ensure!(

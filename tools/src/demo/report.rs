@@ -81,10 +81,7 @@ pub fn write_report(
         ),
         (
             "host steal on the loop's CPU",
-            summary
-                .rt_cpu_steal_ms
-                .map(|ms| format!("{ms:.0} ms"))
-                .unwrap_or_else(|| "not measured".into()),
+            super::steal::fmt_ms(summary.rt_cpu_steal_ms),
         ),
         (
             "max pin tracking error",

@@ -102,11 +102,12 @@ impl StealClock {
         let now = parse_steal_ticks(&read(path)?, self.cpu)?;
         Ok(now.saturating_sub(self.start_ticks) as f64 * 1e3 / self.ticks_per_s)
     }
+}
 
-    /// The CPU counted.
-    pub fn cpu(&self) -> usize {
-        self.cpu
-    }
+/// A steal figure for people: `"830 ms"`, or `"not measured"`.
+pub fn fmt_ms(ms: Option<f64>) -> String {
+    ms.map(|ms| format!("{ms:.0} ms"))
+        .unwrap_or_else(|| "not measured".into())
 }
 
 /// Missed deadlines the check tolerates in a run of `cycles` 1 kHz cycles: 1 % of them (an
@@ -175,6 +176,12 @@ mod tests {
         // relies on.
         let c = StealClock::start(0).unwrap();
         assert!(c.elapsed_ms().unwrap() >= 0.0);
+    }
+
+    #[test]
+    fn a_figure_reads_in_whole_milliseconds_or_says_it_was_not_measured() {
+        assert_eq!(fmt_ms(Some(829.6)), "830 ms");
+        assert_eq!(fmt_ms(None), "not measured");
     }
 
     #[test]
