@@ -175,4 +175,18 @@ fn bad_generator_arguments_are_refused_with_one_clear_error() {
     assert!(e.contains("/nonexistent/s.toml"), "{e}");
     let e = err_of(&["validate", "--case", "bogus"]);
     assert!(e.contains("unknown case `bogus`"), "{e}");
+    let e = err_of(&["validate", "--scenario", "/nonexistent/s.toml"]);
+    assert!(e.contains("/nonexistent/s.toml"), "{e}");
+    let e = err_of(&["validate", "--wall-pressure-factor", "3"]);
+    assert!(e.contains("wall_pressure_factor"), "{e}");
+    let e = err_of(&["validate", "--solver", "implicit"]);
+    assert!(e.contains("implicit"), "{e}");
+    let e = err_of(&[
+        "validate",
+        "--solver",
+        "split",
+        "--scenario",
+        "tools/scenarios/default_lut.toml",
+    ]);
+    assert!(e.contains("cannot be used with"), "{e}");
 }

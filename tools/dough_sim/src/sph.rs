@@ -75,6 +75,13 @@ pub struct SolverParams {
     /// pressure-driven flow meets the viscous resistance; IISPH then removes what compression is
     /// left. Costs one viscous solve per iteration.
     pub stokes_iterations: usize,
+    /// Weight of a wall's mirrored pressure in the pressure force (Akinci mirroring, the wall
+    /// taking the particle's pressure): 2 is the symmetric pair formula with `p_wall = p_i`, under
+    /// which a uniform pressure pushes a particle next to a wall as much away from it as the
+    /// fluid pushes it toward it, and the wall force is the pressure integral; 1, the shipped
+    /// LUT's setting, leaves half of that push to the density error and the safety projection,
+    /// and the force on a wall reads 75 to 85 % of the pressure on it.
+    pub wall_pressure_factor: f64,
 }
 
 impl Default for SolverParams {
@@ -98,6 +105,7 @@ impl Default for SolverParams {
             viscosity_tolerance: 1e-5,
             viscosity_max_iterations: 400,
             stokes_iterations: 0,
+            wall_pressure_factor: 1.0,
         }
     }
 }
@@ -129,6 +137,18 @@ pub enum SolverError {
 }
 
 impl SolverParams {
+    /// The coupled solver: 40 Uzawa iterations per step (a step's loop stops on the pressure
+    /// tolerance, typically after 10 to 20) and the momentum-consistent wall pressure. It is the
+    /// setting that passes all four validation cases (`validate`); it costs about 6 times the
+    /// split solver per transition (37 s against 6.4 s for a 3 mm ball, 2 cores).
+    pub fn coupled() -> Self {
+        SolverParams {
+            stokes_iterations: 40,
+            wall_pressure_factor: 2.0,
+            ..SolverParams::default()
+        }
+    }
+
     /// Checks ranges.
     pub fn validate(&self) -> Result<(), SolverError> {
         let pos = |name: &'static str, v: f64| {
@@ -170,6 +190,13 @@ impl SolverParams {
                 name: "wall_friction",
                 value: self.wall_friction,
                 why: "in [0, 1]",
+            });
+        }
+        if !(1.0..=2.0).contains(&self.wall_pressure_factor) {
+            return Err(SolverError::BadParam {
+                name: "wall_pressure_factor",
+                value: self.wall_pressure_factor,
+                why: "in [1, 2]",
             });
         }
         if self.dt_min > self.dt_max {
@@ -295,6 +322,10 @@ pub struct SimStats {
     pub pressure_unconverged: u64,
     /// Steps whose viscosity solve hit the iteration cap.
     pub viscosity_unconverged: u64,
+    /// Uzawa iterations, all steps (zero without the coupling).
+    pub stokes_iterations: u64,
+    /// Steps whose Uzawa loop hit `stokes_iterations` before its residual met the tolerance.
+    pub stokes_unconverged: u64,
     /// Largest mean compression left by a pressure solve.
     pub max_density_error: f64,
     /// Particles pushed back out of a wall by the safety projection.
@@ -347,6 +378,13 @@ pub struct Sim {
     hit_count: Vec<u8>,
     mu: Vec<f64>,
 }
+
+/// `surface_metric` above which a particle is on the free surface: interior and plate particles
+/// of a lattice read below 0.25, surface ones 0.7 and more.
+const SURFACE_METRIC: f64 = 0.5;
+
+/// Gauge pressure of vacuum, Pa: the most tension the Uzawa pressure may carry.
+const VACUUM_PRESSURE: f64 = 101_325.0;
 
 /// Fixed-order sum of `f(i)` over `0..n` (deterministic whatever the thread count).
 fn det_sum(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
@@ -924,6 +962,7 @@ impl Sim {
 
     /// Pressure accelerations of the pressures `p` (pairs and walls, Akinci mirroring).
     fn pressure_acc(&self, p: &[f64]) -> Vec<V3> {
+        let gamma = self.params.wall_pressure_factor;
         let m = self.mass;
         let rho0 = self.params.density;
         let (rho, nb_count, nb_j, nb_grad, hits, hit_count, tables) = (
@@ -942,7 +981,9 @@ impl Sim {
                 let pi = p[i] / (rho[i] * rho[i]);
                 let mut s = V3::zeros();
                 for hh in &hits[i][..hit_count[i] as usize] {
-                    s += hh.n * (tables.grad(hh.d) * rho0 * pi);
+                    // A wall pushes and never pulls: the dough's tension stops at a wall, or
+                    // the dough behind the pin would stick to it and ride round on it.
+                    s += hh.n * (tables.grad(hh.d) * rho0 * gamma * pi.max(0.0));
                 }
                 for k in 0..nb_count[i] as usize {
                     let j = nb_j[base + k] as usize;
@@ -983,6 +1024,36 @@ impl Sim {
             .collect()
     }
 
+    /// `h |grad rho| / rho0` at each particle, walls included (their mirrored volume fills the
+    /// kernel as the density sum does): about zero inside the dough and on the plate, of order
+    /// one where the kernel reaches past a free surface.
+    pub fn surface_metric(&self) -> Vec<f64> {
+        let m = self.mass;
+        let rho0 = self.params.density;
+        let h = self.kernel.h;
+        let (nb_count, nb_grad, hits, hit_count, tables) = (
+            &self.nb_count,
+            &self.nb_grad,
+            &self.hits,
+            &self.hit_count,
+            &self.tables,
+        );
+        (0..self.len())
+            .into_par_iter()
+            .map(|i| {
+                let base = i * MAX_NEIGHBOURS;
+                let mut g = V3::zeros();
+                for k in 0..nb_count[i] as usize {
+                    g += nb_grad[base + k] * m;
+                }
+                for hh in &hits[i][..hit_count[i] as usize] {
+                    g -= hh.n * (rho0 * tables.grad(hh.d));
+                }
+                h * g.norm() / rho0
+            })
+            .collect()
+    }
+
     /// Uzawa coupling of pressure and implicit viscosity (see `stokes_iterations`).
     fn solve_stokes(&mut self, dt: f64, vin: &[V3], dv: V3) -> Vec<V3> {
         let rho0 = self.params.density;
@@ -991,20 +1062,45 @@ impl Sim {
         // between steps, and a few iterations per step then track it.
         let mut p = std::mem::take(&mut self.p_stokes);
         let mut u: Option<Vec<V3>> = None;
+        let mut converged = false;
+        // The free surface is the pressure's Dirichlet boundary (p = 0). Inside, the pressure
+        // is two-sided: a stretched liquid carries tension (down to vacuum), and clamping it at
+        // zero, as IISPH does, lets the dough open up under the pin and lets a pressure left
+        // from the pin decay only by blowing the dough up (16 % of volume after the rest).
+        let surface: Vec<bool> = self
+            .surface_metric()
+            .iter()
+            .map(|&g| g > SURFACE_METRIC)
+            .collect();
         for it in 0..self.params.stokes_iterations {
             let ap = self.pressure_acc(&p);
             let rhs: Vec<V3> = vin.iter().zip(&ap).map(|(v, a)| v + a * dt).collect();
             let next = self.solve_viscosity(dt, &rhs, dv, u.as_deref());
             let rp = self.predicted_density(dt, &next);
-            let err = det_sum(n, |i| (rp[i] - rho0).max(0.0)) / (n as f64 * rho0);
+            let err = det_sum(n, |i| {
+                if surface[i] {
+                    0.0
+                } else {
+                    (rp[i] - rho0).abs()
+                }
+            }) / (n as f64 * rho0);
             let mu = &self.mu;
             p.par_iter_mut().enumerate().for_each(|(i, pi)| {
-                *pi = (*pi + mu[i] * (rp[i] - rho0) / (rho0 * dt)).max(0.0);
+                *pi = if surface[i] {
+                    0.0
+                } else {
+                    (*pi + mu[i] * (rp[i] - rho0) / (rho0 * dt)).max(-VACUUM_PRESSURE)
+                };
             });
             u = Some(next);
+            self.stats.stokes_iterations += 1;
             if err <= self.params.pressure_tolerance && it >= 1 {
+                converged = true;
                 break;
             }
+        }
+        if !converged {
+            self.stats.stokes_unconverged += 1;
         }
         self.p_stokes = p;
         u.unwrap_or_else(|| vin.to_vec())
@@ -1013,6 +1109,7 @@ impl Sim {
     /// IISPH: pressures that make the predicted density the rest density; returns the new
     /// velocities.
     fn solve_pressure(&mut self, dt: f64, vadv: Vec<V3>) -> Vec<V3> {
+        let gamma = self.params.wall_pressure_factor;
         let n = self.len();
         let m = self.mass;
         let rho0 = self.params.density;
@@ -1048,8 +1145,11 @@ impl Sim {
                     g2 += gr.norm_squared();
                     div += m * (vadv[i] - vadv[j]).dot(&gr);
                 }
+                // The diagonal of the density change in p_i: the wall weight enters the force
+                // (gamma) but not the density sum.
                 let big_g = gsum * m + gw * rho0;
-                let aii = -dt2 * (big_g.norm_squared() + m * m * g2) / (rho[i] * rho[i]);
+                let big_g_force = gsum * m + gw * (rho0 * gamma);
+                let aii = -dt2 * (big_g_force.dot(&big_g) + m * m * g2) / (rho[i] * rho[i]);
                 (gw, rho[i] + dt * div, aii)
             })
             .collect();
@@ -1059,7 +1159,7 @@ impl Sim {
             acc.par_iter_mut().enumerate().for_each(|(i, a)| {
                 let base = i * MAX_NEIGHBOURS;
                 let pi = p[i] / (rho[i] * rho[i]);
-                let mut s = -pre[i].0 * (rho0 * pi);
+                let mut s = -pre[i].0 * (rho0 * gamma * pi);
                 for k in 0..nb_count[i] as usize {
                     let j = nb_j[base + k] as usize;
                     s -= nb_grad[base + k] * (m * (pi + p[j] / (rho[j] * rho[j])));
@@ -1115,6 +1215,7 @@ impl Sim {
     /// Force the fluid exerts on wall `w` (pressure and viscous traction), newtons, from the
     /// last step's pressures and the current velocities.
     pub fn wall_force(&self, w: usize) -> V3 {
+        let gamma = self.params.wall_pressure_factor;
         let wall = &self.walls[w];
         let h = self.kernel.h;
         let rho0 = self.params.density;
@@ -1129,7 +1230,7 @@ impl Sim {
             let rho = self.rho[i];
             // Pressure: the reaction of the particle's acceleration -rho0 p/rho^2 g_i.
             let gi = -n * self.tables.grad(d);
-            f += gi * (m * rho0 * (self.p[i] + self.p_stokes[i]) / (rho * rho));
+            f += gi * (m * rho0 * gamma * (self.p[i] + self.p_stokes[i].max(0.0)) / (rho * rho));
             // Viscous traction: the reaction of the wall term of the Laplacian.
             let nu = self.mu[i] / rho0;
             f += (self.v[i] - vw) * (m * nu * wall_k * self.tables.visc(d));
@@ -1272,6 +1373,127 @@ mod tests {
     }
 
     #[test]
+    fn the_surface_metric_tells_the_free_surface_from_the_interior_and_the_plate_layer() {
+        let params = SolverParams {
+            particle_radius: 2e-3,
+            ..SolverParams::default()
+        };
+        let s = params.spacing();
+        let (nx, ny, nz) = (10, 10, 6);
+        let pos = block(&params, nx, ny, nz);
+        let vol = pos.len() as f64 * s * s * s;
+        let sim = Sim::new(
+            params.clone(),
+            pos.clone(),
+            vol * params.density,
+            vec![plate()],
+        )
+        .unwrap();
+        let g = sim.surface_metric();
+        // Layers from the nearest free face (sides and top; the plate is not one).
+        let lo = -0.5 * nx as f64 * s;
+        let hi = lo + (nx - 1) as f64 * s;
+        let top = (nz as f64 - 0.5) * s;
+        let (mut faces, mut inner) = (0, 0);
+        for (x, g) in pos.iter().zip(&g) {
+            let depth = [x.x - lo, hi - x.x, x.y - lo, hi - x.y, top - x.z]
+                .into_iter()
+                .fold(f64::INFINITY, f64::min)
+                / s;
+            if depth < 0.5 {
+                faces += 1;
+                assert!(*g > SURFACE_METRIC, "face particle at {x:?}: {g}");
+            } else {
+                assert!(
+                    *g < SURFACE_METRIC,
+                    "particle {depth} layers in at {x:?}: {g}"
+                );
+                if depth > 1.5 {
+                    inner += 1;
+                    assert!(*g < 0.1, "particle {depth} layers in at {x:?}: {g}");
+                }
+            }
+        }
+        assert!(faces > 0 && inner > 0);
+    }
+
+    #[test]
+    fn with_the_wall_pressure_doubled_a_uniform_pressure_leaves_the_plate_layer_in_balance() {
+        // Theory: in a uniform pressure the pair forces push a particle next to the plate toward
+        // it with 2 p / rho0 times the wall's kernel gradient; the mirrored wall pressure pushes
+        // back with gamma p / rho0 times the same. Balance needs gamma = 2.
+        let params = SolverParams {
+            particle_radius: 2e-3,
+            ..SolverParams::default()
+        };
+        let s = params.spacing();
+        let pos = block(&params, 10, 10, 6);
+        let vol = pos.len() as f64 * s * s * s;
+        let mut sim = Sim::new(
+            params.clone(),
+            pos.clone(),
+            vol * params.density,
+            vec![plate()],
+        )
+        .unwrap();
+        let p = vec![1000.0; pos.len()];
+        // Acceleration of a 1000 Pa jump over one spacing: the scale of the imbalance.
+        let scale = 1000.0 / (params.density * s);
+        let mut mean_az = |gamma: f64| {
+            sim.params.wall_pressure_factor = gamma;
+            let acc = sim.pressure_acc(&p);
+            let (mut a, mut n) = (0.0, 0);
+            for (x, acc) in pos.iter().zip(&acc) {
+                if x.z < s && x.x.abs() < 2.5 * s && x.y.abs() < 2.5 * s {
+                    a += acc.z;
+                    n += 1;
+                }
+            }
+            a / n as f64 / scale
+        };
+        let (one, two) = (mean_az(1.0), mean_az(2.0));
+        eprintln!("plate layer a_z / (p / (rho0 s)): gamma 1 {one:.3}, gamma 2 {two:.3}");
+        assert!(
+            one < -0.2,
+            "gamma 1 should push the layer into the plate: {one}"
+        );
+        // What gamma 2 leaves is the lattice's pair sum against the wall table's continuum
+        // integral: 0.98 against 2 x 0.45 here (8 %), so a fifth of gamma 1's imbalance at most.
+        assert!(two.abs() < 0.2 * one.abs(), "gamma 2 leaves {two} of {one}");
+    }
+
+    #[test]
+    fn a_block_set_expanding_keeps_its_volume_under_the_coupled_solve() {
+        // A uniform dilatation v = eps x is harmonic, so viscosity does not slow it inside; only
+        // tension stops an incompressible body from opening up (theory: the volume stays, the
+        // flow left is the divergence-free part). Under the pin the dough is stretched the same
+        // way; a pressure clamped at zero let it open by 16 % there.
+        let params = SolverParams {
+            particle_radius: 2e-3,
+            gravity: 0.0,
+            stokes_iterations: 40,
+            wall_pressure_factor: 2.0,
+            ..SolverParams::default()
+        };
+        let s = params.spacing();
+        let pos = block(&params, 12, 12, 6);
+        let vol = pos.len() as f64 * s * s * s;
+        let mut sim = Sim::new(params.clone(), pos, vol * params.density, vec![plate()]).unwrap();
+        let eps = 0.5;
+        let centre = V3::new(0.0, 0.0, 3.0 * s);
+        sim.v = sim.x.iter().map(|x| (x - centre) * eps).collect();
+        while sim.time < 0.1 {
+            sim.step().unwrap();
+        }
+        let v = sim.median_density_volume();
+        eprintln!("dilatation: volume x {:.4}", v / vol);
+        assert!(sim.stats.stokes_iterations > 0);
+        // Unresisted, it would grow by exp(3 eps t) - 1 = 16 %; the plate's friction and the
+        // surface slow it, and with the pressure clamped at zero it still opened by 3.3 %.
+        assert!((v / vol - 1.0).abs() < 0.01, "volume {v} vs {vol}");
+    }
+
+    #[test]
     fn out_of_range_parameters_are_refused_by_name() {
         let p = SolverParams {
             viscosity: -1.0,
@@ -1292,6 +1514,17 @@ mod tests {
             p.validate(),
             Err(SolverError::BadParam {
                 name: "wall_friction",
+                ..
+            })
+        ));
+        let p = SolverParams {
+            wall_pressure_factor: 3.0,
+            ..SolverParams::default()
+        };
+        assert!(matches!(
+            p.validate(),
+            Err(SolverError::BadParam {
+                name: "wall_pressure_factor",
                 ..
             })
         ));

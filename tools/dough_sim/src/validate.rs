@@ -10,9 +10,11 @@
 //!   `F = 3 pi mu R^4 (-dh/dt) / (2 h^3)` with `R = sqrt(V / (pi h))` (limit 10 %);
 //! - `gravity_slump`: the default ball slumping on the plate; the radius of its footprint at a late
 //!   time against Huppert 1982, `r = 0.894 (rho g V^3 t / (3 mu))^(1/8)` (limit 10 %);
-//! - `calendering_exit`: a thick strip rolled by the pin at a gap, no gravity; the thickness left
-//!   behind the pin (particle volume over footprint area, in the middle of the strip) against the
-//!   lubrication result of Middleman for an infinite reservoir, 1.226 x gap (limit 10 %).
+//! - `calendering_exit`: a strip 3 gaps thick rolled by the pin at a gap, no gravity; the
+//!   thickness left behind the pin (particle volume over footprint area, in the middle of the
+//!   strip) against Middleman's lubrication theory for that feed and that pin
+//!   ([`calendering_exit_thickness`]: 1.145 x gap; DESIGN.md's 1.226 x gap is the flooded limit
+//!   with `R >> gap`, which this strip and pin are not) (limit 10 %).
 //!
 //! Each case has a coarse level (tests: seconds to tens of seconds on 2 cores) and a fine one
 //! (`validate`, minutes); the numbers are what they are at that level, never tuned to pass.
@@ -198,7 +200,7 @@ fn volume(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> 
 fn stefan_squeeze(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> {
     let t0 = Instant::now();
     let (r, r0, h0) = match level {
-        Level::Coarse => (0.002, 0.045, 0.012),
+        Level::Coarse => (0.002, 0.05, 0.016),
         Level::Fine => (0.0015, 0.05, 0.012),
     };
     let params = SolverParams {
@@ -339,12 +341,101 @@ fn calendering(level: Level, base: &SolverParams) -> Result<CaseResult, SolverEr
         .count();
     let vp = sim.rest_volume() / sim.len() as f64;
     let measured = count as f64 * vp / ((x1 - x0) * 2.0 * y1);
-    Ok(result(
-        "calendering_exit",
-        measured,
-        1.226 * gap,
-        0.1,
-        &sim,
-        t0,
-    ))
+    let theory = calendering_exit_thickness(gap, thick, rp, PinProfile::Circle);
+    Ok(result("calendering_exit", measured, theory, 0.1, &sim, t0))
+}
+
+/// Shape of the gap under the pin in the lubrication integral.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PinProfile {
+    /// `h = gap + x^2 / (2 R)`: Middleman's approximation, good for `R >> gap`.
+    Parabola,
+    /// `h = gap + R - sqrt(R^2 - x^2)`: the pin as it is.
+    Circle,
+}
+
+/// Lubrication theory of calendering (Middleman 1977, ch. 7) for a sheet `feed` thick rolled at
+/// `gap` by a pin of radius `pin_radius` over a plate, both surfaces at the pin's speed in its
+/// frame: the pressure is zero where the sheet meets the pin and where it leaves with
+/// `dp/dx = 0`, so the exit thickness `h_e` solves `int (h - h_e) / h^3 dx = 0` from entry to
+/// exit. A flooded entry with the parabola gives the classic `1.226 x gap`; the validation's
+/// strip (3 gaps thick) under a pin of 3 gaps radius gives 1.145 x gap with the circle (1.169
+/// with the parabola): a starved feed leaves a thinner sheet.
+pub fn calendering_exit_thickness(
+    gap: f64,
+    feed: f64,
+    pin_radius: f64,
+    profile: PinProfile,
+) -> f64 {
+    let r = pin_radius;
+    let h = |x: f64| match profile {
+        PinProfile::Parabola => gap + x * x / (2.0 * r),
+        PinProfile::Circle => gap + r - (r * r - x * x).max(0.0).sqrt(),
+    };
+    // Where the gap is `t` thick (downstream side); the circle's gap stops growing at x = R.
+    let x_at = |t: f64| match profile {
+        PinProfile::Parabola => (2.0 * r * (t - gap)).sqrt(),
+        PinProfile::Circle => {
+            let d = (t - gap).min(r);
+            (r * r - (r - d) * (r - d)).sqrt()
+        }
+    };
+    let x_in = -x_at(feed);
+    // Simpson on a fine grid: the integrand is smooth and bounded (h >= gap).
+    let residual = |he: f64| {
+        let (a, b) = (x_in, x_at(he));
+        let n = 4000;
+        let step = (b - a) / n as f64;
+        let f = |x: f64| (h(x) - he) / h(x).powi(3);
+        let mut sum = f(a) + f(b);
+        for i in 1..n {
+            sum += f(a + i as f64 * step) * if i % 2 == 1 { 4.0 } else { 2.0 };
+        }
+        sum * step / 3.0
+    };
+    // The residual falls from positive (h_e at the gap: all the film thicker than the exit) to
+    // negative before h_e reaches the feed; bisection on that bracket.
+    let (mut lo, mut hi) = (gap * (1.0 + 1e-9), feed.min(1.5 * gap));
+    for _ in 0..80 {
+        let mid = 0.5 * (lo + hi);
+        if residual(mid) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_flooded_entry_gives_middlemans_1_226_and_a_starved_one_a_thinner_sheet() {
+        // Middleman's published solution: lambda = 0.475, exit = (1 + lambda^2) x gap.
+        let (gap, r) = (0.008, 0.025);
+        let flooded = calendering_exit_thickness(gap, 1e4 * gap, r, PinProfile::Parabola) / gap;
+        assert!(
+            (flooded - 1.226).abs() < 0.001,
+            "flooded parabola {flooded}"
+        );
+        // Less feed, thinner sheet, never below the gap; the circle's gap opens faster than the
+        // parabola's, so the same feed meets the pin nearer the nip.
+        let mut last = 1.0;
+        for feed in [1.5, 2.0, 3.0, 4.0, 6.0] {
+            let e = calendering_exit_thickness(gap, feed * gap, r, PinProfile::Parabola) / gap;
+            assert!(e > last && e < flooded, "feed {feed}: {e}");
+            let c = calendering_exit_thickness(gap, feed * gap, r, PinProfile::Circle) / gap;
+            assert!(c > 1.0 && c < e, "feed {feed}: circle {c}, parabola {e}");
+            last = e;
+        }
+        // A pin much larger than the gap: the circle is the parabola.
+        let big = 100.0 * gap;
+        let (p, c) = (
+            calendering_exit_thickness(gap, 3.0 * gap, big, PinProfile::Parabola),
+            calendering_exit_thickness(gap, 3.0 * gap, big, PinProfile::Circle),
+        );
+        assert!((p - c).abs() / p < 1e-3, "parabola {p} circle {c}");
+    }
 }

@@ -1,14 +1,25 @@
 //! The simulator against theory (DESIGN.md section 8) at the coarse resolution of
 //! `dough_sim::validate`: each case must be within its limit (volume 1 %, flows 10 %).
 
-use dough_sim::validate::{run_case, CaseResult, Level};
+use dough_sim::sph::SolverParams;
+use dough_sim::validate::{run_case, run_case_with, CaseResult, Level};
 
+/// Case `name` at the coarse level with the split solver (viscosity, then IISPH: the defaults,
+/// which the shipped LUT was made with).
 fn case(name: &str) -> CaseResult {
-    let r = run_case(name, Level::Coarse)
-        .expect("known case")
-        .expect("the case runs");
+    report(run_case(name, Level::Coarse))
+}
+
+/// Case `name` at the coarse level with the coupled solver (`SolverParams::coupled`).
+fn coupled(name: &str) -> CaseResult {
+    report(run_case_with(name, Level::Coarse, &SolverParams::coupled()))
+}
+
+fn report(r: Option<Result<CaseResult, dough_sim::sph::SolverError>>) -> CaseResult {
+    let r = r.expect("known case").expect("the case runs");
     eprintln!(
-        "{name}: measured {:.6e} theory {:.6e} error {:.2} % ({} particles, {:.1} s)",
+        "{}: measured {:.6e} theory {:.6e} error {:.2} % ({} particles, {:.1} s)",
+        r.name,
         r.measured,
         r.theory,
         100.0 * r.rel_error,
@@ -53,11 +64,11 @@ fn a_rolling_pin_pass_keeps_the_dough_volume_within_one_percent() {
     assert_within(&r);
 }
 
-// Known failure, reported on issue 4: without the Uzawa coupling (stokes_iterations = 0, the
-// shipped LUT's setting) the squeeze force is far off Stefan; with it (the next-but-three test)
-// it is within the limit.
+// Known failure, reported on issue 4: the split solver (the shipped LUT's setting) puts pressure
+// after viscosity, and the projection does not see the viscous resistance: the squeeze force
+// comes out 94 % low. The coupled solver (the `coupled_` tests) is within the limit.
 #[test]
-#[ignore = "known failure: squeeze force without Uzawa coupling far off Stefan, issue 4"]
+#[ignore = "known failure of the split solver: squeeze force far off Stefan, issue 4"]
 fn the_squeeze_force_between_parallel_plates_matches_stefan_within_ten_percent() {
     assert_within(&case("stefan_squeeze"));
 }
@@ -68,7 +79,7 @@ fn a_slumping_ball_spreads_as_huppert_predicts_within_ten_percent() {
 }
 
 #[test]
-fn a_calendered_sheet_leaves_the_pin_at_1_226_times_the_gap_within_ten_percent() {
+fn a_calendered_sheet_leaves_the_pin_as_lubrication_theory_says_within_ten_percent() {
     assert_within(&case("calendering_exit"));
 }
 
@@ -77,20 +88,32 @@ fn an_unknown_case_name_is_reported_as_unknown() {
     assert!(run_case("bogus", Level::Coarse).is_none());
 }
 
+// The coupled solver passes all four; its figures: coarse volume 0.06 % (largest during the run
+// 0.14 %), Stefan 0.6 %, slump 9.4 %, calendering 3.7 %.
 #[test]
-fn with_the_uzawa_coupling_the_squeeze_force_matches_stefan_within_ten_percent() {
-    let base = dough_sim::sph::SolverParams {
-        stokes_iterations: 5,
-        ..dough_sim::sph::SolverParams::default()
-    };
-    let r = dough_sim::validate::run_case_with("stefan_squeeze", Level::Coarse, &base)
-        .expect("known case")
-        .expect("the case runs");
-    eprintln!(
-        "stefan_squeeze (Uzawa 5): measured {:.6e} theory {:.6e} error {:.2} %",
-        r.measured,
-        r.theory,
-        100.0 * r.rel_error
-    );
+fn coupled_a_rolling_pin_pass_keeps_the_volume_within_one_percent_even_during_the_pass() {
+    let r = coupled("volume");
     assert_within(&r);
+    // Tension is carried: the stretched dough no longer opens up under the pin (the split
+    // solver's 20 %), so the whole run stays within the limit, not only the rested end.
+    let peak = r.peak_rel_error.expect("the volume case tracks its peak");
+    assert!(
+        peak <= r.limit,
+        "largest volume error during the run {peak}"
+    );
+}
+
+#[test]
+fn coupled_the_squeeze_force_between_parallel_plates_matches_stefan_within_ten_percent() {
+    assert_within(&coupled("stefan_squeeze"));
+}
+
+#[test]
+fn coupled_a_slumping_ball_spreads_as_huppert_predicts_within_ten_percent() {
+    assert_within(&coupled("gravity_slump"));
+}
+
+#[test]
+fn coupled_a_calendered_sheet_leaves_the_pin_as_lubrication_theory_says_within_ten_percent() {
+    assert_within(&coupled("calendering_exit"));
 }

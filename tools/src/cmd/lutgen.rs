@@ -4,7 +4,8 @@
 //!   [--figures DIR]`: generates (or resumes) one shard and writes it as a LUT file;
 //! - `lutgen merge OUT SHARD...`: joins shard files into one table;
 //! - `lutgen info FILE [--json]`: states, actions, grids and simulator parameters of a table;
-//! - `lutgen validate [--json] [--coarse] [--case NAME]...`: the simulator against theory.
+//! - `lutgen validate [--json] [--coarse] [--case NAME]... [--solver coupled|split | --scenario
+//!   FILE] [--stokes N] [--wall-pressure-factor F]`: the simulator against theory.
 //!
 //! The generator itself is `dough_sim::lutgen`; this module turns its output into the file format
 //! of `planner::lut` and shows progress (indicatif, stderr). JSON goes to stdout.
@@ -78,9 +79,30 @@ struct ValidateArgs {
     /// Run only these cases (volume, stefan_squeeze, gravity_slump, calendering_exit).
     #[arg(long = "case")]
     cases: Vec<String>,
-    /// Uzawa pressure-viscosity iterations per step (solver option `stokes_iterations`).
-    #[arg(long, default_value_t = 0)]
-    stokes: usize,
+    /// Solver: `coupled` (Uzawa pressure-viscosity coupling, SolverParams::coupled) or `split`
+    /// (viscosity then IISPH, the defaults, which the shipped LUT was made with).
+    #[arg(long, value_enum, default_value_t = SolverChoice::Coupled, conflicts_with = "scenario")]
+    solver: SolverChoice,
+    /// Take the solver's numerical settings from this scenario (its [solver] table), e.g. the
+    /// shipped LUT's tools/scenarios/default_lut.toml; each case sets its own particle radius
+    /// and gravity, and its theory uses the scenario's density and viscosity.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Override: Uzawa iterations per step (solver option `stokes_iterations`; 0 = split).
+    #[arg(long)]
+    stokes: Option<usize>,
+    /// Override: weight of a wall's mirrored pressure (`wall_pressure_factor`, 1 to 2).
+    #[arg(long)]
+    wall_pressure_factor: Option<f64>,
+}
+
+/// Named solver settings of `lutgen validate`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum SolverChoice {
+    /// SolverParams::coupled().
+    Coupled,
+    /// SolverParams::default().
+    Split,
 }
 
 /// Entry point.
@@ -305,14 +327,28 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
     } else {
         a.cases.clone()
     };
+    let mut base = match &a.scenario {
+        Some(path) => Scenario::from_file(path)?.solver,
+        None => match a.solver {
+            SolverChoice::Coupled => SolverParams::coupled(),
+            SolverChoice::Split => SolverParams::default(),
+        },
+    };
+    if let Some(k) = a.stokes {
+        base.stokes_iterations = k;
+    }
+    if let Some(f) = a.wall_pressure_factor {
+        base.wall_pressure_factor = f;
+    }
+    base.validate().context("solver settings")?;
+    eprintln!(
+        "validate: solver with stokes_iterations = {}, wall_pressure_factor = {}",
+        base.stokes_iterations, base.wall_pressure_factor
+    );
     let mut cases = Vec::new();
     let mut failed = Vec::new();
     for n in &names {
         eprintln!("validate: {n} ...");
-        let base = SolverParams {
-            stokes_iterations: a.stokes,
-            ..SolverParams::default()
-        };
         let r = run_case_with(n, level, &base)
             .with_context(|| format!("unknown case `{n}` (cases: {})", CASES.join(", ")))?
             .with_context(|| format!("case {n}"))?;
@@ -341,7 +377,12 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
     }
     println!(
         "{}",
-        serde_json::json!({ "cases": cases, "level": if a.coarse { "coarse" } else { "fine" }, "stokes_iterations": a.stokes })
+        serde_json::json!({
+            "cases": cases,
+            "level": if a.coarse { "coarse" } else { "fine" },
+            "stokes_iterations": base.stokes_iterations,
+            "wall_pressure_factor": base.wall_pressure_factor,
+        })
     );
     if !failed.is_empty() {
         bail!("validation failed: {}", failed.join(", "));
