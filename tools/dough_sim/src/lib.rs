@@ -23,20 +23,23 @@
 //! at 250 Pa s with millisecond steps the explicit and strain-iteration models are not the
 //! solver the chapter (IISPH) or DESIGN.md section 8 ask for.
 //!
-//! Known limit (measured by `validate`; coarse | fine level). The pressure solve follows the
-//! viscosity solve (the usual splitting). With `dt nu / spacing^2` near 100, as here, the
-//! projection does not see the viscosity: pressure-driven flow meets a resistance of order
-//! `rho spacing^2 / dt` instead of the viscous one, and the Stefan squeeze force comes out 94 % |
-//! 94 % too small, while the gravity slump (3 % | 3.5 %) and the calendering exit thickness
-//! (9 % | 1.7 %) are within their limits. The volume after a pass and the rest, from the median
-//! particle density, is within 0.02 % | 0.1 % (limit 1 %); during the pass the stretched dough
-//! expands by up to 20 % | 18 % by that measure (IISPH clamps pressure at zero, so nothing
-//! resists tension) and closes up within the rest. The option `stokes_iterations` (default 0)
-//! couples pressure and viscosity by Uzawa iterations with a viscosity-scaled pressure update:
-//! with 5 per step the squeeze force is within 8 % | 23 %, but the calendered sheet comes out
-//! 27 % | 16.5 % thin and the rested volume 16 % | 12 % large (the loop meets its compression
-//! tolerance after two iterations, so 10 or 20 change nothing), and it is not the default. Solving pressure before viscosity instead gave a third of the squeeze force and lost
-//! 11 % of the volume. A converged coupled Stokes solve is the fix and is not done.
+//! Two solvers (measured by `validate`; coarse | fine level).
+//!
+//! - Split (the defaults, which the shipped LUT was made with): implicit viscosity, then IISPH.
+//!   With `dt nu / spacing^2` near 100, as here, the projection does not see the viscosity:
+//!   pressure-driven flow meets a resistance of order `rho spacing^2 / dt` instead of the
+//!   viscous one, and the Stefan squeeze force comes out 90 % | 94 % too small. The gravity slump
+//!   (3 % | 3.5 %), the calendering exit and the rested volume (0.02 % | 0.1 %) are within their
+//!   limits, but during a pass the stretched dough opens up by up to 20 % (IISPH clamps pressure
+//!   at zero, so nothing resists tension) and closes again within the rest.
+//! - Coupled ([`sph::SolverParams::coupled`]): Uzawa iterations between the viscous solve and a
+//!   pressure update of the Stokes Schur complement's scale (`mu div u`). The pressure is
+//!   two-sided inside the dough and zero on its free surface ([`sph::Sim::surface_metric`]), a
+//!   wall pushes but never pulls, and a wall's mirrored pressure has the weight 2 under which a
+//!   uniform pressure leaves the layer next to it in balance (`wall_pressure_factor`). All four
+//!   cases pass: volume 0.06 % | 0.04 % (0.14 % | 0.1 % at worst during the pass), Stefan
+//!   0.6 % | 2.2 %, slump 9.4 % | 7.7 %, calendering 3.7 % | 3.1 % under Middleman's lubrication
+//!   theory for the case's strip and pin. It costs about 6 times the split solver per step.
 pub mod figure;
 pub mod kernel;
 pub mod lutgen;
