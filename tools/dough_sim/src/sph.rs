@@ -1268,16 +1268,27 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_block_resting_on_the_plate_keeps_its_volume_and_stays_above_it() {
-        let params = SolverParams {
+    /// The defaults at 2 mm particles: the resolution of these tests.
+    fn two_mm() -> SolverParams {
+        SolverParams {
             particle_radius: 2e-3,
             ..SolverParams::default()
-        };
+        }
+    }
+
+    /// A lattice block of `nx x ny x nz` particles at rest on the plate, and its volume.
+    fn block_on_plate(params: &SolverParams, nx: usize, ny: usize, nz: usize) -> (Sim, f64) {
         let s = params.spacing();
-        let pos = block(&params, 10, 10, 5);
+        let pos = block(params, nx, ny, nz);
         let vol = pos.len() as f64 * s * s * s;
-        let mut sim = Sim::new(params.clone(), pos, vol * params.density, vec![plate()]).unwrap();
+        let sim = Sim::new(params.clone(), pos, vol * params.density, vec![plate()]).unwrap();
+        (sim, vol)
+    }
+
+    #[test]
+    fn a_block_resting_on_the_plate_keeps_its_volume_and_stays_above_it() {
+        let params = two_mm();
+        let (mut sim, vol) = block_on_plate(&params, 10, 10, 5);
         for _ in 0..50 {
             sim.step().unwrap();
         }
@@ -1294,10 +1305,7 @@ mod tests {
         // axis: a 3.03 % larger volume at the same mass, which the estimator must see. A body of
         // 3 layers has no interior (every particle is in the surface or the plate layer) and
         // reads 10 % high: the estimator needs 4 layers, 16 mm at 2 mm particles.
-        let params = SolverParams {
-            particle_radius: 2e-3,
-            ..SolverParams::default()
-        };
+        let params = two_mm();
         let s = params.spacing();
         for nz in 4..=8 {
             let body = block(&params, 12, 12, nz);
@@ -1318,10 +1326,7 @@ mod tests {
 
     #[test]
     fn a_stray_particle_far_off_leaves_the_colour_volume_as_it_was() {
-        let params = SolverParams {
-            particle_radius: 2e-3,
-            ..SolverParams::default()
-        };
+        let params = two_mm();
         let s = params.spacing();
         let body = block(&params, 8, 8, 4);
         let n = body.len() as f64;
@@ -1374,21 +1379,11 @@ mod tests {
 
     #[test]
     fn the_surface_metric_tells_the_free_surface_from_the_interior_and_the_plate_layer() {
-        let params = SolverParams {
-            particle_radius: 2e-3,
-            ..SolverParams::default()
-        };
+        let params = two_mm();
         let s = params.spacing();
         let (nx, ny, nz) = (10, 10, 6);
-        let pos = block(&params, nx, ny, nz);
-        let vol = pos.len() as f64 * s * s * s;
-        let sim = Sim::new(
-            params.clone(),
-            pos.clone(),
-            vol * params.density,
-            vec![plate()],
-        )
-        .unwrap();
+        let (sim, _) = block_on_plate(&params, nx, ny, nz);
+        let pos = sim.x.clone();
         let g = sim.surface_metric();
         // Layers from the nearest free face (sides and top; the plate is not one).
         let lo = -0.5 * nx as f64 * s;
@@ -1422,20 +1417,10 @@ mod tests {
         // Theory: in a uniform pressure the pair forces push a particle next to the plate toward
         // it with 2 p / rho0 times the wall's kernel gradient; the mirrored wall pressure pushes
         // back with gamma p / rho0 times the same. Balance needs gamma = 2.
-        let params = SolverParams {
-            particle_radius: 2e-3,
-            ..SolverParams::default()
-        };
+        let params = two_mm();
         let s = params.spacing();
-        let pos = block(&params, 10, 10, 6);
-        let vol = pos.len() as f64 * s * s * s;
-        let mut sim = Sim::new(
-            params.clone(),
-            pos.clone(),
-            vol * params.density,
-            vec![plate()],
-        )
-        .unwrap();
+        let (mut sim, _) = block_on_plate(&params, 10, 10, 6);
+        let pos = sim.x.clone();
         let p = vec![1000.0; pos.len()];
         // Acceleration of a 1000 Pa jump over one spacing: the scale of the imbalance.
         let scale = 1000.0 / (params.density * s);
@@ -1476,9 +1461,7 @@ mod tests {
             ..SolverParams::default()
         };
         let s = params.spacing();
-        let pos = block(&params, 12, 12, 6);
-        let vol = pos.len() as f64 * s * s * s;
-        let mut sim = Sim::new(params.clone(), pos, vol * params.density, vec![plate()]).unwrap();
+        let (mut sim, vol) = block_on_plate(&params, 12, 12, 6);
         let eps = 0.5;
         let centre = V3::new(0.0, 0.0, 3.0 * s);
         sim.v = sim.x.iter().map(|x| (x - centre) * eps).collect();
