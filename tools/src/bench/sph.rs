@@ -1,5 +1,6 @@
-//! `rodyman bench sph`: cost of the SPH dough simulator. For the shipped LUT's resolution and the
-//! chapter's 1.25 mm particles: wall time of one transition (the default ball, pin at 8 mm, one
+//! `rodyman bench sph`: cost of the SPH dough simulator. For the shipped LUT's resolution (with
+//! the split solver it was made with, and with the coupled one) and the chapter's 1.25 mm
+//! particles: wall time of one transition (the default ball, pin at 8 mm, one
 //! pass and the rest time), particle-steps per second, and the latency of single solver steps on
 //! all threads with the same steps on one thread as the baseline measured in the same run.
 
@@ -26,6 +27,10 @@ struct Args {
     /// Skip the 1.25 mm transition (about a minute or more on 2 cores).
     #[arg(long)]
     skip_chapter: bool,
+    /// Skip the shipped LUT's scenario with the coupled solver (SolverParams::coupled; about
+    /// 40 s for its transition on 2 cores).
+    #[arg(long)]
+    skip_coupled: bool,
     /// Solver steps timed per resolution and thread count.
     #[arg(long, default_value_t = 30)]
     steps: usize,
@@ -67,7 +72,14 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     let mut chapter = lut.clone();
     chapter.solver.particle_radius = 0.00125;
     chapter.solver.dt_max = 0.004;
+    let mut coupled = lut.clone();
+    let c = dough_sim::sph::SolverParams::coupled();
+    coupled.solver.stokes_iterations = c.stokes_iterations;
+    coupled.solver.wall_pressure_factor = c.wall_pressure_factor;
     let mut runs = vec![("default_lut", lut)];
+    if !a.skip_coupled {
+        runs.push(("default_lut_coupled", coupled));
+    }
     if !a.skip_chapter {
         runs.push(("chapter_1.25mm", chapter));
     }
@@ -96,6 +108,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             "particle_steps_per_second": o.stats.particle_steps as f64 / o.wall_seconds,
             "pressure_iterations_per_step": o.stats.pressure_iterations as f64 / o.stats.steps as f64,
             "viscosity_iterations_per_step": o.stats.viscosity_iterations as f64 / o.stats.steps as f64,
+            "stokes_iterations_per_step": o.stats.stokes_iterations as f64 / o.stats.steps as f64,
             "threads": threads,
             "step_us": summarize(&multi),
             "baseline_step_us_1_thread": summarize(&single),
