@@ -190,3 +190,26 @@ fn bad_generator_arguments_are_refused_with_one_clear_error() {
     ]);
     assert!(e.contains("cannot be used with"), "{e}");
 }
+
+#[test]
+fn validate_checks_the_coupled_solver_by_default_and_the_shipped_luts_solver_on_request() {
+    // The squeeze case is the one the two solvers disagree on (3 s each at the coarse level).
+    lutgen(&["validate", "--coarse", "--case", "stefan_squeeze"]).unwrap();
+    let shipped = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tools/scenarios/default_lut.toml"
+    );
+    for args in [
+        vec!["--scenario", shipped],
+        vec!["--solver", "split"],
+        vec!["--stokes", "0", "--wall-pressure-factor", "1"],
+    ] {
+        let mut all = vec!["validate", "--coarse", "--case", "stefan_squeeze"];
+        all.extend(args.iter().copied());
+        let e = err_of(&all);
+        assert!(
+            e.contains("validation failed: stefan_squeeze"),
+            "{args:?}: {e}"
+        );
+    }
+}
