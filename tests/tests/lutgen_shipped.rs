@@ -22,6 +22,9 @@ fn the_shipped_lut_holds_at_least_ten_states_on_the_chapter_grid_and_is_complete
     let info = tools::cmd::lutgen::info_json(&lut);
     assert_eq!(info["actions"], 56);
     assert_eq!(info["complete"], true);
+    // Made with the split solver (docs/DEVIATIONS.md item 11).
+    assert_eq!(info["stokes_iterations"], 0);
+    assert_eq!(info["wall_pressure_factor"], 1.0);
     // State 0 is the default ball, and every state is distinct.
     let ball = hw_config::dough::DoughShape::ball(300e-6, 36);
     assert!((lut.states[0].radii[0] - ball.radii[0]).abs() < 1e-9);

@@ -307,6 +307,9 @@ pub fn info_json(lut: &Lut) -> serde_json::Value {
         "viscosity": scenario.as_ref().map(|s| s.solver.viscosity),
         "density": scenario.as_ref().map(|s| s.solver.density),
         "yield_stress": scenario.as_ref().map(|s| s.solver.yield_stress),
+        // Which pressure solve made the table: `lutgen validate --scenario` checks it.
+        "stokes_iterations": scenario.as_ref().map(|s| s.solver.stokes_iterations),
+        "wall_pressure_factor": scenario.as_ref().map(|s| s.solver.wall_pressure_factor),
         "pin": scenario.as_ref().map(|s| serde_json::to_value(&s.pin).unwrap_or_default()),
         "sim_params": lut.header.sim_params,
     })
