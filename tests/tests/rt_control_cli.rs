@@ -12,6 +12,11 @@ fn bad_options_give_one_line_and_a_non_zero_exit() {
             "--max-consecutive-overruns must be at least 1",
         ),
         (&["--max-consecutive-overruns", "many"][..], "'many'"),
+        (
+            &["--feedback-timeout-cycles", "0"][..],
+            "--feedback-timeout-cycles must be at least 1",
+        ),
+        (&["--feedback-timeout-cycles", "soon"][..], "'soon'"),
         (&["--duration=-1"][..], "--duration must be a positive"),
         (&["--priority", "120"][..], "--priority must be 0..=99"),
         (&["--bogus"][..], "--bogus"),

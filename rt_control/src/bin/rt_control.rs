@@ -54,6 +54,11 @@ struct Args {
     /// the guest for several milliseconds now and then.
     #[arg(long)]
     max_consecutive_overruns: Option<u32>,
+    /// Cycles without feedback from a drive that are a FeedbackTimeout (default: the map's
+    /// rt.feedback_timeout_cycles). The demo raises it on a virtual machine, where the emulated
+    /// drives share a CPU that the host stalls for several milliseconds.
+    #[arg(long)]
+    feedback_timeout_cycles: Option<u32>,
     /// Prefix of every service name (to run beside another stack, e.g. in tests).
     #[arg(long, default_value = "")]
     service_prefix: String,
@@ -120,6 +125,12 @@ fn run() -> Result<()> {
             bail!("--max-consecutive-overruns must be at least 1, got 0");
         }
         map.rt.max_consecutive_overruns = n;
+    }
+    if let Some(n) = args.feedback_timeout_cycles {
+        if n == 0 {
+            bail!("--feedback-timeout-cycles must be at least 1, got 0");
+        }
+        map.rt.feedback_timeout_cycles = n;
     }
     let robot = map.robot().context("robot model")?;
     map.validate(&robot).context("hardware map")?;

@@ -47,7 +47,8 @@ pub struct Args {
     pub rt_cpu: String,
     /// Consecutive deadline overruns that make rt_control raise its Overrun fault: `auto` (the
     /// map's on bare metal; 50 on a virtual machine, whose host stalls the guest for several
-    /// milliseconds now and then: the drives here are emulated), or a number.
+    /// milliseconds now and then: the drives here are emulated, and there `auto` also allows 50
+    /// cycles without drive feedback instead of the map's 10), or a number.
     #[arg(long, default_value = "auto")]
     pub overrun_fault_after: String,
     /// Give up after this many seconds.
@@ -126,9 +127,18 @@ fn reserve_rt_cpu(spec: &str) -> Result<Option<usize>> {
 /// (`rodyman bench loop`); one run in about fifteen still went past 50.
 const VM_OVERRUN_FAULT_AFTER: u32 = 50;
 
-/// The `--max-consecutive-overruns` rt_control gets, if any, and a line saying why, from the
-/// `--overrun-fault-after` spec and the text of /proc/cpuinfo.
-fn overrun_fault_after(spec: &str, cpuinfo: &str) -> Result<(Option<u32>, Option<String>)> {
+/// Cycles without drive feedback tolerated on a virtual machine under `auto` (the map's is 10):
+/// the emulated drives run on the CPU the plant and perception share, and a 2026-12-21 CI run
+/// here stopped on a FeedbackTimeout with the loop's jitter at 4 ms p99 and 9 ms at worst.
+const VM_FEEDBACK_TIMEOUT_CYCLES: u32 = 50;
+
+/// What `--overrun-fault-after` gives rt_control: its `--max-consecutive-overruns` and
+/// `--feedback-timeout-cycles`, if any, and a line saying why.
+type Tolerance = (Option<u32>, Option<u32>, Option<String>);
+
+/// The tolerances rt_control gets from the `--overrun-fault-after` spec and the text of
+/// /proc/cpuinfo: on a virtual machine under `auto`, wider overrun and feedback limits.
+fn overrun_fault_after(spec: &str, cpuinfo: &str) -> Result<Tolerance> {
     match spec {
         "auto" => {
             let vm = cpuinfo
@@ -138,22 +148,24 @@ fn overrun_fault_after(spec: &str, cpuinfo: &str) -> Result<(Option<u32>, Option
             Ok(if vm {
                 (
                     Some(VM_OVERRUN_FAULT_AFTER),
+                    Some(VM_FEEDBACK_TIMEOUT_CYCLES),
                     Some(format!(
                         "virtual machine (cpuinfo flag `hypervisor`): rt_control faults after \
-                         {VM_OVERRUN_FAULT_AFTER} consecutive overruns instead of the map's, \
-                         as the host stalls this guest for milliseconds; missed deadlines are \
-                         still counted (--overrun-fault-after N to choose)"
+                         {VM_OVERRUN_FAULT_AFTER} consecutive overruns and \
+                         {VM_FEEDBACK_TIMEOUT_CYCLES} cycles without drive feedback instead of \
+                         the map's, as the host stalls this guest for milliseconds; missed \
+                         deadlines are still counted (--overrun-fault-after N to choose)"
                     )),
                 )
             } else {
-                (None, None)
+                (None, None, None)
             })
         }
         n => {
             let v: u32 = n.parse().ok().filter(|v| *v >= 1).ok_or_else(|| {
                 anyhow::anyhow!("--overrun-fault-after takes auto or a count >= 1, not `{n}`")
             })?;
-            Ok((Some(v), None))
+            Ok((Some(v), None, None))
         }
     }
 }
@@ -227,10 +239,15 @@ fn run_demo(a: &Args) -> Result<()> {
             .extend(["--cpu".to_string(), cpu.to_string()]);
     }
     let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let (overruns, overrun_note) = overrun_fault_after(&a.overrun_fault_after, &cpuinfo)?;
+    let (overruns, feedback_timeout, overrun_note) =
+        overrun_fault_after(&a.overrun_fault_after, &cpuinfo)?;
     if let Some(n) = overruns {
         plan.rt_control
             .extend(["--max-consecutive-overruns".to_string(), n.to_string()]);
+    }
+    if let Some(n) = feedback_timeout {
+        plan.rt_control
+            .extend(["--feedback-timeout-cycles".to_string(), n.to_string()]);
     }
     if let Some(note) = &overrun_note {
         eprintln!("[demo] {note}");
@@ -392,20 +409,30 @@ fn break_with_log(out: &Path, name: &str) {
 
 #[cfg(test)]
 mod tests {
-    use super::{overrun_fault_after, reserve_rt_cpu, VM_OVERRUN_FAULT_AFTER};
+    use super::{
+        overrun_fault_after, reserve_rt_cpu, VM_FEEDBACK_TIMEOUT_CYCLES, VM_OVERRUN_FAULT_AFTER,
+    };
 
     #[test]
     fn overrun_tolerance_is_the_maps_on_bare_metal_and_wider_on_a_virtual_machine() {
         let metal = "processor\t: 0\nflags\t\t: fpu vme sse2 avx2\n";
         let vm = "processor\t: 0\nflags\t\t: fpu vme sse2 hypervisor avx2\n";
-        assert_eq!(overrun_fault_after("auto", metal).unwrap(), (None, None));
-        let (n, note) = overrun_fault_after("auto", vm).unwrap();
+        assert_eq!(
+            overrun_fault_after("auto", metal).unwrap(),
+            (None, None, None)
+        );
+        let (n, feedback, note) = overrun_fault_after("auto", vm).unwrap();
         assert_eq!(n, Some(VM_OVERRUN_FAULT_AFTER));
-        assert!(note.unwrap().contains("hypervisor"));
+        assert_eq!(feedback, Some(VM_FEEDBACK_TIMEOUT_CYCLES));
+        let note = note.unwrap();
+        assert!(note.contains("hypervisor") && note.contains("without drive feedback"));
         // A flag is a whole word: `hypervisor_x` is not it.
         let other = "flags\t\t: fpu hypervisor_x\n";
-        assert_eq!(overrun_fault_after("auto", other).unwrap(), (None, None));
-        assert_eq!(overrun_fault_after("7", vm).unwrap(), (Some(7), None));
+        assert_eq!(
+            overrun_fault_after("auto", other).unwrap(),
+            (None, None, None)
+        );
+        assert_eq!(overrun_fault_after("7", vm).unwrap(), (Some(7), None, None));
         for bad in ["0", "-3", "many", ""] {
             let e = overrun_fault_after(bad, vm).unwrap_err().to_string();
             assert!(e.contains("--overrun-fault-after"), "{bad}: {e}");
