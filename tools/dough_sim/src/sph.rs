@@ -142,10 +142,16 @@ impl SolverParams {
     /// setting that passes all four validation cases (`validate`); it costs about 6 times the
     /// split solver per transition (37 s against 6.4 s for a 3 mm ball, 2 cores).
     pub fn coupled() -> Self {
+        SolverParams::default().with_coupling()
+    }
+
+    /// These settings with the coupled pressure solve of [`SolverParams::coupled`] (the Uzawa
+    /// iterations and the wall pressure weight); everything else as it was.
+    pub fn with_coupling(self) -> Self {
         SolverParams {
             stokes_iterations: 40,
             wall_pressure_factor: 2.0,
-            ..SolverParams::default()
+            ..self
         }
     }
 
@@ -1454,12 +1460,10 @@ mod tests {
         // flow left is the divergence-free part). Under the pin the dough is stretched the same
         // way; a pressure clamped at zero let it open by 16 % there.
         let params = SolverParams {
-            particle_radius: 2e-3,
             gravity: 0.0,
-            stokes_iterations: 40,
-            wall_pressure_factor: 2.0,
-            ..SolverParams::default()
-        };
+            ..two_mm()
+        }
+        .with_coupling();
         let s = params.spacing();
         let (mut sim, vol) = block_on_plate(&params, 12, 12, 6);
         let eps = 0.5;

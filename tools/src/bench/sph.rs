@@ -73,9 +73,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     chapter.solver.particle_radius = 0.00125;
     chapter.solver.dt_max = 0.004;
     let mut coupled = lut.clone();
-    let c = dough_sim::sph::SolverParams::coupled();
-    coupled.solver.stokes_iterations = c.stokes_iterations;
-    coupled.solver.wall_pressure_factor = c.wall_pressure_factor;
+    coupled.solver = coupled.solver.with_coupling();
     let mut runs = vec![("default_lut", lut)];
     if !a.skip_coupled {
         runs.push(("default_lut_coupled", coupled));
