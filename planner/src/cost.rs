@@ -14,6 +14,7 @@ use hw_config::plate::PlateConfig;
 
 /// Grid and weights of the cost.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct CostConfig {
     /// Cell side of the occupancy grid, metres.
     pub cell: f64,

@@ -30,6 +30,7 @@ use crate::state::{canonicalize, extend, local_angle, resample, Action};
 
 /// Weights and kernel ranges of the interpolation.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct InterpConfig {
     /// beta of S_X (weight of the thickness against the radii), > 1.
     pub beta: f64,

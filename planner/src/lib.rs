@@ -175,4 +175,33 @@ mod tests {
             .to_string();
         assert!(e.contains("beam_widht"), "{e}");
     }
+
+    #[test]
+    fn every_table_takes_one_field_and_keeps_the_others_and_refuses_a_typo() {
+        let d = PlannerConfig::default();
+        let c: PlannerConfig = toml::from_str(
+            "[interp]\nchange = true\n[cost]\nkappa = 2.0\n[monitor]\nmax_center_drift = 0.02\n\
+             [grid]\nheights_m = [0.008, 0.01]\n",
+        )
+        .unwrap();
+        assert!(c.interp.change);
+        assert_eq!((c.interp.beta, c.interp.h_y), (d.interp.beta, d.interp.h_y));
+        assert_eq!(c.cost.kappa, 2.0);
+        assert_eq!(c.cost.cell, d.cost.cell);
+        assert_eq!(c.monitor.max_center_drift, 0.02);
+        assert_eq!(c.monitor.max_sim_x, d.monitor.max_sim_x);
+        assert_eq!(c.grid.heights_m, vec![0.008, 0.01]);
+        assert_eq!(c.grid.angles_deg, d.grid.angles_deg);
+        for (table, typo) in [
+            ("interp", "chnage"),
+            ("cost", "kapa"),
+            ("monitor", "max_centre_drift"),
+            ("grid", "height_m"),
+        ] {
+            let e = toml::from_str::<PlannerConfig>(&format!("[{table}]\n{typo} = 1\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(typo), "{e}");
+        }
+    }
 }

@@ -102,6 +102,7 @@ pub enum LutError {
 
 /// The action grid of eq. 9.8 as the LUT samples it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ActionGrid {
     /// Pin heights delta above the plate, metres, ascending.
     pub heights_m: Vec<f64>,

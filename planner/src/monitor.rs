@@ -16,6 +16,7 @@ use crate::state::elongation;
 
 /// Bounds of the monitor.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MonitorConfig {
     /// Largest sim_X (eq. 9.11) between observation and prediction, sqrt-metres.
     pub max_sim_x: f64,

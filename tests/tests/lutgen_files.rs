@@ -192,17 +192,29 @@ fn bad_generator_arguments_are_refused_with_one_clear_error() {
 }
 
 #[test]
-fn validate_checks_the_coupled_solver_by_default_and_the_shipped_luts_solver_on_request() {
+fn validate_checks_the_coupled_solver_by_default_and_the_shipped_luts_scenario_passes_too() {
     // The squeeze case is the one the two solvers disagree on (3 s each at the coarse level).
     lutgen(&["validate", "--coarse", "--case", "stefan_squeeze"]).unwrap();
+    // The shipped LUT's scenario carries the coupled solve (tools/scenarios/default_lut.toml).
     let shipped = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../tools/scenarios/default_lut.toml"
     );
+    lutgen(&[
+        "validate",
+        "--coarse",
+        "--case",
+        "stefan_squeeze",
+        "--scenario",
+        shipped,
+    ])
+    .unwrap();
+    // Either way of asking for the split solver fails it, as does the shipped scenario with
+    // its coupling taken out.
     for args in [
-        vec!["--scenario", shipped],
         vec!["--solver", "split"],
         vec!["--stokes", "0", "--wall-pressure-factor", "1"],
+        vec!["--scenario", shipped, "--stokes", "0"],
     ] {
         let mut all = vec!["validate", "--coarse", "--case", "stefan_squeeze"];
         all.extend(args.iter().copied());

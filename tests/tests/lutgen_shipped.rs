@@ -22,9 +22,11 @@ fn the_shipped_lut_holds_at_least_ten_states_on_the_chapter_grid_and_is_complete
     let info = tools::cmd::lutgen::info_json(&lut);
     assert_eq!(info["actions"], 56);
     assert_eq!(info["complete"], true);
-    // Made with the split solver (docs/DEVIATIONS.md item 11).
-    assert_eq!(info["stokes_iterations"], 0);
-    assert_eq!(info["wall_pressure_factor"], 1.0);
+    // Made with the coupled solver, the one that passes `lutgen validate` (DEVIATIONS item 11).
+    let coupled = dough_sim::sph::SolverParams::coupled();
+    assert_eq!(info["stokes_iterations"], coupled.stokes_iterations);
+    assert_eq!(info["wall_pressure_factor"], coupled.wall_pressure_factor);
+    assert_eq!(info["viscosity_tolerance"], coupled.viscosity_tolerance);
     // State 0 is the default ball, and every state is distinct.
     let ball = hw_config::dough::DoughShape::ball(300e-6, 36);
     assert!((lut.states[0].radii[0] - ball.radii[0]).abs() < 1e-9);
@@ -33,8 +35,15 @@ fn the_shipped_lut_holds_at_least_ten_states_on_the_chapter_grid_and_is_complete
             assert_ne!(lut.states[i], lut.states[j], "states {i} and {j}");
         }
     }
-    // Provenance: the scenario the table was generated with parses.
-    Scenario::from_toml_str(&lut.header.sim_params, "sim_params").unwrap();
+    // Provenance: the scenario the table was generated with parses, and it is the one in the
+    // repository that says how to make it again.
+    let made_with = Scenario::from_toml_str(&lut.header.sim_params, "sim_params").unwrap();
+    let in_repo = Scenario::from_file(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tools/scenarios/default_lut.toml"
+    )))
+    .unwrap();
+    assert_eq!(made_with.to_toml(), in_repo.to_toml());
 }
 
 #[test]

@@ -25,21 +25,24 @@
 //!
 //! Two solvers (measured by `validate`; coarse | fine level).
 //!
-//! - Split (the defaults, which the shipped LUT was made with): implicit viscosity, then IISPH.
-//!   With `dt nu / spacing^2` near 100, as here, the projection does not see the viscosity:
-//!   pressure-driven flow meets a resistance of order `rho spacing^2 / dt` instead of the
-//!   viscous one, and the Stefan squeeze force comes out 90 % | 94 % too small. The gravity slump
-//!   (3 % | 3.5 %), the calendering exit and the rested volume (0.02 % | 0.1 %) are within their
-//!   limits, but during a pass the stretched dough opens up by up to 20 % (IISPH clamps pressure
-//!   at zero, so nothing resists tension) and closes again within the rest.
-//! - Coupled ([`sph::SolverParams::coupled`]): Uzawa iterations between the viscous solve and a
-//!   pressure update of the Stokes Schur complement's scale (`mu div u`). The pressure is
-//!   two-sided inside the dough and zero on its free surface ([`sph::Sim::surface_metric`]), a
-//!   wall pushes but never pulls, and a wall's mirrored pressure has the weight 2 under which a
-//!   uniform pressure leaves the layer next to it in balance (`wall_pressure_factor`). All four
-//!   cases pass: volume 0.06 % | 0.04 % (0.14 % | 0.1 % at worst during the pass), Stefan
-//!   0.6 % | 2.2 %, slump 9.4 % | 7.7 %, calendering 3.7 % | 3.1 % under Middleman's lubrication
-//!   theory for the case's strip and pin. It costs about 6 times the split solver per step.
+//! - Split (the defaults; the first shipped LUT was made with it): implicit viscosity, then
+//!   IISPH. With `dt nu / spacing^2` near 100, as here, the projection does not see the
+//!   viscosity: pressure-driven flow meets a resistance of order `rho spacing^2 / dt` instead of
+//!   the viscous one, and the Stefan squeeze force comes out 90 % | 94 % too small. The gravity
+//!   slump (3 % | 3.5 %), the calendering exit and the rested volume (0.02 % | 0.1 %) are within
+//!   their limits, but during a pass the stretched dough opens up by up to 20 % (IISPH clamps
+//!   pressure at zero, so nothing resists tension) and closes again within the rest.
+//! - Coupled ([`sph::SolverParams::coupled`], the shipped LUT's): Uzawa iterations between the
+//!   viscous solve and a pressure update of the Stokes Schur complement's scale (`mu div u`).
+//!   The pressure is two-sided inside the dough and zero on its free surface
+//!   ([`sph::Sim::surface_metric`]), a wall pushes but never pulls, a wall's mirrored pressure
+//!   has the weight 2 under which a uniform pressure leaves the layer next to it in balance
+//!   (`wall_pressure_factor`), and each inner viscous solve stops at 1e-3 (inexact Uzawa). All
+//!   four cases pass: volume 0.06 % | 0.01 % (0.14 % at worst during the pass), Stefan
+//!   0.5 % | 2.2 %, slump 9.3 % | 7.7 %, calendering 5.2 % | 2.8 % under Middleman's
+//!   lubrication theory for the case's strip and pin. A transition costs about 2.5 times the
+//!   split solver's.
+
 pub mod figure;
 pub mod kernel;
 pub mod lutgen;

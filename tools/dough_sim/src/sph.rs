@@ -138,19 +138,26 @@ pub enum SolverError {
 
 impl SolverParams {
     /// The coupled solver: 40 Uzawa iterations per step (a step's loop stops on the pressure
-    /// tolerance, typically after 10 to 20) and the momentum-consistent wall pressure. It is the
-    /// setting that passes all four validation cases (`validate`); it costs about 6 times the
-    /// split solver per transition (37 s against 6.4 s for a 3 mm ball, 2 cores).
+    /// tolerance, typically after 10 to 20), the momentum-consistent wall pressure, and inner
+    /// viscous solves stopped at a relative residual of 1e-3. It is the setting that passes all
+    /// four validation cases (`validate`); it costs about 2.5 times the split solver per
+    /// transition (5.9 s against 2.4 s for an 8 mm pass over the 3 mm ball, 2 cores).
     pub fn coupled() -> Self {
         SolverParams::default().with_coupling()
     }
 
     /// These settings with the coupled pressure solve of [`SolverParams::coupled`] (the Uzawa
-    /// iterations and the wall pressure weight); everything else as it was.
+    /// iterations, the wall pressure weight and the inner solves' tolerance); everything else
+    /// as it was.
     pub fn with_coupling(self) -> Self {
         SolverParams {
             stokes_iterations: 40,
             wall_pressure_factor: 2.0,
+            // Inexact Uzawa: the outer loop corrects what a loose inner viscous solve leaves,
+            // so solving each one to 1e-5 (the split solver's setting) buys nothing. At 1e-3 a
+            // transition is 2.4 times faster and the four validation cases move by under 2
+            // points (calendering 3.7 -> 5.2 % at the coarse level).
+            viscosity_tolerance: 1e-3,
             ..self
         }
     }

@@ -5,7 +5,7 @@ use dough_sim::sph::SolverParams;
 use dough_sim::validate::{run_case, run_case_with, CaseResult, Level};
 
 /// Case `name` at the coarse level with the split solver (viscosity, then IISPH: the defaults,
-/// which the shipped LUT was made with).
+/// which the first shipped LUT was made with; the baseline of the coupled solve).
 fn case(name: &str) -> CaseResult {
     report(run_case(name, Level::Coarse))
 }
@@ -64,13 +64,22 @@ fn a_rolling_pin_pass_keeps_the_dough_volume_within_one_percent() {
     assert_within(&r);
 }
 
-// Known failure, reported on issue 4: the split solver (the shipped LUT's setting) puts pressure
-// after viscosity, and the projection does not see the viscous resistance: the squeeze force
-// comes out 94 % low. The coupled solver (the `coupled_` tests) is within the limit.
+// The split solver puts pressure after viscosity, and its projection does not see the viscous
+// resistance: the squeeze force comes out 90 % low, which is why the LUT is made with the
+// coupled solve. Kept as a check of that diagnosis: if the split solver ever passed, the
+// coupling would need a new reason.
 #[test]
-#[ignore = "known failure of the split solver: squeeze force far off Stefan, issue 4"]
-fn the_squeeze_force_between_parallel_plates_matches_stefan_within_ten_percent() {
-    assert_within(&case("stefan_squeeze"));
+fn the_split_solver_misses_the_stefan_squeeze_force_by_far_more_than_the_limit() {
+    let r = case("stefan_squeeze");
+    assert!(
+        r.rel_error > 5.0 * r.limit,
+        "split Stefan error {:.3}",
+        r.rel_error
+    );
+    assert!(
+        r.measured < r.theory,
+        "the split squeeze force is too small, not too large"
+    );
 }
 
 #[test]
@@ -89,7 +98,7 @@ fn an_unknown_case_name_is_reported_as_unknown() {
 }
 
 // The coupled solver passes all four; its figures: coarse volume 0.06 % (largest during the run
-// 0.14 %), Stefan 0.6 %, slump 9.4 %, calendering 3.7 %.
+// 0.14 %), Stefan 0.5 %, slump 9.3 %, calendering 5.2 %.
 #[test]
 fn coupled_a_rolling_pin_pass_keeps_the_volume_within_one_percent_even_during_the_pass() {
     let r = coupled("volume");

@@ -1,5 +1,5 @@
-//! `rodyman bench sph`: cost of the SPH dough simulator. For the shipped LUT's resolution (with
-//! the split solver it was made with, and with the coupled one) and the chapter's 1.25 mm
+//! `rodyman bench sph`: cost of the SPH dough simulator. For the shipped LUT's scenario (with
+//! the coupled solver it is made with, and with the split one as the baseline) and the chapter's 1.25 mm
 //! particles: wall time of one transition (the default ball, pin at 8 mm, one
 //! pass and the rest time), particle-steps per second, and the latency of single solver steps on
 //! all threads with the same steps on one thread as the baseline measured in the same run.
@@ -27,10 +27,11 @@ struct Args {
     /// Skip the 1.25 mm transition (about a minute or more on 2 cores).
     #[arg(long)]
     skip_chapter: bool,
-    /// Skip the shipped LUT's scenario with the coupled solver (SolverParams::coupled; about
-    /// 40 s for its transition on 2 cores).
+    /// Skip the split solver's run of the shipped LUT's scenario (the baseline of the coupled
+    /// solve the table is made with: viscosity then IISPH, SolverParams::default's pressure
+    /// settings).
     #[arg(long)]
-    skip_coupled: bool,
+    skip_split: bool,
     /// Solver steps timed per resolution and thread count.
     #[arg(long, default_value_t = 30)]
     steps: usize,
@@ -72,11 +73,14 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     let mut chapter = lut.clone();
     chapter.solver.particle_radius = 0.00125;
     chapter.solver.dt_max = 0.004;
-    let mut coupled = lut.clone();
-    coupled.solver = coupled.solver.with_coupling();
+    let mut split = lut.clone();
+    let plain = dough_sim::sph::SolverParams::default();
+    split.solver.stokes_iterations = plain.stokes_iterations;
+    split.solver.wall_pressure_factor = plain.wall_pressure_factor;
+    split.solver.viscosity_tolerance = plain.viscosity_tolerance;
     let mut runs = vec![("default_lut", lut)];
-    if !a.skip_coupled {
-        runs.push(("default_lut_coupled", coupled));
+    if !a.skip_split {
+        runs.push(("default_lut_split", split));
     }
     if !a.skip_chapter {
         runs.push(("chapter_1.25mm", chapter));

@@ -24,7 +24,7 @@ use planner::lut::{ActionGrid, Lut, LutBuilder, LutHeader};
 #[derive(Parser, Debug)]
 #[command(about = "Generate the transition LUT with the SPH dough simulator (one shard or all)")]
 struct GenArgs {
-    /// Scenario TOML (default: the built-in chapter scenario, 1.25 mm particles).
+    /// Scenario TOML (default: the built-in chapter scenario, 1.25 mm particles, coupled solve).
     #[arg(long)]
     scenario: Option<PathBuf>,
     /// Output LUT file.
@@ -79,8 +79,8 @@ struct ValidateArgs {
     /// Run only these cases (volume, stefan_squeeze, gravity_slump, calendering_exit).
     #[arg(long = "case")]
     cases: Vec<String>,
-    /// Solver: `coupled` (Uzawa pressure-viscosity coupling, SolverParams::coupled) or `split`
-    /// (viscosity then IISPH, the defaults, which the shipped LUT was made with).
+    /// Solver: `coupled` (Uzawa pressure-viscosity coupling, SolverParams::coupled, which the
+    /// shipped LUT is made with) or `split` (viscosity then IISPH, the defaults).
     #[arg(long, value_enum, default_value_t = SolverChoice::Coupled, conflicts_with = "scenario")]
     solver: SolverChoice,
     /// Take the solver's numerical settings from this scenario (its [solver] table), e.g. the
@@ -139,7 +139,15 @@ pub fn to_lut(scn: &Scenario, out: &ShardOutput) -> anyhow::Result<Lut> {
 fn load_scenario(path: &Option<PathBuf>) -> anyhow::Result<Scenario> {
     Ok(match path {
         Some(p) => Scenario::from_file(p)?,
-        None => Scenario::default(),
+        // The chapter's dough at its resolution, with the pressure solve that passes
+        // `lutgen validate` (tools/scenarios/chapter.toml is the same as a file).
+        None => {
+            let d = Scenario::default();
+            Scenario {
+                solver: d.solver.with_coupling(),
+                ..d
+            }
+        }
     })
 }
 
@@ -310,6 +318,7 @@ pub fn info_json(lut: &Lut) -> serde_json::Value {
         // Which pressure solve made the table: `lutgen validate --scenario` checks it.
         "stokes_iterations": scenario.as_ref().map(|s| s.solver.stokes_iterations),
         "wall_pressure_factor": scenario.as_ref().map(|s| s.solver.wall_pressure_factor),
+        "viscosity_tolerance": scenario.as_ref().map(|s| s.solver.viscosity_tolerance),
         "pin": scenario.as_ref().map(|s| serde_json::to_value(&s.pin).unwrap_or_default()),
         "sim_params": lut.header.sim_params,
     })
@@ -345,8 +354,9 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
     }
     base.validate().context("solver settings")?;
     eprintln!(
-        "validate: solver with stokes_iterations = {}, wall_pressure_factor = {}",
-        base.stokes_iterations, base.wall_pressure_factor
+        "validate: solver with stokes_iterations = {}, wall_pressure_factor = {}, \
+         viscosity_tolerance = {:e}",
+        base.stokes_iterations, base.wall_pressure_factor, base.viscosity_tolerance
     );
     let mut cases = Vec::new();
     let mut failed = Vec::new();
@@ -385,6 +395,7 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
             "level": if a.coarse { "coarse" } else { "fine" },
             "stokes_iterations": base.stokes_iterations,
             "wall_pressure_factor": base.wall_pressure_factor,
+            "viscosity_tolerance": base.viscosity_tolerance,
         })
     );
     if !failed.is_empty() {

@@ -158,16 +158,18 @@ impl ChildPlan {
         if let Some(sc) = &a.scenario {
             plant.extend(s(&["--scenario", &sc.display().to_string()]));
         }
-        // A plant pass takes 2-7 s here and perception answers at the camera rate: 20 s without
-        // a valid observation is a dough perception cannot describe (two pieces of comparable
-        // size: SeveralBlobs), which ends the run instead of idling 60 s.
+        // The camera is silent while the plant simulates a pass: 4-12 s here with the coupled
+        // solver on the one CPU the stack shares, and 24 s on a host that stole a fifth of the
+        // run (a local drill run, 2026-12-21). 60 s without a valid observation is a dough
+        // perception cannot describe (two pieces of comparable size: SeveralBlobs) or a plant
+        // that died, and ends the run.
         let mut planner = with_map(planner_args(
             lut,
             &a.target,
             a.max_actions,
             &out.join("planner"),
         ));
-        planner.extend(s(&["--timeout-s", "20"]));
+        planner.extend(s(&["--timeout-s", "60"]));
         if let Some(c) = &a.planner_config {
             planner.extend(s(&["--config", &c.display().to_string()]));
         }
