@@ -16,6 +16,10 @@ fn killing_the_planner_stops_the_pin_and_the_run_resumes_killing_perception_move
         let run = Command::new(&rodyman)
             .args([
                 "demo",
+                // A target three actions do not reach (the default one takes two), so that the
+                // run is still going when perception is killed after action 2.
+                "--target",
+                "circle:0.16",
                 "--max-actions",
                 "3",
                 "--kill-planner-at",

@@ -40,7 +40,7 @@
 //!   (`wall_pressure_factor`), and each inner viscous solve stops at 1e-3 (inexact Uzawa). All
 //!   four cases pass: volume 0.06 % | 0.01 % (0.14 % at worst during the pass), Stefan
 //!   0.5 % | 2.2 %, slump 9.3 % | 7.7 %, calendering 5.2 % | 2.8 % under Middleman's
-//!   lubrication theory for the case's strip and pin. A transition costs about 2.5 times the
+//!   lubrication theory for the case's strip and pin. A transition costs about 2.4 times the
 //!   split solver's.
 
 pub mod figure;

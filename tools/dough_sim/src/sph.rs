@@ -140,8 +140,9 @@ impl SolverParams {
     /// The coupled solver: 40 Uzawa iterations per step (a step's loop stops on the pressure
     /// tolerance, typically after 10 to 20), the momentum-consistent wall pressure, and inner
     /// viscous solves stopped at a relative residual of 1e-3. It is the setting that passes all
-    /// four validation cases (`validate`); it costs about 2.5 times the split solver per
-    /// transition (5.9 s against 2.4 s for an 8 mm pass over the 3 mm ball, 2 cores).
+    /// four validation cases (`validate`); it costs about 2.4 times the split solver per
+    /// transition (`bench sph`, one run: 11.9 s against 5.0 s for an 8 mm pass over the 3 mm
+    /// ball on 2 cores of a loaded VM).
     pub fn coupled() -> Self {
         SolverParams::default().with_coupling()
     }
