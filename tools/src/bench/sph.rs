@@ -24,7 +24,7 @@ struct Args {
     /// JSON output (the only format).
     #[arg(long)]
     json: bool,
-    /// Skip the 1.25 mm transition (about a minute or more on 2 cores).
+    /// Skip the 1.25 mm transition (about 3 minutes on 2 cores with the coupled solve).
     #[arg(long)]
     skip_chapter: bool,
     /// Skip the split solver's run of the shipped LUT's scenario (the baseline of the coupled
