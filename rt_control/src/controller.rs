@@ -798,12 +798,24 @@ impl<D: Drives> Controller<D> {
                 (Some(now), Some(before)) => now.saturating_sub(before).max(1) + 1,
                 _ => 2,
             };
+            let step = (f.position - self.q_meas_prev[j]).abs();
             let jumped = self.have_prev
-                && (f.position - self.q_meas_prev[j]).abs()
+                && step
                     > self.velocity_limits[j] * s.velocity_tolerance * s.dt * frames_apart as f64
                         + 1e-3;
-            if jumped || (f.position - self.q_cmd[j]).abs() > s.following_error {
-                self.raise(FaultCode::PositionJump, j32, 0);
+            let following = (f.position - self.q_cmd[j]).abs();
+            // The detail says which test failed and by how much (micro-radians): the step
+            // between frames for a jump, the following error plus 10^9 for that one.
+            if jumped {
+                self.raise(FaultCode::PositionJump, j32, micro_rad(step));
+                return;
+            }
+            if following > s.following_error {
+                self.raise(
+                    FaultCode::PositionJump,
+                    j32,
+                    micro_rad(following).saturating_add(1_000_000_000),
+                );
                 return;
             }
         }
@@ -1153,4 +1165,9 @@ fn empty_state() -> RobotState {
         fault_index: u32::MAX,
         feedback_lag: 0,
     }
+}
+
+/// A joint distance in micro-radians for a fault's detail, saturating (it only informs).
+fn micro_rad(rad: f64) -> u32 {
+    (rad * 1e6).clamp(0.0, 999_999_999.0) as u32
 }

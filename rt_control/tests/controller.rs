@@ -228,6 +228,13 @@ fn a_position_jump_of_a_drive_is_a_fault() {
     run(&mut c, 5);
     assert_eq!(c.fault(), FaultCode::PositionJump);
     assert_eq!(c.robot_state().fault_index, 3);
+    // The report says how far the drive jumped between two frames, in micro-radians.
+    let r = c.take_fault().unwrap();
+    assert!(
+        (r.detail as f64 - 0.3e6).abs() < 0.01e6,
+        "detail {} urad",
+        r.detail
+    );
 }
 
 /// The emulated rig, except that joint `joint` reads as moving at `speed` rad/s from cycle

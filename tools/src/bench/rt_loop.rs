@@ -602,11 +602,15 @@ fn measure(
 /// (tests/tests/hil_tracking.rs): qemu TCG without KVM (about 2.5x slower than real time, vCPUs
 /// descheduled for up to ~100 ms by a loaded host) cannot hold 1 ms, so the cycle is 5 ms, with
 /// feedback timeout 60 cycles, 100 consecutive overruns (seen: 28 in a row, 140 ms, faulted a run
-/// holding after the path) and ToolPath stale after 100 cycles. The neck is slowed to 0.3 rad/s:
-/// rt_control judges a position jump over the cycles between two received TPDO1s, and a TPDO one
-/// cycle late caught up by the next carries two periods of motion in one receive cycle, a
-/// PositionJump for any joint above ~0.4 rad/s at 5 ms (the neck at its 1.35 rad/s faulted so
-/// while holding in 2 runs of 4). The torso and arms keep their limits and the path its speeds.
+/// holding after the path) and ToolPath stale after 100 cycles. The neck is slowed to 0.1 rad/s:
+/// rt_control judges a position jump over the SYNCs between the two frames' answers, with a
+/// bound of 1.5 x the joint's speed limit over them plus one cycle and 1 mrad, and the neck is
+/// the one joint that moves at its limit (pointing at the plate while holding). An emulated
+/// drive descheduled for a few cycles answers the SYNCs it finds queued with the position it has
+/// reached by then, so one frame carries several cycles of motion: at 1.35 rad/s the neck
+/// faulted so while holding in 2 runs of 4, and at 0.3 rad/s (a bound of 4 cycles' motion) in 2
+/// full-suite runs of 2 on a host stealing a fifth of the CPU (2026-12-21); at 0.1 rad/s a frame
+/// may carry 11 cycles. The torso and arms keep their limits and the path its speeds.
 pub fn vm_map(base: &HardwareMap) -> HardwareMap {
     let mut map = base.clone();
     map.rt.period_us = 5000;
@@ -615,7 +619,7 @@ pub fn vm_map(base: &HardwareMap) -> HardwareMap {
     map.rt.tool_path_stale_cycles = 100;
     for d in map.drives.iter_mut() {
         if d.joint.starts_with("neck") {
-            d.max_velocity = d.max_velocity.min(0.3);
+            d.max_velocity = d.max_velocity.min(0.1);
         }
     }
     map
@@ -818,7 +822,7 @@ mod tests {
         assert_eq!(v.rt.period_us, 5000);
         for (a, b) in base.drives.iter().zip(&v.drives) {
             if a.joint.starts_with("neck") {
-                assert!(b.max_velocity <= 0.3);
+                assert!(b.max_velocity <= 0.1);
             } else {
                 assert_eq!(a.max_velocity, b.max_velocity);
             }
