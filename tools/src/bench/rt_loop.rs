@@ -605,12 +605,13 @@ fn measure(
 /// holding after the path) and ToolPath stale after 100 cycles. The neck is slowed to 0.1 rad/s:
 /// rt_control judges a position jump over the SYNCs between the two frames' answers, with a
 /// bound of 1.5 x the joint's speed limit over them plus one cycle and 1 mrad, and the neck is
-/// the one joint that moves at its limit (pointing at the plate while holding). An emulated
-/// drive descheduled for a few cycles answers the SYNCs it finds queued with the position it has
-/// reached by then, so one frame carries several cycles of motion: at 1.35 rad/s the neck
-/// faulted so while holding in 2 runs of 4, and at 0.3 rad/s (a bound of 4 cycles' motion) in 2
-/// full-suite runs of 2 on a host stealing a fifth of the CPU (2026-12-21); at 0.1 rad/s a frame
-/// may carry 11 cycles. The torso and arms keep their limits and the path its speeds.
+/// the one joint that moves at its limit (pointing at the plate while holding). At 1.35 rad/s
+/// the neck faulted so while holding in 2 runs of 4, and at 0.3 rad/s (a bound of about 4
+/// cycles' motion) in 2 full-suite runs of 2 on a host stealing a fifth of the CPU (2026-12-21;
+/// 3 standalone runs passed). Why a frame shows several cycles of motion there is not
+/// established (the emulator advances one period per SYNC it processes); the fault's detail now
+/// reports the step. At 0.1 rad/s the bound is about 11 cycles' motion. The torso and arms keep
+/// their limits and the path its speeds.
 pub fn vm_map(base: &HardwareMap) -> HardwareMap {
     let mut map = base.clone();
     map.rt.period_us = 5000;
