@@ -180,9 +180,26 @@ fn f(v: &Value) -> f64 {
 #[test]
 fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_on_the_grasp() {
     // One primitive action on the default ball: 12 mm above the plate, rolling along +x of D.
-    let Some(run) = run_tracking(&["--height-mm", "12", "--angle-deg", "0"]) else {
+    let args = ["--height-mm", "12", "--angle-deg", "0"];
+    let Some(mut run) = run_tracking(&args) else {
         return;
     };
+    // A host stall of half a second or more (100 consecutive 5 ms cycles overrun) in the
+    // emulated VM stops rt_control with an Overrun fault, as it must (docs/DEVIATIONS.md item
+    // 9): that one outcome, and only that, gets one more run, said on the test's output, as the
+    // demo drills do. A local CI run of 2026-12-21 lost this test to one (1095 of 1223 cycles
+    // overrun, the VM run 282 s instead of 60-120 s).
+    if run.mode == "vm" && overrun_fault(&run.feeder) {
+        eprintln!(
+            "hil_tracking: rt_control stopped on an Overrun fault in the VM (a host stall): {}\n\
+             running it once more",
+            run.feeder["faults"]
+        );
+        let Some(again) = run_tracking(&args) else {
+            return;
+        };
+        run = again;
+    }
     let s = &run.feeder;
     assert_eq!(
         run.feeder_rc, 0,
@@ -324,4 +341,12 @@ fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_
         moved >= 8,
         "only {moved} of the 16 CLIK drives' setpoints moved on the bus during the path"
     );
+}
+
+/// Whether the feeder saw rt_control's Overrun fault (code 9) and no other.
+fn overrun_fault(feeder: &Value) -> bool {
+    let overrun = ipc_schema::FaultCode::Overrun as u32 as u64;
+    feeder["faults"]
+        .as_array()
+        .is_some_and(|f| !f.is_empty() && f.iter().all(|x| x["code"].as_u64() == Some(overrun)))
 }
