@@ -163,6 +163,19 @@ impl SolverParams {
         }
     }
 
+    /// These settings with the split solve of [`SolverParams::default`] instead (no Uzawa
+    /// iterations, weight 1 walls, tight inner solves): the undo of
+    /// [`SolverParams::with_coupling`], for baselines.
+    pub fn without_coupling(self) -> Self {
+        let plain = SolverParams::default();
+        SolverParams {
+            stokes_iterations: plain.stokes_iterations,
+            wall_pressure_factor: plain.wall_pressure_factor,
+            viscosity_tolerance: plain.viscosity_tolerance,
+            ..self
+        }
+    }
+
     /// Checks ranges.
     pub fn validate(&self) -> Result<(), SolverError> {
         let pos = |name: &'static str, v: f64| {
@@ -1256,6 +1269,17 @@ impl Sim {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn without_coupling_undoes_with_coupling_and_keeps_the_rest() {
+        let p = SolverParams {
+            particle_radius: 2e-3,
+            viscosity: 300.0,
+            ..SolverParams::default()
+        };
+        assert_eq!(p.clone().with_coupling().without_coupling(), p);
+        assert_ne!(p.clone().with_coupling(), p);
+    }
 
     fn block(params: &SolverParams, nx: usize, ny: usize, nz: usize) -> Vec<V3> {
         let s = params.spacing();

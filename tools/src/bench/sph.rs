@@ -1,6 +1,6 @@
 //! `rodyman bench sph`: cost of the SPH dough simulator. For the shipped LUT's scenario (with
-//! the coupled solver it is made with, and with the split one as the baseline) and the chapter's 1.25 mm
-//! particles: wall time of one transition (the default ball, pin at 8 mm, one
+//! the coupled solver it is made with, and with the split one as the baseline) and the
+//! chapter's 1.25 mm particles: wall time of one transition (the default ball, pin at 8 mm, one
 //! pass and the rest time), particle-steps per second, and the latency of single solver steps on
 //! all threads with the same steps on one thread as the baseline measured in the same run.
 
@@ -74,10 +74,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     chapter.solver.particle_radius = 0.00125;
     chapter.solver.dt_max = 0.004;
     let mut split = lut.clone();
-    let plain = dough_sim::sph::SolverParams::default();
-    split.solver.stokes_iterations = plain.stokes_iterations;
-    split.solver.wall_pressure_factor = plain.wall_pressure_factor;
-    split.solver.viscosity_tolerance = plain.viscosity_tolerance;
+    split.solver = split.solver.without_coupling();
     let mut runs = vec![("default_lut", lut)];
     if !a.skip_split {
         runs.push(("default_lut_split", split));
