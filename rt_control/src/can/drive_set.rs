@@ -787,15 +787,27 @@ impl<T: CanTransport> DriveSet<T> {
     }
 
     /// What is wrong with `joint`'s drive at `cycle`, if anything (the tests of
-    /// [`DriveSet::check`], in the same order, for one joint: monitors that report every drive).
+    /// [`DriveSet::check`], in the same order, for one joint: the first of
+    /// [`DriveSet::faults_of`]).
     pub fn check_joint(&self, joint: usize, cycle: u64) -> Option<DriveFaultKind> {
-        let fb = self.feedback.get(joint)?;
+        self.faults_of(joint, cycle).into_iter().flatten().next()
+    }
+
+    /// Every condition that is wrong with `joint`'s drive at `cycle`, in [`DriveSet::check`]'s
+    /// order (bus-off, drive fault, feedback timeout, late feedback, position jump), `None`
+    /// where that test passes. A monitor that records every kind needs all of them: a drive
+    /// whose TPDOs stay late would otherwise hide a position jump for as long as they do.
+    pub fn faults_of(&self, joint: usize, cycle: u64) -> [Option<DriveFaultKind>; 5] {
+        let mut out = [None; 5];
+        let Some(fb) = self.feedback.get(joint) else {
+            return out;
+        };
         let d = &self.drives[joint];
         if self.stats[d.bus].bus_off {
-            return Some(DriveFaultKind::BusOff { bus: d.bus });
+            out[0] = Some(DriveFaultKind::BusOff { bus: d.bus });
         }
         if fb.fault {
-            return Some(DriveFaultKind::Fault { emcy: fb.last_emcy });
+            out[1] = Some(DriveFaultKind::Fault { emcy: fb.last_emcy });
         }
         if let Some(first) = self.first_sync_cycle {
             let since = if fb.received {
@@ -805,16 +817,16 @@ impl<T: CanTransport> DriveSet<T> {
             };
             let cycles = cycle.saturating_sub(since);
             if cycles > self.limits.feedback_timeout_cycles {
-                return Some(DriveFaultKind::FeedbackTimeout { cycles });
+                out[2] = Some(DriveFaultKind::FeedbackTimeout { cycles });
             }
         }
         if fb.sync_lag > self.limits.max_sync_lag {
-            return Some(DriveFaultKind::LateFeedback { lag: fb.sync_lag });
+            out[3] = Some(DriveFaultKind::LateFeedback { lag: fb.sync_lag });
         }
         if fb.position_jump {
-            return Some(DriveFaultKind::PositionJump);
+            out[4] = Some(DriveFaultKind::PositionJump);
         }
-        None
+        out
     }
 
     /// Clears the latched master-side flags (position jump, bus-off, late count); drive faults

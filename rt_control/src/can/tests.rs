@@ -518,6 +518,45 @@ fn late_tpdos_are_recognised_by_the_sync_echo_even_when_they_keep_coming_every_c
 }
 
 #[test]
+fn a_jump_on_a_drive_whose_tpdos_stay_late_is_listed_by_faults_of_behind_the_late_feedback() {
+    // What lost an injected jump in a CI run: the VM kept the joint's TPDOs late, and the
+    // first-fault check answers late feedback for as long as they are. `check_joint` keeps
+    // that priority; `faults_of` must show the jump as well.
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 16;
+    rig.emulated(j).inject(InjectedFault::LateTpdo { syncs: 3 });
+    let q = rig.master.positions();
+    for _ in 0..10 {
+        rig.cycle(&q, false);
+    }
+    let late = DriveFaultKind::LateFeedback { lag: 3 };
+    assert_eq!(
+        rig.master.faults_of(j, rig.cycle),
+        [None, None, None, Some(late), None]
+    );
+    rig.emulated(j)
+        .inject(InjectedFault::PositionJump { rad: 0.05 });
+    for _ in 0..6 {
+        rig.cycle(&q, false);
+    }
+    assert_eq!(rig.master.check_joint(j, rig.cycle), Some(late));
+    assert_eq!(
+        rig.master.faults_of(j, rig.cycle),
+        [
+            None,
+            None,
+            None,
+            Some(late),
+            Some(DriveFaultKind::PositionJump)
+        ]
+    );
+    // Healthy joints list nothing.
+    assert_eq!(rig.master.faults_of(0, rig.cycle), [None; 5]);
+    assert_eq!(rig.master.faults_of(JOINTS, rig.cycle), [None; 5]);
+}
+
+#[test]
 fn quick_stop_holds_every_drive_in_quick_stop_active_and_disable_switches_them_off() {
     let mut rig = Rig::new();
     rig.enable();

@@ -173,10 +173,16 @@ fn run() -> Result<i32> {
             },
             Some(at) => {
                 let mut stop = false;
-                for (joint, joint_name) in JOINT_NAMES.iter().enumerate().take(JOINTS) {
-                    let Some(kind) = ds.check_joint(joint, cycle) else {
-                        continue;
-                    };
+                // Every active kind of every joint, not only the first: a joint whose TPDOs
+                // stay late in the VM would mask an injected jump for the rest of the run.
+                let active = (0..JOINTS).flat_map(|joint| {
+                    ds.faults_of(joint, cycle)
+                        .into_iter()
+                        .flatten()
+                        .map(move |kind| (joint, kind))
+                });
+                for (joint, kind) in active {
+                    let joint_name = JOINT_NAMES[joint];
                     let name = kind_name(&kind);
                     if !seen.contains(&(joint, name)) {
                         seen.push((joint, name));
