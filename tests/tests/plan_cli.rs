@@ -202,3 +202,47 @@ fn stretch_refuses_an_unknown_plant_and_a_lut_without_a_simulator_scenario() {
     let e = run(&[]).unwrap_err();
     assert!(e.contains("--plant-scenario"), "{e}");
 }
+
+#[test]
+fn stretch_runs_its_plant_finer_than_the_table_unless_told_and_refuses_a_bad_radius() {
+    let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
+    let table = Lut::read(lut).unwrap();
+    let scn =
+        dough_sim::scenario::Scenario::from_toml_str(&table.header.sim_params, "LUT").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str]| {
+        let out = dir.path().join("out");
+        let mut a: Vec<String> = [
+            "--lut",
+            lut,
+            "--target",
+            "circle:0.16",
+            "--max-actions",
+            "0",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        tools::cmd::stretch::run(&a).map_err(|e| format!("{e:#}"))?;
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        Ok::<f64, String>(summary["plant_particle_radius"].as_f64().unwrap())
+    };
+    // No action taken: only the set-up and the summary, with the plant's resolution in it.
+    let r = run(&[]).unwrap();
+    assert!(
+        (r - scn.solver.particle_radius * 5.0 / 6.0).abs() < 1e-12,
+        "plant {r}, table {}",
+        scn.solver.particle_radius
+    );
+    assert!(r < scn.solver.particle_radius);
+    assert_eq!(run(&["--plant-particle-radius", "0.004"]).unwrap(), 0.004);
+    let e = run(&["--plant-particle-radius=-0.001"]).unwrap_err();
+    assert!(e.contains("`particle_radius` = -0.001"), "{e}");
+    // Said once: the scenario error carries the solver's message, not also as its source.
+    assert_eq!(e.matches("out of range").count(), 1, "{e}");
+}

@@ -34,9 +34,16 @@ pub enum ScenarioError {
     /// A value out of range.
     #[error("scenario: {0}")]
     Invalid(String),
-    /// A solver parameter out of range.
+    /// A solver parameter out of range. Its message is in this one's, so it is not also the
+    /// error's source: an anyhow chain would print it twice.
     #[error("scenario: {0}")]
-    Solver(#[from] SolverError),
+    Solver(SolverError),
+}
+
+impl From<SolverError> for ScenarioError {
+    fn from(e: SolverError) -> Self {
+        ScenarioError::Solver(e)
+    }
 }
 
 /// How the dough starts.

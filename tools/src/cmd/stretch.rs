@@ -25,6 +25,13 @@ use planner::Planner;
 
 use crate::figures;
 
+/// The plant's default particle radius over the LUT scenario's. It was 1.25 (3.75 mm particles,
+/// 7.5 mm across, against an 8 mm pin gap): on that plant no disk target was reached, and on
+/// the 8-10 mm sheets the disks need its passes changed the dough far less than the table
+/// predicted (circle:0.20: ten passes predicted to 0.03-0.08, observed 0.17 to 0.11). At 2.5 mm
+/// the same planner and table reached circle:0.14 and circle:0.20 as well (2026-12-21).
+const PLANT_RESOLUTION: f64 = 5.0 / 6.0;
+
 #[derive(Parser, Debug)]
 #[command(about = "Closed loop of planner and SPH dough plant, with figures")]
 struct Args {
@@ -49,8 +56,10 @@ struct Args {
     /// Most actions.
     #[arg(long, default_value_t = 12)]
     max_actions: usize,
-    /// Plant particle radius, m; default 1.25 x the LUT scenario's (another resolution than the
-    /// LUT, DESIGN.md section 1).
+    /// Plant particle radius, m; default 5/6 of the LUT scenario's (2.5 mm for the shipped 3 mm
+    /// table): another resolution than the LUT (DESIGN.md section 1), and a finer one, because
+    /// the plant stands in for the real dough and must resolve the thinnest sheet the action
+    /// grid makes (8 mm) at least as well as the table did.
     #[arg(long)]
     plant_particle_radius: Option<f64>,
     /// Plant scenario (TOML); default: the LUT's own simulator parameters.
@@ -89,7 +98,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     };
     scn.solver.particle_radius = a
         .plant_particle_radius
-        .unwrap_or(1.25 * scn.solver.particle_radius);
+        .unwrap_or(PLANT_RESOLUTION * scn.solver.particle_radius);
     scn.n_radii = n;
     scn.validate()?;
     let planner = Planner::new(lut, &target, &map, cfg.clone())?;
