@@ -83,12 +83,16 @@ impl Planner {
         config: PlannerConfig,
     ) -> Result<Planner, SetupError> {
         lut.expect_grid(map.dough.n_radii, &config.grid)?;
-        let bounds = Bounds::new(
+        let mut bounds = Bounds::new(
             &map.plate,
             map.rolling_pin.grip_separation,
             map.pin_path.pass_margin,
         );
         bounds.check_target(target, map.dough.volume, config.cost.saturation)?;
+        if config.search.sheet_floor {
+            bounds.min_pass_height =
+                map.dough.volume / target.area() - config.search.sheet_floor_margin;
+        }
         let cost = CostModel::new(&map.plate, target, config.cost.clone())?;
         let actions = ActionLattice::refine(&lut.header.grid, 1, 1);
         let fine = ActionLattice::refine(

@@ -45,6 +45,10 @@ pub struct Bounds {
     pub pass_margin: f64,
     /// Thickness of the sheet the lowest pin height leaves, metres (DESIGN.md 6: about 10 mm).
     pub sheet_thickness: f64,
+    /// Lowest pin height a decision may choose, metres (0: any grid height). See
+    /// [`SearchConfig::sheet_floor`].
+    #[serde(default)]
+    pub min_pass_height: f64,
 }
 
 impl Bounds {
@@ -59,6 +63,7 @@ impl Bounds {
             grip_separation,
             pass_margin,
             sheet_thickness: 0.010,
+            min_pass_height: 0.0,
         }
     }
 
@@ -155,6 +160,22 @@ pub struct SearchConfig {
     pub fine_angle_subdivisions: usize,
     /// The same for the height grid.
     pub fine_height_subdivisions: usize,
+    /// No pass lower than the target's sheet thickness (dough volume over target area) minus
+    /// `sheet_floor_margin` ([`Bounds::min_pass_height`]): the sheet a pass leaves is about as
+    /// thick as the pin is high, and passes only thin it, so a sheet thinner than the target's
+    /// has more area than the target for good. `false` lets every grid height be chosen.
+    ///
+    /// Measured in closed loop (`rodyman stretch`, 2.5 mm plant, 2026-12-21): it turned
+    /// circle:0.16 (0.218 after 12 actions, its first passes at 12 mm against a 14.9 mm target
+    /// sheet) and circle:0.18 (0.155, stopped after an 8 mm pass) into reached in 4 actions
+    /// each, left four targets as they were, and lost ellipse:0.18x0.12@90 (reached in 2 with a
+    /// 14 mm pass, below its 15.7 mm floor; 0.146 after 7 without it). Falling back to the lower
+    /// passes when nothing above the floor improves was tried and made that ellipse worse
+    /// (0.177 after 12).
+    pub sheet_floor: bool,
+    /// The floor's distance below the target's sheet thickness, metres; default 2 mm, one step
+    /// of the height grid.
+    pub sheet_floor_margin: f64,
 }
 
 impl Default for SearchConfig {
@@ -165,6 +186,8 @@ impl Default for SearchConfig {
             min_gain: 1e-3,
             fine_angle_subdivisions: 1,
             fine_height_subdivisions: 1,
+            sheet_floor: true,
+            sheet_floor_margin: 0.002,
         }
     }
 }
@@ -203,14 +226,22 @@ pub struct Excluded {
     /// The pin would pass above the dough without touching it.
     #[serde(default)]
     pub above_dough: usize,
+    /// The pin would press the sheet thinner than the target's ([`Bounds::min_pass_height`]).
+    #[serde(default)]
+    pub below_target_sheet: usize,
 }
 
 impl std::fmt::Display for Excluded {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} off the plate, {} out of reach, {} without a LUT transition, {} above the dough",
-            self.off_plate, self.unreachable, self.no_transition, self.above_dough
+            "{} off the plate, {} out of reach, {} without a LUT transition, {} above the dough, \
+             {} below the target's sheet",
+            self.off_plate,
+            self.unreachable,
+            self.no_transition,
+            self.above_dough,
+            self.below_target_sheet
         )
     }
 }
@@ -356,6 +387,10 @@ impl Problem<'_> {
                 // 12 mm sheet chosen ten times, predicted to help, observed to do nothing).
                 if height > y.thickness + ABOVE_DOUGH_MARGIN {
                     table.excluded.above_dough += 1;
+                    continue;
+                }
+                if height < self.bounds.min_pass_height {
+                    table.excluded.below_target_sheet += 1;
                     continue;
                 }
                 if !self.bounds.pass_reachable(y, action) {
@@ -666,6 +701,54 @@ mod tests {
             .cloned()
             .fold(f64::INFINITY, f64::min);
         assert_eq!(table.cost[best.cell.0][best.cell.1], Some(min));
+    }
+
+    #[test]
+    fn passes_below_the_floor_are_excluded_and_counted_and_the_planner_sets_it_from_the_target() {
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let (p, c, mut b, l) = setup(&target);
+        b.min_pass_height = 0.0125;
+        let pr = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+            actions: &l,
+        };
+        // 8, 10 and 12 mm are below 12.5 mm: 3 rows of 8 angles.
+        let (_, table) = pr.decide(&DoughShape::ball(300e-6, 36)).unwrap();
+        assert_eq!(
+            table.excluded.below_target_sheet,
+            3 * 8,
+            "{}",
+            table.excluded
+        );
+        for (i, h) in table.heights_m.iter().enumerate() {
+            assert_eq!(
+                table.cost[i].iter().any(Option::is_some),
+                *h > 0.0125,
+                "row {h}"
+            );
+        }
+        assert!(table
+            .excluded
+            .to_string()
+            .contains("24 below the target's sheet"));
+        // Planner::new: volume over target area, minus the margin; none without one.
+        let map = hw_config::map::HardwareMap::default_map();
+        let lut = crate::standin::lut(&DoughShape::ball(300e-6, 36), 20, &ActionGrid::default());
+        let mut cfg = crate::PlannerConfig::default();
+        cfg.search.sheet_floor = false;
+        let none = crate::Planner::new(lut.clone(), &target, &map, cfg.clone()).unwrap();
+        assert_eq!(none.bounds.min_pass_height, 0.0);
+        cfg.search.sheet_floor = true;
+        cfg.search.sheet_floor_margin = 0.003;
+        let floor = crate::Planner::new(lut, &target, &map, cfg).unwrap();
+        let expect = map.dough.volume / target.area() - 0.003;
+        assert!((floor.bounds.min_pass_height - expect).abs() < 1e-15);
+        // The default is on, one 2 mm height step below the target's sheet.
+        let d = SearchConfig::default();
+        assert!(d.sheet_floor);
+        assert_eq!(d.sheet_floor_margin, 0.002);
     }
 
     #[test]

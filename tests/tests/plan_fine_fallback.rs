@@ -65,6 +65,9 @@ fn planner(fine: (usize, usize)) -> Planner {
     let map = HardwareMap::default_map();
     let target = planner::target::parse_state("circle:0.16", 36, map.dough.volume, 0.01).unwrap();
     let mut cfg = PlannerConfig::default();
+    // This 10 mm sheet is below circle:0.16's sheet floor (12.9 mm), where the floor leaves no
+    // height at all on either lattice; the fallback is studied without it.
+    cfg.search.sheet_floor = false;
     cfg.search.fine_angle_subdivisions = fine.0;
     cfg.search.fine_height_subdivisions = fine.1;
     Planner::new(lut, &target, &map, cfg).unwrap()
