@@ -171,7 +171,8 @@ pub struct SearchConfig {
     /// each, left four targets as they were, and lost ellipse:0.18x0.12@90 (reached in 2 with a
     /// 14 mm pass, below its 15.7 mm floor; 0.146 after 7 without it). Falling back to the lower
     /// passes when nothing above the floor improves was tried and made that ellipse worse
-    /// (0.177 after 12).
+    /// (0.177 after 12). Margins of 3 and 4 mm reached 5 of 7 (3 mm: circle:0.16 and that
+    /// ellipse missed; 4 mm: circle:0.16 and circle:0.18), as no floor does.
     pub sheet_floor: bool,
     /// The floor's distance below the target's sheet thickness, metres; default 2 mm, one step
     /// of the height grid.
