@@ -174,28 +174,25 @@ fn a_corrupted_or_missing_lut_is_refused_as_such() {
     assert!(Lut::read("/nonexistent.lut").is_err());
 }
 
+/// `rodyman stretch --lut LUT --target circle:0.16 --out OUT EXTRA...`, its error as text.
+fn stretch(lut: &Path, out: &Path, extra: &[&str]) -> Result<(), String> {
+    let mut a: Vec<String> = ["--lut", lut.to_str().unwrap(), "--target", "circle:0.16"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    a.extend(["--out".to_string(), out.to_str().unwrap().to_string()]);
+    a.extend(extra.iter().map(|s| s.to_string()));
+    tools::cmd::stretch::run(&a)
+        .map(|_| ())
+        .map_err(|e| format!("{e:#}"))
+}
+
 #[test]
 fn stretch_refuses_an_unknown_plant_and_a_lut_without_a_simulator_scenario() {
     let dir = tempfile::tempdir().unwrap();
     let lut = fixture_lut(dir.path());
     let out = dir.path().join("out");
-    let run = |extra: &[&str]| {
-        let mut a: Vec<String> = [
-            "--lut",
-            lut.to_str().unwrap(),
-            "--target",
-            "circle:0.16",
-            "--out",
-            out.to_str().unwrap(),
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        a.extend(extra.iter().map(|s| s.to_string()));
-        tools::cmd::stretch::run(&a)
-            .map(|_| ())
-            .map_err(|e| format!("{e:#}"))
-    };
+    let run = |extra: &[&str]| stretch(&lut, &out, extra).map(|_| ());
     let e = run(&["--plant", "fem"]).unwrap_err();
     assert!(e.contains("unknown plant `fem`"), "{e}");
     // The stand-in LUT carries no dough_sim scenario: the plant cannot guess one.
@@ -212,21 +209,9 @@ fn stretch_runs_its_plant_finer_than_the_table_unless_told_and_refuses_a_bad_rad
     let dir = tempfile::tempdir().unwrap();
     let run = |extra: &[&str]| {
         let out = dir.path().join("out");
-        let mut a: Vec<String> = [
-            "--lut",
-            lut,
-            "--target",
-            "circle:0.16",
-            "--max-actions",
-            "0",
-            "--out",
-            out.to_str().unwrap(),
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        a.extend(extra.iter().map(|s| s.to_string()));
-        tools::cmd::stretch::run(&a).map_err(|e| format!("{e:#}"))?;
+        let mut a = vec!["--max-actions", "0"];
+        a.extend_from_slice(extra);
+        stretch(Path::new(lut), &out, &a)?;
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
                 .unwrap();
