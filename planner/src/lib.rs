@@ -52,6 +52,9 @@ pub enum SetupError {
     /// The target is infeasible.
     #[error(transparent)]
     Plan(#[from] PlanError),
+    /// A planner setting out of range.
+    #[error("planner settings: {0}")]
+    Config(String),
 }
 
 /// A LUT, a target and the robot's bounds, ready to plan.
@@ -90,6 +93,12 @@ impl Planner {
         );
         bounds.check_target(target, map.dough.volume, config.cost.saturation)?;
         if config.search.sheet_floor {
+            let m = config.search.sheet_floor_margin;
+            if !m.is_finite() {
+                return Err(SetupError::Config(format!(
+                    "search.sheet_floor_margin must be a finite length in metres, got {m}"
+                )));
+            }
             bounds.min_pass_height =
                 map.dough.volume / target.area() - config.search.sheet_floor_margin;
         }
@@ -207,5 +216,24 @@ mod tests {
                 .to_string();
             assert!(e.contains(typo), "{e}");
         }
+    }
+
+    #[test]
+    fn a_sheet_floor_margin_that_is_not_a_number_is_refused_by_name() {
+        use hw_config::dough::DoughShape;
+        let ball = DoughShape::ball(300e-6, 36);
+        let map = hw_config::map::HardwareMap::default_map();
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let lut = crate::standin::lut(&ball, 5, &crate::lut::ActionGrid::default());
+        let mut cfg: PlannerConfig =
+            toml::from_str("[search]\nsheet_floor_margin = nan\n").unwrap();
+        let e = super::Planner::new(lut.clone(), &target, &map, cfg.clone())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("search.sheet_floor_margin"), "{e}");
+        assert!(e.contains("NaN"), "{e}");
+        // With the floor off the margin is not used, and not checked.
+        cfg.search.sheet_floor = false;
+        assert!(super::Planner::new(lut, &target, &map, cfg).is_ok());
     }
 }
