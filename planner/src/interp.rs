@@ -45,10 +45,11 @@ pub struct InterpConfig {
     /// results themselves (eq. 9.13 as written, the default). Leaving one state out of the
     /// table, it predicts the simulated footprints better (`examples/lut_crossval.rs`, mean
     /// 1 - IoU: 0.052 against 0.095 on the shipped coupled-solver table, 0.107 against 0.149 on
-    /// the split one before it), but closed-loop `stretch` runs did not follow: worse on 6 of 7
-    /// targets with the split table, and on the coupled one better on circle:0.16 (0.141 against
-    /// 0.198) and circle:0.20 (0.103 against 0.114) but lost on circle:0.18 (0.607 against
-    /// 0.137). So it is an option to study, not the default.
+    /// the split one before it), but closed-loop `stretch` runs (on the 3.75 mm plant of the
+    /// time, before the sheet floor) did not follow: worse on 6 of 7 targets with the split
+    /// table, and on the coupled one better on circle:0.16 (0.141 against 0.198) and
+    /// circle:0.20 (0.103 against 0.114) but lost on circle:0.18 (0.607 against 0.137). So it
+    /// is an option to study, not the default.
     #[serde(default)]
     pub change: bool,
 }

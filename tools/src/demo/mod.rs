@@ -15,12 +15,10 @@ use anyhow::{Context, Result};
 use hw_config::dough::DoughShape;
 
 /// The default demo target: a 200 x 140 mm ellipse along the plate's x axis, which the default
-/// 300 cm^3 ball covers at a sheet of ~14 mm. With the coupled-solver LUT the closed loop reaches
-/// it (cost <= 0.1) in two actions, in `stretch` (0.047) and in the demo (0.081-0.083, two runs
-/// of 2026-12-21), as it reaches the other two planner-table ellipses; the disks stop at
-/// 0.11-0.20 (`circle:0.16`, the default before, at 0.137-0.148 in the demo): a pass stretches a
-/// dough along its direction, and rounding a sheet off takes passes the 10-state table predicts
-/// worse than it simulates them.
+/// 300 cm^3 ball covers at a sheet of ~14 mm. The closed loop reaches it (cost <= 0.1) in two
+/// actions, in `stretch` (0.063) and in the demo (0.073-0.075, two runs of 2026-12-21 with the
+/// planner's sheet floor). `circle:0.16`, the default before, is reached too since the floor
+/// (0.095 in six actions in the demo), in 54 s against the ellipse's 22 s.
 pub const DEFAULT_TARGET: &str = "ellipse:0.20x0.14@0";
 
 /// How a demo run ended.
