@@ -419,7 +419,7 @@ pub struct Controller<D: Drives> {
     /// Commanded velocity of the last cycle (the CLIK's and the stop's state).
     dq_cmd: [f64; DRIVES],
     q_meas_prev: [f64; DRIVES],
-    /// Cycle of the feedback `q_meas_prev` came from, per drive.
+    /// Earliest cycle whose SYNC the feedback `q_meas_prev` came from can answer, per drive.
     rx_prev: [Option<u64>; DRIVES],
     have_prev: bool,
     ring: PathRing,
@@ -793,7 +793,9 @@ impl<D: Drives> Controller<D> {
             // a frame 3 SYNCs old followed by a fresh one carries four cycles of motion in one
             // arrival (the neck, pointing at 1.35 rad/s, faulted so in the emulated VM, with
             // arrival cycles alone). A real jump (an encoder glitch, 0.05 rad in the tests) is
-            // still far above this.
+            // still far above this. The earlier frame counts from the earliest SYNC it can
+            // have answered: the 3-bit echo read a neck frame 9 SYNCs late as 1 late in the VM,
+            // and the fresh frame after it, 10 SYNCs of slewing later, was called a jump.
             let frames_apart = match (f.answered_cycle(), self.rx_prev[j]) {
                 (Some(now), Some(before)) => now.saturating_sub(before).max(1) + 1,
                 _ => 2,
@@ -873,7 +875,7 @@ impl<D: Drives> Controller<D> {
         };
         for (j, f) in fb.iter().enumerate() {
             self.q_meas_prev[j] = f.position;
-            self.rx_prev[j] = f.answered_cycle();
+            self.rx_prev[j] = f.answered_earliest;
         }
         self.have_prev = fb.iter().all(|f| f.last_rx_cycle.is_some());
         self.fill_state(&fb);
@@ -1129,14 +1131,16 @@ impl<D: Drives> Controller<D> {
         s.phase = self.phase;
         s.fault = self.fault.code();
         s.fault_index = self.fault_index;
-        // A drive whose TPDO did not come this cycle still holds the last one: its age grows by
-        // the cycles since, on top of how late it already was when it came.
+        // A drive whose TPDO did not come this cycle still holds the last one: its age is the
+        // cycles since the SYNC it answered, so it grows by the cycles since it came on top of
+        // how late it already was then. Counted from the earliest SYNC it can answer, which the
+        // drive set keeps exact through a backlog the 3-bit echo alone reads 8 SYNCs too fresh.
         let cycle = self.cycle;
         s.feedback_lag = fb
             .iter()
             .map(|f| {
-                let since = f.last_rx_cycle.map_or(cycle, |c| cycle.saturating_sub(c));
-                u32::from(f.sync_lag).saturating_add(u32::try_from(since).unwrap_or(u32::MAX))
+                let age = cycle.saturating_sub(f.answered_earliest.unwrap_or(0));
+                u32::try_from(age).unwrap_or(u32::MAX)
             })
             .max()
             .unwrap_or(0);

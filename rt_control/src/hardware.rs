@@ -26,11 +26,17 @@ pub struct DriveFeedback {
     /// SYNCs between the one this feedback answered and the last one sent, when it was received
     /// (0: fresh then; it ages by the cycles since `last_rx_cycle`).
     pub sync_lag: u8,
+    /// The earliest master cycle whose SYNC this frame can have answered, `None` before the
+    /// first: on CAN the 3-bit SYNC echo reads a frame 8 or more SYNCs late as fresher than it
+    /// is, and the drive set tracks this bound from frame to frame
+    /// ([`crate::can::JointFeedback::answered_earliest`]); elsewhere it is `answered_cycle`.
+    pub answered_earliest: Option<u64>,
 }
 
 impl DriveFeedback {
-    /// The master cycle whose SYNC this frame answered: its arrival less its SYNC lag then. The
-    /// motion between two frames happened between the SYNCs they answer, whenever they arrive.
+    /// The master cycle whose SYNC this frame answered: its arrival less its SYNC lag then (on
+    /// CAN the latest it can have answered). The motion between two frames happened between the
+    /// SYNCs they answer, whenever they arrive.
     pub fn answered_cycle(&self) -> Option<u64> {
         self.last_rx_cycle
             .map(|rx| rx.saturating_sub(u64::from(self.sync_lag)))
@@ -199,6 +205,7 @@ impl Drives for SimulatedDrives {
             emcy: self.emcy[j],
             enabled: self.enabled && !self.fault[j],
             sync_lag: 0,
+            answered_earliest: self.last_rx[j],
         }
     }
 
@@ -246,6 +253,7 @@ impl<T: crate::can::CanTransport> Drives for crate::can::DriveSet<T> {
             emcy: f.last_emcy,
             enabled: f.state == crate::can::Cia402State::OperationEnabled,
             sync_lag: f.sync_lag,
+            answered_earliest: f.received.then_some(f.answered_earliest()),
         }
     }
 

@@ -272,7 +272,10 @@ impl Drives for LateAndMoving {
             let moved = answered.saturating_sub(self.from) as f64 * PERIOD_NS as f64 * 1e-9;
             f.position += self.speed * moved + self.glitch;
             f.velocity += self.speed;
-            f.sync_lag = self.lag;
+            // What the drive set reports of such a frame: the 3-bit echo reads the lag modulo 8,
+            // its frame-to-frame bound the SYNC answered (tested in the drive set's own tests).
+            f.sync_lag = self.lag & 7;
+            f.answered_earliest = Some(answered);
         }
         f
     }
@@ -286,9 +289,9 @@ impl Drives for LateAndMoving {
 
 const NECK: usize = 16;
 
-/// A holding robot whose neck reads as moving at its speed limit, its frames 3 SYNCs late for
-/// 20 cycles; then the backlog and a fresh frame arrive in one cycle (`glitch` on that frame).
-fn late_then_caught_up(glitch: f64) -> Controller<LateAndMoving> {
+/// A holding robot whose neck reads as moving at its speed limit, its frames `lag` SYNCs late
+/// for 20 cycles; then the backlog and a fresh frame arrive in one cycle (`glitch` on that frame).
+fn late_then_caught_up(glitch: f64, lag: u8) -> Controller<LateAndMoving> {
     let map = HardwareMap::default_map();
     let robot = hw_config::model::rodyman_urdf();
     let speed = kinematics().1.velocity_limits[NECK];
@@ -319,14 +322,14 @@ fn late_then_caught_up(glitch: f64) -> Controller<LateAndMoving> {
     let now = c.cycle();
     let d = c.drives_mut();
     d.from = now;
-    d.lag = 3;
+    d.lag = lag;
     step(&mut c, 20);
     assert_eq!(
         c.fault(),
         FaultCode::None,
         "late frames alone are not a fault"
     );
-    assert_eq!(c.robot_state().feedback_lag, 3);
+    assert_eq!(c.robot_state().feedback_lag, u32::from(lag));
     let d = c.drives_mut();
     d.lag = 0;
     d.glitch = glitch;
@@ -339,7 +342,18 @@ fn late_feedback_that_catches_up_in_one_cycle_is_motion_not_a_position_jump() {
     // Seen in the emulated VM: a slewing neck's frames arrived 3 SYNCs old, then the backlog and
     // a fresh frame in one cycle. The reading moved 4 SYNCs' worth between two cycles, which the
     // arrival cycles (one apart, one cycle of slack) called a jump at the speed limit.
-    let c = late_then_caught_up(0.0);
+    let c = late_then_caught_up(0.0, 3);
+    assert_eq!(c.fault(), FaultCode::None);
+    assert_eq!(c.mode(), RtMode::Holding);
+    assert_eq!(c.robot_state().feedback_lag, 0);
+}
+
+#[test]
+fn feedback_late_by_more_than_the_sync_echo_counts_is_motion_not_a_position_jump() {
+    // What stopped a CI run of hil_tracking: in the VM the neck's frames came 9-10 SYNCs late,
+    // which the 3-bit echo reads as 1-2; the fresh frame after the backlog, 10 SYNCs of slewing
+    // later, was judged against 2 cycles of motion and called a jump (6 mrad at 0.1 rad/s).
+    let c = late_then_caught_up(0.0, 10);
     assert_eq!(c.fault(), FaultCode::None);
     assert_eq!(c.mode(), RtMode::Holding);
     assert_eq!(c.robot_state().feedback_lag, 0);
@@ -347,9 +361,11 @@ fn late_feedback_that_catches_up_in_one_cycle_is_motion_not_a_position_jump() {
 
 #[test]
 fn an_encoder_glitch_when_late_feedback_catches_up_is_still_a_position_jump() {
-    let c = late_then_caught_up(0.05);
-    assert_eq!(c.fault(), FaultCode::PositionJump);
-    assert_eq!(c.robot_state().fault_index, NECK as u32);
+    for lag in [3, 10] {
+        let c = late_then_caught_up(0.05, lag);
+        assert_eq!(c.fault(), FaultCode::PositionJump, "lag {lag}");
+        assert_eq!(c.robot_state().fault_index, NECK as u32);
+    }
 }
 
 #[test]

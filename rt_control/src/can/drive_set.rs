@@ -51,7 +51,14 @@ pub struct JointFeedback {
     /// At least one TPDO1 has been received.
     pub received: bool,
     /// SYNCs between the one this TPDO1 answered (its echo) and the last one sent: 0 is fresh.
+    /// The echo has 3 bits, so this is the lag modulo 8: a TPDO1 8 or more SYNCs late reads as
+    /// up to 7 SYNCs fresher than it is.
     pub sync_lag: u8,
+    /// SYNC echo (0..8) of the last TPDO1.
+    pub sync_echo: u8,
+    /// The earliest master cycle whose SYNC the last TPDO1 can have answered (see
+    /// [`JointFeedback::answered_earliest`]).
+    pub answered_min: u64,
     /// TPDO1s received late (lag > 0) since start.
     pub late_tpdos: u32,
     /// The position moved more between two TPDO1s than the joint's velocity limit allows
@@ -66,9 +73,21 @@ pub struct JointFeedback {
 }
 
 impl JointFeedback {
-    /// Cycle whose SYNC the last TPDO1 answered: its arrival less its SYNC lag then.
+    /// Cycle whose SYNC the last TPDO1 answered: its arrival less its SYNC lag then. With the
+    /// 3-bit echo this is the latest SYNC it can answer (the true one may be 8, 16... earlier).
     pub fn answered_cycle(&self) -> u64 {
         self.last_rx_cycle.saturating_sub(u64::from(self.sync_lag))
+    }
+
+    /// The earliest cycle whose SYNC the last TPDO1 can have answered. A drive answers SYNCs in
+    /// order, so the echo's step from its previous TPDO1 (1..=8) counts the SYNCs between the
+    /// two, exactly unless 8 or more TPDO1s in a row were lost: chained from frame to frame this
+    /// stays exact through a backlog that [`JointFeedback::answered_cycle`] misreads by 8 (a
+    /// stalled drive answering a burst of SYNCs 8 or more late, seen in the emulated VM). Lost
+    /// frames only leave it early (by 8 per 8 lost in a row), which widens the jump allowance and
+    /// never faults, until [`DriveSet::clear_faults`] takes the echo's reading again.
+    pub fn answered_earliest(&self) -> u64 {
+        self.answered_min
     }
 }
 
@@ -84,6 +103,8 @@ impl Default for JointFeedback {
             last_rx_cycle: 0,
             received: false,
             sync_lag: 0,
+            sync_echo: 0,
+            answered_min: 0,
             late_tpdos: 0,
             position_jump: false,
             nmt: NmtState::PreOperational,
@@ -553,10 +574,21 @@ impl<T: CanTransport> DriveSet<T> {
                 // TPDOs answer, not between their arrivals (a late TPDO followed by a fresh one
                 // arrives one cycle apart with several cycles of motion between them).
                 let answered = cycle.saturating_sub(u64::from(sync_lag));
+                let earliest = if fb.received {
+                    let step = match echo.wrapping_sub(fb.sync_echo) & 7 {
+                        0 => 8,
+                        s => s,
+                    };
+                    (fb.answered_min + u64::from(step)).min(answered)
+                } else {
+                    answered
+                };
                 if fb.received {
                     // Largest plausible motion since the last TPDO: the velocity limit with margin
-                    // over the elapsed SYNCs, plus a tolerance for encoder noise and lag.
-                    let syncs = answered.saturating_sub(fb.answered_cycle()).max(1);
+                    // over the most SYNCs that can separate the two frames' answers (the latest
+                    // this one can answer, the earliest the last one can), plus a tolerance for
+                    // encoder noise and lag.
+                    let syncs = answered.saturating_sub(fb.answered_min).max(1);
                     let allowed = d.max_velocity * 1.5 * syncs as f64 * self.period_s
                         + self.limits.jump_tolerance;
                     if (position - fb.position).abs() > allowed {
@@ -564,6 +596,8 @@ impl<T: CanTransport> DriveSet<T> {
                     }
                 }
                 fb.sync_lag = sync_lag;
+                fb.sync_echo = echo;
+                fb.answered_min = earliest;
                 if fb.sync_lag > 0 {
                     fb.late_tpdos = fb.late_tpdos.saturating_add(1);
                 }
@@ -835,6 +869,9 @@ impl<T: CanTransport> DriveSet<T> {
         for fb in self.feedback.iter_mut() {
             fb.position_jump = false;
             fb.late_tpdos = 0;
+            // A reset comes with the robot standing, so a bound left early by lost TPDO1s can
+            // take the echo's reading again: no motion for a misread backlog to hide.
+            fb.answered_min = fb.answered_cycle();
         }
         for s in self.stats.iter_mut() {
             s.bus_off = false;

@@ -491,6 +491,63 @@ fn motion_between_tpdos_is_judged_over_the_syncs_they_answer_not_their_arrivals(
 }
 
 #[test]
+fn a_backlog_later_than_the_sync_echo_counts_is_chained_to_the_syncs_it_answers() {
+    // The 3-bit echo reads a TPDO 10 SYNCs late as 2 late. A joint at 90 % of its speed limit
+    // answers 10 SYNCs late, then says nothing for 8 cycles (its last 10 answers still queued,
+    // the next 8 lost), then its backlog and a fresh frame arrive in one cycle: 9 SYNCs of
+    // motion between the last two, which the echo alone puts 1 SYNC apart (a jump here).
+    let map = HardwareMap::default_map();
+    let mut rig = Rig::with_map(&map);
+    rig.enable();
+    let j = 2;
+    let vmax = map.drives_in_joint_order()[j].expect("drive").max_velocity;
+    let step = 0.9 * vmax * 1e-3;
+    let mut q = rig.master.positions();
+    let run = |rig: &mut Rig, q: &mut [f64; JOINTS], n: usize| {
+        for _ in 0..n {
+            q[j] += step;
+            rig.cycle(q, false);
+        }
+    };
+    let late_then_silent = |rig: &mut Rig, q: &mut [f64; JOINTS]| {
+        run(rig, q, 200);
+        rig.emulated(j)
+            .inject(InjectedFault::LateTpdo { syncs: 10 });
+        run(rig, q, 30);
+        let fb = rig.master.feedback()[j];
+        assert_eq!(fb.sync_lag, 2, "the echo reads 10 SYNCs late as 2");
+        assert_eq!(fb.answered_cycle(), fb.last_rx_cycle - 2);
+        assert_eq!(
+            fb.answered_earliest(),
+            fb.last_rx_cycle - 10,
+            "chained from frame to frame, the SYNC answered is exact"
+        );
+        rig.emulated(j).inject(InjectedFault::Silent);
+        run(rig, q, 8);
+    };
+    late_then_silent(&mut rig, &mut q);
+    rig.emulated(j).inject(InjectedFault::Heal);
+    run(&mut rig, &mut q, 3);
+    let fb = rig.master.feedback()[j];
+    assert_eq!(fb.sync_lag, 0);
+    assert!(!fb.position_jump, "motion at 0.9 x the limit called a jump");
+    assert_eq!(rig.master.check(rig.cycle), Ok(()));
+    // The 8 lost answers leave the bound 8 SYNCs early, which only widens the jump allowance,
+    // until a fault reset (the robot standing) takes the echo's reading again.
+    assert_eq!(fb.answered_cycle() - fb.answered_earliest(), 8);
+    rig.master.clear_faults();
+    let fb = rig.master.feedback()[j];
+    assert_eq!(fb.answered_earliest(), fb.answered_cycle());
+    // The same backlog with a 0.05 rad glitch on the fresh frame is still a jump.
+    late_then_silent(&mut rig, &mut q);
+    rig.emulated(j)
+        .inject(InjectedFault::PositionJump { rad: 0.05 });
+    rig.emulated(j).inject(InjectedFault::Heal);
+    run(&mut rig, &mut q, 3);
+    assert!(rig.master.feedback()[j].position_jump);
+}
+
+#[test]
 fn late_tpdos_are_recognised_by_the_sync_echo_even_when_they_keep_coming_every_cycle() {
     let mut rig = Rig::new();
     rig.enable();
