@@ -581,7 +581,12 @@ impl<T: CanTransport> DriveSet<T> {
                     };
                     (fb.answered_min + u64::from(step)).min(answered)
                 } else {
-                    answered
+                    // The first frame answers no SYNC before the first one sent (which `answered`
+                    // would count as the cycle after it): the earliest reading of the echo from
+                    // there, exact when the drive answers from the first SYNC on, even in the
+                    // backlog a drive slow to start answers with (24 SYNCs late in the VM).
+                    let first = self.first_sync_cycle.map_or(answered, |c| c + 1);
+                    answered - (answered.saturating_sub(first) / 8) * 8
                 };
                 if fb.received {
                     // Largest plausible motion since the last TPDO: the velocity limit with margin

@@ -547,6 +547,72 @@ fn a_backlog_later_than_the_sync_echo_counts_is_chained_to_the_syncs_it_answers(
     assert!(rig.master.feedback()[j].position_jump);
 }
 
+/// A TPDO1 of `joint`'s drive in Operation Enabled at `q` rad, answering the SYNC of `counter`.
+fn tpdo_frame(map: &HardwareMap, joint: usize, counter: u8, q: f64) -> CanFrame {
+    let d = map.drives_in_joint_order()[joint].expect("drive");
+    let bus = map.buses.iter().find(|b| b.name == d.bus).expect("bus");
+    let sw = Cia402State::OperationEnabled.statusword_bits()
+        | super::cia402::statusword::REMOTE
+        | super::cia402::statusword::sync_echo_bits(counter);
+    let msg = codec::Message::Tpdo1 {
+        node: d.node_id,
+        pdo: codec::Tpdo1 {
+            statusword: sw,
+            position: d.joint_to_counts(q),
+            velocity: 0,
+        },
+    };
+    codec::encode(&msg, bus.fd).expect("frame")
+}
+
+#[test]
+fn a_drive_whose_first_answers_come_in_a_backlog_is_read_from_the_first_sync_on() {
+    // Seen in every VM run: a drive slow to start answers its first SYNCs in a burst up to 24
+    // late, split across polls. Here joint j's drive (its emulator silent) is played frame by
+    // frame: nothing for 12 cycles, then the answers to SYNCs 1-3 (the last read by the echo as
+    // 1 late, truly 9), then those to SYNCs 4-13, moving at 90 % of the speed limit throughout.
+    let map = HardwareMap::default_map();
+    let mut rig = Rig::with_map(&map);
+    let j = 2;
+    let bus = map
+        .buses
+        .iter()
+        .position(|b| Some(&b.name) == map.drives_in_joint_order()[j].map(|d| &d.bus))
+        .expect("bus");
+    rig.emulated(j).inject(InjectedFault::Silent);
+    let vmax = map.drives_in_joint_order()[j].expect("drive").max_velocity;
+    let per_sync = 0.9 * vmax * 1e-3;
+    let q = rig.master.positions();
+    let answer = |rig: &mut Rig, syncs: std::ops::RangeInclusive<u8>, glitch: f64| {
+        for k in syncs {
+            let f = tpdo_frame(&map, j, k, 0.1 + per_sync * f64::from(k) + glitch);
+            rig.peers[bus].send(&f).unwrap();
+        }
+    };
+    for _ in 0..12 {
+        rig.cycle(&q, false);
+    }
+    answer(&mut rig, 1..=3, 0.0);
+    rig.cycle(&q, false);
+    let fb = rig.master.feedback()[j];
+    // The SYNC of counter k goes out in cycle k; its answer reads as cycle k + 1.
+    assert_eq!(fb.sync_lag, 1, "the echo reads 9 SYNCs late as 1");
+    assert_eq!(fb.answered_cycle(), 12);
+    assert_eq!(fb.answered_earliest(), 4, "the SYNC truly answered");
+    answer(&mut rig, 4..=13, 0.0);
+    rig.cycle(&q, false);
+    let fb = rig.master.feedback()[j];
+    assert_eq!((fb.sync_lag, fb.answered_earliest()), (0, 14));
+    assert!(!fb.position_jump, "motion at 0.9 x the limit called a jump");
+    // The answers keep coming, one per cycle, and a 0.05 rad glitch is still a jump.
+    answer(&mut rig, 14..=14, 0.0);
+    rig.cycle(&q, false);
+    assert!(!rig.master.feedback()[j].position_jump);
+    answer(&mut rig, 15..=15, 0.05);
+    rig.cycle(&q, false);
+    assert!(rig.master.feedback()[j].position_jump);
+}
+
 #[test]
 fn late_tpdos_are_recognised_by_the_sync_echo_even_when_they_keep_coming_every_cycle() {
     let mut rig = Rig::new();
