@@ -186,14 +186,20 @@ fn on_vcan_rt_control_tracks_a_rolling_pin_path_from_the_planner_with_the_hands_
     };
     // A host stall of half a second or more (100 consecutive 5 ms cycles overrun) in the
     // emulated VM stops rt_control with an Overrun fault, as it must (docs/DEVIATIONS.md item
-    // 9): that one outcome, and only that, gets one more run, said on the test's output, as the
-    // demo drills do. A local CI run of 2026-12-21 lost this test to one (1095 of 1223 cycles
-    // overrun, the VM run 282 s instead of 60-120 s).
-    if run.mode == "vm" && overrun_fault(&run.feeder) {
+    // 9): that outcome gets one more run, said on the test's output, as the demo drills do. A
+    // local CI run of 2026-12-21 lost this test to one (1095 of 1223 cycles overrun, the VM run
+    // 282 s instead of 60-120 s). So does a run in which the VM overran a third of its cycles
+    // or more without stopping: its emulated drives, starved as well, answered late in 36-47 %
+    // of the cycles (a local run, 1074 of 2059 overrun), and the bounds below on every cycle,
+    // late ones included, measure that starvation, not the tracking (the runs that passed
+    // overran 1.4-32 % of their cycles, 10 local runs of 2026-12-21, two under a CPU hog).
+    let overrun_share = f(&run.rt["overruns"]) / f(&run.rt["cycles"]);
+    if run.mode == "vm" && (overrun_fault(&run.feeder) || overrun_share >= 1.0 / 3.0) {
         eprintln!(
-            "hil_tracking: rt_control stopped on an Overrun fault in the VM (a host stall): {}\n\
+            "hil_tracking: a host stall in the VM (faults {}, {:.0} % of the cycles overran)\n\
              running it once more",
-            run.feeder["faults"]
+            run.feeder["faults"],
+            overrun_share * 100.0
         );
         let Some(again) = run_tracking(&args) else {
             return;
