@@ -339,24 +339,18 @@ fn late_then_caught_up(glitch: f64, lag: u8) -> Controller<LateAndMoving> {
 
 #[test]
 fn late_feedback_that_catches_up_in_one_cycle_is_motion_not_a_position_jump() {
-    // Seen in the emulated VM: a slewing neck's frames arrived 3 SYNCs old, then the backlog and
-    // a fresh frame in one cycle. The reading moved 4 SYNCs' worth between two cycles, which the
-    // arrival cycles (one apart, one cycle of slack) called a jump at the speed limit.
-    let c = late_then_caught_up(0.0, 3);
-    assert_eq!(c.fault(), FaultCode::None);
-    assert_eq!(c.mode(), RtMode::Holding);
-    assert_eq!(c.robot_state().feedback_lag, 0);
-}
-
-#[test]
-fn feedback_late_by_more_than_the_sync_echo_counts_is_motion_not_a_position_jump() {
-    // What stopped a CI run of hil_tracking: in the VM the neck's frames came 9-10 SYNCs late,
-    // which the 3-bit echo reads as 1-2; the fresh frame after the backlog, 10 SYNCs of slewing
-    // later, was judged against 2 cycles of motion and called a jump (6 mrad at 0.1 rad/s).
-    let c = late_then_caught_up(0.0, 10);
-    assert_eq!(c.fault(), FaultCode::None);
-    assert_eq!(c.mode(), RtMode::Holding);
-    assert_eq!(c.robot_state().feedback_lag, 0);
+    // Both seen in the emulated VM. Lag 3: a slewing neck's frames arrived 3 SYNCs old, then
+    // the backlog and a fresh frame in one cycle; the reading moved 4 SYNCs' worth between two
+    // cycles, which the arrival cycles (one apart, one cycle of slack) called a jump at the
+    // speed limit. Lag 10 (what stopped a CI run of hil_tracking): the 3-bit echo reads frames
+    // 9-10 SYNCs late as 1-2, and the fresh frame after the backlog, 10 SYNCs of slewing later,
+    // was judged against 2 cycles of motion (6 mrad at 0.1 rad/s).
+    for lag in [3, 10] {
+        let c = late_then_caught_up(0.0, lag);
+        assert_eq!(c.fault(), FaultCode::None, "lag {lag}");
+        assert_eq!(c.mode(), RtMode::Holding);
+        assert_eq!(c.robot_state().feedback_lag, 0);
+    }
 }
 
 #[test]

@@ -444,25 +444,34 @@ fn a_position_jump_is_detected_on_the_next_tpdo() {
     assert_eq!(rig.master.check(rig.cycle), Ok(()));
 }
 
+/// A rig with every drive enabled, its commands, and 90 % of joint `j`'s speed limit as a step
+/// per 1 ms cycle.
+fn enabled_rig_moving(j: usize) -> (Rig, [f64; JOINTS], f64) {
+    let map = HardwareMap::default_map();
+    let mut rig = Rig::with_map(&map);
+    rig.enable();
+    let vmax = map.drives_in_joint_order()[j].expect("drive").max_velocity;
+    let q = rig.master.positions();
+    (rig, q, 0.9 * vmax * 1e-3)
+}
+
+/// `n` cycles, joint `j` commanded `step` further in each.
+fn advance(rig: &mut Rig, q: &mut [f64; JOINTS], j: usize, step: f64, n: usize) {
+    for _ in 0..n {
+        q[j] += step;
+        rig.cycle(q, false);
+    }
+}
+
 #[test]
 fn motion_between_tpdos_is_judged_over_the_syncs_they_answer_not_their_arrivals() {
     // A joint at 90 % of its speed limit; its TPDOs come 3 SYNCs late, then not at all for 5
     // cycles, then the drive heals and its backlog and a fresh TPDO arrive in one cycle. The
     // last two frames arrive in the same cycle but answer SYNCs 8 apart: 8 cycles of motion,
     // more than the velocity limit allows over one cycle plus the tolerance.
-    let map = HardwareMap::default_map();
-    let mut rig = Rig::with_map(&map);
-    rig.enable();
     let j = 2;
-    let vmax = map.drives_in_joint_order()[j].expect("drive").max_velocity;
-    let step = 0.9 * vmax * 1e-3;
-    let mut q = rig.master.positions();
-    let run = |rig: &mut Rig, q: &mut [f64; JOINTS], n: usize| {
-        for _ in 0..n {
-            q[j] += step;
-            rig.cycle(q, false);
-        }
-    };
+    let (mut rig, mut q, step) = enabled_rig_moving(j);
+    let run = |rig: &mut Rig, q: &mut [f64; JOINTS], n: usize| advance(rig, q, j, step, n);
     run(&mut rig, &mut q, 200);
     rig.emulated(j).inject(InjectedFault::LateTpdo { syncs: 3 });
     run(&mut rig, &mut q, 10);
@@ -496,19 +505,9 @@ fn a_backlog_later_than_the_sync_echo_counts_is_chained_to_the_syncs_it_answers(
     // answers 10 SYNCs late, then says nothing for 8 cycles (its last 10 answers still queued,
     // the next 8 lost), then its backlog and a fresh frame arrive in one cycle: 9 SYNCs of
     // motion between the last two, which the echo alone puts 1 SYNC apart (a jump here).
-    let map = HardwareMap::default_map();
-    let mut rig = Rig::with_map(&map);
-    rig.enable();
     let j = 2;
-    let vmax = map.drives_in_joint_order()[j].expect("drive").max_velocity;
-    let step = 0.9 * vmax * 1e-3;
-    let mut q = rig.master.positions();
-    let run = |rig: &mut Rig, q: &mut [f64; JOINTS], n: usize| {
-        for _ in 0..n {
-            q[j] += step;
-            rig.cycle(q, false);
-        }
-    };
+    let (mut rig, mut q, step) = enabled_rig_moving(j);
+    let run = |rig: &mut Rig, q: &mut [f64; JOINTS], n: usize| advance(rig, q, j, step, n);
     let late_then_silent = |rig: &mut Rig, q: &mut [f64; JOINTS]| {
         run(rig, q, 200);
         rig.emulated(j)
