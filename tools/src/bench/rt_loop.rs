@@ -601,21 +601,23 @@ fn measure(
 /// The map as run in the VM, by `bench loop --vm` and the HIL tracking test
 /// (tests/tests/hil_tracking.rs): qemu TCG without KVM (about 2.5x slower than real time, vCPUs
 /// descheduled for up to ~100 ms by a loaded host) cannot hold 1 ms, so the cycle is 5 ms, with
-/// feedback timeout 60 cycles, 100 consecutive overruns (seen: 28 in a row, 140 ms, faulted a run
-/// holding after the path) and ToolPath stale after 100 cycles. The neck is slowed to 0.1 rad/s:
-/// rt_control judges a position jump over the SYNCs between the two frames' answers, with a
-/// bound of 1.5 x the joint's speed limit over them plus one cycle and 1 mrad, and the neck is
-/// the one joint that moves at its limit (pointing at the plate while holding). At 1.35 rad/s
-/// the neck faulted so while holding in 2 runs of 4, and at 0.3 rad/s (a bound of about 4
-/// cycles' motion) in 2 full-suite runs of 2 on a host stealing a fifth of the CPU (2026-12-21;
-/// 3 standalone runs passed). Why a frame shows several cycles of motion there is not
-/// established (the emulator advances one period per SYNC it processes); the fault's detail now
-/// reports the step. At 0.1 rad/s the bound is about 11 cycles' motion. The torso and arms keep
-/// their limits and the path its speeds.
+/// 100 consecutive overruns (seen: 28 in a row, 140 ms, faulted a run holding after the path)
+/// and ToolPath stale after 100 cycles. The feedback timeout is 200 cycles (1 s): on a host
+/// stealing CPU the VM ran 2.5x slower than usual (a 180 s run against 60-70 s), rt_control
+/// overran 68-74 % of its cycles at the higher priority, and the emulated drives, starved, went
+/// 60 cycles (300 ms) without an answer in both runs of a local CI (2026-12-21). Silent drives
+/// are still caught, a second later; their detection is tested natively in rt_control's tests
+/// at the shipped map's 10 cycles. The neck is slowed to 0.1 rad/s: it is the one joint that
+/// moves at its limit (pointing at the plate while holding), and a position jump is judged
+/// against that limit. In the VM its frames came in backlogs up to 24 SYNCs late, which the
+/// 3-bit SYNC echo misread by 8 and the jump test called jumps at 1.35 and 0.3 rad/s; the
+/// drive set now chains the echo from frame to frame (`JointFeedback::answered_earliest`), and
+/// the slower neck keeps the margin wide. The torso and arms keep their limits and the path its
+/// speeds.
 pub fn vm_map(base: &HardwareMap) -> HardwareMap {
     let mut map = base.clone();
     map.rt.period_us = 5000;
-    map.rt.feedback_timeout_cycles = 60;
+    map.rt.feedback_timeout_cycles = 200;
     map.rt.max_consecutive_overruns = 100;
     map.rt.tool_path_stale_cycles = 100;
     for d in map.drives.iter_mut() {
