@@ -99,8 +99,7 @@ impl Planner {
                     "search.sheet_floor_margin must be a finite length in metres, got {m}"
                 )));
             }
-            bounds.min_pass_height =
-                map.dough.volume / target.area() - config.search.sheet_floor_margin;
+            bounds.min_pass_height = map.dough.volume / target.area() - m;
         }
         let cost = CostModel::new(&map.plate, target, config.cost.clone())?;
         let actions = ActionLattice::refine(&lut.header.grid, 1, 1);

@@ -253,7 +253,7 @@ impl<T: crate::can::CanTransport> Drives for crate::can::DriveSet<T> {
             emcy: f.last_emcy,
             enabled: f.state == crate::can::Cia402State::OperationEnabled,
             sync_lag: f.sync_lag,
-            answered_earliest: f.received.then_some(f.answered_earliest()),
+            answered_earliest: f.received.then_some(f.answered_earliest),
         }
     }
 

@@ -54,11 +54,15 @@ pub struct JointFeedback {
     /// The echo has 3 bits, so this is the lag modulo 8: a TPDO1 8 or more SYNCs late reads as
     /// up to 7 SYNCs fresher than it is.
     pub sync_lag: u8,
-    /// SYNC echo (0..8) of the last TPDO1.
-    pub sync_echo: u8,
-    /// The earliest master cycle whose SYNC the last TPDO1 can have answered (see
-    /// [`JointFeedback::answered_earliest`]).
-    pub answered_min: u64,
+    /// The earliest master cycle whose SYNC the last TPDO1 can have answered. A drive answers
+    /// SYNCs in order, so the echo's step from its previous TPDO1 (1..=8) counts the SYNCs
+    /// between the two, exactly unless 8 or more TPDO1s in a row were lost: chained from frame
+    /// to frame this stays exact through a backlog that [`JointFeedback::answered_cycle`]
+    /// misreads by 8 (a stalled drive answering a burst of SYNCs 8 or more late, seen in the
+    /// emulated VM). Lost frames only leave it early (by 8 per 8 lost in a row), which widens
+    /// the jump allowance and never faults, until [`DriveSet::clear_faults`] takes the echo's
+    /// reading again.
+    pub answered_earliest: u64,
     /// TPDO1s received late (lag > 0) since start.
     pub late_tpdos: u32,
     /// The position moved more between two TPDO1s than the joint's velocity limit allows
@@ -78,17 +82,6 @@ impl JointFeedback {
     pub fn answered_cycle(&self) -> u64 {
         self.last_rx_cycle.saturating_sub(u64::from(self.sync_lag))
     }
-
-    /// The earliest cycle whose SYNC the last TPDO1 can have answered. A drive answers SYNCs in
-    /// order, so the echo's step from its previous TPDO1 (1..=8) counts the SYNCs between the
-    /// two, exactly unless 8 or more TPDO1s in a row were lost: chained from frame to frame this
-    /// stays exact through a backlog that [`JointFeedback::answered_cycle`] misreads by 8 (a
-    /// stalled drive answering a burst of SYNCs 8 or more late, seen in the emulated VM). Lost
-    /// frames only leave it early (by 8 per 8 lost in a row), which widens the jump allowance and
-    /// never faults, until [`DriveSet::clear_faults`] takes the echo's reading again.
-    pub fn answered_earliest(&self) -> u64 {
-        self.answered_min
-    }
 }
 
 impl Default for JointFeedback {
@@ -103,8 +96,7 @@ impl Default for JointFeedback {
             last_rx_cycle: 0,
             received: false,
             sync_lag: 0,
-            sync_echo: 0,
-            answered_min: 0,
+            answered_earliest: 0,
             late_tpdos: 0,
             position_jump: false,
             nmt: NmtState::PreOperational,
@@ -575,11 +567,11 @@ impl<T: CanTransport> DriveSet<T> {
                 // arrives one cycle apart with several cycles of motion between them).
                 let answered = cycle.saturating_sub(u64::from(sync_lag));
                 let earliest = if fb.received {
-                    let step = match echo.wrapping_sub(fb.sync_echo) & 7 {
+                    let step = match echo.wrapping_sub(statusword::sync_echo(fb.statusword)) & 7 {
                         0 => 8,
                         s => s,
                     };
-                    (fb.answered_min + u64::from(step)).min(answered)
+                    (fb.answered_earliest + u64::from(step)).min(answered)
                 } else {
                     // The first frame answers no SYNC before the first one sent (which `answered`
                     // would count as the cycle after it): the earliest reading of the echo from
@@ -593,7 +585,7 @@ impl<T: CanTransport> DriveSet<T> {
                     // over the most SYNCs that can separate the two frames' answers (the latest
                     // this one can answer, the earliest the last one can), plus a tolerance for
                     // encoder noise and lag.
-                    let syncs = answered.saturating_sub(fb.answered_min).max(1);
+                    let syncs = answered.saturating_sub(fb.answered_earliest).max(1);
                     let allowed = d.max_velocity * 1.5 * syncs as f64 * self.period_s
                         + self.limits.jump_tolerance;
                     if (position - fb.position).abs() > allowed {
@@ -601,8 +593,7 @@ impl<T: CanTransport> DriveSet<T> {
                     }
                 }
                 fb.sync_lag = sync_lag;
-                fb.sync_echo = echo;
-                fb.answered_min = earliest;
+                fb.answered_earliest = earliest;
                 if fb.sync_lag > 0 {
                     fb.late_tpdos = fb.late_tpdos.saturating_add(1);
                 }
@@ -876,7 +867,7 @@ impl<T: CanTransport> DriveSet<T> {
             fb.late_tpdos = 0;
             // A reset comes with the robot standing, so a bound left early by lost TPDO1s can
             // take the echo's reading again: no motion for a misread backlog to hide.
-            fb.answered_min = fb.answered_cycle();
+            fb.answered_earliest = fb.answered_cycle();
         }
         for s in self.stats.iter_mut() {
             s.bus_off = false;

@@ -517,7 +517,7 @@ fn a_backlog_later_than_the_sync_echo_counts_is_chained_to_the_syncs_it_answers(
         assert_eq!(fb.sync_lag, 2, "the echo reads 10 SYNCs late as 2");
         assert_eq!(fb.answered_cycle(), fb.last_rx_cycle - 2);
         assert_eq!(
-            fb.answered_earliest(),
+            fb.answered_earliest,
             fb.last_rx_cycle - 10,
             "chained from frame to frame, the SYNC answered is exact"
         );
@@ -533,10 +533,10 @@ fn a_backlog_later_than_the_sync_echo_counts_is_chained_to_the_syncs_it_answers(
     assert_eq!(rig.master.check(rig.cycle), Ok(()));
     // The 8 lost answers leave the bound 8 SYNCs early, which only widens the jump allowance,
     // until a fault reset (the robot standing) takes the echo's reading again.
-    assert_eq!(fb.answered_cycle() - fb.answered_earliest(), 8);
+    assert_eq!(fb.answered_cycle() - fb.answered_earliest, 8);
     rig.master.clear_faults();
     let fb = rig.master.feedback()[j];
-    assert_eq!(fb.answered_earliest(), fb.answered_cycle());
+    assert_eq!(fb.answered_earliest, fb.answered_cycle());
     // The same backlog with a 0.05 rad glitch on the fresh frame is still a jump.
     late_then_silent(&mut rig, &mut q);
     rig.emulated(j)
@@ -597,11 +597,11 @@ fn a_drive_whose_first_answers_come_in_a_backlog_is_read_from_the_first_sync_on(
     // The SYNC of counter k goes out in cycle k; its answer reads as cycle k + 1.
     assert_eq!(fb.sync_lag, 1, "the echo reads 9 SYNCs late as 1");
     assert_eq!(fb.answered_cycle(), 12);
-    assert_eq!(fb.answered_earliest(), 4, "the SYNC truly answered");
+    assert_eq!(fb.answered_earliest, 4, "the SYNC truly answered");
     answer(&mut rig, 4..=13, 0.0);
     rig.cycle(&q, false);
     let fb = rig.master.feedback()[j];
-    assert_eq!((fb.sync_lag, fb.answered_earliest()), (0, 14));
+    assert_eq!((fb.sync_lag, fb.answered_earliest), (0, 14));
     assert!(!fb.position_jump, "motion at 0.9 x the limit called a jump");
     // The answers keep coming, one per cycle, and a 0.05 rad glitch is still a jump.
     answer(&mut rig, 14..=14, 0.0);
