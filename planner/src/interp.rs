@@ -26,7 +26,9 @@ use std::f64::consts::PI;
 use hw_config::dough::{wrap_angle, DoughShape};
 
 use crate::lut::Lut;
-use crate::state::{canonicalize, extend, local_angle, resample, Action};
+use crate::state::{
+    canonicalize, canonicalize_refined, extend, local_angle, resample, resample_smooth, Action,
+};
 
 /// Weights and kernel ranges of the interpolation.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -52,6 +54,19 @@ pub struct InterpConfig {
     /// is an option to study, not the default.
     #[serde(default)]
     pub change: bool,
+    /// Blend the neighbours' results along a smooth boundary ([`resample_smooth`]) and find the
+    /// blend's long axis between the rays ([`canonicalize_refined`]), instead of along chords
+    /// with the axis on a ray. Off (the default), a prediction can only turn the dough in whole
+    /// ray steps: from the ball, a pass at 45 degrees leaves the predicted axis at 40, and a
+    /// 45 degree target is then passed along 5 degrees off. Leaving one state out of the shipped
+    /// table it predicts the footprints as well (mean 1 - IoU 0.096 either way). Measured
+    /// 2026-12-21 with `search.round_frame` over 23 targets from the ball: open-loop plans reach
+    /// 19 (21 without either option) and are the same at 0 and 90 degrees and at 45 and 135,
+    /// but closed-loop `stretch` reaches 15 (18 without), losing circles of 0.14, 0.18 and
+    /// 0.20 m at 0.101-0.107 where the default ends at 0.096-0.098. So an option, not the
+    /// default.
+    #[serde(default)]
+    pub smooth_axis: bool,
 }
 
 impl Default for InterpConfig {
@@ -66,6 +81,7 @@ impl Default for InterpConfig {
             h_y: 0.35,
             h_a: step.sqrt() * 1.0001,
             change: false,
+            smooth_axis: false,
         }
     }
 }
@@ -162,7 +178,11 @@ impl Predictor {
             table[t.state][t.action] = Some(i);
             let mut r = t.result.clone();
             r.center = [0.0, 0.0];
-            profiles.push(resample(&r, 0.0, n));
+            profiles.push(if config.smooth_axis {
+                resample_smooth(&r, 0.0, n)
+            } else {
+                resample(&r, 0.0, n)
+            });
         }
         let actions = (0..na)
             .map(|a| {
@@ -302,12 +322,17 @@ impl Predictor {
         } else {
             profile.into_iter().map(|x| x * inv).collect()
         };
-        Ok(canonicalize(DoughShape {
+        let blend = DoughShape {
             center: [cx * inv, cy * inv],
             theta: 0.0,
             radii,
             thickness: h * inv,
-        }))
+        };
+        Ok(if self.config.smooth_axis {
+            canonicalize_refined(blend)
+        } else {
+            canonicalize(blend)
+        })
     }
 
     /// T-bar(y, alpha) in D (eq. 9.10 around eq. 9.13): project y, interpolate, extend.
@@ -373,7 +398,8 @@ mod tests {
             &DoughShape::disk([0.0, 0.0], 0.07, 36, 0.02),
         )
         .unwrap();
-        let p = Predictor::new(b.build(), InterpConfig::default());
+        let lut = b.build();
+        let p = Predictor::new(lut.clone(), InterpConfig::default());
         let nb = p
             .neighbours(&DoughShape::disk([0.0, 0.0], 0.05, 36, 0.03))
             .unwrap();
@@ -384,6 +410,26 @@ mod tests {
         for k in 0..36 {
             let a = out.ray_angle(k);
             assert!((out.radius_at(a) - r.radius_at(a)).abs() < 1e-9);
+        }
+        assert!((out.center[0] - 0.004).abs() < 1e-12);
+        // With smooth_axis the axis is found between those rays (0.2 rad is 11.5 degrees) and the
+        // boundary follows the entry's to a fraction of a millimetre.
+        let smooth = InterpConfig {
+            smooth_axis: true,
+            ..InterpConfig::default()
+        };
+        let p = Predictor::new(lut, smooth);
+        let out = p.predict_local(&nb, 0.012, 45f64.to_radians()).unwrap();
+        let dth = wrap_angle(out.theta - 0.2).abs();
+        assert!(dth.min(PI - dth) < 0.01, "theta {}", out.theta);
+        for k in 0..36 {
+            let a = out.ray_angle(k);
+            assert!(
+                (out.radius_at(a) - r.radius_at(a)).abs() < 1e-4,
+                "ray {k}: {} vs {}",
+                out.radius_at(a),
+                r.radius_at(a)
+            );
         }
         assert!((out.center[0] - 0.004).abs() < 1e-12);
     }

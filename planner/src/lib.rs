@@ -102,12 +102,23 @@ impl Planner {
             bounds.min_pass_height = map.dough.volume / target.area() - m;
         }
         let cost = CostModel::new(&map.plate, target, config.cost.clone())?;
-        let actions = ActionLattice::refine(&lut.header.grid, 1, 1);
-        let fine = ActionLattice::refine(
-            &lut.header.grid,
-            config.search.fine_angle_subdivisions,
-            config.search.fine_height_subdivisions,
-        );
+        let round = if config.search.round_frame {
+            search::ROUND_ELONGATION
+        } else {
+            0.0
+        };
+        let actions = ActionLattice {
+            round_elongation: round,
+            ..ActionLattice::refine(&lut.header.grid, 1, 1)
+        };
+        let fine = ActionLattice {
+            round_elongation: round,
+            ..ActionLattice::refine(
+                &lut.header.grid,
+                config.search.fine_angle_subdivisions,
+                config.search.fine_height_subdivisions,
+            )
+        };
         Ok(Planner {
             fine_actions: (fine != actions).then_some(fine),
             actions,

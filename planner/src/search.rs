@@ -14,7 +14,7 @@ use hw_config::plate::PlateConfig;
 use crate::cost::{Cost, CostModel};
 use crate::interp::{sim_x, InterpError, Predictor};
 use crate::lut::ActionGrid;
-use crate::state::Action;
+use crate::state::{elongation, resample_smooth, Action};
 
 /// Why no plan could be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -177,6 +177,12 @@ pub struct SearchConfig {
     /// The floor's distance below the target's sheet thickness, metres; default 2 mm, one step
     /// of the height grid.
     pub sheet_floor_margin: f64,
+    /// Measure a round dough's local angles from the target's long axis
+    /// ([`ActionLattice::round_elongation`]): off by default, see [`InterpConfig::smooth_axis`]
+    /// for what the two together were measured to do (the chapter's frame is the longest ray).
+    ///
+    /// [`InterpConfig::smooth_axis`]: crate::interp::InterpConfig::smooth_axis
+    pub round_frame: bool,
 }
 
 impl Default for SearchConfig {
@@ -189,6 +195,7 @@ impl Default for SearchConfig {
             fine_height_subdivisions: 1,
             sheet_floor: true,
             sheet_floor_margin: 0.002,
+            round_frame: false,
         }
     }
 }
@@ -214,6 +221,27 @@ pub struct ScoreTable {
 /// How far above the dough's thickness a pin height still counts as touching it, metres: the
 /// thickness is a mean (volume over area, or from depth), and rims stand higher.
 pub const ABOVE_DOUGH_MARGIN: f64 = 0.002;
+
+/// With [`SearchConfig::round_frame`], a dough whose elongation ([`elongation`]) is at most this
+/// has no direction of its own: its
+/// longest ray is wherever the boundary happens to bulge (the ball: every ray ties). The grid's
+/// local angles are measured from that ray, so such a state would be offered passes at directions
+/// that owe everything to the bulge, none of them along the target's axis unless by chance. A
+/// disk is the same state in every frame (eq. 9.10 with chi unchanged), so a decision on it
+/// can measure the local angles from the target's long axis instead.
+pub const ROUND_ELONGATION: f64 = 1.03;
+
+/// `y` described from the direction `theta`: the same boundary, its rays starting there (the
+/// longest of them kept first).
+fn reframed(y: &DoughShape, theta: f64) -> DoughShape {
+    let mut radii = resample_smooth(y, theta, y.radii.len());
+    radii[0] = radii.iter().cloned().fold(0.0, f64::max);
+    DoughShape {
+        theta: wrap_angle(theta),
+        radii,
+        ..y.clone()
+    }
+}
 
 /// Counts of grid actions left out of a decision, by reason.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -313,6 +341,10 @@ pub struct ActionLattice {
     pub heights_m: Vec<f64>,
     /// Local angles (relative to the longest ray), degrees, ascending over one turn.
     pub angles_deg: Vec<f64>,
+    /// A dough at most this elongated has its local angles measured from the target's long
+    /// axis, not from its longest ray ([`ROUND_ELONGATION`] with `search.round_frame`; 0 is off,
+    /// the chapter's frame).
+    pub round_elongation: f64,
 }
 
 impl ActionLattice {
@@ -345,6 +377,7 @@ impl ActionLattice {
         ActionLattice {
             heights_m,
             angles_deg,
+            round_elongation: 0.0,
         }
     }
 }
@@ -364,6 +397,13 @@ impl Problem<'_> {
         cost_y: &Cost,
     ) -> Result<(Vec<Child>, ScoreTable), InterpError> {
         let grid = self.actions;
+        let framed;
+        let y = if grid.round_elongation > 0.0 && elongation(y) <= grid.round_elongation {
+            framed = reframed(y, self.cost.target().theta);
+            &framed
+        } else {
+            y
+        };
         let nb = self.predictor.neighbours(y)?;
         let (nh, na) = (grid.heights_m.len(), grid.angles_deg.len());
         let mut table = ScoreTable {
@@ -599,6 +639,7 @@ mod tests {
     use super::*;
     use crate::cost::CostConfig;
     use crate::interp::InterpConfig;
+    use std::f64::consts::PI;
 
     fn setup(target: &DoughShape) -> (Predictor, CostModel, Bounds, ActionLattice) {
         let ball = DoughShape::ball(300e-6, 36);
@@ -778,6 +819,52 @@ mod tests {
     }
 
     #[test]
+    fn a_round_dough_is_framed_on_the_targets_axis_and_a_long_one_on_its_own() {
+        // The target's axis, 0.5 rad (28.6 degrees), is no multiple of the grid's 45 degrees.
+        let axis = 0.5;
+        let target = DoughShape::ellipse([0.0, 0.0], 0.11, 0.07, axis, 36, 0.01);
+        let (p, c, b, mut l) = setup(&target);
+        let ball = DoughShape::ball(300e-6, 36);
+        let chapter = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+            actions: &l,
+        };
+        // Off (the default): the ball's own frame, theta 0.
+        let (_, table) = chapter.decide(&ball).unwrap();
+        assert_eq!(table.theta, 0.0);
+        l.round_elongation = ROUND_ELONGATION;
+        let pr = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+            actions: &l,
+        };
+        let on_grid_from = |angle: f64, frame: f64| {
+            let steps = wrap_angle(angle - frame) / (PI / 4.0);
+            (steps - steps.round()).abs() < 1e-9
+        };
+        // The ball (theta 0, every ray the same): its passes are offered along the target's axis
+        // and every 45 degrees from it, not from its own theta.
+        let (best, table) = pr.decide(&ball).unwrap();
+        assert!((table.theta - axis).abs() < 1e-12, "frame {}", table.theta);
+        let best = best.unwrap();
+        assert!(
+            on_grid_from(best.action.angle, axis),
+            "{}",
+            best.action.angle
+        );
+        assert!(!on_grid_from(best.action.angle, 0.0));
+        // An elongated dough keeps its own frame, its longest ray.
+        let long = DoughShape::ellipse([0.0, 0.0], 0.09, 0.06, 1.0, 36, 0.015);
+        assert!(elongation(&long) > ROUND_ELONGATION);
+        let (best, table) = pr.decide(&long).unwrap();
+        assert!((table.theta - 1.0).abs() < 1e-12, "frame {}", table.theta);
+        assert!(on_grid_from(best.unwrap().action.angle, 1.0));
+    }
+
+    #[test]
     fn a_refined_lattice_subdivides_every_step_and_wraps_the_angles_round_the_turn() {
         let g = ActionGrid::default();
         let l = ActionLattice::refine(&g, 5, 4);
@@ -799,7 +886,8 @@ mod tests {
             ActionLattice::refine(&g, 1, 0),
             ActionLattice {
                 heights_m: g.heights_m.clone(),
-                angles_deg: g.angles_deg.clone()
+                angles_deg: g.angles_deg.clone(),
+                round_elongation: 0.0,
             }
         );
         // A grid that does not go round the turn is not wrapped.

@@ -46,6 +46,50 @@ pub fn canonicalize(mut s: DoughShape) -> DoughShape {
     s
 }
 
+/// Like [`canonicalize`], but the longest direction is found between the rays: a parabola through
+/// the longest ray and its two neighbours gives its angle, and the boundary is resampled along
+/// rays from there (periodic Catmull-Rom in angle, exact on a disk). A blend of boundaries along
+/// fixed directions (eq. 9.13's average) otherwise comes out with theta on those directions, so a
+/// prediction could only turn the dough in whole ray steps: a pass at 45 degrees from a ball was
+/// predicted to leave the long axis at 40 with 36 rays, and every later pass along that axis
+/// missed a 45 degree target by 5 degrees.
+pub fn canonicalize_refined(s: DoughShape) -> DoughShape {
+    let n = s.radii.len();
+    if n < 3 {
+        return canonicalize(s);
+    }
+    let r = &s.radii;
+    let (k, _) =
+        r.iter().enumerate().fold(
+            (0, f64::NEG_INFINITY),
+            |b, (i, &x)| if x > b.1 { (i, x) } else { b },
+        );
+    let (rm, r0, rp) = (r[(k + n - 1) % n], r[k], r[(k + 1) % n]);
+    let den = rm - 2.0 * r0 + rp;
+    // The vertex, in ray steps from ray k towards ray k + 1 (clockwise).
+    let shift = if den < 0.0 {
+        (0.5 * (rm - rp) / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    if shift == 0.0 {
+        return canonicalize(s);
+    }
+    let start = k as f64 + shift;
+    let mut radii: Vec<f64> = (0..n)
+        .map(|j| periodic_catmull_rom(r, start + j as f64))
+        .collect();
+    // The parabola's peak is the longest ray; keep radii[0] the longest whatever the cubic says.
+    let peak = r0 + 0.25 * (rp - rm) * shift;
+    let longest = radii.iter().cloned().fold(peak, f64::max);
+    radii[0] = longest;
+    DoughShape {
+        theta: wrap_angle(s.theta - start * 2.0 * PI / n as f64),
+        radii,
+        ..s
+    }
+}
+
 /// Extension of eq. 9.10: the result `local` of a transition computed in the local frame of `y`,
 /// expressed in D.
 pub fn extend(y: &DoughShape, local: &DoughShape) -> DoughShape {
@@ -76,12 +120,45 @@ pub fn to_local(y: &DoughShape, y_next: &DoughShape) -> DoughShape {
 }
 
 /// Radii of `s` resampled along the rays of a state with angle `theta0` (`n` rays, clockwise from
-/// `theta0`): the same boundary described in another frame.
+/// `theta0`): the same boundary described in another frame, the chords between ray tips
+/// ([`DoughShape::radius_at`]) between the rays.
 pub fn resample(s: &DoughShape, theta0: f64, n: usize) -> Vec<f64> {
     let dt = 2.0 * PI / n as f64;
     (0..n)
         .map(|k| s.radius_at(theta0 - k as f64 * dt))
         .collect()
+}
+
+/// [`resample`] along a smooth boundary: between its rays the boundary is the
+/// periodic Catmull-Rom curve through the ray tips (in angle), not the chords between them: the
+/// rays were measured on a smooth boundary, and near the tip of a long shape a chord sags inside
+/// it (0.8 % of the long radius 5 degrees off the axis of a 0.09 x 0.06 m ellipse on 36 rays,
+/// against 0.03 % for the curve). Exact on a disk.
+pub fn resample_smooth(s: &DoughShape, theta0: f64, n: usize) -> Vec<f64> {
+    let dt = 2.0 * PI / n as f64;
+    let own = s.ray_step();
+    (0..n)
+        .map(|k| {
+            let from0 = (s.theta - (theta0 - k as f64 * dt)).rem_euclid(2.0 * PI);
+            periodic_catmull_rom(&s.radii, from0 / own)
+        })
+        .collect()
+}
+
+/// The periodic Catmull-Rom curve through `r` at the fractional index `x` (non-negative).
+fn periodic_catmull_rom(r: &[f64], x: f64) -> f64 {
+    let n = r.len() as i64;
+    let i = x.floor();
+    let t = x - i;
+    let i = i as i64;
+    let p = |j: i64| r[j.rem_euclid(n) as usize];
+    let (p0, p1, p2, p3) = (p(i - 1), p(i), p(i + 1), p(i + 2));
+    let v = 0.5
+        * (2.0 * p1
+            + (p2 - p0) * t
+            + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * t * t
+            + (3.0 * (p1 - p2) + p3 - p0) * t * t * t);
+    v.max(0.0)
 }
 
 /// Elongation of a shape: the longest ray over the ray perpendicular to it (1 for a disk). The
@@ -112,6 +189,60 @@ mod tests {
         for (a, b) in back.radii.iter().zip(&e.radii) {
             assert!((a - b).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn refined_canonicalising_finds_the_long_axis_between_the_rays() {
+        // An ellipse whose long axis lies between two rays, described along rays that start
+        // elsewhere: the refined theta is the axis to a fraction of a ray step, the radii are the
+        // ellipse's along the new rays, and a disk is left as it is.
+        let n = 36;
+        let (a, b, axis) = (0.09, 0.06, 45f64.to_radians());
+        let truth = DoughShape::ellipse([0.0, 0.0], a, b, axis, n, 0.01);
+        let blend = DoughShape {
+            theta: 0.0,
+            radii: resample_smooth(&truth, 0.0, n),
+            ..truth.clone()
+        };
+        // Resampling half a ray step off the ellipse's own rays follows the ellipse, where the
+        // chords between its ray tips sag inside it near the tips.
+        let half = truth.theta - PI / n as f64;
+        let exact: Vec<f64> = (0..n)
+            .map(|k| {
+                let p = half - k as f64 * 2.0 * PI / n as f64 - axis;
+                a * b / ((b * p.cos()).powi(2) + (a * p.sin()).powi(2)).sqrt()
+            })
+            .collect();
+        let worst = |got: &[f64]| {
+            got.iter()
+                .zip(&exact)
+                .map(|(g, e)| (g - e).abs())
+                .fold(0.0, f64::max)
+        };
+        let chords: Vec<f64> = (0..n)
+            .map(|k| truth.radius_at(half - k as f64 * 2.0 * PI / n as f64))
+            .collect();
+        assert!(worst(&resample_smooth(&truth, half, n)) < 5e-4 * a);
+        assert!(worst(&chords) > 5e-3 * a);
+        let plain = canonicalize(blend.clone());
+        let refined = canonicalize_refined(blend);
+        let off = |s: &DoughShape| {
+            let d = wrap_angle(s.theta - axis).abs();
+            d.min(PI - d)
+        };
+        assert!(off(&plain) > 4f64.to_radians(), "{}", plain.theta);
+        assert!(off(&refined) < 0.5f64.to_radians(), "{}", refined.theta);
+        for k in 0..n {
+            let exact = truth.radius_at(refined.ray_angle(k));
+            assert!(
+                (refined.radii[k] - exact).abs() < 1e-3 * a,
+                "ray {k}: {} vs {exact}",
+                refined.radii[k]
+            );
+        }
+        assert!(refined.radii.iter().all(|&x| x <= refined.radii[0]));
+        let disk = DoughShape::disk([0.0, 0.0], 0.05, n, 0.02);
+        assert_eq!(canonicalize_refined(disk.clone()), disk);
     }
 
     #[test]
