@@ -359,6 +359,10 @@ pub struct SimStats {
     pub wall_projections: u64,
     /// Neighbours dropped because a list was full.
     pub neighbour_overflows: u64,
+    /// Largest particle speed at the end of any step (m/s): a viscous dough pressed by a pin
+    /// moving at u never gets far above u, so this is how a caller sees a blow-up before the
+    /// positions stop being finite.
+    pub max_speed: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -771,6 +775,16 @@ impl Sim {
         });
     }
 
+    /// The particle speed below which a fraction `q` (0..=1) of the particles move (m/s).
+    pub fn speed_quantile(&self, q: f64) -> f64 {
+        let mut speeds: Vec<f64> = self.v.iter().map(|v| v.norm()).collect();
+        if speeds.is_empty() {
+            return 0.0;
+        }
+        let k = ((speeds.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
+        *speeds.select_nth_unstable_by(k, f64::total_cmp).1
+    }
+
     /// Time step for the current velocities (CFL on the particles and on the wall velocities
     /// where particles touch a wall: the top of a rolling pin moves at twice its speed but never
     /// touches the dough, so it must not shrink the step), within the bounds.
@@ -866,6 +880,12 @@ impl Sim {
             })
             .sum();
         self.stats.wall_projections += projections;
+        let vmax = self
+            .v
+            .iter()
+            .map(|v| v.norm_squared())
+            .fold(0.0f64, f64::max);
+        self.stats.max_speed = self.stats.max_speed.max(vmax.sqrt());
         for w in &mut self.walls {
             w.advance(dt);
         }
@@ -1510,6 +1530,22 @@ mod tests {
         // Unresisted, it would grow by exp(3 eps t) - 1 = 16 %; the plate's friction and the
         // surface slow it, and with the pressure clamped at zero it still opened by 3.3 %.
         assert!((v / vol - 1.0).abs() < 0.01, "volume {v} vs {vol}");
+    }
+
+    #[test]
+    fn the_speed_quantile_orders_the_particles_by_speed() {
+        let params = two_mm();
+        let pts = block(&params, 10, 1, 1);
+        let mut sim = Sim::new(params, pts, 1e-3, vec![plate()]).unwrap();
+        assert_eq!(sim.speed_quantile(0.9), 0.0);
+        // Speeds 0, 1, ..., 9 m/s in scrambled order and directions.
+        for (i, v) in sim.v.iter_mut().enumerate() {
+            let s = ((i * 7) % 10) as f64;
+            *v = V3::new(0.6, -0.8, 0.0) * s;
+        }
+        assert!((sim.speed_quantile(0.0) - 0.0).abs() < 1e-12);
+        assert!((sim.speed_quantile(0.9) - 8.0).abs() < 1e-12);
+        assert!((sim.speed_quantile(1.0) - 9.0).abs() < 1e-12);
     }
 
     #[test]

@@ -42,6 +42,50 @@ pub enum TransitionError {
     /// A bad action.
     #[error("action height {0} m is not positive")]
     BadAction(f64),
+    /// The particles blew up (a time step too long for the pin's contact) and no shorter step
+    /// in [`STEP_RETRIES`] halvings kept them in hand.
+    #[error(
+        "the pass diverged at t = {time:.3} s: 90 % of the particles under {p90_speed:.2} m/s, \
+         limit {limit:.2} m/s (pin {pin_speed} m/s), after {retries} shorter-step retries"
+    )]
+    Diverged {
+        /// Simulated time of the last try when it was stopped, s.
+        time: f64,
+        /// Speed under which 90 % of the particles moved then, m/s.
+        p90_speed: f64,
+        /// The limit, [`DIVERGED_SPEED_FACTOR`] times the pin speed, m/s.
+        limit: f64,
+        /// The scenario's pin speed, m/s.
+        pin_speed: f64,
+        /// Retries with halved steps made before giving up.
+        retries: u32,
+    },
+}
+
+/// A pass is stopped as diverged when 90 % of the particles are not all slower than this many
+/// times the pin speed. A dough of 250 Pa s squeezed by a pin at u moves at about u (the
+/// 90th-percentile speed peaked at 0.7u to 2.6u over the healthy passes measured); the blow-up this guards
+/// against (the plant's 2.5 mm particles, 12 mm at 140 degrees on a 14 mm slab, 8 ms steps)
+/// reached 230u and threw half the dough 0.7 m off the plate, and the describer kept it as dough.
+/// The 90th percentile, not the maximum: one particle squirting out at the pin's contact reaches
+/// 100u in healthy passes too.
+pub const DIVERGED_SPEED_FACTOR: f64 = 10.0;
+
+/// How often a diverged pass is rerun with the CFL number and the longest step halved.
+pub const STEP_RETRIES: u32 = 2;
+
+/// One try at a pass diverged: (simulated time, 90th-percentile speed).
+struct Blowup(f64, f64);
+
+enum TryError {
+    Blowup(Blowup),
+    Other(TransitionError),
+}
+
+impl<E: Into<TransitionError>> From<E> for TryError {
+    fn from(e: E) -> Self {
+        TryError::Other(e.into())
+    }
 }
 
 /// What a transition produced.
@@ -71,6 +115,9 @@ pub struct TransitionOutcome {
     pub volume_error: f64,
     /// Particle count.
     pub particles: usize,
+    /// Reruns with halved steps before the pass stayed in hand (0: the scenario's solver
+    /// settings as they are).
+    pub step_retries: u32,
 }
 
 /// Particles for a start shape on a lattice of `spacing`; returns positions and the volume the
@@ -386,6 +433,10 @@ fn box_blur(g: &mut ScalarGrid, w: usize) {
 }
 
 /// Simulates `action` on `start` with the scenario's solver, pin and rest time.
+///
+/// A pass that blows up (see [`DIVERGED_SPEED_FACTOR`]) is rerun from the start with the CFL
+/// number and the longest time step halved, up to [`STEP_RETRIES`] times; the outcome says how
+/// many reruns it took ([`TransitionOutcome::step_retries`]) and the solver settings used.
 pub fn simulate_transition(
     scn: &Scenario,
     start: &InitialShape,
@@ -396,12 +447,56 @@ pub fn simulate_transition(
         return Err(TransitionError::BadAction(action.height));
     }
     let t0 = Instant::now();
-    let sp = &scn.solver;
+    let mut solver = scn.solver.clone();
+    let mut retries = 0;
+    loop {
+        match try_pass(scn, &solver, start, action) {
+            Ok(mut out) => {
+                out.step_retries = retries;
+                out.wall_seconds = t0.elapsed().as_secs_f64();
+                return Ok(out);
+            }
+            Err(TryError::Other(e)) => return Err(e),
+            Err(TryError::Blowup(Blowup(time, p90_speed))) if retries == STEP_RETRIES => {
+                return Err(TransitionError::Diverged {
+                    time,
+                    p90_speed,
+                    limit: DIVERGED_SPEED_FACTOR * scn.pin.speed,
+                    pin_speed: scn.pin.speed,
+                    retries,
+                })
+            }
+            Err(TryError::Blowup(_)) => {
+                retries += 1;
+                solver.cfl *= 0.5;
+                solver.dt_max = (solver.dt_max * 0.5).max(solver.dt_min);
+            }
+        }
+    }
+}
+
+/// One try at [`simulate_transition`] with the solver settings `sp`.
+fn try_pass(
+    scn: &Scenario,
+    sp: &crate::sph::SolverParams,
+    start: &InitialShape,
+    action: Action,
+) -> Result<TransitionOutcome, TryError> {
+    let t0 = Instant::now();
     let s = sp.spacing();
     let (pts, volume) = particles_for_turned(start, s, scn.lattice_turn_deg.to_radians());
     if pts.is_empty() {
         return Err(SolverError::NoParticles.into());
     }
+    let limit = DIVERGED_SPEED_FACTOR * scn.pin.speed;
+    let step = |sim: &mut Sim, dt: f64| -> Result<(), TryError> {
+        sim.step_dt(dt)?;
+        let p90 = sim.speed_quantile(0.9);
+        if p90 > limit {
+            return Err(TryError::Blowup(Blowup(sim.time, p90)));
+        }
+        Ok(())
+    };
     let start_state = describe_particles(&pts, s, scn.n_radii, volume, scn.smooth_footprint)?;
     let plate = Wall::Plane {
         point: V3::zeros(),
@@ -448,7 +543,7 @@ pub fn simulate_transition(
             break;
         }
         let dt = sim.next_dt().min(remaining / u).max(sp.dt_min);
-        sim.step_dt(dt)?;
+        step(&mut sim, dt)?;
     }
     if let Wall::Cylinder {
         center,
@@ -477,13 +572,13 @@ pub fn simulate_transition(
             break;
         }
         let dt = sim.next_dt().min(remaining / u).max(sp.dt_min);
-        sim.step_dt(dt)?;
+        step(&mut sim, dt)?;
     }
     sim.walls.truncate(1);
     let t_end = sim.time + scn.pin.rest_time;
     while sim.time < t_end {
         let dt = sim.next_dt().min(t_end - sim.time).max(sp.dt_min);
-        sim.step_dt(dt)?;
+        step(&mut sim, dt)?;
     }
     let body = main_body(&sim.x, s);
     let debris = sim.len() - body.len();
@@ -503,6 +598,7 @@ pub fn simulate_transition(
         sim_time: sim.time,
         wall_seconds: t0.elapsed().as_secs_f64(),
         volume_error,
+        step_retries: 0,
     })
 }
 
@@ -769,5 +865,77 @@ mod tests {
             },
         );
         assert!(matches!(e, Err(TransitionError::BadAction(_))));
+    }
+
+    #[test]
+    fn a_pass_that_keeps_blowing_up_is_refused_after_the_retries() {
+        // A pin at 1 mm/s puts the limit at 1 cm/s: the ball falling onto the plate for one
+        // 8 ms step already moves faster, on every try.
+        let mut scn = Scenario::default();
+        scn.solver.particle_radius = 0.005;
+        scn.pin.speed = 1e-3;
+        let e = simulate_transition(
+            &scn,
+            &InitialShape::Ball { volume: 100e-6 },
+            Action {
+                height: 0.02,
+                angle: 0.0,
+            },
+        );
+        match e {
+            Err(TransitionError::Diverged {
+                p90_speed,
+                limit,
+                retries,
+                ..
+            }) => {
+                assert_eq!(retries, STEP_RETRIES);
+                assert!(p90_speed > limit, "{p90_speed} {limit}");
+                assert!((limit - DIVERGED_SPEED_FACTOR * 1e-3).abs() < 1e-12);
+            }
+            other => panic!(
+                "expected a divergence, got {:?}",
+                other.map(|o| o.step_retries)
+            ),
+        }
+    }
+
+    #[test]
+    fn the_plants_blown_up_pass_is_rerun_with_shorter_steps_and_the_dough_stays_on_the_plate() {
+        // Seen in `rodyman stretch --target circle:0.17`: the plant (the LUT's scenario at 2.5 mm
+        // particles) rolls 14 mm at -45 degrees on the ball, then 12 mm at 140 degrees on the
+        // slab. With 8 ms steps the second pass threw half the particles 0.6-0.8 m along its
+        // axis (90th-percentile speed 46 m/s) and the describer reported 0.8 m rays.
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/default_lut.toml");
+        let mut scn = Scenario::from_file(std::path::Path::new(path)).unwrap();
+        scn.solver.particle_radius = 0.0025;
+        let pass = |start: &InitialShape, height: f64, deg: f64| {
+            simulate_transition(
+                &scn,
+                start,
+                Action {
+                    height,
+                    angle: f64::to_radians(deg),
+                },
+            )
+            .unwrap()
+        };
+        let first = pass(&InitialShape::Ball { volume: 300e-6 }, 0.014, -45.0);
+        assert_eq!(first.step_retries, 0);
+        let slab = InitialShape::State {
+            state: first.result.clone(),
+        };
+        let second = pass(&slab, 0.012, 140.0);
+        assert!(second.step_retries >= 1, "the first try was not caught");
+        // A 12 mm pass on a ~14 mm slab of 9 cm radius spreads it by a few centimetres at most.
+        let c = second.result.center;
+        let far = second
+            .after
+            .iter()
+            .map(|p| (p.x - c[0]).hypot(p.y - c[1]))
+            .fold(0.0, f64::max);
+        assert!(far < 0.16, "a particle {far} m from the centre");
+        assert!(second.result.radii.iter().all(|&r| r < 0.16));
+        assert!(second.stats.max_speed < 20.0 * scn.pin.speed);
     }
 }

@@ -188,13 +188,14 @@ impl World {
             .with_context(|| format!("SPH pass {} failed", self.passes + 1))?;
         self.passes += 1;
         eprintln!(
-            "[plant] pass {}: height {:.1} mm, angle {:.0} deg -> {} particles, {:.1} s of dough in {:.1} s",
+            "[plant] pass {}: height {:.1} mm, angle {:.0} deg -> {} particles, {:.1} s of dough in {:.1} s{}",
             self.passes,
             action.height * 1e3,
             action.angle.to_degrees(),
             outcome.particles,
             outcome.sim_time,
-            t.elapsed().as_secs_f64()
+            t.elapsed().as_secs_f64(),
+            super::stretch::retried(outcome.step_retries)
         );
         let spacing = self.scenario.solver.spacing();
         let hf = height_field(&outcome.after, spacing, 0.40, 0.30);

@@ -212,13 +212,14 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         plant_shape = InitialShape::State { state: y.clone() };
         let ca = planner.cost.cost(&y);
         eprintln!(
-            "stretch: action {done}: height {:.1} mm, angle {:.1} deg: cost {:.3} (predicted {:.3}), IoU {:.3}, {:.1} s SPH",
+            "stretch: action {done}: height {:.1} mm, angle {:.1} deg: cost {:.3} (predicted {:.3}), IoU {:.3}, {:.1} s SPH{}",
             step.action.height * 1e3,
             step.action.angle.to_degrees(),
             ca.raw,
             step.cost.raw,
             ca.iou,
-            t0.elapsed().as_secs_f64()
+            t0.elapsed().as_secs_f64(),
+            retried(out.step_retries)
         );
         costs.push(ca.raw);
         ious.push(ca.iou);
@@ -248,6 +249,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             "state": y,
             "monitor": decision,
             "sph_seconds": out.wall_seconds,
+            "sph_step_retries": out.step_retries,
             "volume_error": out.volume_error,
         }));
         figures::cost_iou(
@@ -287,4 +289,12 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         }))?
     );
     Ok(())
+}
+
+/// What a log line adds when the SPH pass had to be rerun with shorter steps.
+pub(crate) fn retried(step_retries: u32) -> String {
+    match step_retries {
+        0 => String::new(),
+        n => format!(" (the pass blew up and was rerun with {n}x halved steps)"),
+    }
 }
