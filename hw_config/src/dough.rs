@@ -58,6 +58,30 @@ pub struct DoughShape {
     pub thickness: f64,
 }
 
+/// The peak of a periodic sequence, found between its samples: the index `k` of the largest
+/// value and the vertex of the parabola through it and its two neighbours, as a shift in samples
+/// from `k` towards `k + 1` (within +-0.5; 0 where the three do not bend down). Empty or short
+/// sequences give (0, 0).
+pub fn periodic_peak(values: &[f64]) -> (usize, f64) {
+    let n = values.len();
+    let (k, _) =
+        values.iter().enumerate().fold(
+            (0, f64::NEG_INFINITY),
+            |b, (i, &x)| if x > b.1 { (i, x) } else { b },
+        );
+    if n < 3 {
+        return (k, 0.0);
+    }
+    let (rm, r0, rp) = (values[(k + n - 1) % n], values[k], values[(k + 1) % n]);
+    let den = rm - 2.0 * r0 + rp;
+    let shift = if den < 0.0 {
+        (0.5 * (rm - rp) / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    (k, shift)
+}
+
 /// Wraps an angle into (-pi, pi].
 pub fn wrap_angle(a: f64) -> f64 {
     let mut x = a.rem_euclid(2.0 * PI);
@@ -309,17 +333,7 @@ impl DoughShape {
         let fan: Vec<f64> = (0..FAN)
             .map(|i| grid.outer_crossing(center, 2.0 * PI * i as f64 / FAN as f64))
             .collect();
-        let (ib, _) = fan
-            .iter()
-            .enumerate()
-            .fold((0, -1.0), |b, (i, &r)| if r > b.1 { (i, r) } else { b });
-        let (rm, r0, rp) = (fan[(ib + FAN - 1) % FAN], fan[ib], fan[(ib + 1) % FAN]);
-        let den = rm - 2.0 * r0 + rp;
-        let shift = if den < 0.0 {
-            (0.5 * (rm - rp) / den).clamp(-0.5, 0.5)
-        } else {
-            0.0
-        };
+        let (ib, shift) = periodic_peak(&fan);
         let theta = wrap_angle(2.0 * PI * (ib as f64 + shift) / FAN as f64);
         let dt = 2.0 * PI / n as f64;
         let mut radii: Vec<f64> = (0..n)
@@ -500,6 +514,38 @@ impl ScalarGrid {
             .sum::<f64>()
             * self.cell
             * self.cell
+    }
+}
+
+#[cfg(test)]
+mod peak_tests {
+    use super::periodic_peak;
+
+    #[test]
+    fn the_peak_of_sampled_parabolas_is_their_vertex_also_across_the_wrap() {
+        // f(i) = 10 - (i - v)^2 sampled on 0..8: the vertex v comes back exactly.
+        let f = |v: f64| {
+            (0..8)
+                .map(|i| 10.0 - (i as f64 - v).powi(2))
+                .collect::<Vec<_>>()
+        };
+        let (k, s) = periodic_peak(&f(3.3));
+        assert_eq!(k, 3);
+        assert!((s - 0.3).abs() < 1e-12, "{s}");
+        // Periodic: a peak 0.2 samples before sample 0 sits between samples 7 and 0.
+        let wrapped: Vec<f64> = (0..8)
+            .map(|i| {
+                let d = (i as f64 + 0.2 + 4.0).rem_euclid(8.0) - 4.0;
+                10.0 - d * d
+            })
+            .collect();
+        let (k, s) = periodic_peak(&wrapped);
+        assert_eq!(k, 0);
+        assert!((s + 0.2).abs() < 1e-12, "{s}");
+        // Flat or too short: no shift.
+        assert_eq!(periodic_peak(&[1.0; 5]), (0, 0.0));
+        assert_eq!(periodic_peak(&[1.0, 2.0]), (1, 0.0));
+        assert_eq!(periodic_peak(&[]), (0, 0.0));
     }
 }
 

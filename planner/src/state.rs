@@ -8,7 +8,7 @@
 
 use std::f64::consts::PI;
 
-use hw_config::dough::{wrap_angle, DoughShape};
+use hw_config::dough::{periodic_peak, wrap_angle, DoughShape};
 
 /// A rolling action of eq. 9.8 in the plate frame D: the pin at `height` above the plate travels
 /// in direction `angle` (radians from +x of D) through the dough's area centroid, its axis
@@ -59,19 +59,9 @@ pub fn canonicalize_refined(s: DoughShape) -> DoughShape {
         return canonicalize(s);
     }
     let r = &s.radii;
-    let (k, _) =
-        r.iter().enumerate().fold(
-            (0, f64::NEG_INFINITY),
-            |b, (i, &x)| if x > b.1 { (i, x) } else { b },
-        );
-    let (rm, r0, rp) = (r[(k + n - 1) % n], r[k], r[(k + 1) % n]);
-    let den = rm - 2.0 * r0 + rp;
     // The vertex, in ray steps from ray k towards ray k + 1 (clockwise).
-    let shift = if den < 0.0 {
-        (0.5 * (rm - rp) / den).clamp(-0.5, 0.5)
-    } else {
-        0.0
-    };
+    let (k, shift) = periodic_peak(r);
+    let (rm, r0, rp) = (r[(k + n - 1) % n], r[k], r[(k + 1) % n]);
     if shift == 0.0 {
         return canonicalize(s);
     }
