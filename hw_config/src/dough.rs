@@ -518,8 +518,8 @@ impl ScalarGrid {
 }
 
 #[cfg(test)]
-mod peak_tests {
-    use super::periodic_peak;
+mod tests {
+    use super::*;
 
     #[test]
     fn the_peak_of_sampled_parabolas_is_their_vertex_also_across_the_wrap() {
@@ -547,11 +547,6 @@ mod peak_tests {
         assert_eq!(periodic_peak(&[1.0, 2.0]), (1, 0.0));
         assert_eq!(periodic_peak(&[]), (0, 0.0));
     }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
 
     #[test]
     fn a_disk_has_equal_radii_and_the_disk_area() {

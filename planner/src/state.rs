@@ -54,17 +54,15 @@ pub fn canonicalize(mut s: DoughShape) -> DoughShape {
 /// predicted to leave the long axis at 40 with 36 rays, and every later pass along that axis
 /// missed a 45 degree target by 5 degrees.
 pub fn canonicalize_refined(s: DoughShape) -> DoughShape {
-    let n = s.radii.len();
-    if n < 3 {
-        return canonicalize(s);
-    }
     let r = &s.radii;
-    // The vertex, in ray steps from ray k towards ray k + 1 (clockwise).
+    // The vertex, in ray steps from ray k towards ray k + 1 (clockwise); none (0) on fewer than
+    // three rays.
     let (k, shift) = periodic_peak(r);
-    let (rm, r0, rp) = (r[(k + n - 1) % n], r[k], r[(k + 1) % n]);
     if shift == 0.0 {
         return canonicalize(s);
     }
+    let n = r.len();
+    let (rm, r0, rp) = (r[(k + n - 1) % n], r[k], r[(k + 1) % n]);
     let start = k as f64 + shift;
     let mut radii: Vec<f64> = (0..n)
         .map(|j| periodic_catmull_rom(r, start + j as f64))

@@ -858,7 +858,8 @@ impl Sim {
         self.v = self.solve_pressure(dt, vadv);
         let (v, walls) = (&mut self.v, &self.walls);
         let dmin = 0.25 * self.params.spacing();
-        let projections: u64 = self
+        // The projection count and the largest speed squared the step ends with, in one pass.
+        let (projections, vmax2) = self
             .x
             .par_iter_mut()
             .zip(v.par_iter_mut())
@@ -876,16 +877,11 @@ impl Sim {
                         c += 1;
                     }
                 }
-                c
+                (c, v.norm_squared())
             })
-            .sum();
+            .reduce(|| (0u64, 0.0f64), |a, b| (a.0 + b.0, a.1.max(b.1)));
         self.stats.wall_projections += projections;
-        let vmax = self
-            .v
-            .iter()
-            .map(|v| v.norm_squared())
-            .fold(0.0f64, f64::max);
-        self.stats.max_speed = self.stats.max_speed.max(vmax.sqrt());
+        self.stats.max_speed = self.stats.max_speed.max(vmax2.sqrt());
         for w in &mut self.walls {
             w.advance(dt);
         }

@@ -46,7 +46,8 @@ pub enum TransitionError {
     /// in [`STEP_RETRIES`] halvings kept them in hand.
     #[error(
         "the pass diverged at t = {time:.3} s: 90 % of the particles under {p90_speed:.2} m/s, \
-         limit {limit:.2} m/s (pin {pin_speed} m/s), after {retries} shorter-step retries"
+         limit {limit:.2} m/s ({DIVERGED_SPEED_FACTOR} x the pin speed), after {retries} \
+         shorter-step retries"
     )]
     Diverged {
         /// Simulated time of the last try when it was stopped, s.
@@ -55,8 +56,6 @@ pub enum TransitionError {
         p90_speed: f64,
         /// The limit, [`DIVERGED_SPEED_FACTOR`] times the pin speed, m/s.
         limit: f64,
-        /// The scenario's pin speed, m/s.
-        pin_speed: f64,
         /// Retries with halved steps made before giving up.
         retries: u32,
     },
@@ -74,11 +73,13 @@ pub const DIVERGED_SPEED_FACTOR: f64 = 10.0;
 /// How often a diverged pass is rerun with the CFL number and the longest step halved.
 pub const STEP_RETRIES: u32 = 2;
 
-/// One try at a pass diverged: (simulated time, 90th-percentile speed).
-struct Blowup(f64, f64);
-
+/// Why one try at a pass stopped.
 enum TryError {
-    Blowup(Blowup),
+    /// The particles blew up at simulated `time` with 90 % of them under `p90_speed`.
+    Blowup {
+        time: f64,
+        p90_speed: f64,
+    },
     Other(TransitionError),
 }
 
@@ -118,6 +119,17 @@ pub struct TransitionOutcome {
     /// Reruns with halved steps before the pass stayed in hand (0: the scenario's solver
     /// settings as they are).
     pub step_retries: u32,
+}
+
+impl TransitionOutcome {
+    /// What a log line of the pass adds when it had to be rerun with shorter steps (empty when
+    /// it was not).
+    pub fn rerun_note(&self) -> String {
+        match self.step_retries {
+            0 => String::new(),
+            n => format!(" (the pass blew up and was rerun with {n}x halved steps)"),
+        }
+    }
 }
 
 /// Particles for a start shape on a lattice of `spacing`; returns positions and the volume the
@@ -457,16 +469,15 @@ pub fn simulate_transition(
                 return Ok(out);
             }
             Err(TryError::Other(e)) => return Err(e),
-            Err(TryError::Blowup(Blowup(time, p90_speed))) if retries == STEP_RETRIES => {
+            Err(TryError::Blowup { time, p90_speed }) if retries == STEP_RETRIES => {
                 return Err(TransitionError::Diverged {
                     time,
                     p90_speed,
                     limit: DIVERGED_SPEED_FACTOR * scn.pin.speed,
-                    pin_speed: scn.pin.speed,
                     retries,
                 })
             }
-            Err(TryError::Blowup(_)) => {
+            Err(TryError::Blowup { .. }) => {
                 retries += 1;
                 solver.cfl *= 0.5;
                 solver.dt_max = (solver.dt_max * 0.5).max(solver.dt_min);
@@ -475,14 +486,14 @@ pub fn simulate_transition(
     }
 }
 
-/// One try at [`simulate_transition`] with the solver settings `sp`.
+/// One try at [`simulate_transition`] with the solver settings `sp` (the caller fills in
+/// `wall_seconds` and `step_retries`, which count all tries).
 fn try_pass(
     scn: &Scenario,
     sp: &crate::sph::SolverParams,
     start: &InitialShape,
     action: Action,
 ) -> Result<TransitionOutcome, TryError> {
-    let t0 = Instant::now();
     let s = sp.spacing();
     let (pts, volume) = particles_for_turned(start, s, scn.lattice_turn_deg.to_radians());
     if pts.is_empty() {
@@ -493,7 +504,10 @@ fn try_pass(
         sim.step_dt(dt)?;
         let p90 = sim.speed_quantile(0.9);
         if p90 > limit {
-            return Err(TryError::Blowup(Blowup(sim.time, p90)));
+            return Err(TryError::Blowup {
+                time: sim.time,
+                p90_speed: p90,
+            });
         }
         Ok(())
     };
@@ -596,7 +610,7 @@ fn try_pass(
         pin: [r, axis_z],
         stats: sim.stats,
         sim_time: sim.time,
-        wall_seconds: t0.elapsed().as_secs_f64(),
+        wall_seconds: 0.0,
         volume_error,
         step_retries: 0,
     })

@@ -195,7 +195,7 @@ impl World {
             outcome.particles,
             outcome.sim_time,
             t.elapsed().as_secs_f64(),
-            super::stretch::retried(outcome.step_retries)
+            outcome.rerun_note()
         );
         let spacing = self.scenario.solver.spacing();
         let hf = height_field(&outcome.after, spacing, 0.40, 0.30);

@@ -219,7 +219,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             step.cost.raw,
             ca.iou,
             t0.elapsed().as_secs_f64(),
-            retried(out.step_retries)
+            out.rerun_note()
         );
         costs.push(ca.raw);
         ious.push(ca.iou);
@@ -289,12 +289,4 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         }))?
     );
     Ok(())
-}
-
-/// What a log line adds when the SPH pass had to be rerun with shorter steps.
-pub(crate) fn retried(step_retries: u32) -> String {
-    match step_retries {
-        0 => String::new(),
-        n => format!(" (the pass blew up and was rerun with {n}x halved steps)"),
-    }
 }
