@@ -235,6 +235,34 @@ pub struct LoopSummary {
     pub publish_errors: u64,
     /// Unreadable or foreign input messages.
     pub bad_inputs: u64,
+    /// The longest cycle (wake-up to the end of publishing): where a deadline was lost to our
+    /// own work rather than to a late wake-up.
+    pub worst_compute: WorstCycle,
+    /// The latest wake-up: where a deadline was lost to the kernel or the host.
+    pub worst_lateness: WorstCycle,
+    /// The longest input poll (iceoryx2 receive; a new peer's segment is mapped here).
+    pub worst_inputs: WorstCycle,
+    /// The longest controller update (drive I/O, CLIK, safety).
+    pub worst_update: WorstCycle,
+    /// The longest publish (iceoryx2 send; a new subscriber's connection is made here).
+    pub worst_publish: WorstCycle,
+}
+
+/// The largest value of a per-cycle time and the cycle it happened in.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WorstCycle {
+    /// Microseconds.
+    pub us: f64,
+    /// 0-based cycle index.
+    pub cycle: u64,
+}
+
+impl WorstCycle {
+    fn offer(&mut self, us: f64, cycle: u64) {
+        if us > self.us {
+            *self = WorstCycle { us, cycle };
+        }
+    }
 }
 
 /// Runs the controller on the absolute schedule until `options.cycles` or `shutdown`, then
@@ -257,18 +285,30 @@ pub fn run_loop<D: Drives>(
         if let Some(p) = ports {
             summary.bad_inputs += u64::from(p.poll_inputs(c));
         }
+        let polled = ipc_schema::monotonic_ns();
         let done = options.cycles.is_some_and(|n| summary.cycles >= n);
         if (done || shutdown.load(Ordering::Relaxed)) && stopping_since.is_none() {
             c.request_stop(true);
             stopping_since = Some(summary.cycles);
         }
         c.update(wake.now_ns, options.period_ns);
+        let updated = ipc_schema::monotonic_ns();
         if let Some(p) = ports {
             if p.publish(c).is_err() {
                 summary.publish_errors += 1;
             }
         }
         let end = ipc_schema::monotonic_ns();
+        let us = |from: u64, to: u64| to.saturating_sub(from) as f64 * 1e-3;
+        summary
+            .worst_inputs
+            .offer(us(wake.now_ns, polled), summary.cycles);
+        summary
+            .worst_update
+            .offer(us(polled, updated), summary.cycles);
+        summary
+            .worst_publish
+            .offer(us(updated, end), summary.cycles);
         let consecutive = ticker.finish_cycle_at(end);
         c.report_overruns(consecutive);
         let lateness_us = wake.lateness_ns as f64 * 1e-3;
@@ -276,6 +316,8 @@ pub fn run_loop<D: Drives>(
         if let Some(r) = recorder.as_deref_mut() {
             r.record(lateness_us, compute_us);
         }
+        summary.worst_compute.offer(compute_us, summary.cycles);
+        summary.worst_lateness.offer(lateness_us, summary.cycles);
         summary.cycles += 1;
         if window.add(lateness_us, compute_us) {
             let (jitter, compute) = window.take();
@@ -309,4 +351,44 @@ pub fn run_loop<D: Drives>(
     summary.skipped = ticker.skipped();
     summary.faults = c.faults_raised();
     summary
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::EmulatedRig;
+    use hw_config::map::HardwareMap;
+
+    #[test]
+    fn the_worst_cycle_keeps_the_largest_value_and_its_cycle() {
+        let mut w = WorstCycle::default();
+        for (cycle, us) in [3.0, 9.0, 9.0, 2.0].into_iter().enumerate() {
+            w.offer(us, cycle as u64);
+        }
+        // The first of two equal maxima: the cycle where it first happened.
+        assert_eq!(w, WorstCycle { us: 9.0, cycle: 1 });
+    }
+
+    #[test]
+    fn a_loop_run_names_its_longest_cycle_and_the_part_that_took_longest() {
+        let map = HardwareMap::default_map();
+        let robot = hw_config::model::rodyman_urdf();
+        let rig = EmulatedRig::new(&map).unwrap();
+        let mut c = Controller::from_map(&map, &robot, rig).unwrap();
+        let options = LoopOptions {
+            period_ns: 1_000_000,
+            cycles: Some(50),
+            stop_grace_cycles: 1000,
+            realtime: false,
+        };
+        let s = run_loop(&mut c, None, &options, &AtomicBool::new(false), None);
+        assert!(s.cycles >= 50, "{s:?}");
+        for w in [s.worst_compute, s.worst_lateness, s.worst_update] {
+            assert!(w.cycle < s.cycles && w.us > 0.0, "{s:?}");
+        }
+        // A cycle's compute time spans its poll, update and publish: no part exceeds the whole.
+        for part in [s.worst_inputs, s.worst_update, s.worst_publish] {
+            assert!(part.us <= s.worst_compute.us + 1e-9, "{s:?}");
+        }
+    }
 }

@@ -22,7 +22,7 @@ pub struct RtRequest {
     pub priority: Option<i32>,
     /// CPU to pin the thread to.
     pub cpu: Option<usize>,
-    /// Call `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+    /// Lock memory ([`lock_memory`]: current pages now, future ones as they are touched).
     pub lock_memory: bool,
 }
 
@@ -39,15 +39,36 @@ pub struct RtSetupReport {
     pub warnings: Vec<String>,
 }
 
-/// Locks current and future pages in RAM, so that no page fault stalls a cycle.
+/// Locks the current pages in RAM (populating them now, before the first cycle) and every
+/// future mapping page by page as it is first touched.
+///
+/// Not `MCL_CURRENT | MCL_FUTURE` in one call: with plain `MCL_FUTURE` the kernel populates a
+/// new mapping in full inside the `mmap` that creates it, and the loop thread maps memory after
+/// its first cycle whenever a peer joins: iceoryx2 maps a new publisher's data segment in the
+/// first `receive` after that publisher appears. The ToolPath segment is about 1.9 MB (27 kB
+/// samples times 16-deep buffers for 4 subscribers); populating it took one 2.3 ms cycle in the
+/// demo (the input poll, measured with `LoopSummary::worst_inputs`) and cost the one missed
+/// deadline of otherwise clean runs. With `MCL_ONFAULT` the loop faults in only the pages of the
+/// samples it reads (a few minor faults of a few microseconds), and they stay locked.
 pub fn lock_memory() -> io::Result<()> {
-    // SAFETY: mlockall has no memory-safety preconditions.
-    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-    if rc == 0 {
-        Ok(())
-    } else {
-        Err(io::Error::last_os_error())
-    }
+    let lock = |flags| {
+        // SAFETY: mlockall has no memory-safety preconditions.
+        if unsafe { libc::mlockall(flags) } == 0 {
+            Ok(())
+        } else {
+            Err(io::Error::last_os_error())
+        }
+    };
+    lock(libc::MCL_CURRENT)?;
+    // Future mappings only (no MCL_CURRENT: the current ones stay locked and populated).
+    // Kernels before 4.4 do not know MCL_ONFAULT (EINVAL): lock future mappings in full there.
+    lock(libc::MCL_FUTURE | libc::MCL_ONFAULT).or_else(|e| {
+        if e.raw_os_error() == Some(libc::EINVAL) {
+            lock(libc::MCL_CURRENT | libc::MCL_FUTURE)
+        } else {
+            Err(e)
+        }
+    })
 }
 
 /// Touches [`PREFAULT_STACK_BYTES`] of the calling thread's stack, so that its pages are mapped
@@ -356,6 +377,54 @@ mod tests {
         assert_eq!(
             report.fifo,
             !report.warnings.iter().any(|w| w.contains("SCHED_FIFO"))
+        );
+    }
+
+    /// Resident pages of `len` bytes at `addr`, by mincore(2).
+    fn resident_pages(addr: *mut libc::c_void, len: usize) -> usize {
+        let mut vec = vec![0u8; len.div_ceil(4096)];
+        // SAFETY: addr/len is one live mapping; vec has one byte per page.
+        let rc = unsafe { libc::mincore(addr, len, vec.as_mut_ptr()) };
+        assert_eq!(rc, 0, "{}", io::Error::last_os_error());
+        vec.iter().filter(|&&b| b & 1 == 1).count()
+    }
+
+    #[test]
+    fn memory_mapped_after_locking_is_locked_as_touched_not_populated_at_once() {
+        // Where mlockall is refused (no CAP_IPC_LOCK, small RLIMIT_MEMLOCK) there is nothing
+        // to check: the loop then runs unlocked and says so.
+        if lock_memory().is_err() {
+            eprintln!("mlockall refused here: skipped");
+            return;
+        }
+        let len = 8 << 20;
+        // SAFETY: a fresh private anonymous mapping, unmapped below.
+        let addr = unsafe {
+            libc::mmap(
+                core::ptr::null_mut(),
+                len,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
+                -1,
+                0,
+            )
+        };
+        assert_ne!(addr, libc::MAP_FAILED);
+        // Plain MCL_FUTURE would have made all 2048 pages resident inside mmap (the stall this
+        // avoids); on-fault locking leaves them for the first touch.
+        let before = resident_pages(addr, len);
+        // SAFETY: in bounds of the mapping.
+        unsafe { core::ptr::write_volatile(addr.cast::<u8>().add(5 * 4096), 1) };
+        let after = resident_pages(addr, len);
+        // SAFETY: addr/len is the mapping made above.
+        unsafe { libc::munmap(addr, len) };
+        assert!(
+            before < 16,
+            "{before} of 2048 pages resident right after mmap"
+        );
+        assert!(
+            after > before,
+            "the touched page is resident ({before} -> {after})"
         );
     }
 }

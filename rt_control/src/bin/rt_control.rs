@@ -216,23 +216,39 @@ fn run() -> Result<()> {
     let _ = drainer.join();
     let summary = result?;
     eprintln!(
-        "rt_control: {} cycles, {} overruns (longest run {}), {} skipped, {} faults",
+        "rt_control: {} cycles, {} overruns (longest run {}), {} skipped, {} faults; \
+         longest cycle {:.0} us (cycle {}), latest wake-up {:.0} us (cycle {}); longest \
+         input poll {:.0} us (cycle {}), update {:.0} us (cycle {}), publish {:.0} us (cycle {})",
         summary.cycles,
         summary.overruns,
         summary.max_consecutive_overruns,
         summary.skipped,
-        summary.faults
+        summary.faults,
+        summary.worst_compute.us,
+        summary.worst_compute.cycle,
+        summary.worst_lateness.us,
+        summary.worst_lateness.cycle,
+        summary.worst_inputs.us,
+        summary.worst_inputs.cycle,
+        summary.worst_update.us,
+        summary.worst_update.cycle,
+        summary.worst_publish.us,
+        summary.worst_publish.cycle
     );
     if args.json {
         println!(
-            "{{\"cycles\": {}, \"overruns\": {}, \"max_consecutive_overruns\": {}, \"skipped\": {}, \"faults\": {}, \"publish_errors\": {}, \"bad_inputs\": {}}}",
+            "{{\"cycles\": {}, \"overruns\": {}, \"max_consecutive_overruns\": {}, \"skipped\": {}, \"faults\": {}, \"publish_errors\": {}, \"bad_inputs\": {}, \"worst_compute_us\": {:.1}, \"worst_compute_cycle\": {}, \"worst_lateness_us\": {:.1}, \"worst_lateness_cycle\": {}}}",
             summary.cycles,
             summary.overruns,
             summary.max_consecutive_overruns,
             summary.skipped,
             summary.faults,
             summary.publish_errors,
-            summary.bad_inputs
+            summary.bad_inputs,
+            summary.worst_compute.us,
+            summary.worst_compute.cycle,
+            summary.worst_lateness.us,
+            summary.worst_lateness.cycle
         );
     }
     Ok(())
