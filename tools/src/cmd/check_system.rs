@@ -63,7 +63,8 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         .iter()
         .map(|b| (b.interface.clone(), b.bitrate, b.fd, b.data_bitrate))
         .collect();
-    let checks = check_all(&a.root, &buses, &a.camera, a.min_shm_mib);
+    let mut checks = check_all(&a.root, &buses, &a.camera, a.min_shm_mib);
+    checks.push(unbound_work_check(&a.root, map.rt.cpu));
     if a.json {
         println!("{}", serde_json::to_string_pretty(&checks)?);
     } else {
@@ -99,6 +100,52 @@ fn check(name: &str, level: Level, found: String, fix: &str) -> Check {
             fix.into()
         },
     }
+}
+
+/// Whether unbound kernel work (workqueues) may run on the loop's CPU `rt_cpu` (the map's
+/// `rt.cpu`): on a kernel without preemption a kworker there holds the loop until it yields
+/// (demo::kernel_work). `isolcpus=` excludes the isolated CPUs from the mask at boot.
+pub fn unbound_work_check(root: &Path, rt_cpu: Option<usize>) -> Check {
+    use crate::demo::kernel_work::{format_cpu_mask, parse_cpu_mask, UNBOUND_CPUMASK};
+    let name = "unbound kernel work";
+    let text = read(root, UNBOUND_CPUMASK).map(|t| t.trim().to_string());
+    let Some(cpus) = text.as_deref().and_then(parse_cpu_mask) else {
+        return check(
+            name,
+            Level::Warn,
+            format!(
+                "{UNBOUND_CPUMASK}: {}",
+                text.as_deref().unwrap_or("not readable")
+            ),
+            "a kernel with /sys/devices/virtual/workqueue (3.10 and later)",
+        );
+    };
+    let Some(cpu) = rt_cpu else {
+        return check(
+            name,
+            Level::Warn,
+            format!("CPUs {cpus:?}; no rt.cpu in the hardware map to keep it off"),
+            "set rt.cpu = N in the hardware map (and isolcpus=N at boot)",
+        );
+    };
+    let rest: Vec<usize> = cpus.iter().copied().filter(|&c| c != cpu).collect();
+    let fix = match format_cpu_mask(&rest) {
+        Ok(mask) => format!(
+            "boot with isolcpus={cpu}, or at run time: echo {mask} > {UNBOUND_CPUMASK} \
+             (`rodyman demo` does this for its run)"
+        ),
+        Err(_) => format!("the mask holds only CPU {cpu}: give the kernel another CPU"),
+    };
+    check(
+        name,
+        if cpus.contains(&cpu) {
+            Level::Warn
+        } else {
+            Level::Ok
+        },
+        format!("CPUs {cpus:?} (rt.cpu = {cpu})"),
+        &fix,
+    )
 }
 
 /// Runs every check against the file system under `root` (normally `/`).
@@ -386,5 +433,27 @@ mod tests {
         assert_eq!(parse_size_mib("65536k"), Some(64));
         assert_eq!(parse_size_mib("12M"), Some(12));
         assert_eq!(parse_size_mib("junk"), None);
+    }
+
+    #[test]
+    fn unbound_kernel_work_on_the_loops_cpu_warns_with_the_mask_that_keeps_it_off() {
+        let d = tempfile::tempdir().unwrap();
+        let r = d.path();
+        let mask = "sys/devices/virtual/workqueue/cpumask";
+        write(r, mask, "f\n");
+        let c = unbound_work_check(r, Some(1));
+        assert_eq!(c.level, Level::Warn);
+        assert!(c.fix.contains("echo d > "), "{}", c.fix);
+        write(r, mask, "d\n");
+        assert_eq!(unbound_work_check(r, Some(1)).level, Level::Ok);
+        assert_eq!(unbound_work_check(r, None).level, Level::Warn);
+        write(r, mask, "garbage\n");
+        let c = unbound_work_check(r, Some(1));
+        assert_eq!(c.level, Level::Warn);
+        assert!(c.found.contains("garbage"), "{}", c.found);
+        std::fs::remove_file(r.join(mask)).unwrap();
+        assert!(unbound_work_check(r, Some(1))
+            .found
+            .contains("not readable"));
     }
 }

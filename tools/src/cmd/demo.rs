@@ -122,6 +122,31 @@ fn reserve_rt_cpu(spec: &str) -> Result<Option<usize>> {
     Ok(Some(cpu))
 }
 
+/// Narrows the unbound workqueues to the CPUs other than `rt_cpu`, saying what it did.
+fn keep_kernel_work_off(rt_cpu: usize) -> Option<crate::demo::kernel_work::NarrowedMask> {
+    use crate::demo::kernel_work::{NarrowedMask, UNBOUND_CPUMASK};
+    let rest: Vec<usize> = rt_control::rt::allowed_cpus()
+        .ok()?
+        .into_iter()
+        .filter(|&c| c != rt_cpu)
+        .collect();
+    match NarrowedMask::narrow(std::path::Path::new(UNBOUND_CPUMASK), &rest) {
+        Ok(Some(m)) => {
+            eprintln!(
+                "[demo] unbound kernel work (workqueues) kept on CPUs {rest:?} for the run \
+                 (was `{}`, put back at the end)",
+                m.previous()
+            );
+            Some(m)
+        }
+        Ok(None) => None,
+        Err(e) => {
+            eprintln!("[demo] unbound kernel work may run on CPU {rt_cpu}: {e}");
+            None
+        }
+    }
+}
+
 /// Consecutive overruns tolerated on a virtual machine by `--overrun-fault-after auto`: runs of
 /// 5 to 18 were seen in this VM's demos (2026-12-15), an empty loop stalls up to ~10 ms
 /// (`rodyman bench loop`); one run in about fifteen still went past 50.
@@ -212,6 +237,8 @@ fn run_demo(a: &Args) -> Result<()> {
         );
     }
     let rt_cpu = reserve_rt_cpu(&a.rt_cpu)?;
+    // Unbound kernel work off the reserved CPU for the run (demo::kernel_work); put back on drop.
+    let _kernel_work = rt_cpu.and_then(keep_kernel_work_off);
     // Host steal on the loop's CPU, to tell the VM's stalls from the stack's (demo::steal).
     let steal = rt_cpu.and_then(|cpu| match crate::demo::steal::StealClock::start(cpu) {
         Ok(c) => Some(c),

@@ -2,6 +2,7 @@
 //! with a live progress line and a report.
 
 pub mod figures;
+pub mod kernel_work;
 pub mod monitor;
 pub mod pass_detector;
 pub mod plots;
