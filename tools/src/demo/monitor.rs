@@ -502,6 +502,11 @@ impl Monitor {
             .unwrap_or(0)
     }
 
+    /// Longest cycle and latest wake-up over every RtStats window, microseconds.
+    pub fn worst_cycle_us(&self) -> (f64, f64) {
+        worst_cycle_us(self.stats_history.iter().map(|(_, s)| s))
+    }
+
     /// Largest pin position error while tracking a primitive or connecting action.
     pub fn max_tracking_error(&self) -> f64 {
         self.robot_history
@@ -523,6 +528,7 @@ impl Monitor {
         } = *run;
         let p = self.last_plan;
         let final_cost = p.map(|p| p.cost).unwrap_or(f64::NAN);
+        let (longest_cycle_us, latest_wakeup_us) = self.worst_cycle_us();
         let summary = DemoSummary {
             final_cost,
             iou: p.map(|p| p.iou).unwrap_or(f64::NAN),
@@ -530,6 +536,8 @@ impl Monitor {
             replans: p.map(|p| p.replans).unwrap_or(0),
             missed_deadlines: self.missed_deadlines(),
             rt_cpu_steal_ms,
+            longest_cycle_us,
+            latest_wakeup_us,
             max_tracking_error_m: self.max_tracking_error(),
             duration_s,
             target: target_spec.into(),
@@ -560,4 +568,49 @@ impl Monitor {
 
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Longest cycle and latest wake-up of the loop over its RtStats windows, microseconds.
+pub fn worst_cycle_us<'a>(windows: impl IntoIterator<Item = &'a RtStats>) -> (f64, f64) {
+    windows.into_iter().fold((0.0, 0.0), |(c, w), s| {
+        (c.max(s.compute.max_us), w.max(s.wakeup_jitter.max_us))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_schema::Percentiles;
+
+    #[test]
+    fn the_worst_cycle_is_the_largest_window_maximum_of_each_measure() {
+        let window = |compute: f64, jitter: f64| RtStats {
+            version: ipc_schema::SCHEMA_VERSION,
+            realtime: 1,
+            timestamp_ns: 0,
+            cycles: 100,
+            wakeup_jitter: Percentiles {
+                p50_us: 1.0,
+                p99_us: 2.0,
+                max_us: jitter,
+            },
+            compute: Percentiles {
+                p50_us: 1.0,
+                p99_us: 2.0,
+                max_us: compute,
+            },
+            overruns: 0,
+            max_consecutive_overruns: 0,
+            faults: 0,
+            log_dropped: 0,
+        };
+        let w = [
+            window(120.0, 40.0),
+            window(80.0, 900.0),
+            window(240.0, 10.0),
+        ];
+        // The two maxima come from different windows.
+        assert_eq!(worst_cycle_us(&w), (240.0, 900.0));
+        assert_eq!(worst_cycle_us(&[]), (0.0, 0.0));
+    }
 }

@@ -24,6 +24,11 @@ pub struct DemoSummary {
     /// steal; null when no CPU was reserved or the kernel does not tell): on a virtual machine
     /// most missed deadlines are this, and the check allows one per stolen millisecond.
     pub rt_cpu_steal_ms: Option<f64>,
+    /// Longest cycle of the loop (wake-up to the end of publishing), microseconds: the loop's
+    /// own work, or a stall inside a cycle.
+    pub longest_cycle_us: f64,
+    /// Latest wake-up of the loop after its scheduled start, microseconds: the kernel or host.
+    pub latest_wakeup_us: f64,
     /// Largest pin position tracking error while tracking, metres.
     pub max_tracking_error_m: f64,
     /// Wall time of the run, seconds.
@@ -68,7 +73,7 @@ pub fn write_report(
         table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 10px;text-align:left}\
         figure{margin:2em 0}img{max-width:100%;border:1px solid #ddd}figcaption{color:#555}</style></head><body>\n");
     html.push_str("<h1>RoDyMan dough stretching &mdash; simulation run</h1>\n<table>\n");
-    let rows: [(&str, String); 11] = [
+    let rows: [(&str, String); 12] = [
         ("target", escape(&summary.target)),
         ("reached", summary.reached.to_string()),
         ("final cost (eq. 9.6)", format!("{:.3}", summary.final_cost)),
@@ -82,6 +87,13 @@ pub fn write_report(
         (
             "host steal on the loop's CPU",
             super::steal::fmt_ms(summary.rt_cpu_steal_ms),
+        ),
+        (
+            "longest cycle / latest wake-up",
+            format!(
+                "{:.0} us / {:.0} us",
+                summary.longest_cycle_us, summary.latest_wakeup_us
+            ),
         ),
         (
             "max pin tracking error",
@@ -136,6 +148,8 @@ mod tests {
             replans: 1,
             missed_deadlines: 0,
             rt_cpu_steal_ms: Some(12.0),
+            longest_cycle_us: 212.4,
+            latest_wakeup_us: 850.0,
             max_tracking_error_m: 0.0004,
             duration_s: 120.0,
             target: "circle:0.18".into(),
@@ -171,5 +185,7 @@ mod tests {
         assert!(html.contains("Shapes &lt;after&gt; actions"));
         assert!(html.contains("note &amp; more"));
         assert!(html.contains("<td>12 ms</td>"), "{html}");
+        assert_eq!(v["longest_cycle_us"], 212.4);
+        assert!(html.contains("<td>212 us / 850 us</td>"), "{html}");
     }
 }
