@@ -299,25 +299,20 @@ pub fn run_loop<D: Drives>(
             }
         }
         let end = ipc_schema::monotonic_ns();
-        let us = |from: u64, to: u64| to.saturating_sub(from) as f64 * 1e-3;
-        summary
-            .worst_inputs
-            .offer(us(wake.now_ns, polled), summary.cycles);
-        summary
-            .worst_update
-            .offer(us(polled, updated), summary.cycles);
-        summary
-            .worst_publish
-            .offer(us(updated, end), summary.cycles);
         let consecutive = ticker.finish_cycle_at(end);
         c.report_overruns(consecutive);
+        let us = |from: u64, to: u64| to.saturating_sub(from) as f64 * 1e-3;
         let lateness_us = wake.lateness_ns as f64 * 1e-3;
-        let compute_us = end.saturating_sub(wake.now_ns) as f64 * 1e-3;
+        let compute_us = us(wake.now_ns, end);
         if let Some(r) = recorder.as_deref_mut() {
             r.record(lateness_us, compute_us);
         }
-        summary.worst_compute.offer(compute_us, summary.cycles);
-        summary.worst_lateness.offer(lateness_us, summary.cycles);
+        let k = summary.cycles;
+        summary.worst_compute.offer(compute_us, k);
+        summary.worst_lateness.offer(lateness_us, k);
+        summary.worst_inputs.offer(us(wake.now_ns, polled), k);
+        summary.worst_update.offer(us(polled, updated), k);
+        summary.worst_publish.offer(us(updated, end), k);
         summary.cycles += 1;
         if window.add(lateness_us, compute_us) {
             let (jitter, compute) = window.take();

@@ -867,17 +867,22 @@ mod tests {
         assert!(pts.iter().all(|p| p.z > 0.0));
     }
 
+    /// One pass along x at `height` over a ball of `volume`.
+    fn pass_over_ball(
+        scn: &Scenario,
+        volume: f64,
+        height: f64,
+    ) -> Result<TransitionOutcome, TransitionError> {
+        simulate_transition(
+            scn,
+            &InitialShape::Ball { volume },
+            Action { height, angle: 0.0 },
+        )
+    }
+
     #[test]
     fn a_non_positive_pin_height_is_refused() {
-        let scn = Scenario::default();
-        let e = simulate_transition(
-            &scn,
-            &InitialShape::Ball { volume: 1e-6 },
-            Action {
-                height: 0.0,
-                angle: 0.0,
-            },
-        );
+        let e = pass_over_ball(&Scenario::default(), 1e-6, 0.0);
         assert!(matches!(e, Err(TransitionError::BadAction(_))));
     }
 
@@ -888,14 +893,7 @@ mod tests {
         let mut scn = Scenario::default();
         scn.solver.particle_radius = 0.005;
         scn.pin.speed = 1e-3;
-        let e = simulate_transition(
-            &scn,
-            &InitialShape::Ball { volume: 100e-6 },
-            Action {
-                height: 0.02,
-                angle: 0.0,
-            },
-        );
+        let e = pass_over_ball(&scn, 100e-6, 0.02);
         match e {
             Err(TransitionError::Diverged {
                 p90_speed,

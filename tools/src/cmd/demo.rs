@@ -125,11 +125,8 @@ fn reserve_rt_cpu(spec: &str) -> Result<Option<usize>> {
 /// Narrows the unbound workqueues to the CPUs other than `rt_cpu`, saying what it did.
 fn keep_kernel_work_off(rt_cpu: usize) -> Option<crate::demo::kernel_work::NarrowedMask> {
     use crate::demo::kernel_work::{NarrowedMask, UNBOUND_CPUMASK};
-    let rest: Vec<usize> = rt_control::rt::allowed_cpus()
-        .ok()?
-        .into_iter()
-        .filter(|&c| c != rt_cpu)
-        .collect();
+    // reserve_rt_cpu has already restricted this process to the other CPUs.
+    let rest = rt_control::rt::allowed_cpus().ok()?;
     match NarrowedMask::narrow(std::path::Path::new(UNBOUND_CPUMASK), &rest) {
         Ok(Some(m)) => {
             eprintln!(

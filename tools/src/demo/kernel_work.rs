@@ -72,11 +72,20 @@ pub fn parse_cpu_mask(text: &str) -> Option<Vec<usize>> {
 
 /// Reads the CPUs of the mask file at `path`.
 pub fn read_mask(path: &Path) -> Result<Vec<usize>, MaskError> {
+    read_mask_text(path).map(|(cpus, _)| cpus)
+}
+
+/// The CPUs of the mask file at `path` and its text as read (trimmed).
+fn read_mask_text(path: &Path) -> Result<(Vec<usize>, String), MaskError> {
     let text = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
-    parse_cpu_mask(&text).ok_or_else(|| MaskError::Parse {
-        path: path.display().to_string(),
-        text: text.trim().to_string(),
-    })
+    let text = text.trim().to_string();
+    match parse_cpu_mask(&text) {
+        Some(cpus) => Ok((cpus, text)),
+        None => Err(MaskError::Parse {
+            path: path.display().to_string(),
+            text,
+        }),
+    }
 }
 
 fn io_error(path: &Path, e: &std::io::Error) -> MaskError {
@@ -96,18 +105,14 @@ pub struct NarrowedMask {
 impl NarrowedMask {
     /// Restricts the mask at `path` to `cpus`. Returns `Ok(None)` when it already was.
     pub fn narrow(path: &Path, cpus: &[usize]) -> Result<Option<Self>, MaskError> {
-        let previous = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
-        let before = parse_cpu_mask(&previous).ok_or_else(|| MaskError::Parse {
-            path: path.display().to_string(),
-            text: previous.trim().to_string(),
-        })?;
+        let (before, previous) = read_mask_text(path)?;
         if before.iter().all(|c| cpus.contains(c)) {
             return Ok(None);
         }
         std::fs::write(path, format_cpu_mask(cpus)?).map_err(|e| io_error(path, &e))?;
         Ok(Some(NarrowedMask {
             path: path.to_path_buf(),
-            previous: previous.trim().to_string(),
+            previous,
         }))
     }
 

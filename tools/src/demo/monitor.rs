@@ -502,11 +502,6 @@ impl Monitor {
             .unwrap_or(0)
     }
 
-    /// Longest cycle and latest wake-up over every RtStats window, microseconds.
-    pub fn worst_cycle_us(&self) -> (f64, f64) {
-        worst_cycle_us(self.stats_history.iter().map(|(_, s)| s))
-    }
-
     /// Largest pin position error while tracking a primitive or connecting action.
     pub fn max_tracking_error(&self) -> f64 {
         self.robot_history
@@ -528,7 +523,8 @@ impl Monitor {
         } = *run;
         let p = self.last_plan;
         let final_cost = p.map(|p| p.cost).unwrap_or(f64::NAN);
-        let (longest_cycle_us, latest_wakeup_us) = self.worst_cycle_us();
+        let (longest_cycle_us, latest_wakeup_us) =
+            worst_cycle_us(self.stats_history.iter().map(|(_, s)| s));
         let summary = DemoSummary {
             final_cost,
             iou: p.map(|p| p.iou).unwrap_or(f64::NAN),
