@@ -6,6 +6,11 @@
 //! Compared: sim_X of eq. 9.11 on chi, the drift of the centroid, and the drift of the long axis.
 //! The axis is compared modulo pi (either end of an elongated dough may be its longest ray) and
 //! only when the predicted shape is elongated enough for its direction to mean something.
+//!
+//! A second check, on the cost rather than the shape ([`overworked`]), stops the run when the
+//! model has shown it cannot tell whether the next pass helps: rolling only thins the dough, so a
+//! pass that makes it worse cannot be undone, and repeating such passes on an optimistic model
+//! ruins the dough a little more each time.
 
 use std::f64::consts::PI;
 
@@ -28,6 +33,14 @@ pub struct MonitorConfig {
     pub min_elongation: f64,
     /// beta of eq. 9.11.
     pub beta: f64,
+    /// Stop instead of taking the next action when [`overworked`] says so.
+    ///
+    /// Measured in closed loop (`rodyman stretch`, shipped LUT, 2.5 mm plant, 23 disks and
+    /// ellipses, 2026-12-21): it fires on none of the 19 runs that reach the target, and ends
+    /// ellipse:0.18x0.12@0 at 0.115 after 4 actions and @90 at 0.112 after 4, where the planner
+    /// went on to 0.151 and 0.146 after 7 (each 16 mm pass predicted to help by 0.01 and raising
+    /// the cost by about as much).
+    pub stop_when_overworked: bool,
 }
 
 impl Default for MonitorConfig {
@@ -38,8 +51,50 @@ impl Default for MonitorConfig {
             max_angle_drift: 15f64.to_radians(),
             min_elongation: 1.15,
             beta: 10.0,
+            stop_when_overworked: true,
         }
     }
+}
+
+/// What one executed action did to the cost (raw costs of eq. 9.6/9.7).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ActionOutcome {
+    /// Observed before the action.
+    pub before: f64,
+    /// Predicted for after it.
+    pub predicted: f64,
+    /// Observed after it.
+    pub observed: f64,
+}
+
+/// Why to stop rather than take a next action predicted to end at `next_predicted`, or None to
+/// go on. Stops when the last action raised the observed cost although it was chosen to lower
+/// it, and the prediction it missed by is larger than the gain now predicted for the next one:
+/// the model is then wrong by more than the improvement it promises, and a pass that worsens
+/// the dough cannot be taken back (passes only thin it). A last action that lowered the cost,
+/// however far off its prediction, never stops the run: the model may be biased, but it points
+/// the right way. Non-finite costs never stop it either; they are the cost model's to refuse.
+pub fn overworked(last: &ActionOutcome, next_predicted: f64) -> Option<String> {
+    let ActionOutcome {
+        before,
+        predicted,
+        observed,
+    } = *last;
+    if ![before, predicted, observed, next_predicted]
+        .iter()
+        .all(|c| c.is_finite())
+    {
+        return None;
+    }
+    let missed_by = observed - predicted;
+    let gain = observed - next_predicted;
+    (observed > before && missed_by > gain).then(|| {
+        format!(
+            "the last action raised the cost from {before:.3} to {observed:.3} (predicted {predicted:.3}), \
+             and the next one's predicted gain {gain:.3} is smaller than that miss {missed_by:.3}: \
+             stopping before the model works the dough further"
+        )
+    })
 }
 
 /// What to do after an observation.
@@ -154,9 +209,124 @@ impl Monitor {
     }
 }
 
+/// The stop rule over one run: what the last executed action did, and whether the rule is on
+/// (`MonitorConfig::stop_when_overworked`). `stretch` and the `planner` process both keep one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OverworkGuard {
+    enabled: bool,
+    last: Option<ActionOutcome>,
+    actions: usize,
+}
+
+impl OverworkGuard {
+    /// A guard with no action executed yet.
+    pub fn new(config: &MonitorConfig) -> Self {
+        OverworkGuard {
+            enabled: config.stop_when_overworked,
+            last: None,
+            actions: 0,
+        }
+    }
+
+    /// Records what the action just executed did to the cost.
+    pub fn executed(&mut self, outcome: ActionOutcome) {
+        self.last = Some(outcome);
+        self.actions += 1;
+    }
+
+    /// Why to stop before a next action predicted to end at `next_predicted` ([`overworked`] on
+    /// the last action), or None to take it.
+    pub fn stop_before(&self, next_predicted: f64) -> Option<String> {
+        let last = self.last.filter(|_| self.enabled)?;
+        overworked(&last, next_predicted)
+            .map(|why| format!("stopped after action {}: {why}", self.actions))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pass_that_raised_the_cost_by_more_than_the_next_promises_stops_the_run() {
+        // ellipse:0.18x0.12@0 in closed loop: 0.108 -> 0.115 where 0.0995 was predicted, and the
+        // next pass predicted to reach 0.1036 (gain 0.011 < miss 0.016).
+        let last = ActionOutcome {
+            before: 0.108,
+            predicted: 0.0995,
+            observed: 0.115,
+        };
+        let why = overworked(&last, 0.1036).expect("stops");
+        assert!(why.contains("from 0.108 to 0.115"), "{why}");
+        assert!(why.contains("gain 0.011"), "{why}");
+        // A next pass promising more than the miss goes ahead.
+        assert_eq!(overworked(&last, 0.095), None);
+    }
+
+    #[test]
+    fn a_pass_that_lowered_the_cost_never_stops_the_run_however_far_off_its_prediction() {
+        let last = ActionOutcome {
+            before: 0.20,
+            predicted: 0.10,
+            observed: 0.18,
+        };
+        assert_eq!(overworked(&last, 0.179), None);
+        // Equal is not raised.
+        let flat = ActionOutcome {
+            observed: 0.20,
+            ..last
+        };
+        assert_eq!(overworked(&flat, 0.199), None);
+    }
+
+    #[test]
+    fn the_guard_judges_the_last_action_only_and_not_when_switched_off() {
+        let mut g = OverworkGuard::new(&MonitorConfig::default());
+        assert_eq!(g.stop_before(0.3), None, "nothing executed yet");
+        let raised = ActionOutcome {
+            before: 0.108,
+            predicted: 0.0995,
+            observed: 0.115,
+        };
+        g.executed(ActionOutcome {
+            before: 0.2,
+            predicted: 0.12,
+            observed: 0.108,
+        });
+        assert_eq!(g.stop_before(0.1036), None);
+        g.executed(raised);
+        let why = g.stop_before(0.1036).expect("stops");
+        assert!(why.starts_with("stopped after action 2: "), "{why}");
+        // A later pass that lowered the cost clears it.
+        g.executed(ActionOutcome {
+            before: 0.115,
+            predicted: 0.10,
+            observed: 0.11,
+        });
+        assert_eq!(g.stop_before(0.1036), None);
+        let mut off = OverworkGuard::new(&MonitorConfig {
+            stop_when_overworked: false,
+            ..MonitorConfig::default()
+        });
+        off.executed(raised);
+        assert_eq!(off.stop_before(0.1036), None);
+    }
+
+    #[test]
+    fn non_finite_costs_never_stop_the_run() {
+        let last = ActionOutcome {
+            before: 0.1,
+            predicted: 0.05,
+            observed: 0.2,
+        };
+        assert!(overworked(&last, 0.19).is_some());
+        assert_eq!(overworked(&last, f64::NAN), None);
+        let bad = ActionOutcome {
+            observed: f64::INFINITY,
+            ..last
+        };
+        assert_eq!(overworked(&bad, 0.19), None);
+    }
 
     #[test]
     fn an_observation_like_the_prediction_continues_the_plan() {

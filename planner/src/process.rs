@@ -6,14 +6,15 @@
 //! with the prediction of the action just executed (replanning monitor); plan or continue; turn
 //! the next action into the chapter 9.6 pin routine and stream it to rt_control in chunks, at most
 //! `--lookahead-ms` ahead of what rt_control reports as consumed; wait for the path to be consumed
-//! and the pin back at the ready pose; repeat until the target is reached or the action budget is
-//! spent. Every decision is logged on stderr with its reason.
+//! and the pin back at the ready pose; repeat until the target is reached, the action budget is
+//! spent, or the last pass raised the cost by more than the next one promises
+//! ([`crate::monitor::overworked`]). Every decision is logged on stderr with its reason.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use crate::lut::Lut;
-use crate::monitor::{Monitor, Verdict};
+use crate::monitor::{ActionOutcome, Monitor, OverworkGuard, Verdict};
 use crate::pinpath::{self, PinPathParams};
 use crate::search::Plan;
 use crate::target::parse_state;
@@ -329,6 +330,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
     let mut next = 0usize; // index of the next step of `plan`
     let mut after_ns = 0u64;
     let mut path_id = 0u64;
+    let mut guard = OverworkGuard::new(&cfg.monitor);
     loop {
         let y = match fresh_observation(&ports, after_ns, timeout) {
             Ok(y) => y,
@@ -341,6 +343,14 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             }
         };
         let c = planner.cost.cost(&y);
+        if st.done > 0 {
+            // st still holds the cost before the action and its prediction.
+            guard.executed(ActionOutcome {
+                before: st.cost,
+                predicted: st.predicted,
+                observed: c.raw,
+            });
+        }
         st.cost = c.raw;
         st.iou = c.iou;
         eprintln!(
@@ -426,6 +436,13 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         }
         let Some(p) = &plan else { bail!("no plan") };
         let step = &p.steps[next];
+        if let Some(why) = guard.stop_before(step.cost.raw) {
+            // The reason is logged before the status: a supervisor may stop us on `Failed`.
+            eprintln!("planner: {why}");
+            st.phase = PlanPhase::Failed.code();
+            publish(&ports.status, &st)?;
+            bail!("{why}");
+        }
         next += 1;
         st.planned = st.done + (p.steps.len() - next + 1) as u32;
         st.height = step.action.height;

@@ -231,3 +231,62 @@ fn stretch_runs_its_plant_finer_than_the_table_unless_told_and_refuses_a_bad_rad
     // Said once: the scenario error carries the solver's message, not also as its source.
     assert_eq!(e.matches("out of range").count(), 1, "{e}");
 }
+
+#[test]
+fn stretch_stops_when_a_pass_raised_the_cost_by_more_than_the_next_one_promises() {
+    // The SPH plant against the shipped LUT on the one target family it misses
+    // (ellipse:0.18x0.12, a 17.7 mm sheet): its fourth pass raises the cost, and without the stop
+    // rule the planner went on to 0.151 after 7 passes (2026-12-21). The rule's arithmetic is
+    // tested in planner::monitor; this checks that `stretch` applies it to what it observed.
+    let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let a: Vec<String> = [
+        "--lut",
+        lut,
+        "--target",
+        "ellipse:0.18x0.12@0",
+        "--out",
+        out.to_str().unwrap(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    tools::cmd::stretch::run(&a).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let reason = s["stop_reason"].as_str().unwrap();
+    assert!(reason.contains("raised the cost"), "{reason}");
+    assert_eq!(s["reached"], false);
+    let actions = s["actions"].as_array().unwrap();
+    let cost = |k: usize| actions[k]["cost"].as_f64().unwrap();
+    let n = actions.len();
+    assert!((2..12).contains(&n), "{n} actions");
+    // The last pass did raise the observed cost, as the reason says, and the run ends on it.
+    assert!(
+        cost(n - 1) > cost(n - 2),
+        "{} -> {}",
+        cost(n - 2),
+        cost(n - 1)
+    );
+    assert_eq!(s["final_cost"].as_f64().unwrap(), cost(n - 1));
+    assert!(
+        reason.contains(&format!("to {:.3}", cost(n - 1))),
+        "{reason}"
+    );
+    // Before it, no pass both raised the cost and missed by more than the next one's promise.
+    for k in 1..n - 1 {
+        let last = planner::monitor::ActionOutcome {
+            before: cost(k - 1),
+            predicted: actions[k]["predicted_cost"].as_f64().unwrap(),
+            observed: cost(k),
+        };
+        let next = actions[k + 1]["predicted_cost"].as_f64().unwrap();
+        assert_eq!(
+            planner::monitor::overworked(&last, next),
+            None,
+            "after {}",
+            k + 1
+        );
+    }
+}

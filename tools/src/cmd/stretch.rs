@@ -5,7 +5,8 @@
 //! executed (replanning monitor), plan again when they diverge, apply the next action to the
 //! plant with the SPH simulator (`dough_sim::transition::simulate_transition`, the LUT's scenario
 //! at another particle radius so that the LUT's predictions are not exact), until the target is
-//! reached or the budget spent. Between passes the plant re-extrudes the dough from its state (a
+//! reached, the budget spent, or the last pass raised the cost by more than the next one promises
+//! ([`planner::monitor::overworked`]). Between passes the plant re-extrudes the dough from its state (a
 //! slab of the state's outline and thickness): the state is what a pass depends on in the LUT
 //! model too. Writes DIR/summary.json and the figures: shape over target after each action
 //! (Fig. 9.17), the score table of each decision (Fig. 9.16), cost/IoU per action, and the
@@ -18,7 +19,7 @@ use clap::Parser;
 use dough_sim::scenario::{InitialShape, Scenario};
 use dough_sim::transition::{simulate_transition, Action as SimAction};
 use planner::lut::Lut;
-use planner::monitor::{Monitor, Verdict};
+use planner::monitor::{ActionOutcome, Monitor, OverworkGuard, Verdict};
 use planner::search::Plan;
 use planner::target::{expect_radii, parse_state};
 use planner::Planner;
@@ -127,6 +128,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     let (mut costs, mut ious) = (vec![c0.raw], vec![c0.iou]);
     figures::shape_over_target(&a.out.join("shape_00.png"), &y, &target, plate, "start")?;
     let mut done = 0usize;
+    let mut guard = OverworkGuard::new(&cfg.monitor);
     let mut reason = String::from("action budget spent");
     loop {
         let c = planner.cost.cost(&y);
@@ -182,6 +184,11 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         }
         let Some(p) = &plan else { bail!("no plan") };
         let step = p.steps[next].clone();
+        if let Some(why) = guard.stop_before(step.cost.raw) {
+            reason = why;
+            eprintln!("stretch: {reason}");
+            break;
+        }
         next += 1;
         // The pin routine the robot would run for this action (Fig. 9.8/9.9), drawn for the record.
         let pin = planner::pinpath::plan(&pin_params, &y, step.action, None)
@@ -211,6 +218,11 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         y = out.result.clone();
         plant_shape = InitialShape::State { state: y.clone() };
         let ca = planner.cost.cost(&y);
+        guard.executed(ActionOutcome {
+            before: c.raw,
+            predicted: step.cost.raw,
+            observed: ca.raw,
+        });
         eprintln!(
             "stretch: action {done}: height {:.1} mm, angle {:.1} deg: cost {:.3} (predicted {:.3}), IoU {:.3}, {:.1} s SPH{}",
             step.action.height * 1e3,
