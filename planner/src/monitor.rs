@@ -68,12 +68,15 @@ pub struct ActionOutcome {
 }
 
 /// Why to stop rather than take a next action predicted to end at `next_predicted`, or None to
-/// go on. Stops when the last action raised the observed cost although it was chosen to lower
-/// it, and the prediction it missed by is larger than the gain now predicted for the next one:
-/// the model is then wrong by more than the improvement it promises, and a pass that worsens
-/// the dough cannot be taken back (passes only thin it). A last action that lowered the cost,
-/// however far off its prediction, never stops the run: the model may be biased, but it points
-/// the right way. Non-finite costs never stop it either; they are the cost model's to refuse.
+/// go on. Stops when the last action did not lower the observed cost although it was chosen to,
+/// and the prediction it missed by is at least the gain now predicted for the next one: the
+/// model is then wrong by as much as the improvement it promises, or more, and a pass that worsens the
+/// dough cannot be taken back (passes only thin it). A pass that changed nothing counts too
+/// (the pin riding over the dough, say): the model, asked again from the same state, promises
+/// the same gain it just failed to deliver. A last
+/// action that lowered the cost, however far off its prediction, never stops the run: the
+/// model may be biased, but it points the right way. Non-finite costs never stop it either;
+/// they are the cost model's to refuse.
 pub fn overworked(last: &ActionOutcome, next_predicted: f64) -> Option<String> {
     let ActionOutcome {
         before,
@@ -88,10 +91,10 @@ pub fn overworked(last: &ActionOutcome, next_predicted: f64) -> Option<String> {
     }
     let missed_by = observed - predicted;
     let gain = observed - next_predicted;
-    (observed > before && missed_by > gain).then(|| {
+    (observed >= before && missed_by >= gain).then(|| {
         format!(
-            "the last action raised the cost from {before:.3} to {observed:.3} (predicted {predicted:.3}), \
-             and the next one's predicted gain {gain:.3} is smaller than that miss {missed_by:.3}: \
+            "the last action did not lower the cost: {before:.3} -> {observed:.3} (predicted {predicted:.3}), \
+             and the next one's predicted gain {gain:.3} is no more than that miss {missed_by:.3}: \
              stopping before the model works the dough further"
         )
     })
@@ -248,7 +251,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_pass_that_raised_the_cost_by_more_than_the_next_promises_stops_the_run() {
+    fn a_pass_that_raised_the_cost_by_more_than_the_next_one_promises_stops_the_run() {
         // ellipse:0.18x0.12@0 in closed loop: 0.108 -> 0.115 where 0.0995 was predicted, and the
         // next pass predicted to reach 0.1036 (gain 0.011 < miss 0.016).
         let last = ActionOutcome {
@@ -257,7 +260,7 @@ mod tests {
             observed: 0.115,
         };
         let why = overworked(&last, 0.1036).expect("stops");
-        assert!(why.contains("from 0.108 to 0.115"), "{why}");
+        assert!(why.contains("0.108 -> 0.115"), "{why}");
         assert!(why.contains("gain 0.011"), "{why}");
         // A next pass promising more than the miss goes ahead.
         assert_eq!(overworked(&last, 0.095), None);
@@ -271,12 +274,21 @@ mod tests {
             observed: 0.18,
         };
         assert_eq!(overworked(&last, 0.179), None);
-        // Equal is not raised.
+    }
+
+    #[test]
+    fn a_pass_that_changed_nothing_stops_the_run_like_one_that_raised_the_cost() {
         let flat = ActionOutcome {
-            observed: 0.20,
-            ..last
+            before: 0.123,
+            predicted: 0.110,
+            observed: 0.123,
         };
-        assert_eq!(overworked(&flat, 0.199), None);
+        let why = overworked(&flat, 0.118).expect("stops");
+        assert!(why.contains("0.123 -> 0.123"), "{why}");
+        // The same pass asked again from the same state promises what it missed by.
+        assert!(overworked(&flat, 0.110).is_some());
+        // A next pass that promises more than the last one missed by goes ahead.
+        assert_eq!(overworked(&flat, 0.105), None);
     }
 
     #[test]

@@ -53,18 +53,21 @@ pub fn hil_mode() -> Option<String> {
     }
 }
 
-/// The stand-in world of the planner-process tests (plan_process.rs, plan_process_blind.rs): a
-/// stand-in LUT, the planner run on a thread, and DoughState messages from shapes.
+/// The stand-in world of the planner-process tests (plan_process*.rs): a stand-in LUT, the
+/// planner run on a thread, DoughState messages from shapes, and a world loop around it.
 pub mod planner_world {
     use std::path::Path;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
     use std::thread::JoinHandle;
+    use std::time::{Duration, Instant};
 
     use hw_config::dough::DoughShape;
-    use ipc_schema::{DoughState, MAX_RADII};
+    use ipc_schema::ports;
+    use ipc_schema::{service, DoughState, PlanStatus, Pose, RobotState, ToolPath, MAX_RADII};
     use planner::lut::ActionGrid;
     use planner::process::{run, Outcome, ProcessOptions};
+    use planner::state::{extend, local_angle};
 
     /// Writes the analytic stand-in LUT (TEST FIXTURE) of `states` states around `ball` to
     /// `dir/standin.lut` and returns planner options on it: target circle:0.18, 12 actions,
@@ -98,6 +101,162 @@ pub mod planner_world {
             r
         });
         (finished, planner)
+    }
+
+    /// How a world run ended.
+    #[derive(Debug)]
+    pub struct WorldRun {
+        /// What the planner returned.
+        pub outcome: anyhow::Result<Outcome>,
+        /// Actions the world executed (paths consumed to the end).
+        pub actions: usize,
+        /// The last PlanStatus the planner published.
+        pub last_status: Option<PlanStatus>,
+        /// The world's dough at the end.
+        pub dough: DoughShape,
+    }
+
+    fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
+        let pose = Pose {
+            position: pin,
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        };
+        RobotState {
+            version: ipc_schema::SCHEMA_VERSION,
+            mode: 2,
+            cycle: 0,
+            timestamp_ns: ipc_schema::monotonic_ns(),
+            q: [0.0; 18],
+            dq: [0.0; 18],
+            q_cmd: [0.0; 18],
+            pin_measured: pose,
+            pin_reference: pose,
+            pin_position_error: 0.0,
+            pin_orientation_error: 0.0,
+            hands_relative_error: 0.0,
+            path_id,
+            tool_path_index: index,
+            tool_path_buffered: 0,
+            phase: 0,
+            fault: 0,
+            fault_index: u32::MAX,
+            feedback_lag: 0,
+        }
+    }
+
+    /// Runs the planner (`opts`) against a world that starts with `dough`: perception publishes
+    /// the dough state, rt_control consumes the ToolPath chunks (50 samples per millisecond) and
+    /// reports its progress in RobotState, and when a path is consumed `deform(dough, status)`
+    /// gives the dough after the action of the last PlanStatus. After every action the world
+    /// first publishes a STALE observation (a frame taken before the action ended, with a wrong
+    /// shape) that the planner must ignore, then the fresh one. Asserts on the way what holds
+    /// in every world: paths start at sample 0, chunks are contiguous, the look-ahead is bounded,
+    /// and the planner finishes within two minutes.
+    pub fn run_world(
+        opts: ProcessOptions,
+        mut dough: DoughShape,
+        mut deform: impl FnMut(&DoughShape, &PlanStatus) -> DoughShape,
+    ) -> WorldRun {
+        let world_name = format!("{}_world", opts.node_name);
+        let (finished, planner) = spawn(opts);
+        let node = ports::open_node(&world_name).unwrap();
+        let dough_pub = ports::publisher::<DoughState>(&node, service::DOUGH_STATE).unwrap();
+        let robot_pub = ports::publisher::<RobotState>(&node, service::ROBOT_STATE).unwrap();
+        let path_sub = ports::subscriber::<ToolPath>(&node, service::TOOL_PATH).unwrap();
+        let status_sub = ports::subscriber::<PlanStatus>(&node, service::PLAN_STATUS).unwrap();
+
+        let mut seq = 0u64;
+        let (mut path_id, mut path_len, mut received, mut consumed) = (0u64, 0u64, 0u64, 0u64);
+        let mut last_pin = [0.0; 3];
+        let mut path_start_ns = 0u64;
+        let mut last_status: Option<PlanStatus> = None;
+        let mut actions = 0;
+        let mut last_dough = Instant::now() - Duration::from_secs(1);
+        let deadline = Instant::now() + Duration::from_secs(120);
+        while !finished.load(Ordering::SeqCst) {
+            assert!(
+                Instant::now() < deadline,
+                "the planner did not finish in time"
+            );
+            while let Some(s) = status_sub.receive().unwrap() {
+                last_status = Some(*s.payload());
+            }
+            while let Some(s) = path_sub.receive().unwrap() {
+                let c = s.payload();
+                if c.path_id != path_id {
+                    assert_eq!(c.first_index, 0, "a new path starts at sample 0");
+                    path_id = c.path_id;
+                    path_len = c.path_len;
+                    received = 0;
+                    consumed = 0;
+                    path_start_ns = ipc_schema::monotonic_ns();
+                }
+                assert_eq!(c.first_index, received, "chunks are contiguous");
+                received += c.n_samples as u64;
+                last_pin = c.samples[c.n_samples as usize - 1].pose.position;
+                assert!(received <= path_len);
+            }
+            let executing = path_id != 0 && consumed < path_len;
+            if executing {
+                consumed = (consumed + 50).min(received);
+                assert!(
+                    received <= consumed + 500 + 250,
+                    "look-ahead bounded: {received} received, {consumed} consumed"
+                );
+                let pin = if consumed == path_len {
+                    last_pin
+                } else {
+                    [9.0; 3]
+                };
+                robot_pub
+                    .send_copy(robot_state(path_id, consumed, pin))
+                    .unwrap();
+                if consumed == path_len {
+                    let st = last_status.expect("a status with the action");
+                    dough = deform(&dough, &st);
+                    actions += 1;
+                    // A frame taken during the action, with a shape far from the truth.
+                    seq += 1;
+                    let bogus = DoughShape::disk([0.05, 0.0], 0.02, 36, 0.2);
+                    dough_pub
+                        .send_copy(dough_state(&bogus, path_start_ns, seq))
+                        .unwrap();
+                    std::thread::sleep(Duration::from_millis(5));
+                    last_dough = Instant::now() - Duration::from_secs(1);
+                }
+            } else if last_dough.elapsed() > Duration::from_millis(20) {
+                seq += 1;
+                dough_pub
+                    .send_copy(dough_state(&dough, ipc_schema::monotonic_ns(), seq))
+                    .unwrap();
+                robot_pub
+                    .send_copy(robot_state(path_id, consumed, last_pin))
+                    .unwrap();
+                last_dough = Instant::now();
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let outcome = planner.join().unwrap();
+        while let Some(s) = status_sub.receive().unwrap() {
+            last_status = Some(*s.payload());
+        }
+        WorldRun {
+            outcome,
+            actions,
+            last_status,
+            dough,
+        }
+    }
+
+    /// The stand-in model's result of the action of `st` on `y` (TEST FIXTURE, the model the
+    /// stand-in LUT was built with): the world in which the planner's predictions hold.
+    pub fn standin_action(y: &DoughShape, st: &PlanStatus) -> DoughShape {
+        let local = planner::standin::apply(
+            &y.local(),
+            st.action_height,
+            local_angle(st.action_angle, y.theta),
+        );
+        extend(y, &local)
     }
 
     /// A valid DoughState of `y` from a frame taken at `frame_ns` (4 markers, convexity 1).

@@ -233,7 +233,7 @@ fn stretch_runs_its_plant_finer_than_the_table_unless_told_and_refuses_a_bad_rad
 }
 
 #[test]
-fn stretch_stops_when_a_pass_raised_the_cost_by_more_than_the_next_one_promises() {
+fn stretch_stops_when_a_pass_raised_the_cost_and_missed_by_what_the_next_one_promises() {
     // The SPH plant against the shipped LUT on the one target family it misses
     // (ellipse:0.18x0.12, a 17.7 mm sheet): its fourth pass raises the cost, and without the stop
     // rule the planner went on to 0.151 after 7 passes (2026-12-21). The rule's arithmetic is
@@ -256,7 +256,7 @@ fn stretch_stops_when_a_pass_raised_the_cost_by_more_than_the_next_one_promises(
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let reason = s["stop_reason"].as_str().unwrap();
-    assert!(reason.contains("raised the cost"), "{reason}");
+    assert!(reason.contains("did not lower the cost"), "{reason}");
     assert_eq!(s["reached"], false);
     let actions = s["actions"].as_array().unwrap();
     let cost = |k: usize| actions[k]["cost"].as_f64().unwrap();
@@ -271,10 +271,10 @@ fn stretch_stops_when_a_pass_raised_the_cost_by_more_than_the_next_one_promises(
     );
     assert_eq!(s["final_cost"].as_f64().unwrap(), cost(n - 1));
     assert!(
-        reason.contains(&format!("to {:.3}", cost(n - 1))),
+        reason.contains(&format!("-> {:.3}", cost(n - 1))),
         "{reason}"
     );
-    // Before it, no pass both raised the cost and missed by more than the next one's promise.
+    // Before it, no pass both failed to lower the cost and missed by the next one's promise.
     for k in 1..n - 1 {
         let last = planner::monitor::ActionOutcome {
             before: cost(k - 1),
