@@ -23,6 +23,33 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// Copies the release binary `name` into `dir` and returns the copy: a snapshot, because the
+/// target directory is shared with other builds. Start it with [`spawn_when_not_busy`].
+pub fn snapshot_bin(name: &str, dir: &Path) -> PathBuf {
+    let to = dir.join(name);
+    std::fs::copy(bin(name), &to).unwrap_or_else(|e| panic!("copying {name}: {e}"));
+    to
+}
+
+/// `cmd.spawn()`, tried again for up to 2 s while the kernel says the executable is busy
+/// (ETXTBSY). A binary this process has just written can still be open for writing in a child
+/// that another test thread forked meanwhile: the child holds the descriptor until its own exec
+/// closes it, a window of microseconds to milliseconds.
+pub fn spawn_when_not_busy(cmd: &mut Command) -> std::io::Result<std::process::Child> {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
+    loop {
+        match cmd.spawn() {
+            Err(e)
+                if e.kind() == std::io::ErrorKind::ExecutableFileBusy
+                    && std::time::Instant::now() < deadline =>
+            {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            r => return r,
+        }
+    }
+}
+
 /// Whether the `rodyman demo` whose report is in `out` ended because rt_control faulted on
 /// consecutive overruns (its summary's `outcome`): a host stall on a shared VM, the one outcome
 /// a demo-driven test runs again (docs/DEVIATIONS.md item 9).
@@ -282,6 +309,41 @@ pub mod planner_world {
             fragment_area: 0.0,
             fragments: 0,
         }
+    }
+}
+
+#[cfg(test)]
+mod spawn_tests {
+    use super::spawn_when_not_busy;
+    use std::process::Command;
+
+    #[test]
+    fn an_executable_still_open_for_writing_is_started_once_it_is_closed() {
+        let dir = tempfile::tempdir().unwrap();
+        let exe = dir.path().join("true");
+        std::fs::copy("/bin/true", &exe).unwrap();
+        // Open for writing, as a freshly forked child of another thread would hold it.
+        let writer = std::fs::OpenOptions::new().write(true).open(&exe).unwrap();
+        let e = Command::new(&exe).status().unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::ExecutableFileBusy, "{e}");
+        let closer = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            drop(writer);
+        });
+        let status = spawn_when_not_busy(&mut Command::new(&exe))
+            .unwrap()
+            .wait()
+            .unwrap();
+        assert!(status.success());
+        closer.join().unwrap();
+    }
+
+    #[test]
+    fn other_spawn_errors_are_returned_at_once() {
+        let t0 = std::time::Instant::now();
+        let e = spawn_when_not_busy(&mut Command::new("/nonexistent/rodyman")).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::NotFound);
+        assert!(t0.elapsed() < std::time::Duration::from_secs(1));
     }
 }
 

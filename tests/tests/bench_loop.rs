@@ -7,17 +7,21 @@
 //! the machine is shared, and the VM's figures are an emulator's.
 
 use std::path::Path;
-use std::process::Command;
+use std::process::{Command, Stdio};
 
 use serde_json::Value;
-use tests::{bin, hil_mode};
+use tests::{bin, hil_mode, snapshot_bin, spawn_when_not_busy};
 
 fn bench_loop(rodyman: &Path, args: &[&str]) -> (std::process::Output, Option<Value>) {
-    let out = Command::new(rodyman)
-        .args(["bench", "loop"])
-        .args(args)
-        .output()
-        .expect("rodyman runs");
+    let out = spawn_when_not_busy(
+        Command::new(rodyman)
+            .args(["bench", "loop"])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped()),
+    )
+    .and_then(|c| c.wait_with_output())
+    .expect("rodyman runs");
     let json = serde_json::from_slice(&out.stdout).ok();
     (out, json)
 }
@@ -118,10 +122,8 @@ fn in_the_vm_the_loop_over_vcan_is_reported_under_vcan_vm_marked_emulated() {
         eprintln!("SKIPPED: this kernel has vcan natively; `bench loop --vm` is tested where HIL runs in the VM");
         return;
     }
-    // A snapshot of the binary: the target directory is shared with other builds.
     let dir = tempfile::tempdir().unwrap();
-    let rodyman = dir.path().join("rodyman");
-    std::fs::copy(bin("rodyman"), &rodyman).unwrap();
+    let rodyman = snapshot_bin("rodyman", dir.path());
     let t0 = std::time::Instant::now();
     let (out, json) = bench_loop(&rodyman, &["--vm", "--seconds", "5", "--json"]);
     let stderr = String::from_utf8_lossy(&out.stderr);

@@ -20,7 +20,7 @@
 use std::process::Command;
 
 use serde_json::Value;
-use tests::{bin, hil_mode, root};
+use tests::{hil_mode, root, snapshot_bin, spawn_when_not_busy};
 
 /// Per (interface, node) of the candump log, decoded with cantools and the DBC: the RPDO1
 /// target positions (the setpoints rt_control sent with Enable Operation set) and TPDO1 actual
@@ -108,7 +108,7 @@ fn run_tracking(feeder_args: &[&str]) -> Option<Run> {
     let bins = out.path().join("bin");
     std::fs::create_dir(&bins).unwrap();
     for name in ["rodyman", "rt_control", "path_feeder"] {
-        std::fs::copy(bin(name), bins.join(name)).unwrap();
+        snapshot_bin(name, &bins);
     }
     let mut cmd = Command::new(bins.join("rodyman"));
     cmd.current_dir(root())
@@ -122,7 +122,9 @@ fn run_tracking(feeder_args: &[&str]) -> Option<Run> {
         .env("RODYMAN", bins.join("rodyman"))
         .env("PATH_FEEDER", bins.join("path_feeder"));
     let t0 = std::time::Instant::now();
-    let status = cmd.status().unwrap();
+    let status = spawn_when_not_busy(&mut cmd)
+        .and_then(|mut c| c.wait())
+        .unwrap();
     eprintln!("hil run ({mode}) took {:.1} s", t0.elapsed().as_secs_f64());
     assert!(status.success(), "rodyman hil failed: {status}");
     let read = |name: &str| {
