@@ -250,15 +250,19 @@ impl OverworkGuard {
 mod tests {
     use super::*;
 
+    fn outcome(before: f64, predicted: f64, observed: f64) -> ActionOutcome {
+        ActionOutcome {
+            before,
+            predicted,
+            observed,
+        }
+    }
+
     #[test]
     fn a_pass_that_raised_the_cost_by_more_than_the_next_one_promises_stops_the_run() {
         // ellipse:0.18x0.12@0 in closed loop: 0.108 -> 0.115 where 0.0995 was predicted, and the
         // next pass predicted to reach 0.1036 (gain 0.011 < miss 0.016).
-        let last = ActionOutcome {
-            before: 0.108,
-            predicted: 0.0995,
-            observed: 0.115,
-        };
+        let last = outcome(0.108, 0.0995, 0.115);
         let why = overworked(&last, 0.1036).expect("stops");
         assert!(why.contains("0.108 -> 0.115"), "{why}");
         assert!(why.contains("gain 0.011"), "{why}");
@@ -268,21 +272,13 @@ mod tests {
 
     #[test]
     fn a_pass_that_lowered_the_cost_never_stops_the_run_however_far_off_its_prediction() {
-        let last = ActionOutcome {
-            before: 0.20,
-            predicted: 0.10,
-            observed: 0.18,
-        };
+        let last = outcome(0.20, 0.10, 0.18);
         assert_eq!(overworked(&last, 0.179), None);
     }
 
     #[test]
     fn a_pass_that_changed_nothing_stops_the_run_like_one_that_raised_the_cost() {
-        let flat = ActionOutcome {
-            before: 0.123,
-            predicted: 0.110,
-            observed: 0.123,
-        };
+        let flat = outcome(0.123, 0.110, 0.123);
         let why = overworked(&flat, 0.118).expect("stops");
         assert!(why.contains("0.123 -> 0.123"), "{why}");
         // The same pass asked again from the same state promises what it missed by.
@@ -295,26 +291,14 @@ mod tests {
     fn the_guard_judges_the_last_action_only_and_not_when_switched_off() {
         let mut g = OverworkGuard::new(&MonitorConfig::default());
         assert_eq!(g.stop_before(0.3), None, "nothing executed yet");
-        let raised = ActionOutcome {
-            before: 0.108,
-            predicted: 0.0995,
-            observed: 0.115,
-        };
-        g.executed(ActionOutcome {
-            before: 0.2,
-            predicted: 0.12,
-            observed: 0.108,
-        });
+        let raised = outcome(0.108, 0.0995, 0.115);
+        g.executed(outcome(0.2, 0.12, 0.108));
         assert_eq!(g.stop_before(0.1036), None);
         g.executed(raised);
         let why = g.stop_before(0.1036).expect("stops");
         assert!(why.starts_with("stopped after action 2: "), "{why}");
         // A later pass that lowered the cost clears it.
-        g.executed(ActionOutcome {
-            before: 0.115,
-            predicted: 0.10,
-            observed: 0.11,
-        });
+        g.executed(outcome(0.115, 0.10, 0.11));
         assert_eq!(g.stop_before(0.1036), None);
         let mut off = OverworkGuard::new(&MonitorConfig {
             stop_when_overworked: false,
@@ -326,11 +310,7 @@ mod tests {
 
     #[test]
     fn non_finite_costs_never_stop_the_run() {
-        let last = ActionOutcome {
-            before: 0.1,
-            predicted: 0.05,
-            observed: 0.2,
-        };
+        let last = outcome(0.1, 0.05, 0.2);
         assert!(overworked(&last, 0.19).is_some());
         assert_eq!(overworked(&last, f64::NAN), None);
         let bad = ActionOutcome {
