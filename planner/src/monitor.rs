@@ -70,13 +70,12 @@ pub struct ActionOutcome {
 /// Why to stop rather than take a next action predicted to end at `next_predicted`, or None to
 /// go on. Stops when the last action did not lower the observed cost although it was chosen to,
 /// and the prediction it missed by is at least the gain now predicted for the next one: the
-/// model is then wrong by as much as the improvement it promises, or more, and a pass that worsens the
-/// dough cannot be taken back (passes only thin it). A pass that changed nothing counts too
-/// (the pin riding over the dough, say): the model, asked again from the same state, promises
-/// the same gain it just failed to deliver. A last
-/// action that lowered the cost, however far off its prediction, never stops the run: the
-/// model may be biased, but it points the right way. Non-finite costs never stop it either;
-/// they are the cost model's to refuse.
+/// model is then wrong by as much as the improvement it promises, or more, and a pass that
+/// worsens the dough cannot be taken back (passes only thin it). A pass that changed nothing
+/// counts too (the pin riding over the dough, say): the model, asked again from the same state,
+/// promises the same gain it just failed to deliver. A last action that lowered the cost,
+/// however far off its prediction, never stops the run: the model may be biased, but it points
+/// the right way. Non-finite costs never stop it either; they are the cost model's to refuse.
 pub fn overworked(last: &ActionOutcome, next_predicted: f64) -> Option<String> {
     let ActionOutcome {
         before,

@@ -8,7 +8,8 @@
 //! `--lookahead-ms` ahead of what rt_control reports as consumed; wait for the path to be consumed
 //! and the pin back at the ready pose; repeat until the target is reached, the action budget is
 //! spent, or the last pass did not lower the cost and missed its prediction by at least what the
-//! next one promises ([`crate::monitor::overworked`]). Every decision is logged on stderr with its reason.
+//! next one promises ([`crate::monitor::overworked`]). Every decision is logged on stderr with
+//! its reason.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

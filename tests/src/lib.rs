@@ -275,6 +275,14 @@ pub mod planner_world {
         }
     }
 
+    /// The cost model (default plate and cost settings) of [`standin_options`]' target,
+    /// circle:0.18: what the planner scores observations with.
+    pub fn standin_target_cost() -> planner::cost::CostModel {
+        let plate = hw_config::plate::PlateConfig::default();
+        let target = DoughShape::disk([0.0, 0.0], 0.09, 36, 0.01);
+        planner::cost::CostModel::new(&plate, &target, Default::default()).unwrap()
+    }
+
     /// The stand-in model's result of the action of `st` on `y` (TEST FIXTURE, the model the
     /// stand-in LUT was built with): the world in which the planner's predictions hold.
     pub fn standin_action(y: &DoughShape, st: &PlanStatus) -> DoughShape {

@@ -8,7 +8,7 @@
 use hw_config::dough::DoughShape;
 use ipc_schema::PlanPhase;
 use planner::process::ProcessOptions;
-use tests::planner_world::{run_world, standin_action, standin_options};
+use tests::planner_world::{run_world, standin_action, standin_options, standin_target_cost};
 
 #[test]
 fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches_the_target() {
@@ -27,9 +27,7 @@ fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches
     assert_eq!(outcome.actions as usize, run.actions);
     assert!(outcome.cost <= 0.1, "final observed cost {}", outcome.cost);
     // The planner's last observation is the world's dough, not the stale bogus frame.
-    let plate = hw_config::plate::PlateConfig::default();
-    let target = DoughShape::disk([0.0, 0.0], 0.09, 36, 0.01);
-    let model = planner::cost::CostModel::new(&plate, &target, Default::default()).unwrap();
+    let model = standin_target_cost();
     assert!((model.cost(&y).raw - outcome.cost).abs() < 1e-9);
     assert_eq!(run.last_status.unwrap().phase, PlanPhase::Done.code());
     // One score table per executed action, each with the chosen cell filled in.

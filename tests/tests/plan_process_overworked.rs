@@ -1,12 +1,12 @@
 //! The planner process's stop rule (`planner::monitor::overworked`) on what it observes over
 //! iceoryx2: a world in which, near the target, a pass stops changing the dough, far from what
-//! the LUT predicted. The process must stop before another pass, say why and publish `Failed`. Its own
-//! binary: the planner's services are the stack's global names.
+//! the LUT predicted. The process must stop before another pass, say why and publish `Failed`.
+//! Its own binary: the planner's services are the stack's global names.
 
 use hw_config::dough::DoughShape;
 use ipc_schema::PlanPhase;
 use planner::process::ProcessOptions;
-use tests::planner_world::{run_world, standin_action, standin_options};
+use tests::planner_world::{run_world, standin_action, standin_options, standin_target_cost};
 
 #[test]
 fn a_pass_that_changes_nothing_stops_the_planner_before_another_with_the_reason() {
@@ -18,9 +18,7 @@ fn a_pass_that_changes_nothing_stops_the_planner_before_another_with_the_reason(
     };
     // The world follows the model until the dough is near the target; from then on a pass
     // changes nothing (the pin rides over the dough: a height calibration gone wrong).
-    let plate = hw_config::plate::PlateConfig::default();
-    let target = DoughShape::disk([0.0, 0.0], 0.09, 36, 0.01);
-    let model = planner::cost::CostModel::new(&plate, &target, Default::default()).unwrap();
+    let model = standin_target_cost();
     let mut followed = 0;
     let run = run_world(opts, ball.clone(), |y, st| {
         if model.cost(y).raw < 0.45 {

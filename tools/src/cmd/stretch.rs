@@ -6,9 +6,9 @@
 //! plant with the SPH simulator (`dough_sim::transition::simulate_transition`, the LUT's scenario
 //! at another particle radius so that the LUT's predictions are not exact), until the target is
 //! reached, the budget spent, or the last pass did not lower the cost and missed its prediction
-//! by at least what the next one promises ([`planner::monitor::overworked`]). Between passes the plant re-extrudes the dough from its state (a
-//! slab of the state's outline and thickness): the state is what a pass depends on in the LUT
-//! model too. Writes DIR/summary.json and the figures: shape over target after each action
+//! by at least what the next one promises ([`planner::monitor::overworked`]). Between passes the
+//! plant re-extrudes the dough from its state (a slab of the state's outline and thickness): the
+//! state is what a pass depends on in the LUT model too. Writes DIR/summary.json and the figures: shape over target after each action
 //! (Fig. 9.17), the score table of each decision (Fig. 9.16), cost/IoU per action, and the
 //! holding points' paths of each action's pin routine (Fig. 9.9).
 

@@ -155,8 +155,8 @@ mod tests {
 
     #[test]
     fn a_narrowed_mask_is_written_and_the_old_one_put_back_on_drop() {
-        let dir = std::env::temp_dir().join(format!("rodyman_wqmask_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let f = dir.join("cpumask");
         std::fs::write(&f, "3\n").unwrap();
         {
@@ -178,6 +178,5 @@ mod tests {
             NarrowedMask::narrow(&dir.join("missing"), &[0]),
             Err(MaskError::Io { .. })
         ));
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
