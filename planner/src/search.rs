@@ -634,6 +634,139 @@ impl Problem<'_> {
     }
 }
 
+/// What [`Problem::fewest_actions`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fewest {
+    /// The fewest grid actions predicted to reach the target, one such sequence and its
+    /// predicted cost; `None` when no sequence of up to `searched_depth` actions does.
+    pub reached: Option<(Vec<Action>, Cost)>,
+    /// Every sequence of up to this many actions was predicted (the depth of `reached` when
+    /// one was found).
+    pub searched_depth: usize,
+    /// The lowest predicted raw cost over all sequences of each length `1..`, for the lengths
+    /// searched to the end without reaching the target.
+    pub best_cost_by_depth: Vec<f64>,
+    /// States predicted.
+    pub nodes: u64,
+    /// The node budget ran out during depth `searched_depth + 1`.
+    pub budget_spent: bool,
+}
+
+enum Descent {
+    Found,
+    Exhausted,
+    Budget,
+}
+
+impl Problem<'_> {
+    /// The fewest actions that reach the target under the model, by predicting every sequence
+    /// of grid actions (iterative deepening, no pruning beyond the feasibility rules every
+    /// search applies) up to `max_depth` actions or `max_nodes` predicted states. It is the
+    /// yardstick for the other two searches: a plan of `n` actions is the shortest there is when
+    /// this finds nothing shorter. Exponential (about 56^depth states), so a check, not a planner.
+    pub fn fewest_actions(
+        &self,
+        start: &DoughShape,
+        max_depth: usize,
+        max_nodes: u64,
+    ) -> Result<Fewest, PlanError> {
+        let c0 = self.check_start(start)?;
+        let mut out = Fewest {
+            reached: (c0.value == 0.0).then(|| (Vec::new(), c0)),
+            searched_depth: 0,
+            best_cost_by_depth: Vec::new(),
+            nodes: 0,
+            budget_spent: false,
+        };
+        if out.reached.is_some() {
+            return Ok(out);
+        }
+        for depth in 1..=max_depth {
+            let mut best = f64::INFINITY;
+            let mut path = Vec::with_capacity(depth);
+            let mut found = c0;
+            match self.descend(
+                start,
+                &c0,
+                depth,
+                &mut path,
+                &mut best,
+                &mut found,
+                &mut out.nodes,
+                max_nodes,
+            ) {
+                Descent::Found => {
+                    out.searched_depth = depth;
+                    out.reached = Some((path, found));
+                    return Ok(out);
+                }
+                Descent::Budget => {
+                    out.budget_spent = true;
+                    return Ok(out);
+                }
+                Descent::Exhausted => {
+                    out.searched_depth = depth;
+                    out.best_cost_by_depth.push(best);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn descend(
+        &self,
+        y: &DoughShape,
+        cost_y: &Cost,
+        remaining: usize,
+        path: &mut Vec<Action>,
+        best: &mut f64,
+        found: &mut Cost,
+        nodes: &mut u64,
+        max_nodes: u64,
+    ) -> Descent {
+        // A predicted state outside the table's support has no successors the model can
+        // predict: that branch ends, as it does for the beam search.
+        let Ok((children, _)) = self.expand(y, cost_y) else {
+            return Descent::Exhausted;
+        };
+        *nodes += children.len() as u64;
+        if *nodes > max_nodes {
+            return Descent::Budget;
+        }
+        if remaining == 1 {
+            for ch in &children {
+                *best = best.min(ch.cost.raw);
+                if ch.cost.value == 0.0 {
+                    path.push(ch.action);
+                    *found = ch.cost;
+                    return Descent::Found;
+                }
+            }
+            return Descent::Exhausted;
+        }
+        for ch in &children {
+            path.push(ch.action);
+            match self.descend(
+                &ch.state,
+                &ch.cost,
+                remaining - 1,
+                path,
+                best,
+                found,
+                nodes,
+                max_nodes,
+            ) {
+                Descent::Exhausted => {
+                    path.pop();
+                }
+                other => return other,
+            }
+        }
+        Descent::Exhausted
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -929,5 +1062,117 @@ mod tests {
             .cloned()
             .fold(f64::INFINITY, f64::min);
         assert_eq!(best.cost.raw, min);
+    }
+
+    /// Every sequence of two grid actions, enumerated with two nested loops over the score
+    /// tables of [`Problem::decide`] and [`Predictor::predict`] (not the depth-first code):
+    /// whether any reaches the target, and the lowest raw cost of those that do not.
+    fn two_action_enumeration(pr: &Problem<'_>, start: &DoughShape) -> (bool, f64) {
+        let (_, t1) = pr.decide(start).unwrap();
+        let (mut reached, mut best) = (false, f64::INFINITY);
+        for (i, row) in t1.cost.iter().enumerate() {
+            for (j, c) in row.iter().enumerate() {
+                if c.is_none() {
+                    continue;
+                }
+                let action = Action {
+                    height: t1.heights_m[i],
+                    angle: wrap_angle(t1.theta + t1.angles_deg[j].to_radians()),
+                };
+                let y1 = pr.predictor.predict(start, action).unwrap();
+                let Ok((Some(step), _)) = pr.decide(&y1) else {
+                    continue;
+                };
+                reached |= step.cost.value == 0.0;
+                best = best.min(step.cost.raw);
+            }
+        }
+        (reached, best)
+    }
+
+    #[test]
+    fn the_exhaustive_search_agrees_with_a_plain_enumeration_and_bounds_beam_and_greedy() {
+        let ball = DoughShape::ball(300e-6, 36);
+        // The stand-in model needs three passes to this disk (measured: greedy and beam both
+        // take 3), so depth 2 is searched to the end and depth 3 finds a sequence.
+        {
+            let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+            let two_reach = false;
+            let (p, c, b, l) = setup(&target);
+            let pr = Problem {
+                predictor: &p,
+                cost: &c,
+                bounds: &b,
+                actions: &l,
+            };
+            let (reached2, best2) = two_action_enumeration(&pr, &ball);
+            assert_eq!(reached2, two_reach, "target {:?}", target.radii[0]);
+            let f = pr.fewest_actions(&ball, 2, u64::MAX).unwrap();
+            assert!(!f.budget_spent);
+            match &f.reached {
+                Some((seq, cost)) => {
+                    assert!(reached2);
+                    assert!(seq.len() <= 2 && cost.value == 0.0);
+                }
+                None => {
+                    assert!(!reached2);
+                    assert_eq!(f.searched_depth, 2);
+                    assert!((f.best_cost_by_depth[1] - best2).abs() < 1e-12);
+                }
+            }
+            // Deeper, against the two planners: nobody reaches in fewer actions.
+            let f = pr.fewest_actions(&ball, 3, 1_000_000).unwrap();
+            let (seq, cost) = f.reached.clone().expect("reachable in 3");
+            assert_eq!(f.searched_depth, seq.len());
+            let g = pr.greedy(&ball, &SearchConfig::default()).unwrap();
+            let bm = pr.beam(&ball, &SearchConfig::default()).unwrap();
+            assert!(bm.reached);
+            assert!(
+                seq.len() <= bm.steps.len(),
+                "{} > beam {}",
+                seq.len(),
+                bm.steps.len()
+            );
+            if g.reached {
+                assert!(bm.steps.len() <= g.steps.len());
+            }
+            // The sequence found, predicted again action by action, reaches the target at its
+            // last action and not before (iterative deepening would have stopped there).
+            let mut y = ball.clone();
+            for (k, a) in seq.iter().enumerate() {
+                y = p.predict(&y, *a).unwrap();
+                let here = c.cost(&y);
+                assert_eq!(here.value == 0.0, k + 1 == seq.len(), "action {k}");
+            }
+            assert!((c.cost(&y).raw - cost.raw).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn the_exhaustive_search_stops_at_its_budget_and_says_how_deep_it_got() {
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let (p, c, b, l) = setup(&target);
+        let pr = Problem {
+            predictor: &p,
+            cost: &c,
+            bounds: &b,
+            actions: &l,
+        };
+        let ball = DoughShape::ball(300e-6, 36);
+        let one = pr.fewest_actions(&ball, 1, u64::MAX).unwrap();
+        assert_eq!(one.searched_depth, 1);
+        assert!(one.reached.is_none());
+        let per_state = one.nodes;
+        assert!(per_state > 0 && per_state <= 56);
+        // Enough for depth 1 and a part of depth 2.
+        let f = pr.fewest_actions(&ball, 5, 3 * per_state).unwrap();
+        assert!(f.budget_spent);
+        assert_eq!(f.searched_depth, 1);
+        assert!(f.reached.is_none());
+        assert_eq!(f.best_cost_by_depth.len(), 1);
+        // A start already at the target needs no action.
+        let there = pr.fewest_actions(&target, 3, 1).unwrap();
+        assert_eq!(there.reached.map(|(s, _)| s.len()), Some(0));
+        assert_eq!(there.nodes, 0);
     }
 }

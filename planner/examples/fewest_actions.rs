@@ -1,0 +1,156 @@
+//! How short can a plan be? For each target, the greedy and the beam plan from the default ball,
+//! and the exhaustive search ([`planner::search::Problem::fewest_actions`]) for anything shorter:
+//! every sequence of grid actions up to one action less than the beam plan (or up to `--depth`
+//! when the beam does not reach the target). A markdown table and the counts the planner issue
+//! asks about: where the beam is shorter than greedy, and where nothing is.
+//!
+//! `fewest_actions [LUT] [--depth N] [--targets circle:0.16,ellipse:0.18x0.12@0,...]`; the
+//! default targets are the 23 disks and ellipses of the planner's evaluation (the range the
+//! default dough can cover on the plate). About 1 s per target for plans of 3 actions, a minute
+//! per 4 actions searched to the end (56^4 predicted states).
+
+use std::time::Instant;
+
+use hw_config::map::HardwareMap;
+use planner::lut::Lut;
+use planner::target::parse_state;
+use planner::{Planner, PlannerConfig};
+
+/// States predicted at most per target: depth 4 needs about 10 million.
+const MAX_NODES: u64 = 40_000_000;
+
+fn default_targets() -> Vec<String> {
+    let mut t: Vec<String> = [0.14, 0.15, 0.16, 0.17, 0.18, 0.19, 0.20]
+        .iter()
+        .map(|d| format!("circle:{d:.2}"))
+        .collect();
+    for e in ["0.18x0.12", "0.20x0.14", "0.22x0.15", "0.24x0.16"] {
+        t.extend([0, 45, 90, 135].iter().map(|a| format!("ellipse:{e}@{a}")));
+    }
+    t
+}
+
+fn fail(what: &str) -> ! {
+    eprintln!("fewest_actions: {what}");
+    std::process::exit(1)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut lut_path = "planner/data/default.lut".to_string();
+    let mut depth = 4usize;
+    let mut targets = default_targets();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--depth" => {
+                depth = it
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or_else(|| fail("--depth needs a whole number"))
+            }
+            "--targets" => {
+                targets = it
+                    .next()
+                    .unwrap_or_else(|| fail("--targets needs a comma-separated list"))
+                    .split(',')
+                    .map(str::to_string)
+                    .collect()
+            }
+            s if s.starts_with("--") => fail(&format!("unknown option {s}")),
+            s => lut_path = s.to_string(),
+        }
+    }
+    let lut = Lut::read(std::path::Path::new(&lut_path))
+        .unwrap_or_else(|e| fail(&format!("{lut_path}: {e}")));
+    let map = HardwareMap::default_map();
+    let n = map.dough.n_radii;
+    let ball =
+        parse_state("ball", n, map.dough.volume, 0.01).unwrap_or_else(|e| fail(&e.to_string()));
+    println!("| target | greedy (actions, cost) | beam | fewest possible (exhaustive) | states predicted | s |");
+    println!("| --- | --- | --- | --- | ---: | ---: |");
+    let (mut beam_fewer, mut greedy_shortest, mut beam_shortest, mut reached_any) = (0, 0, 0, 0);
+    for t in &targets {
+        let target = parse_state(t, n, map.dough.volume, 0.01)
+            .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
+        let planner = Planner::new(lut.clone(), &target, &map, PlannerConfig::default())
+            .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
+        let pr = planner.problem();
+        let cfg = &planner.config.search;
+        let g = pr
+            .greedy(&ball, cfg)
+            .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
+        let b = pr
+            .beam(&ball, cfg)
+            .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
+        let cell = |p: &planner::search::Plan| {
+            format!(
+                "{}, {:.3}{}",
+                p.steps.len(),
+                p.final_cost().raw,
+                if p.reached { "" } else { " (not reached)" }
+            )
+        };
+        // Shorter than the beam plan is the question; without one, anything up to --depth.
+        let limit = if b.reached {
+            b.steps.len().saturating_sub(1)
+        } else {
+            depth
+        };
+        let t0 = Instant::now();
+        let f = pr
+            .fewest_actions(&ball, limit, MAX_NODES)
+            .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
+        let secs = t0.elapsed().as_secs_f64();
+        // The fewest actions under the model (usize::MAX: none within the depth searched) and
+        // the cell that says so; `None` when the budget ran out before that was settled.
+        let fewest = match (&f.reached, f.budget_spent, b.reached) {
+            (Some((seq, c)), _, _) => Some((seq.len(), format!("{}, {:.3}", seq.len(), c.raw))),
+            (None, true, _) => None,
+            (None, false, true) => Some((
+                b.steps.len(),
+                format!("{} (none of {} or fewer)", b.steps.len(), f.searched_depth),
+            )),
+            (None, false, false) => Some((
+                usize::MAX,
+                format!(
+                    "none in {} or fewer (best {:.3})",
+                    f.searched_depth,
+                    f.best_cost_by_depth
+                        .iter()
+                        .copied()
+                        .fold(f64::INFINITY, f64::min)
+                ),
+            )),
+        };
+        let (m, text) = fewest.unwrap_or_else(|| {
+            (
+                usize::MAX - 1,
+                format!(
+                    "not settled: budget spent after every sequence of {}",
+                    f.searched_depth
+                ),
+            )
+        });
+        if b.reached && (!g.reached || b.steps.len() < g.steps.len()) {
+            beam_fewer += 1;
+        }
+        if m < usize::MAX - 1 {
+            reached_any += 1;
+            greedy_shortest += usize::from(g.reached && g.steps.len() == m);
+            beam_shortest += usize::from(b.reached && b.steps.len() == m);
+        }
+        println!(
+            "| {t} | {} | {} | {text} | {} | {secs:.1} |",
+            cell(&g),
+            cell(&b),
+            f.nodes
+        );
+    }
+    println!();
+    println!(
+        "{} targets; reachable under the model: {reached_any}; beam fewer than greedy (or greedy not reaching): {beam_fewer}; \
+         greedy already as short as possible: {greedy_shortest}; beam as short as possible: {beam_shortest}",
+        targets.len()
+    );
+}
