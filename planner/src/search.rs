@@ -755,7 +755,7 @@ mod tests {
     use crate::interp::InterpConfig;
     use std::f64::consts::PI;
 
-    fn setup(target: &DoughShape) -> (Predictor, CostModel, Bounds, ActionLattice) {
+    fn setup(target: &DoughShape) -> Setup {
         let ball = DoughShape::ball(300e-6, 36);
         let lut = crate::standin::lut(&ball, 400, &ActionGrid::default());
         let plate = PlateConfig::default();
@@ -767,16 +767,22 @@ mod tests {
         )
     }
 
+    type Setup = (Predictor, CostModel, Bounds, ActionLattice);
+
+    fn problem(s: &Setup) -> Problem<'_> {
+        Problem {
+            predictor: &s.0,
+            cost: &s.1,
+            bounds: &s.2,
+            actions: &s.3,
+        }
+    }
+
     #[test]
     fn greedy_and_beam_plans_reach_a_coverable_disk_and_beam_is_not_longer() {
         let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
-        let (p, c, b, l) = setup(&target);
-        let pr = Problem {
-            predictor: &p,
-            cost: &c,
-            bounds: &b,
-            actions: &l,
-        };
+        let s = setup(&target);
+        let pr = problem(&s);
         let ball = DoughShape::ball(300e-6, 36);
         let g = pr.greedy(&ball, &SearchConfig::default()).unwrap();
         let bm = pr.beam(&ball, &SearchConfig::default()).unwrap();
@@ -787,7 +793,7 @@ mod tests {
         // Each step's prediction is the model's prediction of the previous state.
         let mut y = ball.clone();
         for s in &bm.steps {
-            let again = p.predict(&y, s.action).unwrap();
+            let again = pr.predictor.predict(&y, s.action).unwrap();
             assert!(sim_x(&again, &s.predicted, 10.0) < 1e-6);
             y = s.predicted.clone();
         }
@@ -813,13 +819,8 @@ mod tests {
     #[test]
     fn a_start_state_with_the_wrong_radius_count_is_refused() {
         let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
-        let (p, c, b, l) = setup(&target);
-        let pr = Problem {
-            predictor: &p,
-            cost: &c,
-            bounds: &b,
-            actions: &l,
-        };
+        let s = setup(&target);
+        let pr = problem(&s);
         let e = pr
             .greedy(&DoughShape::ball(300e-6, 24), &SearchConfig::default())
             .unwrap_err();
@@ -838,13 +839,8 @@ mod tests {
     #[test]
     fn the_score_table_has_every_grid_cell_and_the_choice_is_its_best() {
         let target = DoughShape::ellipse([0.0, 0.0], 0.11, 0.07, 0.5, 36, 0.01);
-        let (p, c, b, l) = setup(&target);
-        let pr = Problem {
-            predictor: &p,
-            cost: &c,
-            bounds: &b,
-            actions: &l,
-        };
+        let s = setup(&target);
+        let pr = problem(&s);
         let (best, table) = pr.decide(&DoughShape::ball(300e-6, 36)).unwrap();
         let best = best.unwrap();
         assert_eq!(table.cost.len(), 7);
@@ -910,13 +906,8 @@ mod tests {
     #[test]
     fn passes_above_a_thin_sheet_are_excluded_as_doing_nothing() {
         let target = DoughShape::disk([0.0, 0.0], 0.09, 36, 0.01);
-        let (p, c, b, l) = setup(&target);
-        let pr = Problem {
-            predictor: &p,
-            cost: &c,
-            bounds: &b,
-            actions: &l,
-        };
+        let s = setup(&target);
+        let pr = problem(&s);
         // A 12 mm sheet: heights 16, 18 and 20 mm (3 rows of 8 angles) cannot touch it.
         let mut sheet = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.012);
         let (_, table) = pr.decide(&sheet).unwrap();
@@ -1079,13 +1070,8 @@ mod tests {
         {
             let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
             let two_reach = false;
-            let (p, c, b, l) = setup(&target);
-            let pr = Problem {
-                predictor: &p,
-                cost: &c,
-                bounds: &b,
-                actions: &l,
-            };
+            let s = setup(&target);
+            let pr = problem(&s);
             let (reached2, best2) = two_action_enumeration(&pr, &ball);
             assert_eq!(reached2, two_reach, "target {:?}", target.radii[0]);
             let f = pr.fewest_actions(&ball, 2, u64::MAX).unwrap();
@@ -1121,24 +1107,19 @@ mod tests {
             // last action and not before (iterative deepening would have stopped there).
             let mut y = ball.clone();
             for (k, a) in seq.iter().enumerate() {
-                y = p.predict(&y, *a).unwrap();
-                let here = c.cost(&y);
+                y = pr.predictor.predict(&y, *a).unwrap();
+                let here = pr.cost.cost(&y);
                 assert_eq!(here.value == 0.0, k + 1 == seq.len(), "action {k}");
             }
-            assert!((c.cost(&y).raw - cost.raw).abs() < 1e-9);
+            assert!((pr.cost.cost(&y).raw - cost.raw).abs() < 1e-9);
         }
     }
 
     #[test]
     fn the_exhaustive_search_stops_at_its_budget_and_says_how_deep_it_got() {
         let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
-        let (p, c, b, l) = setup(&target);
-        let pr = Problem {
-            predictor: &p,
-            cost: &c,
-            bounds: &b,
-            actions: &l,
-        };
+        let s = setup(&target);
+        let pr = problem(&s);
         let ball = DoughShape::ball(300e-6, 36);
         let one = pr.fewest_actions(&ball, 1, u64::MAX).unwrap();
         assert_eq!(one.searched_depth, 1);
