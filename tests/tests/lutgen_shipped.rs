@@ -76,3 +76,44 @@ fn regenerating_a_small_shard_reproduces_the_shipped_entries_bit_for_bit() {
         assert_eq!(t.result, e.result, "state {} action {}", e.state, e.action);
     }
 }
+
+#[test]
+fn no_pass_of_the_shipped_table_has_a_descent_short_enough_to_be_skipped() {
+    // dough_sim::transition::skips_descent changed how a pass starts when its pin comes down
+    // less than half a step; the shipped table was made before that, so it is still what this
+    // build makes only if none of its passes is such a pass. Every start of the table, every
+    // height (the descent does not depend on the angle).
+    use dough_sim::scenario::InitialShape;
+    use dough_sim::transition::{particles_for_turned, skips_descent};
+    let lut = shipped();
+    let scn = Scenario::from_toml_str(&lut.header.sim_params, "sim_params").unwrap();
+    assert!(scn.lut.lattice_turns_deg.is_empty());
+    let mut stepped = 0;
+    for (s, state) in lut.states.iter().enumerate() {
+        let start = if s == 0 {
+            scn.dough.clone()
+        } else {
+            InitialShape::State {
+                state: state.clone(),
+            }
+        };
+        let (pts, _) = particles_for_turned(
+            &start,
+            scn.solver.spacing(),
+            scn.lattice_turn_deg.to_radians(),
+        );
+        let top = pts.iter().fold(0.0f64, |m, p| m.max(p.z));
+        for &h in &lut.header.grid.heights_m {
+            // No descent at all (the pin starts at its height) was never stepped either.
+            if top + scn.pin.margin - h > 0.0 {
+                stepped += 1;
+                assert!(
+                    !skips_descent(&scn, &scn.solver, top, h),
+                    "state {s}, height {h}: top {top}"
+                );
+            }
+        }
+    }
+    // The ball and the sheets under the higher pins do come down.
+    assert!(stepped >= lut.header.grid.heights_m.len(), "{stepped}");
+}

@@ -73,6 +73,14 @@ pub const DIVERGED_SPEED_FACTOR: f64 = 10.0;
 /// How often a diverged pass is rerun with the CFL number and the longest step halved.
 pub const STEP_RETRIES: u32 = 2;
 
+/// A descent shorter than this fraction of the longest step (`dt_max` at the pin speed: 0.2 mm
+/// and 1 ms by default) is not stepped ([`skips_descent`]). A first step of `dt` turns the start
+/// lattice's density error into speeds of about 0.24 mm / `dt` (2.5 mm particles, 13 mm sheet:
+/// 90th-percentile speeds of 23.8, 9.1, 4.7 and 2.35 m/s at 10, 25, 50 and 100 us); from 1 ms on
+/// that is the pin's own speed. None of the shipped 3 mm table's descents is that short (one is
+/// 0.37 mm), so it is still what this build makes (tests/tests/lutgen_shipped.rs).
+pub const DESCENT_SKIP_FRACTION: f64 = 0.125;
+
 /// Why one try at a pass stopped.
 enum TryError {
     /// The particles blew up at simulated `time` with 90 % of them under `p90_speed`.
@@ -486,6 +494,20 @@ pub fn simulate_transition(
     }
 }
 
+/// Whether a pass at `height` over a dough whose highest particle is at `top` skips the pin's
+/// descent and starts at its height: when the descent is shorter than
+/// [`DESCENT_SKIP_FRACTION`] of a longest step and than the pin's margin. The pin comes down from
+/// `margin` above the dough's top, so that short move does not reach the dough, while stepping
+/// it would take one step of descent / speed, as short as `dt_min`, and a first step that short
+/// blows the dough apart. Seen in a 2.5 mm table: an 18 mm pass on a 13.2 mm sheet, the pin
+/// 1e-7 m above its height, diverged at 24 m/s on every retry (halving the CFL number cannot
+/// lengthen that step).
+pub fn skips_descent(scn: &Scenario, sp: &crate::sph::SolverParams, top: f64, height: f64) -> bool {
+    let r = scn.pin.radius;
+    let descent = (top + r + scn.pin.margin - (height + r)).max(0.0);
+    descent < DESCENT_SKIP_FRACTION * scn.pin.speed * sp.dt_max && descent < scn.pin.margin
+}
+
 /// One try at [`simulate_transition`] with the solver settings `sp` (the caller fills in
 /// `wall_seconds` and `step_retries`, which count all tries).
 fn try_pass(
@@ -547,13 +569,15 @@ fn try_pass(
     };
     let mass = volume * sp.density;
     let mut sim = Sim::new(sp.clone(), pts.clone(), mass, vec![plate, pin])?;
-    // Descent: straight down at the pin speed until the pin's lowest line is at the height.
+    // Descent: straight down at the pin speed until the pin's lowest line is at the height
+    // (none at all when [`skips_descent`]).
+    let skip_descent = skips_descent(scn, sp, top, action.height);
     loop {
         let remaining = match &sim.walls[1] {
             Wall::Cylinder { center, .. } => center.z - axis_z,
             Wall::Plane { .. } => 0.0,
         };
-        if remaining <= 1e-9 {
+        if skip_descent || remaining <= 1e-9 {
             break;
         }
         let dt = sim.next_dt().min(remaining / u).max(sp.dt_min);
@@ -619,6 +643,60 @@ fn try_pass(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pin_a_hair_above_its_height_skips_the_descent_and_leaves_the_dough_as_a_higher_pass_does()
+    {
+        // The 2.5 mm blow-up: the pin starts 1e-7 m above its height over a 13 mm sheet, so the
+        // descent was one dt_min step, which threw the sheet apart at 24 m/s on every retry.
+        let scn = Scenario {
+            solver: crate::sph::SolverParams {
+                particle_radius: 0.0025,
+                dt_max: 0.008,
+                ..crate::sph::SolverParams::coupled()
+            },
+            ..Scenario::default()
+        };
+        let sheet = InitialShape::Disk {
+            radius: 0.06,
+            thickness: 0.013,
+        };
+        let (pts, _) = particles_for(&sheet, scn.solver.spacing());
+        let top = pts.iter().fold(0.0f64, |m, p| m.max(p.z));
+        let pass = |gap: f64| {
+            let action = Action {
+                height: top + scn.pin.margin + gap,
+                angle: 0.0,
+            };
+            let skip = skips_descent(&scn, &scn.solver, top, action.height);
+            (skip, simulate_transition(&scn, &sheet, action))
+        };
+        let (skip, hair) = pass(-1e-7);
+        assert!(skip);
+        let hair = hair.unwrap_or_else(|e| panic!("a pin 1e-7 m above its height: {e}"));
+        assert_eq!(hair.step_retries, 0);
+        // 1 mm higher, where there never was a descent: the pin rolls 4-5 mm over the sheet in
+        // both passes, so the sheet only settles, the same in both up to the pin's wall kernel.
+        let (skip, higher) = pass(1e-3);
+        assert!(skip);
+        let higher = higher.unwrap().result;
+        let iou = footprint_iou(&higher, &hair.result, 2e-4);
+        assert!(iou > 0.95, "IoU {iou}");
+        assert!((higher.thickness - hair.result.thickness).abs() < 1e-3);
+        assert!(
+            hair.result.radii.iter().all(|&r| r < 0.07),
+            "{:?}",
+            hair.result.radii
+        );
+        // A descent longer than an eighth of a step (0.2 mm here) is stepped as before.
+        assert!(!skips_descent(
+            &scn,
+            &scn.solver,
+            top,
+            top + scn.pin.margin - 1e-3
+        ));
+        assert!(!skips_descent(&scn, &scn.solver, top, top - 0.004));
+    }
 
     #[test]
     fn a_slab_of_a_state_is_described_as_that_state() {
