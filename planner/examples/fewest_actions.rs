@@ -102,17 +102,26 @@ fn main() {
             .fewest_actions(&ball, limit, MAX_NODES)
             .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
         let secs = t0.elapsed().as_secs_f64();
-        // The fewest actions under the model (usize::MAX: none within the depth searched) and
-        // the cell that says so; `None` when the budget ran out before that was settled.
-        let fewest = match (&f.reached, f.budget_spent, b.reached) {
-            (Some((seq, c)), _, _) => Some((seq.len(), format!("{}, {:.3}", seq.len(), c.raw))),
-            (None, true, _) => None,
-            (None, false, true) => Some((
-                b.steps.len(),
+        // The fewest actions under the model: `Some(n)`, `None` when nothing within the depth
+        // searched reaches the target; unsettled when the budget ran out first.
+        let (fewest, text) = match (&f.reached, f.budget_spent, b.reached) {
+            (Some((seq, c)), _, _) => (
+                Some(Some(seq.len())),
+                format!("{}, {:.3}", seq.len(), c.raw),
+            ),
+            (None, true, _) => (
+                None,
+                format!(
+                    "not settled: budget spent after every sequence of {}",
+                    f.searched_depth
+                ),
+            ),
+            (None, false, true) => (
+                Some(Some(b.steps.len())),
                 format!("{} (none of {} or fewer)", b.steps.len(), f.searched_depth),
-            )),
-            (None, false, false) => Some((
-                usize::MAX,
+            ),
+            (None, false, false) => (
+                Some(None),
                 format!(
                     "none in {} or fewer (best {:.3})",
                     f.searched_depth,
@@ -121,21 +130,12 @@ fn main() {
                         .copied()
                         .fold(f64::INFINITY, f64::min)
                 ),
-            )),
+            ),
         };
-        let (m, text) = fewest.unwrap_or_else(|| {
-            (
-                usize::MAX - 1,
-                format!(
-                    "not settled: budget spent after every sequence of {}",
-                    f.searched_depth
-                ),
-            )
-        });
         if b.reached && (!g.reached || b.steps.len() < g.steps.len()) {
             beam_fewer += 1;
         }
-        if m < usize::MAX - 1 {
+        if let Some(Some(m)) = fewest {
             reached_any += 1;
             greedy_shortest += usize::from(g.reached && g.steps.len() == m);
             beam_shortest += usize::from(b.reached && b.steps.len() == m);

@@ -503,8 +503,8 @@ pub fn simulate_transition(
 /// 1e-7 m above its height, diverged at 24 m/s on every retry (halving the CFL number cannot
 /// lengthen that step).
 pub fn skips_descent(scn: &Scenario, sp: &crate::sph::SolverParams, top: f64, height: f64) -> bool {
-    let r = scn.pin.radius;
-    let descent = (top + r + scn.pin.margin - (height + r)).max(0.0);
+    // The pin starts with its lowest line `margin` above the top (or at its height, if higher).
+    let descent = (top + scn.pin.margin - height).max(0.0);
     descent < DESCENT_SKIP_FRACTION * scn.pin.speed * sp.dt_max && descent < scn.pin.margin
 }
 
