@@ -6,63 +6,20 @@
 //! A counting global allocator counts the heap allocations of the thread that asked for a count
 //! and of no other: with a process-wide count, another thread's allocations (most likely the
 //! test harness spawning the next test) once put 15 into `write_frame`'s figure in CI, and the
-//! panic then poisoned the lock that serialised the other tests.
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+//! panic then poisoned the lock that serialised the other tests. The allocator is the
+//! `alloc_count` crate's, shared with the other no-allocation tests.
 
 use ipc_schema::frame::{loan_frame, write_frame, FrameImage};
 use ipc_schema::ports;
 use ipc_schema::{RgbdFrame, RobotState, ToolPath, MAX_IMAGE_PIXELS, SCHEMA_VERSION};
 
-struct Counting;
-
-thread_local! {
-    // Const-initialised and without destructors: reading them never allocates and works while a
-    // thread is being torn down.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count_one() {
-    if COUNTING.try_with(Cell::get).unwrap_or(false) {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-    }
-}
-
-// SAFETY: forwards every call unchanged to the system allocator; the counter has no effect on
-// the memory handed out.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as our caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as our caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as our caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use alloc_count::allocations_in;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 fn unique(tag: &str) -> String {
     format!("rodyman/hot_path/{}/{tag}", std::process::id())
-}
-
-/// Counts the heap allocations `f` makes on this thread.
-fn allocations_in<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    let before = ALLOCATIONS.with(Cell::get);
-    COUNTING.with(|c| c.set(true));
-    let r = f();
-    COUNTING.with(|c| c.set(false));
-    (r, ALLOCATIONS.with(Cell::get) - before)
 }
 
 #[test]

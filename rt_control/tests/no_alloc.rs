@@ -17,38 +17,13 @@ use nalgebra::Vector3;
 use rt_control::controller::Controller;
 use rt_control::node::Ports;
 use rt_control::rig::EmulatedRig;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
-struct Counting;
-
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+// Counts this thread's allocations only (the alloc_count crate): the controller runs on this
+// thread, as on the 1 kHz thread in the process, and the test harness's own threads stay out of
+// the figure.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 #[test]
 fn ten_thousand_steady_state_cycles_of_the_controller_and_its_inputs_allocate_nothing() {
@@ -76,18 +51,10 @@ fn ten_thousand_steady_state_cycles_of_the_controller_and_its_inputs_allocate_no
     static IN_PUBLISH: AtomicU64 = AtomicU64::new(0);
     let cycle = |c: &mut Controller<EmulatedRig>| {
         ports.poll_inputs(c);
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
-        c.update(c.cycle() * period, period);
-        IN_UPDATE.fetch_add(
-            ALLOCATIONS.load(Ordering::SeqCst) - before,
-            Ordering::SeqCst,
-        );
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
-        ports.publish(c).expect("publish");
-        IN_PUBLISH.fetch_add(
-            ALLOCATIONS.load(Ordering::SeqCst) - before,
-            Ordering::SeqCst,
-        );
+        let (_, n) = alloc_count::allocations_in(|| c.update(c.cycle() * period, period));
+        IN_UPDATE.fetch_add(n, Ordering::SeqCst);
+        let ((), n) = alloc_count::allocations_in(|| ports.publish(c).expect("publish"));
+        IN_PUBLISH.fetch_add(n, Ordering::SeqCst);
         let _ = ipc_schema::ports::receive_latest(&reader);
     };
     while c.mode() != RtMode::Holding {
@@ -122,17 +89,15 @@ fn ten_thousand_steady_state_cycles_of_the_controller_and_its_inputs_allocate_no
         cycle(&mut c);
     }
     assert_eq!(c.mode(), RtMode::Tracking);
-    ALLOCATIONS.store(0, Ordering::SeqCst);
     IN_UPDATE.store(0, Ordering::SeqCst);
     IN_PUBLISH.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
     let cycles = 10_000;
-    for _ in 0..cycles {
-        feed(&mut c);
-        cycle(&mut c);
-    }
-    COUNTING.store(false, Ordering::SeqCst);
-    let allocations = ALLOCATIONS.load(Ordering::SeqCst);
+    let ((), allocations) = alloc_count::allocations_in(|| {
+        for _ in 0..cycles {
+            feed(&mut c);
+            cycle(&mut c);
+        }
+    });
     assert_eq!(c.fault(), FaultCode::None);
     assert_eq!(
         c.mode(),

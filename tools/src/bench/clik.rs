@@ -1,6 +1,7 @@
 //! `rodyman bench clik`: the cost of one bimanual CLIK step and of FK + Jacobian of the 9-joint
 //! torso + left arm chain, ours against the `k` crate measured in the same run, and the heap
-//! allocations per CLIK step (counted by the process's global allocator, defined here).
+//! allocations per CLIK step (counted by the process's global allocator, defined here: the
+//! `alloc_count` crate's).
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -10,44 +11,12 @@ use hw_config::model::{BASE_LINK, LEFT_GRASP_LINK};
 use nalgebra::{Isometry3, SVector, Translation3, Vector3};
 use rt_control::clik::{Grasp, JointVec, PinReference};
 use rt_control::controller::Kinematics;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
-/// Counts heap allocations while [`COUNT_ALLOCATIONS`] is set; otherwise the system allocator
-/// with one relaxed load of overhead. The `rodyman` binary's global allocator, so that benchmarks
-/// can report allocations per operation.
-#[derive(Debug)]
-pub struct CountingAllocator;
-
-/// Whether allocations are being counted.
-pub static COUNT_ALLOCATIONS: AtomicBool = AtomicBool::new(false);
-/// Allocations counted.
-pub static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: every call is forwarded unchanged to the system allocator; only a counter is touched.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNT_ALLOCATIONS.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as this function's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as this function's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNT_ALLOCATIONS.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as this function's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+// The `rodyman` binary's global allocator, so that benchmarks can report allocations per
+// operation: the system allocator, counting only on a thread inside `allocations_in`, at the cost
+// of one thread-local read per allocation elsewhere.
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 #[derive(Debug, Parser)]
 struct Args {
@@ -112,32 +81,32 @@ pub fn run(args: &[String]) -> Result<()> {
     // steady state of the loop.
     let n = a.samples;
     let mut clik_us = Vec::with_capacity(n);
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNT_ALLOCATIONS.store(true, Ordering::SeqCst);
-    for i in 0..n {
-        let t = i as f64 * dt;
-        let phase = (t * 0.5).sin();
-        let r = PinReference {
-            pose: Isometry3::from_parts(
-                Translation3::from(home.translation.vector + Vector3::new(0.05 * phase, 0.0, 0.0)),
-                nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.1 * phase)
-                    * home.rotation,
-            ),
-            linear_velocity: Vector3::new(0.025 * (t * 0.5).cos(), 0.0, 0.0),
-            angular_velocity: Vector3::new(0.0, 0.0, 0.05 * (t * 0.5).cos()),
-        };
-        let t0 = now_ns();
-        let s = clik.step(&q, &dq, &r);
-        let t1 = now_ns();
-        if let Ok(s) = s {
-            dq = s.dq;
-            q += dq * dt;
+    let ((), allocations) = alloc_count::allocations_in(|| {
+        for i in 0..n {
+            let t = i as f64 * dt;
+            let phase = (t * 0.5).sin();
+            let r = PinReference {
+                pose: Isometry3::from_parts(
+                    Translation3::from(
+                        home.translation.vector + Vector3::new(0.05 * phase, 0.0, 0.0),
+                    ),
+                    nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.1 * phase)
+                        * home.rotation,
+                ),
+                linear_velocity: Vector3::new(0.025 * (t * 0.5).cos(), 0.0, 0.0),
+                angular_velocity: Vector3::new(0.0, 0.0, 0.05 * (t * 0.5).cos()),
+            };
+            let t0 = now_ns();
+            let s = clik.step(&q, &dq, &r);
+            let t1 = now_ns();
+            if let Ok(s) = s {
+                dq = s.dq;
+                q += dq * dt;
+            }
+            clik_us.push((t1 - t0) as f64 * 1e-3);
         }
-        clik_us.push((t1 - t0) as f64 * 1e-3);
-    }
-    COUNT_ALLOCATIONS.store(false, Ordering::SeqCst);
+    });
     // The timing vector was reserved before counting; whatever was counted is the CLIK's.
-    let allocations = ALLOCATIONS.load(Ordering::SeqCst);
 
     // FK + Jacobian of torso + left arm: ours.
     let chain = Chain::<9>::from_urdf(&robot, BASE_LINK, LEFT_GRASP_LINK)
