@@ -100,6 +100,14 @@ impl Planner {
                 )));
             }
             bounds.min_pass_height = map.dough.volume / target.area() - m;
+            let f = config.search.sheet_floor_finish_min_height;
+            if !f.is_finite() {
+                return Err(SetupError::Config(format!(
+                    "search.sheet_floor_finish_min_height must be a finite length in metres, got \
+                     {f}"
+                )));
+            }
+            bounds.min_finishing_height = config.search.sheet_floor_finish.then_some(f);
         }
         let cost = CostModel::new(&map.plate, target, config.cost.clone())?;
         let round = if config.search.round_frame {
@@ -242,6 +250,14 @@ mod tests {
             .to_string();
         assert!(e.contains("search.sheet_floor_margin"), "{e}");
         assert!(e.contains("NaN"), "{e}");
+        // The finishing passes' lowest height likewise.
+        let inf: PlannerConfig =
+            toml::from_str("[search]\nsheet_floor_finish_min_height = inf\n").unwrap();
+        let e = super::Planner::new(lut.clone(), &target, &map, inf)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("search.sheet_floor_finish_min_height"), "{e}");
+        assert!(e.contains("inf"), "{e}");
         // With the floor off the margin is not used, and not checked.
         cfg.search.sheet_floor = false;
         assert!(super::Planner::new(lut, &target, &map, cfg).is_ok());

@@ -49,6 +49,11 @@ pub struct Bounds {
     /// [`SearchConfig::sheet_floor`].
     #[serde(default)]
     pub min_pass_height: f64,
+    /// A pass below `min_pass_height` but at least this high is still allowed when it is
+    /// predicted to reach the target (a finishing pass); `None`: no exception. See
+    /// [`SearchConfig::sheet_floor_finish`].
+    #[serde(default)]
+    pub min_finishing_height: Option<f64>,
 }
 
 impl Bounds {
@@ -64,6 +69,7 @@ impl Bounds {
             pass_margin,
             sheet_thickness: 0.010,
             min_pass_height: 0.0,
+            min_finishing_height: None,
         }
     }
 
@@ -177,6 +183,25 @@ pub struct SearchConfig {
     /// The floor's distance below the target's sheet thickness, metres; default 2 mm, one step
     /// of the height grid.
     pub sheet_floor_margin: f64,
+    /// Let a pass below the sheet floor through when it is predicted to reach the target. The
+    /// floor is there for the passes after a thin one, whose predictions (a table of 10 states
+    /// rounding off a sheet it has hardly seen) were the ones the plant did not follow; a pass
+    /// that finishes has no pass after it, and its own prediction is one step from the observed
+    /// state, the table's best case. Only down to `sheet_floor_finish_min_height`.
+    ///
+    /// Measured in closed loop (`rodyman stretch`, 2.5 mm plant, the 23 evaluation targets,
+    /// 2026-12-22): 21 reached with it, 19 without. ellipse:0.18x0.12 at 0 and 90 degrees are
+    /// reached in 2 actions (0.089, a 14 mm pass below their 15.7 mm floor, predicted 0.095)
+    /// instead of missing at 0.115 and 0.112 after 4; no other run changed. With no lowest
+    /// height, 18: circle:0.17, 0.18 and 0.19 were lost to 8 and 10 mm finishing passes.
+    pub sheet_floor_finish: bool,
+    /// The lowest finishing pass below the floor, metres; default 12 mm, two particle spacings
+    /// of the shipped table (3 mm particles). Thinner sheets are under two particles thick in
+    /// the table and in the plant, and one-step predictions of them were off: finishing passes
+    /// at 8 and 10 mm were predicted to reach circle:0.17-0.19 (0.059 for a 10 mm pass) and the
+    /// plant showed 0.13-0.16 (closed loop, 2026-12-22), where a 14 mm pass on ellipse:0.18x0.12
+    /// was predicted 0.095 and observed 0.092.
+    pub sheet_floor_finish_min_height: f64,
     /// Measure a round dough's local angles from the target's long axis
     /// ([`ActionLattice::round_elongation`]): off by default, see [`InterpConfig::smooth_axis`]
     /// for what the two together were measured to do (the chapter's frame is the longest ray).
@@ -195,6 +220,8 @@ impl Default for SearchConfig {
             fine_height_subdivisions: 1,
             sheet_floor: true,
             sheet_floor_margin: 0.002,
+            sheet_floor_finish: true,
+            sheet_floor_finish_min_height: 0.012,
             round_frame: false,
         }
     }
@@ -255,7 +282,8 @@ pub struct Excluded {
     /// The pin would pass above the dough without touching it.
     #[serde(default)]
     pub above_dough: usize,
-    /// The pin would press the sheet thinner than the target's ([`Bounds::min_pass_height`]).
+    /// The pin would press the sheet thinner than the target's ([`Bounds::min_pass_height`]),
+    /// and the pass is not a finishing one ([`Bounds::min_finishing_height`]).
     #[serde(default)]
     pub below_target_sheet: usize,
 }
@@ -430,7 +458,12 @@ impl Problem<'_> {
                     table.excluded.above_dough += 1;
                     continue;
                 }
-                if height < self.bounds.min_pass_height {
+                let below_floor = height < self.bounds.min_pass_height;
+                let may_finish = self
+                    .bounds
+                    .min_finishing_height
+                    .is_some_and(|h| height >= h);
+                if below_floor && !may_finish {
                     table.excluded.below_target_sheet += 1;
                     continue;
                 }
@@ -448,6 +481,10 @@ impl Problem<'_> {
                     continue;
                 }
                 let cost = self.cost.cost(&state);
+                if below_floor && cost.value > 0.0 {
+                    table.excluded.below_target_sheet += 1;
+                    continue;
+                }
                 table.cost[i][j] = Some(cost.raw);
                 children.push(Child {
                     action,
@@ -897,10 +934,88 @@ mod tests {
         let floor = crate::Planner::new(lut, &target, &map, cfg).unwrap();
         let expect = map.dough.volume / target.area() - 0.003;
         assert!((floor.bounds.min_pass_height - expect).abs() < 1e-15);
+        assert_eq!(
+            floor.bounds.min_finishing_height,
+            Some(0.012),
+            "the settings' default"
+        );
         // The default is on, one 2 mm height step below the target's sheet.
         let d = SearchConfig::default();
         assert!(d.sheet_floor);
         assert_eq!(d.sheet_floor_margin, 0.002);
+    }
+
+    #[test]
+    fn a_pass_below_the_floor_is_kept_only_when_it_is_predicted_to_reach_the_target() {
+        // The target is the model's own prediction of an 8 mm pass from the ball: that pass
+        // reaches it (cost 0) and is below a 12.5 mm floor, as are the 10 and 12 mm rows.
+        let ball = DoughShape::ball(300e-6, 36);
+        let finishing = Action {
+            height: 0.008,
+            angle: ball.theta,
+        };
+        let target = {
+            let s = setup(&DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01));
+            s.0.predict(&ball, finishing).unwrap()
+        };
+        let (p, c, mut b, l) = setup(&target);
+        b.min_pass_height = 0.0125;
+        let table_with = |min_finishing_height: Option<f64>| {
+            let b = Bounds {
+                min_finishing_height,
+                ..b.clone()
+            };
+            let pr = Problem {
+                predictor: &p,
+                cost: &c,
+                bounds: &b,
+                actions: &l,
+            };
+            pr.decide(&ball).unwrap()
+        };
+        let (strict_best, strict) = table_with(None);
+        let (best, table) = table_with(Some(0.0));
+        let below = |i: usize| table.heights_m[i] < 0.0125;
+        let mut kept_below = 0;
+        for i in 0..table.heights_m.len() {
+            for j in 0..table.angles_deg.len() {
+                let a = Action {
+                    height: table.heights_m[i],
+                    angle: wrap_angle(ball.theta + table.angles_deg[j].to_radians()),
+                };
+                // What the model says of the cell, computed here from the predictor and cost.
+                let finishes = p.predict(&ball, a).map(|y| c.cost(&y).value == 0.0);
+                if below(i) {
+                    assert_eq!(strict.cost[i][j], None, "no floor exception when off");
+                    let kept = table.cost[i][j].is_some();
+                    assert_eq!(kept, finishes == Ok(true), "cell {i},{j}");
+                    kept_below += usize::from(kept);
+                } else {
+                    assert_eq!(table.cost[i][j], strict.cost[i][j], "cell {i},{j}");
+                }
+            }
+        }
+        assert!(
+            kept_below >= 1,
+            "the 8 mm pass the target came from is kept"
+        );
+        assert_eq!(table.cost[0][0], Some(0.0));
+        assert_eq!(
+            table.excluded.below_target_sheet + kept_below,
+            strict.excluded.below_target_sheet
+        );
+        // The decision takes the finishing pass (raw cost 0); without the exception it cannot.
+        let best = best.unwrap();
+        assert_eq!((best.cost.raw, best.action.height), (0.0, 0.008));
+        assert!(strict_best.is_none_or(|s| s.action.height > 0.0125));
+        // The exception stops at its lowest height: from 10 mm, the 8 mm row is excluded again.
+        let (_, from_10) = table_with(Some(0.010));
+        assert!(from_10.cost[0].iter().all(Option::is_none));
+        for i in 1..table.heights_m.len() {
+            assert_eq!(from_10.cost[i], table.cost[i], "row {i}");
+        }
+        // Planner::new takes the exception from the settings, on by default.
+        assert!(SearchConfig::default().sheet_floor_finish);
     }
 
     #[test]

@@ -234,18 +234,23 @@ fn stretch_runs_its_plant_finer_than_the_table_unless_told_and_refuses_a_bad_rad
 
 #[test]
 fn stretch_stops_when_a_pass_raised_the_cost_and_missed_by_what_the_next_one_promises() {
-    // The SPH plant against the shipped LUT on the one target family it misses
-    // (ellipse:0.18x0.12, a 17.7 mm sheet): its fourth pass raises the cost, and without the stop
-    // rule the planner went on to 0.151 after 7 passes (2026-12-21). The rule's arithmetic is
-    // tested in planner::monitor; this checks that `stretch` applies it to what it observed.
+    // The SPH plant against the shipped LUT on ellipse:0.18x0.12 (a 17.7 mm sheet) with no
+    // finishing pass below the sheet floor, as the planner was before they were allowed: its
+    // fourth pass raises the cost, and without the stop rule the planner went on to 0.151 after
+    // 7 passes (2026-12-21). The rule's arithmetic is tested in planner::monitor; this checks
+    // that `stretch` applies it to what it observed.
     let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
+    let config = dir.path().join("planner.toml");
+    std::fs::write(&config, "[search]\nsheet_floor_finish = false\n").unwrap();
     let a: Vec<String> = [
         "--lut",
         lut,
         "--target",
         "ellipse:0.18x0.12@0",
+        "--config",
+        config.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
     ]
@@ -288,5 +293,47 @@ fn stretch_stops_when_a_pass_raised_the_cost_and_missed_by_what_the_next_one_pro
             "after {}",
             k + 1
         );
+    }
+}
+
+#[test]
+fn stretch_reaches_the_thick_ellipse_with_a_finishing_pass_below_the_sheet_floor() {
+    // With the defaults the same target is reached: the last pass is below the target's sheet
+    // floor (17.7 mm sheet, 15.7 mm floor) and not below the finishing passes' 12 mm, and the
+    // model had predicted it to reach the target. Every pass before it keeps to the floor.
+    let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let a: Vec<String> = [
+        "--lut",
+        lut,
+        "--target",
+        "ellipse:0.18x0.12@0",
+        "--out",
+        out.to_str().unwrap(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    tools::cmd::stretch::run(&a).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["reached"], true, "{}", s["stop_reason"]);
+    let final_cost = s["final_cost"].as_f64().unwrap();
+    assert!(final_cost <= 0.1, "{final_cost}");
+    let map = hw_config::map::HardwareMap::default_map();
+    let target =
+        planner::target::parse_state("ellipse:0.18x0.12@0", 36, map.dough.volume, 0.01).unwrap();
+    let floor = map.dough.volume / target.area() - 0.002;
+    let actions = s["actions"].as_array().unwrap();
+    let (last, before) = actions.split_last().unwrap();
+    let h = last["height"].as_f64().unwrap();
+    assert!(
+        (0.012..floor).contains(&h),
+        "last pass {h} m, floor {floor} m"
+    );
+    assert!(last["predicted_cost"].as_f64().unwrap() <= 0.1);
+    for a in before {
+        assert!(a["height"].as_f64().unwrap() >= floor, "{a}");
     }
 }
