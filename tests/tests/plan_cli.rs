@@ -239,27 +239,10 @@ fn stretch_stops_when_a_pass_raised_the_cost_and_missed_by_what_the_next_one_pro
     // fourth pass raises the cost, and without the stop rule the planner went on to 0.151 after
     // 7 passes (2026-12-21). The rule's arithmetic is tested in planner::monitor; this checks
     // that `stretch` applies it to what it observed.
-    let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("out");
-    let config = dir.path().join("planner.toml");
-    std::fs::write(&config, "[search]\nsheet_floor_finish = false\n").unwrap();
-    let a: Vec<String> = [
-        "--lut",
-        lut,
-        "--target",
+    let s = stretch_shipped_lut(
         "ellipse:0.18x0.12@0",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    tools::cmd::stretch::run(&a).unwrap();
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        Some("[search]\nsheet_floor_finish = false\n"),
+    );
     let reason = s["stop_reason"].as_str().unwrap();
     assert!(reason.contains("did not lower the cost"), "{reason}");
     assert_eq!(s["reached"], false);
@@ -301,23 +284,7 @@ fn stretch_reaches_the_thick_ellipse_with_a_finishing_pass_below_the_sheet_floor
     // With the defaults the same target is reached: the last pass is below the target's sheet
     // floor (17.7 mm sheet, 15.7 mm floor) and not below the finishing passes' 12 mm, and the
     // model had predicted it to reach the target. Every pass before it keeps to the floor.
-    let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("out");
-    let a: Vec<String> = [
-        "--lut",
-        lut,
-        "--target",
-        "ellipse:0.18x0.12@0",
-        "--out",
-        out.to_str().unwrap(),
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    tools::cmd::stretch::run(&a).unwrap();
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s = stretch_shipped_lut("ellipse:0.18x0.12@0", None);
     assert_eq!(s["reached"], true, "{}", s["stop_reason"]);
     let final_cost = s["final_cost"].as_f64().unwrap();
     assert!(final_cost <= 0.1, "{final_cost}");
@@ -336,4 +303,24 @@ fn stretch_reaches_the_thick_ellipse_with_a_finishing_pass_below_the_sheet_floor
     for a in before {
         assert!(a["height"].as_f64().unwrap() >= floor, "{a}");
     }
+}
+
+/// `rodyman stretch` on the shipped LUT to `target`, with planner settings `config` (TOML) if
+/// given; its summary.json.
+fn stretch_shipped_lut(target: &str, config: Option<&str>) -> serde_json::Value {
+    let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut a: Vec<String> = ["--lut", lut, "--target", target, "--out"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    a.push(out.to_str().unwrap().into());
+    if let Some(toml) = config {
+        let path = dir.path().join("planner.toml");
+        std::fs::write(&path, toml).unwrap();
+        a.extend(["--config".to_string(), path.to_str().unwrap().into()]);
+    }
+    tools::cmd::stretch::run(&a).unwrap();
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
