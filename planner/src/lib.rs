@@ -93,20 +93,22 @@ impl Planner {
         );
         bounds.check_target(target, map.dough.volume, config.cost.saturation)?;
         if config.search.sheet_floor {
-            let m = config.search.sheet_floor_margin;
-            if !m.is_finite() {
-                return Err(SetupError::Config(format!(
-                    "search.sheet_floor_margin must be a finite length in metres, got {m}"
-                )));
-            }
+            // Both lengths come from a settings file: a NaN or infinity is refused by name.
+            let finite = |name: &str, v: f64| {
+                if v.is_finite() {
+                    Ok(v)
+                } else {
+                    Err(SetupError::Config(format!(
+                        "search.{name} must be a finite length in metres, got {v}"
+                    )))
+                }
+            };
+            let m = finite("sheet_floor_margin", config.search.sheet_floor_margin)?;
             bounds.min_pass_height = map.dough.volume / target.area() - m;
-            let f = config.search.sheet_floor_finish_min_height;
-            if !f.is_finite() {
-                return Err(SetupError::Config(format!(
-                    "search.sheet_floor_finish_min_height must be a finite length in metres, got \
-                     {f}"
-                )));
-            }
+            let f = finite(
+                "sheet_floor_finish_min_height",
+                config.search.sheet_floor_finish_min_height,
+            )?;
             bounds.min_finishing_height = config.search.sheet_floor_finish.then_some(f);
         }
         let cost = CostModel::new(&map.plate, target, config.cost.clone())?;

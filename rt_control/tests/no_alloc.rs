@@ -17,7 +17,7 @@ use nalgebra::Vector3;
 use rt_control::controller::Controller;
 use rt_control::node::Ports;
 use rt_control::rig::EmulatedRig;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::cell::Cell;
 
 // Counts this thread's allocations only (the alloc_count crate): the controller runs on this
 // thread, as on the 1 kHz thread in the process, and the test harness's own threads stay out of
@@ -47,14 +47,13 @@ fn ten_thousand_steady_state_cycles_of_the_controller_and_its_inputs_allocate_no
     c.start();
     let period = 1_000_000;
     // Allocations are attributed to the controller (update: drives, CLIK, safety) or to IPC.
-    static IN_UPDATE: AtomicU64 = AtomicU64::new(0);
-    static IN_PUBLISH: AtomicU64 = AtomicU64::new(0);
+    let (in_update, in_publish) = (Cell::new(0u64), Cell::new(0u64));
     let cycle = |c: &mut Controller<EmulatedRig>| {
         ports.poll_inputs(c);
         let (_, n) = alloc_count::allocations_in(|| c.update(c.cycle() * period, period));
-        IN_UPDATE.fetch_add(n, Ordering::SeqCst);
+        in_update.set(in_update.get() + n);
         let ((), n) = alloc_count::allocations_in(|| ports.publish(c).expect("publish"));
-        IN_PUBLISH.fetch_add(n, Ordering::SeqCst);
+        in_publish.set(in_publish.get() + n);
         let _ = ipc_schema::ports::receive_latest(&reader);
     };
     while c.mode() != RtMode::Holding {
@@ -89,8 +88,8 @@ fn ten_thousand_steady_state_cycles_of_the_controller_and_its_inputs_allocate_no
         cycle(&mut c);
     }
     assert_eq!(c.mode(), RtMode::Tracking);
-    IN_UPDATE.store(0, Ordering::SeqCst);
-    IN_PUBLISH.store(0, Ordering::SeqCst);
+    in_update.set(0);
+    in_publish.set(0);
     let cycles = 10_000;
     let ((), allocations) = alloc_count::allocations_in(|| {
         for _ in 0..cycles {
@@ -105,8 +104,7 @@ fn ten_thousand_steady_state_cycles_of_the_controller_and_its_inputs_allocate_no
         "the steady state was tracking throughout"
     );
     while consumer.pop().is_some() {}
-    let in_update = IN_UPDATE.load(Ordering::SeqCst);
-    let in_publish = IN_PUBLISH.load(Ordering::SeqCst);
+    let (in_update, in_publish) = (in_update.get(), in_publish.get());
     eprintln!(
         "{allocations} allocations in {cycles} cycles: {in_update} in update(), {in_publish} in \
          iceoryx2 publishing of RobotState"
