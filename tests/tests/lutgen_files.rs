@@ -95,6 +95,35 @@ fn two_shards_merge_into_a_complete_table_and_a_rerun_resumes_without_simulating
     assert_eq!(std::fs::read(&shard0).unwrap(), before);
 }
 
+#[test]
+fn passes_that_diverge_are_left_out_of_the_table_and_info_lists_them_as_missing() {
+    // A pin at 1 mm/s: every pass of the ball diverges (dough_sim's lutgen tests have the case).
+    let dir = tempfile::tempdir().unwrap();
+    let scn = dir.path().join("slow.toml");
+    let toml = TINY
+        .replace("speed = 0.3", "speed = 0.001")
+        .replace("states = 2", "states = 1");
+    std::fs::write(&scn, toml).unwrap();
+    let out = dir.path().join("slow.lut");
+    lutgen(&[
+        "--scenario",
+        scn.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .unwrap();
+    let info = tools::cmd::lutgen::info_json(&Lut::read(&out).unwrap());
+    assert_eq!(info["transitions"], 0);
+    assert_eq!(info["complete"], false);
+    assert_eq!(info["missing"], serde_json::json!([[0, 0], [0, 1], [0, 2], [0, 3]]));
+    // A complete table has none missing.
+    let full = Lut::read(tiny_lut(dir.path())).unwrap();
+    assert_eq!(
+        tools::cmd::lutgen::info_json(&full)["missing"],
+        serde_json::json!([])
+    );
+}
+
 fn err_of(args: &[&str]) -> String {
     let e = lutgen(args).unwrap_err();
     e.chain()

@@ -57,15 +57,24 @@ pub fn main(args: &[String]) -> i32 {
     match result {
         Ok(()) => 0,
         Err(e) => {
-            // One line: the error and its causes, joined.
-            let mut line = format!("rodyman {sub}: {e}");
-            for cause in e.chain().skip(1) {
-                line.push_str(&format!(": {cause}"));
-            }
-            eprintln!("{line}");
+            eprintln!("{}", error_line(sub, &e));
             1
         }
     }
+}
+
+/// One line: the error and its causes, joined; a cause that the message before it already ends
+/// with (an error whose text embeds its source) is said once.
+fn error_line(sub: &str, e: &anyhow::Error) -> String {
+    let mut line = format!("rodyman {sub}: {e}");
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !line.ends_with(&c) {
+            line.push_str(": ");
+            line.push_str(&c);
+        }
+    }
+    line
 }
 
 /// Parses `args` with clap for subcommand `name`; `--help` prints and exits 0.
@@ -105,5 +114,33 @@ pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> 
                 ))
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("transition (state 7, action 29): {source}")]
+    struct Embeds {
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn an_error_line_says_each_cause_once() {
+        let io = || std::io::Error::other("the pass diverged");
+        // The source embedded in the message is not repeated.
+        let e = anyhow::Error::new(Embeds { source: io() });
+        assert_eq!(
+            error_line("lutgen", &e),
+            "rodyman lutgen: transition (state 7, action 29): the pass diverged"
+        );
+        // A context's cause, not in its message, is added.
+        let e = anyhow::Error::new(io()).context("shard 3");
+        assert_eq!(
+            error_line("lutgen", &e),
+            "rodyman lutgen: shard 3: the pass diverged"
+        );
     }
 }

@@ -117,13 +117,30 @@ pub struct Entry {
     pub particle_steps: u64,
 }
 
+/// A transition the simulator refused as diverged ([`TransitionError::Diverged`]): left out of
+/// the table, which says so (`lutgen info`: `complete` false, `missing`), instead of ending a
+/// half-hour generation on one pass. The planner's interpolation predicts that action from the
+/// neighbour states that have it, and says when none has (eq. 9.13's support).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DivergedPass {
+    /// Start state index.
+    pub state: usize,
+    /// Action index.
+    pub action: usize,
+    /// The simulator's message.
+    pub message: String,
+}
+
 /// What a shard produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShardOutput {
     /// All states chi (local frame), state 0 the ball.
     pub states: Vec<DoughShape>,
-    /// This shard's transitions, ordered by (state, action).
+    /// This shard's transitions, ordered by (state, action), the diverged ones left out.
     pub entries: Vec<Entry>,
+    /// This shard's transitions that diverged (in the table's order), and those of the
+    /// discovery's expansion passes, which found no state.
+    pub diverged: Vec<DivergedPass>,
     /// Transitions simulated by this run (the rest came from the checkpoint).
     pub simulated: usize,
 }
@@ -135,6 +152,9 @@ pub struct Progress {
     pub done: usize,
     /// Transitions of this shard in all.
     pub total: usize,
+    /// Transitions simulated by this run so far (the rest came from the checkpoint): what a
+    /// rate and an ETA are made of, since a resumed run reads a checkpoint's share at once.
+    pub simulated: usize,
     /// Whether the state set is still being discovered (total not final yet).
     pub discovering: bool,
 }
@@ -176,6 +196,9 @@ struct Checkpoint {
     path: String,
     file: std::fs::File,
     done: BTreeMap<(usize, usize), Entry>,
+    /// Passes recorded as diverged: not simulated again on resume (they would diverge again,
+    /// the simulation being deterministic).
+    diverged: BTreeMap<(usize, usize), String>,
 }
 
 fn bits(v: &[f64]) -> Vec<String> {
@@ -206,6 +229,7 @@ impl Checkpoint {
         };
         let header = header_line(scn);
         let mut done = BTreeMap::new();
+        let mut diverged = BTreeMap::new();
         let mut valid_len = 0u64;
         if path.exists() {
             let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
@@ -231,14 +255,15 @@ impl Checkpoint {
                         ));
                     }
                     first = false;
-                } else {
-                    let e = parse_entry(text).ok_or_else(|| {
-                        err(format!(
-                            "line {} is not a transition record",
-                            done.len() + 2
-                        ))
-                    })?;
+                } else if let Some(e) = parse_entry(text) {
                     done.insert((e.state, e.action), e);
+                } else if let Some(d) = parse_diverged(text) {
+                    diverged.insert((d.state, d.action), d.message);
+                } else {
+                    return Err(err(format!(
+                        "line {} is not a transition record",
+                        done.len() + diverged.len() + 2
+                    )));
                 }
                 valid_len += n as u64;
             }
@@ -261,7 +286,28 @@ impl Checkpoint {
             path: ps,
             file,
             done,
+            diverged,
         })
+    }
+
+    fn write_line(&mut self, line: &serde_json::Value) -> Result<(), LutgenError> {
+        writeln!(self.file, "{line}")
+            .and_then(|_| self.file.flush())
+            .map_err(|x| LutgenError::Checkpoint {
+                path: self.path.clone(),
+                message: x.to_string(),
+            })
+    }
+
+    fn record_diverged(&mut self, d: &DivergedPass) -> Result<(), LutgenError> {
+        self.write_line(&serde_json::json!({
+            "state": d.state,
+            "action": d.action,
+            "diverged": d.message,
+        }))?;
+        self.diverged
+            .insert((d.state, d.action), d.message.clone());
+        Ok(())
     }
 
     fn record(&mut self, e: &Entry) -> Result<(), LutgenError> {
@@ -274,15 +320,19 @@ impl Checkpoint {
             "wall_seconds": e.wall_seconds,
             "particle_steps": e.particle_steps,
         });
-        writeln!(self.file, "{line}")
-            .and_then(|_| self.file.flush())
-            .map_err(|x| LutgenError::Checkpoint {
-                path: self.path.clone(),
-                message: x.to_string(),
-            })?;
+        self.write_line(&line)?;
         self.done.insert((e.state, e.action), e.clone());
         Ok(())
     }
+}
+
+fn parse_diverged(text: &str) -> Option<DivergedPass> {
+    let v: serde_json::Value = serde_json::from_str(text).ok()?;
+    Some(DivergedPass {
+        state: v.get("state")?.as_u64()? as usize,
+        action: v.get("action")?.as_u64()? as usize,
+        message: v.get("diverged")?.as_str()?.to_string(),
+    })
 }
 
 fn parse_entry(text: &str) -> Option<Entry> {
@@ -329,9 +379,12 @@ pub fn run_shard(
                s: usize,
                a: usize,
                simulated: &mut usize|
-     -> Result<Entry, LutgenError> {
+     -> Result<Option<Entry>, LutgenError> {
         if let Some(e) = ck.done.get(&(s, a)) {
-            return Ok(e.clone());
+            return Ok(Some(e.clone()));
+        }
+        if ck.diverged.contains_key(&(s, a)) {
+            return Ok(None);
         }
         let fail = |source| LutgenError::Transition {
             state: s,
@@ -357,7 +410,19 @@ pub fn run_shard(
                 lattice_turn_deg: t,
                 ..scn.clone()
             };
-            let out = simulate_transition(&turned, &start, action).map_err(fail)?;
+            let out = match simulate_transition(&turned, &start, action) {
+                Ok(out) => out,
+                Err(e @ TransitionError::Diverged { .. }) => {
+                    ck.record_diverged(&DivergedPass {
+                        state: s,
+                        action: a,
+                        message: e.to_string(),
+                    })?;
+                    *simulated += 1;
+                    return Ok(None);
+                }
+                Err(e) => return Err(fail(e)),
+            };
             results.push(out.result);
             wall += out.wall_seconds;
             steps += out.stats.particle_steps;
@@ -373,45 +438,62 @@ pub fn run_shard(
         };
         ck.record(&e)?;
         *simulated += 1;
-        Ok(e)
+        Ok(Some(e))
     };
-    // Discovery: the ball, the seeds, then breadth-first expansion.
-    let mut states = vec![scn.dough.describe(scn.n_radii)];
-    for seed in &scn.lut.seeds {
-        let chi = seed.local();
-        if states.len() < n_states
-            && states
-                .iter()
-                .all(|s| shape_distance(s, &chi, scn.lut.beta) > scn.lut.min_similarity)
-        {
-            states.push(chi);
-        }
-    }
-    let mut frontier = 0usize;
-    let mut tried = 0usize;
-    while states.len() < n_states && frontier < states.len() {
-        for &[h, ang] in &scn.lut.expansion {
-            if states.len() >= n_states {
-                break;
+    // Discovery: the ball, the seeds, then breadth-first expansion (or, with
+    // `seeds_after_expansion`, the expansion up to the seeds' room, then the seeds).
+    let novel = |states: &[DoughShape], chi: &DoughShape| {
+        states
+            .iter()
+            .all(|s| shape_distance(s, chi, scn.lut.beta) > scn.lut.min_similarity)
+    };
+    let add_seeds = |states: &mut Vec<DoughShape>| {
+        for seed in &scn.lut.seeds {
+            let chi = seed.local();
+            if states.len() < n_states && novel(states, &chi) {
+                states.push(chi);
             }
+        }
+    };
+    // The expansion's place (state expanded, next action of the list), so that a second call
+    // resumes where the first stopped.
+    let (mut frontier, mut next) = (0usize, 0usize);
+    let mut tried = 0usize;
+    let mut expand = |states: &mut Vec<DoughShape>, goal: usize| -> Result<(), LutgenError> {
+        while states.len() < goal && frontier < states.len() {
+            if next == scn.lut.expansion.len() {
+                (frontier, next) = (frontier + 1, 0);
+                continue;
+            }
+            let [h, ang] = scn.lut.expansion[next];
+            next += 1;
             let a = action_index(scn, h, ang);
-            let e = run(&mut ck, &states, frontier, a, &mut simulated)?;
+            let e = run(&mut ck, states, frontier, a, &mut simulated)?;
             tried += 1;
             progress(Progress {
                 done: tried,
                 total: n_states * na,
+                simulated,
                 discovering: true,
             });
-            let chi = e.result.local();
-            let novel = states
-                .iter()
-                .all(|s| shape_distance(s, &chi, scn.lut.beta) > scn.lut.min_similarity);
-            if novel {
-                states.push(chi);
+            // A diverged expansion pass finds no state.
+            if let Some(chi) = e.map(|e| e.result.local()) {
+                if novel(states, &chi) {
+                    states.push(chi);
+                }
             }
         }
-        frontier += 1;
+        Ok(())
+    };
+    let mut states = vec![scn.dough.describe(scn.n_radii)];
+    if scn.lut.seeds_after_expansion {
+        // At least the ball stays: `states` counts it.
+        expand(&mut states, n_states.saturating_sub(scn.lut.seeds.len()).max(1))?;
+        add_seeds(&mut states);
+    } else {
+        add_seeds(&mut states);
     }
+    expand(&mut states, n_states)?;
     if states.len() < n_states {
         return Err(LutgenError::TooFewStates {
             found: states.len(),
@@ -426,16 +508,29 @@ pub fn run_shard(
     let total = mine.len();
     let mut entries = Vec::with_capacity(total);
     for (i, &(s, a)) in mine.iter().enumerate() {
-        entries.push(run(&mut ck, &states, s, a, &mut simulated)?);
+        if let Some(e) = run(&mut ck, &states, s, a, &mut simulated)? {
+            entries.push(e);
+        }
         progress(Progress {
             done: i + 1,
             total,
+            simulated,
             discovering: false,
         });
     }
+    let diverged = ck
+        .diverged
+        .iter()
+        .map(|(&(state, action), message)| DivergedPass {
+            state,
+            action,
+            message: message.clone(),
+        })
+        .collect();
     Ok(ShardOutput {
         states,
         entries,
+        diverged,
         simulated,
     })
 }
@@ -575,6 +670,94 @@ mod tests {
         assert_eq!(out.states[1], sheet.local());
         assert_eq!(out.states[2], disk.local());
         assert_eq!(out.simulated, 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn seeds_after_the_expansion_leave_the_expanded_states_in_their_places() {
+        use hw_config::dough::DoughShape;
+        let mut scn = tiny();
+        scn.lut.min_similarity = 0.005;
+        let n = scn.n_radii;
+        let dir = tempfile_dir("seeds_after");
+        // The plain table of 2 states: the ball and its first expansion result.
+        let mut plain = scn.clone();
+        plain.lut.states = 2;
+        let spec = ShardSpec {
+            shards: 8,
+            shard: 0,
+        };
+        let base = run_shard(&plain, spec, 2, &dir.join("p.ckpt"), &mut |_| {}).unwrap();
+        assert_eq!(base.states.len(), 2);
+        // One seed after the expansion: the expanded states keep their places, the seed follows.
+        let sheet = DoughShape::ellipse([0.03, -0.02], 0.05, 0.03, 0.7, n, 0.008);
+        scn.lut.seeds = vec![sheet.clone()];
+        scn.lut.seeds_after_expansion = true;
+        scn.lut.states = 3;
+        scn.validate().unwrap();
+        let back = Scenario::from_toml_str(&scn.to_toml(), "round trip").unwrap();
+        assert!(back.lut.seeds_after_expansion);
+        let spec = ShardSpec {
+            shards: 12,
+            shard: 0,
+        };
+        let out = run_shard(&scn, spec, 3, &dir.join("a.ckpt"), &mut |_| {}).unwrap();
+        assert_eq!(out.states[..2], base.states[..]);
+        assert_eq!(out.states[2], sheet.local());
+        // Seeds first (the default) steer the expansion: the seed takes the second place.
+        scn.lut.seeds_after_expansion = false;
+        let first = run_shard(&scn, spec, 3, &dir.join("f.ckpt"), &mut |_| {}).unwrap();
+        assert_eq!(first.states[1], sheet.local());
+        // A seed that duplicates the ball is dropped, and the expansion resumes with the next
+        // action of its list on the ball, not with the next state.
+        scn.lut.seeds = vec![scn.dough.describe(n)];
+        scn.lut.seeds_after_expansion = true;
+        let dup = run_shard(&scn, spec, 3, &dir.join("d.ckpt"), &mut |_| {}).unwrap();
+        assert_eq!(dup.states[..2], base.states[..]);
+        let [h, ang] = scn.lut.expansion[1];
+        let second = simulate_transition(
+            &scn,
+            &start_shape(&scn, &dup.states, 0),
+            action_of(&scn, action_index(&scn, h, ang)),
+        )
+        .unwrap();
+        assert_eq!(dup.states[2], second.result.local());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_diverged_pass_is_left_out_and_recorded_and_a_resumed_run_does_not_retry_it() {
+        // A pin at 1 mm/s puts the divergence limit at 1 cm/s, which the ball falling onto the
+        // plate exceeds in its first step: every pass diverges (transition.rs has the case).
+        let mut scn = tiny();
+        scn.pin.speed = 1e-3;
+        scn.lut.states = 1;
+        let dir = tempfile_dir("diverged");
+        let ck = dir.join("d.ckpt");
+        let out = run_shard(&scn, ShardSpec::ALL, 1, &ck, &mut |_| {}).unwrap();
+        assert!(out.entries.is_empty());
+        let pairs: Vec<_> = out.diverged.iter().map(|d| (d.state, d.action)).collect();
+        assert_eq!(pairs, vec![(0, 0), (0, 1), (0, 2), (0, 3)]);
+        assert_eq!(out.simulated, 4);
+        for d in &out.diverged {
+            assert!(d.message.contains("the pass diverged"), "{}", d.message);
+        }
+        let again = run_shard(&scn, ShardSpec::ALL, 1, &ck, &mut |_| {}).unwrap();
+        assert_eq!(again.simulated, 0);
+        assert_eq!(again.diverged, out.diverged);
+        // In discovery a diverged expansion pass finds no state.
+        scn.lut.states = 2;
+        let e = run_shard(&scn, ShardSpec::ALL, 2, &dir.join("e.ckpt"), &mut |_| {}).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                LutgenError::TooFewStates {
+                    found: 1,
+                    wanted: 2
+                }
+            ),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

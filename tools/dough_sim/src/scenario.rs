@@ -146,6 +146,13 @@ pub struct LutSpec {
     /// expansion from the ball may take many levels to find. Written into the LUT's header with
     /// the rest of the scenario, so a table regenerates from its own header.
     pub seeds: Vec<hw_config::dough::DoughShape>,
+    /// Put the seeds after the breadth-first expansion instead of right after the ball: the
+    /// expansion finds `states - seeds.len()` states first (the same states, in the same places,
+    /// as a table of that size without seeds), then the novel seeds follow, and the expansion
+    /// goes on if near-duplicate seeds left room. So a table can gain the states plans reach
+    /// without moving the states it already has: seeds placed first steer the expansion onto
+    /// other states (tools/batch/README.md).
+    pub seeds_after_expansion: bool,
     /// When not empty, every transition is simulated once per lattice turn listed (degrees, see
     /// [`Scenario::lattice_turn_deg`]) and the table holds the mean footprint
     /// ([`crate::transition::mean_footprint`]): the pass's result, less the particular
@@ -175,6 +182,7 @@ impl Default for LutSpec {
             beta: 10.0,
             min_similarity: 0.12,
             seeds: Vec::new(),
+            seeds_after_expansion: false,
             lattice_turns_deg: Vec::new(),
         }
     }

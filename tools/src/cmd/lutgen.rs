@@ -179,8 +179,8 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut phase = true;
     let mut last_line = 0usize;
-    // Transitions already in the checkpoint when the shard phase began, and when: a resumed run's
-    // rate counts only what it simulates (indicatif's counts the jump to the checkpoint's end).
+    // Transitions simulated when the shard phase began, and when: the rate counts only what this
+    // run simulates (indicatif's, and `done`, count the jump over a checkpoint's entries).
     let mut resumed: Option<(usize, std::time::Instant)> = None;
     let out = run_shard(&scn, spec, n_states, &ck, &mut |p| {
         if p.discovering != phase || bar.length() != Some(p.total as u64) {
@@ -205,16 +205,16 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             );
         }
         if !p.discovering && resumed.is_none() {
-            resumed = Some((p.done, std::time::Instant::now()));
+            resumed = Some((p.simulated, std::time::Instant::now()));
         }
         let step = (p.total / 10).max(1);
         if !tty && !p.discovering && (p.done >= last_line + step || p.done == p.total) {
             last_line = p.done;
             let el = t0.elapsed().as_secs_f64();
-            let (done0, since) = resumed.unwrap_or((p.done, std::time::Instant::now()));
+            let (sim0, since) = resumed.unwrap_or((p.simulated, std::time::Instant::now()));
             let secs = since.elapsed().as_secs_f64();
             let rate = if secs > 0.0 {
-                (p.done - done0) as f64 / secs
+                p.simulated.saturating_sub(sim0) as f64 / secs
             } else {
                 0.0
             };
@@ -230,6 +230,12 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
         }
     })?;
     bar.finish_and_clear();
+    for d in &out.diverged {
+        eprintln!(
+            "lutgen: warning: transition (state {}, action {}) left out of the table: {}",
+            d.state, d.action, d.message
+        );
+    }
     let lut = to_lut(&scn, &out)?;
     lut.write(&a.out)?;
     if let Some(dir) = &a.figures {
@@ -246,6 +252,7 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             "states": lut.states.len(),
             "transitions": lut.transitions.len(),
             "simulated_now": out.simulated,
+            "diverged": out.diverged.iter().map(|d| [d.state, d.action]).collect::<Vec<_>>(),
             "wall_seconds": t0.elapsed().as_secs_f64(),
             "transition_seconds_sum": sim_seconds,
             "particle_radius": scn.solver.particle_radius,
@@ -302,11 +309,21 @@ pub fn info_json(lut: &Lut) -> serde_json::Value {
     let n_actions = g.heights_m.len() * g.angles_deg.len();
     let scenario: Option<Scenario> = toml::from_str(&lut.header.sim_params).ok();
     let thickness: Vec<f64> = lut.states.iter().map(|s| s.thickness).collect();
+    // (state, action) pairs without a transition: passes that diverged in generation, or a
+    // shard's share of another shard's.
+    let have: std::collections::BTreeSet<(usize, usize)> =
+        lut.transitions.iter().map(|t| (t.state, t.action)).collect();
+    let missing: Vec<[usize; 2]> = (0..lut.states.len())
+        .flat_map(|s| (0..n_actions).map(move |a| (s, a)))
+        .filter(|k| !have.contains(k))
+        .map(|(s, a)| [s, a])
+        .collect();
     serde_json::json!({
         "states": lut.states.len(),
         "actions": n_actions,
         "transitions": lut.transitions.len(),
-        "complete": lut.transitions.len() == lut.states.len() * n_actions,
+        "complete": missing.is_empty(),
+        "missing": missing,
         "n_radii": lut.header.n_radii,
         "heights_m": g.heights_m,
         "angles_deg": g.angles_deg,
