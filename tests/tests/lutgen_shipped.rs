@@ -14,14 +14,17 @@ fn shipped() -> Lut {
 }
 
 #[test]
-fn the_shipped_lut_holds_at_least_ten_states_on_the_chapter_grid_and_is_complete() {
+fn the_shipped_lut_holds_at_least_ten_states_on_the_chapter_grid_and_all_but_its_diverged_passes() {
     let lut = shipped();
     assert!(lut.states.len() >= 10, "{} states", lut.states.len());
     lut.expect_grid(36, &ActionGrid::default()).unwrap();
-    assert_eq!(lut.transitions.len(), lut.states.len() * 56);
     let info = tools::cmd::lutgen::info_json(&lut);
     assert_eq!(info["actions"], 56);
-    assert_eq!(info["complete"], true);
+    // Every transition is there but the few the simulator refused as diverged (the next test
+    // regenerates one of them and sees it refused).
+    let missing = info["missing"].as_array().unwrap().len();
+    assert!((1..=4).contains(&missing), "{missing} missing");
+    assert_eq!(lut.transitions.len() + missing, lut.states.len() * 56);
     // Made with the coupled solver, the one that passes `lutgen validate` (DEVIATIONS item 11).
     let coupled = dough_sim::sph::SolverParams::coupled();
     assert_eq!(info["stokes_iterations"], coupled.stokes_iterations);
@@ -52,10 +55,13 @@ fn regenerating_a_small_shard_reproduces_the_shipped_entries_bit_for_bit() {
     let scn = Scenario::from_toml_str(&lut.header.sim_params, "sim_params").unwrap();
     let dir = tempfile::tempdir().unwrap();
     let n = lut.states.len() * 56;
-    // Shard 0 of n/2: transitions 0 and n/2 (state 0 and a state from the middle of the table).
+    // One shard of n/2 (two transitions, k and k + n/2) that holds a transition missing from the
+    // table: regenerating it must refuse that pass as diverged, and reproduce the other.
+    let info = tools::cmd::lutgen::info_json(&lut);
+    let [s, a] = [0, 1].map(|i| info["missing"][0][i].as_u64().unwrap() as usize);
     let spec = ShardSpec {
         shards: n / 2,
-        shard: 0,
+        shard: (s * 56 + a) % (n / 2),
     };
     let out = run_shard(
         &scn,
@@ -66,7 +72,14 @@ fn regenerating_a_small_shard_reproduces_the_shipped_entries_bit_for_bit() {
     )
     .unwrap();
     assert_eq!(out.states, lut.states, "state discovery differs");
-    assert_eq!(out.entries.len(), 2);
+    assert!(
+        out.diverged
+            .iter()
+            .any(|d| (d.state, d.action) == (s, a)),
+        "({s}, {a}) did not diverge: {:?}",
+        out.diverged
+    );
+    assert_eq!(out.entries.len(), 1);
     for e in &out.entries {
         let t = lut
             .transitions
@@ -75,45 +88,4 @@ fn regenerating_a_small_shard_reproduces_the_shipped_entries_bit_for_bit() {
             .expect("the shipped table has this transition");
         assert_eq!(t.result, e.result, "state {} action {}", e.state, e.action);
     }
-}
-
-#[test]
-fn no_pass_of_the_shipped_table_has_a_descent_short_enough_to_be_skipped() {
-    // dough_sim::transition::skips_descent changed how a pass starts when its pin comes down
-    // less than half a step; the shipped table was made before that, so it is still what this
-    // build makes only if none of its passes is such a pass. Every start of the table, every
-    // height (the descent does not depend on the angle).
-    use dough_sim::scenario::InitialShape;
-    use dough_sim::transition::{particles_for_turned, skips_descent};
-    let lut = shipped();
-    let scn = Scenario::from_toml_str(&lut.header.sim_params, "sim_params").unwrap();
-    assert!(scn.lut.lattice_turns_deg.is_empty());
-    let mut stepped = 0;
-    for (s, state) in lut.states.iter().enumerate() {
-        let start = if s == 0 {
-            scn.dough.clone()
-        } else {
-            InitialShape::State {
-                state: state.clone(),
-            }
-        };
-        let (pts, _) = particles_for_turned(
-            &start,
-            scn.solver.spacing(),
-            scn.lattice_turn_deg.to_radians(),
-        );
-        let top = pts.iter().fold(0.0f64, |m, p| m.max(p.z));
-        for &h in &lut.header.grid.heights_m {
-            // No descent at all (the pin starts at its height) was never stepped either.
-            if top + scn.pin.margin - h > 0.0 {
-                stepped += 1;
-                assert!(
-                    !skips_descent(&scn, &scn.solver, top, h),
-                    "state {s}, height {h}: top {top}"
-                );
-            }
-        }
-    }
-    // The ball and the sheets under the higher pins do come down.
-    assert!(stepped >= lut.header.grid.heights_m.len(), "{stepped}");
 }

@@ -234,13 +234,14 @@ fn stretch_runs_its_plant_finer_than_the_table_unless_told_and_refuses_a_bad_rad
 
 #[test]
 fn stretch_stops_when_a_pass_raised_the_cost_and_missed_by_what_the_next_one_promises() {
-    // The SPH plant against the shipped LUT on ellipse:0.18x0.12 (a 17.7 mm sheet) with no
-    // finishing pass below the sheet floor, as the planner was before they were allowed: its
-    // fourth pass raises the cost, and without the stop rule the planner went on to 0.151 after
-    // 7 passes (2026-12-21). The rule's arithmetic is tested in planner::monitor; this checks
-    // that `stretch` applies it to what it observed.
+    // The SPH plant against the shipped LUT on ellipse:0.18x0.12 at 90 degrees (a 17.7 mm sheet)
+    // with no finishing pass below the sheet floor, as the planner was before they were allowed:
+    // its fourth pass raises the cost, 0.108 -> 0.112 (2026-12-22, the 13-state table; with the
+    // 10-state table the same happened at 0 degrees, and without the stop rule the planner went
+    // on to 0.151 after 7 passes). The rule's arithmetic is tested in planner::monitor; this
+    // checks that `stretch` applies it to what it observed.
     let s = stretch_shipped_lut(
-        "ellipse:0.18x0.12@0",
+        "ellipse:0.18x0.12@90",
         Some("[search]\nsheet_floor_finish = false\n"),
     );
     let reason = s["stop_reason"].as_str().unwrap();
