@@ -115,7 +115,10 @@ fn passes_that_diverge_are_left_out_of_the_table_and_info_lists_them_as_missing(
     let info = tools::cmd::lutgen::info_json(&Lut::read(&out).unwrap());
     assert_eq!(info["transitions"], 0);
     assert_eq!(info["complete"], false);
-    assert_eq!(info["missing"], serde_json::json!([[0, 0], [0, 1], [0, 2], [0, 3]]));
+    assert_eq!(
+        info["missing"],
+        serde_json::json!([[0, 0], [0, 1], [0, 2], [0, 3]])
+    );
     // A complete table has none missing.
     let full = Lut::read(tiny_lut(dir.path())).unwrap();
     assert_eq!(

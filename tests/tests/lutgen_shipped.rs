@@ -73,9 +73,7 @@ fn regenerating_a_small_shard_reproduces_the_shipped_entries_bit_for_bit() {
     .unwrap();
     assert_eq!(out.states, lut.states, "state discovery differs");
     assert!(
-        out.diverged
-            .iter()
-            .any(|d| (d.state, d.action) == (s, a)),
+        out.diverged.iter().any(|d| (d.state, d.action) == (s, a)),
         "({s}, {a}) did not diverge: {:?}",
         out.diverged
     );

@@ -305,8 +305,7 @@ impl Checkpoint {
             "action": d.action,
             "diverged": d.message,
         }))?;
-        self.diverged
-            .insert((d.state, d.action), d.message.clone());
+        self.diverged.insert((d.state, d.action), d.message.clone());
         Ok(())
     }
 
@@ -488,7 +487,10 @@ pub fn run_shard(
     let mut states = vec![scn.dough.describe(scn.n_radii)];
     if scn.lut.seeds_after_expansion {
         // At least the ball stays: `states` counts it.
-        expand(&mut states, n_states.saturating_sub(scn.lut.seeds.len()).max(1))?;
+        expand(
+            &mut states,
+            n_states.saturating_sub(scn.lut.seeds.len()).max(1),
+        )?;
         add_seeds(&mut states);
     } else {
         add_seeds(&mut states);

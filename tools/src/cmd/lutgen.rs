@@ -311,8 +311,11 @@ pub fn info_json(lut: &Lut) -> serde_json::Value {
     let thickness: Vec<f64> = lut.states.iter().map(|s| s.thickness).collect();
     // (state, action) pairs without a transition: passes that diverged in generation, or a
     // shard's share of another shard's.
-    let have: std::collections::BTreeSet<(usize, usize)> =
-        lut.transitions.iter().map(|t| (t.state, t.action)).collect();
+    let have: std::collections::BTreeSet<(usize, usize)> = lut
+        .transitions
+        .iter()
+        .map(|t| (t.state, t.action))
+        .collect();
     let missing: Vec<[usize; 2]> = (0..lut.states.len())
         .flat_map(|s| (0..n_actions).map(move |a| (s, a)))
         .filter(|k| !have.contains(k))
