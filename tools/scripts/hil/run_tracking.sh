@@ -61,7 +61,17 @@ echo "$?" > "$out/rt_control.rc"
 set -e
 kill -INT "$drives" 2>/dev/null || true
 wait "$drives" || true
-sleep 0.2
+# The bus is silent now, but candump (not real-time) may still be reading its socket's backlog:
+# under emulation it fell seconds behind, and stopping it then lost the end of the motion (a CI
+# run's torso setpoints spanned 3.6 % less on the log than rt_control commanded). Wait until the
+# log stops growing (at most 15 s), then stop it.
+size=-1
+for _ in $(seq 1 50); do
+    sleep 0.3
+    now=$(stat -c %s "$log")
+    [ "$now" = "$size" ] && break
+    size=$now
+done
 kill -INT "$dump" 2>/dev/null || true
 wait "$dump" || true
 cp "$log" "$out/candump.log"
