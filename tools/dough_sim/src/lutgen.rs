@@ -491,10 +491,8 @@ pub fn run_shard(
             &mut states,
             n_states.saturating_sub(scn.lut.seeds.len()).max(1),
         )?;
-        add_seeds(&mut states);
-    } else {
-        add_seeds(&mut states);
     }
+    add_seeds(&mut states);
     expand(&mut states, n_states)?;
     if states.len() < n_states {
         return Err(LutgenError::TooFewStates {
