@@ -233,6 +233,49 @@ fn stretch_runs_its_plant_finer_than_the_table_unless_told_and_refuses_a_bad_rad
 }
 
 #[test]
+fn a_pass_the_plant_refuses_as_diverged_stops_the_run_with_its_record_written() {
+    // The shipped LUT's scenario with the pin at 1 mm/s: the divergence limit (10 x the pin
+    // speed) is then 1 cm/s, which the ball falling onto the plate exceeds in its first step, so
+    // the plant refuses the first pass whatever it is (dough_sim's transition tests).
+    let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
+    let table = Lut::read(lut).unwrap();
+    let mut scn =
+        dough_sim::scenario::Scenario::from_toml_str(&table.header.sim_params, "LUT").unwrap();
+    scn.pin.speed = 1e-3;
+    let dir = tempfile::tempdir().unwrap();
+    let plant = dir.path().join("slow_pin.toml");
+    std::fs::write(&plant, scn.to_toml()).unwrap();
+    let out = dir.path().join("out");
+    let e = stretch(
+        Path::new(lut),
+        &out,
+        &[
+            "--plant-scenario",
+            plant.to_str().unwrap(),
+            "--plant-particle-radius",
+            "0.004",
+        ],
+    )
+    .unwrap_err();
+    assert!(e.contains("SPH plant, action 1"), "{e}");
+    assert!(e.contains("the pass diverged"), "{e}");
+    assert!(e.contains("recorded in"), "{e}");
+    // The run's record up to the failure is there: the summary says why it stopped, and the
+    // start figure and the pin routine of the refused action were drawn.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let reason = summary["stop_reason"].as_str().unwrap();
+    assert!(
+        reason.starts_with("the SPH plant failed on action 1: the pass diverged"),
+        "{reason}"
+    );
+    assert_eq!(summary["actions"].as_array().unwrap().len(), 0);
+    assert_eq!(summary["reached"], false);
+    assert!(out.join("shape_00.png").exists());
+    assert!(out.join("pin_01.png").exists());
+}
+
+#[test]
 fn stretch_stops_when_a_pass_raised_the_cost_and_missed_by_what_the_next_one_promises() {
     // The SPH plant against the shipped LUT on ellipse:0.18x0.12 at 90 degrees (a 17.7 mm sheet)
     // with no finishing pass below the sheet floor, as the planner was before they were allowed:

@@ -155,6 +155,9 @@ pub struct Progress {
     /// Transitions simulated by this run so far (the rest came from the checkpoint): what a
     /// rate and an ETA are made of, since a resumed run reads a checkpoint's share at once.
     pub simulated: usize,
+    /// Transitions of this shard still to simulate (not done and not in the checkpoint), so an
+    /// ETA covers only them; unknown (0) while discovering.
+    pub to_simulate: usize,
     /// Whether the state set is still being discovered (total not final yet).
     pub discovering: bool,
 }
@@ -473,6 +476,7 @@ pub fn run_shard(
                 done: tried,
                 total: n_states * na,
                 simulated,
+                to_simulate: 0,
                 discovering: true,
             });
             // A diverged expansion pass finds no state.
@@ -506,15 +510,22 @@ pub fn run_shard(
         .map(|k| (k / na, k % na))
         .collect();
     let total = mine.len();
+    let mut to_simulate = mine
+        .iter()
+        .filter(|k| !ck.done.contains_key(k) && !ck.diverged.contains_key(k))
+        .count();
     let mut entries = Vec::with_capacity(total);
     for (i, &(s, a)) in mine.iter().enumerate() {
+        let before = simulated;
         if let Some(e) = run(&mut ck, &states, s, a, &mut simulated)? {
             entries.push(e);
         }
+        to_simulate -= simulated - before;
         progress(Progress {
             done: i + 1,
             total,
             simulated,
+            to_simulate,
             discovering: false,
         });
     }
@@ -589,8 +600,22 @@ mod tests {
             &lines[3][..10]
         );
         std::fs::write(&ck, torn).unwrap();
-        let resumed = run_shard(&scn, spec, 2, &ck, &mut |_| {}).unwrap();
+        let mut shard_progress = Vec::new();
+        let resumed = run_shard(&scn, spec, 2, &ck, &mut |p| {
+            if !p.discovering {
+                shard_progress.push(p);
+            }
+        })
+        .unwrap();
         assert!(resumed.simulated >= 1 && resumed.simulated < full.simulated);
+        // What is left to simulate counts down to 0 by one per pass simulated, and never counts
+        // the checkpoint's entries: after the first report it plus the simulated passes is the
+        // run's total.
+        let last = shard_progress.last().unwrap();
+        assert_eq!((last.done, last.to_simulate), (4, 0));
+        for p in &shard_progress {
+            assert_eq!(p.to_simulate + p.simulated, resumed.simulated, "{p:?}");
+        }
         assert_eq!(resumed.states, full.states);
         for (a, b) in resumed.entries.iter().zip(&full.entries) {
             assert_eq!(

@@ -218,14 +218,18 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             } else {
                 0.0
             };
-            let eta = if rate > 0.0 {
-                (p.total - p.done) as f64 / rate
+            // Before the first pass is simulated (a resumed run reading its checkpoint) there
+            // is no rate to make an ETA of.
+            let speed = if rate > 0.0 {
+                format!("{rate:.2}/s, ETA {:.0} s", p.to_simulate as f64 / rate)
+            } else if p.to_simulate == 0 {
+                "nothing left to simulate".to_string()
             } else {
-                f64::NAN
+                format!("{} to simulate, no rate yet", p.to_simulate)
             };
             eprintln!(
-                "lutgen: shard {}/{}: {}/{} transitions, {:.2}/s, {:.0} s elapsed, ETA {:.0} s",
-                spec.shard, spec.shards, p.done, p.total, rate, el, eta
+                "lutgen: shard {}/{}: {}/{} transitions, {:.0} s elapsed, {speed}",
+                spec.shard, spec.shards, p.done, p.total, el
             );
         }
     })?;

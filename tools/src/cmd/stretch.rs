@@ -8,9 +8,12 @@
 //! reached, the budget spent, or the last pass did not lower the cost and missed its prediction
 //! by at least what the next one promises ([`planner::monitor::overworked`]). Between passes the
 //! plant re-extrudes the dough from its state (a slab of the state's outline and thickness): the
-//! state is what a pass depends on in the LUT model too. Writes DIR/summary.json and the figures: shape over target after each action
-//! (Fig. 9.17), the score table of each decision (Fig. 9.16), cost/IoU per action, and the
-//! holding points' paths of each action's pin routine (Fig. 9.9).
+//! state is what a pass depends on in the LUT model too. Writes DIR/summary.json and the figures:
+//! shape over target after each action (Fig. 9.17), the score table of each decision
+//! (Fig. 9.16), cost/IoU per action, and the holding points' paths of each action's pin routine
+//! (Fig. 9.9). When the plant fails on a pass (a simulation the solver refuses as diverged), the
+//! run stops there: the summary and figures of the actions before it are written, its
+//! `stop_reason` names the failure, and the command then fails with the same error.
 
 use std::path::PathBuf;
 
@@ -130,6 +133,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     let mut done = 0usize;
     let mut guard = OverworkGuard::new(&cfg.monitor);
     let mut reason = String::from("action budget spent");
+    let mut plant_failure: Option<anyhow::Error> = None;
     loop {
         let c = planner.cost.cost(&y);
         if c.value == 0.0 {
@@ -205,15 +209,29 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             ),
         )?;
         let t0 = std::time::Instant::now();
-        let out = simulate_transition(
+        let out = match simulate_transition(
             &scn,
             &plant_shape,
             SimAction {
                 height: step.action.height,
                 angle: step.action.angle,
             },
-        )
-        .with_context(|| format!("SPH plant, action {}", done + 1))?;
+        ) {
+            Ok(out) => out,
+            Err(e) => {
+                // The actions before it, their figures and the decisions are the run's result
+                // so far: written below before the error is returned, not lost with it.
+                reason = format!("the SPH plant failed on action {}: {e}", done + 1);
+                eprintln!("stretch: {reason}");
+                plant_failure = Some(anyhow::Error::new(e).context(format!(
+                    "SPH plant, action {} (height {:.1} mm, angle {:.1} deg)",
+                    done + 1,
+                    step.action.height * 1e3,
+                    step.action.angle.to_degrees()
+                )));
+                break;
+            }
+        };
         done += 1;
         y = out.result.clone();
         plant_shape = InitialShape::State { state: y.clone() };
@@ -293,6 +311,12 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     let p = a.out.join("summary.json");
     std::fs::write(&p, serde_json::to_string_pretty(&summary)?)
         .with_context(|| p.display().to_string())?;
+    if let Some(e) = plant_failure {
+        return Err(e.context(format!(
+            "the run stopped there; the {done} actions done before it are recorded in {}",
+            p.display()
+        )));
+    }
     println!(
         "{}",
         serde_json::to_string(&serde_json::json!({
