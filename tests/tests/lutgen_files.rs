@@ -257,3 +257,143 @@ fn validate_checks_the_coupled_solver_by_default_and_the_shipped_luts_scenario_p
         );
     }
 }
+
+/// TINY with `states`, these `[lut]` keys and, at the end, `seeds` (`[[lut.seeds]]` tables),
+/// written to DIR/NAME.toml; its path.
+fn tiny_with(dir: &Path, name: &str, states: usize, keys: &str, seeds: &str) -> PathBuf {
+    let p = dir.join(format!("{name}.toml"));
+    let toml = TINY.replace("states = 2", &format!("states = {states}\n{keys}")) + seeds;
+    std::fs::write(&p, toml).unwrap();
+    p
+}
+
+/// A seed 36 radii long: an ellipse of 50 x 30 mm semi-axes, 10 mm thick, off the centre.
+const SEED: &str = "[[lut.seeds]]\ncenter = [0.004, -0.002]\ntheta = 0.3\nthickness = 0.01\n";
+
+fn seed_radii() -> String {
+    let r: Vec<String> = (0..36)
+        .map(|i| {
+            let t = i as f64 * std::f64::consts::TAU / 36.0;
+            let (a, b) = (0.05, 0.03);
+            format!(
+                "{}",
+                a * b / ((b * t.cos()).powi(2) + (a * t.sin()).powi(2)).sqrt()
+            )
+        })
+        .collect();
+    format!("radii = [{}]\n", r.join(", "))
+}
+
+fn generate(scn: &Path, out: &Path, extra: &[&str]) -> anyhow::Result<()> {
+    let mut a = vec![
+        "--scenario",
+        scn.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    a.extend_from_slice(extra);
+    lutgen(&a)
+}
+
+#[test]
+fn extending_a_table_with_a_seed_takes_its_transitions_and_equals_a_run_from_scratch() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let old_scn = tiny_with(d, "old", 2, "", "");
+    let old = d.join("old.lut");
+    generate(&old_scn, &old, &[]).unwrap();
+    let seed = format!("{SEED}{}", seed_radii());
+    let new_scn = tiny_with(d, "new", 3, "seeds_after_expansion = true", &seed);
+    let extended = d.join("extended.lut");
+    generate(&new_scn, &extended, &["--extend", old.to_str().unwrap()]).unwrap();
+    // The independent reference: the same scenario generated from nothing.
+    let scratch = d.join("scratch.lut");
+    generate(&new_scn, &scratch, &[]).unwrap();
+    let [old, ext, full] = [&old, &extended, &scratch].map(|p| Lut::read(p).unwrap());
+    assert_eq!(ext.states.len(), 3);
+    assert_eq!(ext.states, full.states);
+    assert_eq!(ext.states[..2], old.states[..]);
+    let key = |l: &Lut| {
+        let mut t: Vec<_> = l
+            .transitions
+            .iter()
+            .map(|t| (t.state, t.action, t.result.clone()))
+            .collect();
+        t.sort_by_key(|x| (x.0, x.1));
+        t
+    };
+    assert_eq!(
+        key(&ext),
+        key(&full),
+        "the extension differs from a full run"
+    );
+    assert_eq!(ext.transitions.len(), 12);
+    assert_eq!(std::fs::read(&extended).unwrap(), std::fs::read(&scratch).unwrap());
+    // Only the new state's 4 passes were simulated: the taken ones carry no particle steps in
+    // the checkpoint, the simulated ones do.
+    let ck = std::fs::read_to_string(d.join("extended.lut.ckpt")).unwrap();
+    let mut steps = [0usize; 2];
+    for line in ck.lines().skip(1) {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let state = v["state"].as_u64().unwrap();
+        let simulated = v["particle_steps"].as_u64().unwrap() > 0;
+        assert_eq!(simulated, state == 2, "{line}");
+        steps[simulated as usize] += 1;
+    }
+    assert_eq!(steps, [8, 4]);
+}
+
+#[test]
+fn a_table_is_not_extended_by_another_scenario_or_seeds_that_move_its_states() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let old_scn = tiny_with(d, "old", 2, "", "");
+    let old = d.join("old.lut");
+    generate(&old_scn, &old, &[]).unwrap();
+    let ext = ["--extend", old.to_str().unwrap()];
+    let out = d.join("x.lut");
+    let refused = |scn: &Path| {
+        let mut a = vec![
+            "--scenario",
+            scn.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        a.extend_from_slice(&ext);
+        err_of(&a)
+    };
+    // Another pin speed: the difference is named.
+    let other = d.join("other.toml");
+    std::fs::write(&other, TINY.replace("speed = 0.3", "speed = 0.2")).unwrap();
+    let e = refused(&other);
+    assert!(
+        e.contains("not this scenario's")
+            && e.contains("`speed = 0.3`, this scenario `speed = 0.2`"),
+        "{e}"
+    );
+    // Fewer states than the table.
+    let fewer = tiny_with(d, "fewer", 1, "", "");
+    let e = refused(&fewer);
+    assert!(e.contains("1 states asked, the table has 2"), "{e}");
+    // A seed placed before the expansion takes state 1's place: refused when found, and the
+    // checkpoint holds nothing of the table for the moved state.
+    let first = tiny_with(d, "first", 3, "", &format!("{SEED}{}", seed_radii()));
+    let e = refused(&first);
+    assert!(
+        e.contains("state 1 of this discovery is not the extended table's state 1"),
+        "{e}"
+    );
+    assert!(!out.exists());
+    let ck = std::fs::read_to_string(d.join("x.lut.ckpt")).unwrap();
+    assert_eq!(ck.lines().count(), 1, "{ck}");
+    // A missing table.
+    let e = err_of(&[
+        "--scenario",
+        old_scn.to_str().unwrap(),
+        "--extend",
+        "/nonexistent/t.lut",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(e.contains("--extend /nonexistent/t.lut"), "{e}");
+}

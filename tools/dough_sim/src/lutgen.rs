@@ -20,6 +20,13 @@
 //! header line naming the scenario; a run finds the transitions already there and skips them. A
 //! torn last line (the process killed mid-write) is dropped; a checkpoint of another scenario or
 //! shard split is refused.
+//!
+//! Extending a table. A scenario that differs from a table's only by more states and appended
+//! seeds ([`check_extension`]) keeps the table's states in their places when the seeds come after
+//! the expansion, so [`run_shard_extending`] takes the table's transitions instead of simulating
+//! them again: adding a seed to the shipped table costs its 56 passes, not the whole table. Each
+//! state is checked against the table's as discovery finds it, and a transition of the table is
+//! used only for a state found equal, so nothing of the table is ever used for another state.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, Write};
@@ -58,6 +65,22 @@ pub enum LutgenError {
         action: usize,
         /// Cause.
         source: TransitionError,
+    },
+    /// The table to extend was not made with this scenario less its added states and seeds.
+    #[error("the table to extend is not this scenario's with fewer states or seeds: {message}")]
+    NotAnExtension {
+        /// What differs.
+        message: String,
+    },
+    /// Discovery found another state than the extended table's at this place.
+    #[error(
+        "state {index} of this discovery is not the extended table's state {index}: the added \
+         states or seeds move it (seeds placed before the expansion do; set \
+         lut.seeds_after_expansion = true); nothing of the table was used for it"
+    )]
+    BaseStateMoved {
+        /// Index of the first state that differs.
+        index: usize,
     },
     /// The expansion found fewer states than asked.
     #[error("state discovery found only {found} distinct states of {wanted}: add expansion actions or lower lut.min_similarity")]
@@ -131,6 +154,56 @@ pub struct DivergedPass {
     pub message: String,
 }
 
+/// A table being extended ([`run_shard_extending`]): its states and transitions (results in
+/// their start state's local frame), made with a scenario [`check_extension`] accepted.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Base {
+    /// The table's states chi, state 0 the ball.
+    pub states: Vec<DoughShape>,
+    /// Its transitions by (state, action).
+    pub transitions: BTreeMap<(usize, usize), DoughShape>,
+}
+
+/// Whether a table made with scenario `old` can be extended by a run of `new` for `n_states`
+/// states: the same scenario in everything but `lut.states` (not fewer than `old_states`, the
+/// table's) and `lut.seeds` (the table's seeds first, in order). Names the first difference.
+pub fn check_extension(
+    old: &Scenario,
+    old_states: usize,
+    new: &Scenario,
+    n_states: usize,
+) -> Result<(), LutgenError> {
+    let refuse = |message: String| Err(LutgenError::NotAnExtension { message });
+    if n_states < old_states {
+        return refuse(format!(
+            "{n_states} states asked, the table has {old_states}"
+        ));
+    }
+    let kept = old.lut.seeds.len();
+    if new.lut.seeds.len() < kept || new.lut.seeds[..kept] != old.lut.seeds[..] {
+        return refuse(format!(
+            "the table's {kept} seeds are not the first of this scenario's {} (seeds may only \
+             be appended)",
+            new.lut.seeds.len()
+        ));
+    }
+    let mut same = old.clone();
+    same.lut.states = new.lut.states;
+    same.lut.seeds = new.lut.seeds.clone();
+    if old.lut.seeds.is_empty() {
+        // Where seeds go made no difference to a table without any.
+        same.lut.seeds_after_expansion = new.lut.seeds_after_expansion;
+    }
+    let (a, b) = (same.to_toml(), new.to_toml());
+    if let Some((x, y)) = a.lines().zip(b.lines()).find(|(x, y)| x != y) {
+        return refuse(format!("the table has `{x}`, this scenario `{y}`"));
+    }
+    if a != b {
+        return refuse("the scenarios differ in length".into());
+    }
+    Ok(())
+}
+
 /// What a shard produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShardOutput {
@@ -155,8 +228,8 @@ pub struct Progress {
     /// Transitions simulated by this run so far (the rest came from the checkpoint): what a
     /// rate and an ETA are made of, since a resumed run reads a checkpoint's share at once.
     pub simulated: usize,
-    /// Transitions of this shard still to simulate (not done and not in the checkpoint), so an
-    /// ETA covers only them; unknown (0) while discovering.
+    /// Transitions of this shard still to simulate (not done, and neither in the checkpoint nor
+    /// in an extended table), so an ETA covers only them; unknown (0) while discovering.
     pub to_simulate: usize,
     /// Whether the state set is still being discovered (total not final yet).
     pub discovering: bool,
@@ -367,6 +440,21 @@ pub fn run_shard(
     checkpoint: &Path,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<ShardOutput, LutgenError> {
+    run_shard_extending(scn, spec, n_states, checkpoint, None, progress)
+}
+
+/// [`run_shard`], extending `base` (a table made with a scenario [`check_extension`] accepted):
+/// discovery must find the table's states in their places ([`LutgenError::BaseStateMoved`]
+/// otherwise, before any of the table is used for that state), and a transition the table has
+/// is taken from it (and written to the checkpoint) instead of simulated.
+pub fn run_shard_extending(
+    scn: &Scenario,
+    spec: ShardSpec,
+    n_states: usize,
+    checkpoint: &Path,
+    base: Option<&Base>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<ShardOutput, LutgenError> {
     spec.validate()?;
     scn.validate().map_err(|e| LutgenError::Transition {
         state: 0,
@@ -387,6 +475,18 @@ pub fn run_shard(
         }
         if ck.diverged.contains_key(&(s, a)) {
             return Ok(None);
+        }
+        // `states[s]` was checked equal to the table's state s when it was found (`kept`).
+        if let Some(r) = base.and_then(|b| b.transitions.get(&(s, a))) {
+            let e = Entry {
+                state: s,
+                action: a,
+                result: r.clone(),
+                wall_seconds: 0.0,
+                particle_steps: 0,
+            };
+            ck.record(&e)?;
+            return Ok(Some(e));
         }
         let fail = |source| LutgenError::Transition {
             state: s,
@@ -449,13 +549,24 @@ pub fn run_shard(
             .iter()
             .all(|s| shape_distance(s, chi, scn.lut.beta) > scn.lut.min_similarity)
     };
-    let add_seeds = |states: &mut Vec<DoughShape>| {
+    // Every state found is checked against the extended table's at its place, before any
+    // transition of the table is taken for it.
+    let kept = |states: &[DoughShape]| -> Result<(), LutgenError> {
+        let index = states.len() - 1;
+        match base.and_then(|b| b.states.get(index)) {
+            Some(b) if *b != states[index] => Err(LutgenError::BaseStateMoved { index }),
+            _ => Ok(()),
+        }
+    };
+    let add_seeds = |states: &mut Vec<DoughShape>| -> Result<(), LutgenError> {
         for seed in &scn.lut.seeds {
             let chi = seed.local();
             if states.len() < n_states && novel(states, &chi) {
                 states.push(chi);
+                kept(states)?;
             }
         }
+        Ok(())
     };
     // The expansion's place (state expanded, next action of the list), so that a second call
     // resumes where the first stopped.
@@ -483,12 +594,14 @@ pub fn run_shard(
             if let Some(chi) = e.map(|e| e.result.local()) {
                 if novel(states, &chi) {
                     states.push(chi);
+                    kept(states)?;
                 }
             }
         }
         Ok(())
     };
     let mut states = vec![scn.dough.describe(scn.n_radii)];
+    kept(&states)?;
     if scn.lut.seeds_after_expansion {
         // At least the ball stays: `states` counts it.
         expand(
@@ -496,7 +609,7 @@ pub fn run_shard(
             n_states.saturating_sub(scn.lut.seeds.len()).max(1),
         )?;
     }
-    add_seeds(&mut states);
+    add_seeds(&mut states)?;
     expand(&mut states, n_states)?;
     if states.len() < n_states {
         return Err(LutgenError::TooFewStates {
@@ -512,7 +625,11 @@ pub fn run_shard(
     let total = mine.len();
     let mut to_simulate = mine
         .iter()
-        .filter(|k| !ck.done.contains_key(k) && !ck.diverged.contains_key(k))
+        .filter(|k| {
+            !ck.done.contains_key(k)
+                && !ck.diverged.contains_key(k)
+                && !base.is_some_and(|b| b.transitions.contains_key(k))
+        })
         .count();
     let mut entries = Vec::with_capacity(total);
     for (i, &(s, a)) in mine.iter().enumerate() {

@@ -145,6 +145,7 @@ pub struct LutSpec {
     /// actually reach (e.g. `rodyman stretch`'s `state` records), which the breadth-first
     /// expansion from the ball may take many levels to find. Written into the LUT's header with
     /// the rest of the scenario, so a table regenerates from its own header.
+    #[serde(deserialize_with = "seeds_strict")]
     pub seeds: Vec<hw_config::dough::DoughShape>,
     /// Put the seeds after the breadth-first expansion instead of right after the ball: the
     /// expansion finds `states - seeds.len()` states first (the same states, in the same places,
@@ -367,6 +368,31 @@ pub fn shape_distance(a: &DoughShape, b: &DoughShape, beta: f64) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// A seed as a scenario writes it: a state's fields and no others. TOML puts every key written
+/// after a `[[lut.seeds]]` header into that seed, so a `[lut]` key placed below the seeds (an easy
+/// slip when appending one) would otherwise vanish without a word and the default take its place.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SeedToml {
+    center: [f64; 2],
+    theta: f64,
+    radii: Vec<f64>,
+    thickness: f64,
+}
+
+fn seeds_strict<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<DoughShape>, D::Error> {
+    let seeds: Vec<SeedToml> = serde::Deserialize::deserialize(d)?;
+    Ok(seeds
+        .into_iter()
+        .map(|s| DoughShape {
+            center: s.center,
+            theta: s.theta,
+            radii: s.radii,
+            thickness: s.thickness,
+        })
+        .collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -426,6 +452,15 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("lut.lattice_turns_deg"), "{e}");
+        // A [lut] key below a seed lands in the seed: refused, not dropped.
+        let seed = "n_radii = 3\n[[lut.seeds]]\ncenter = [0.0, 0.0]\ntheta = 0.0\n\
+                    thickness = 0.01\nradii = [0.05, 0.05, 0.05]\n";
+        let ok = Scenario::from_toml_str(seed, "t").unwrap();
+        assert_eq!(ok.lut.seeds[0].radii, vec![0.05; 3]);
+        let e = Scenario::from_toml_str(&format!("{seed}min_similarity = 0.3\n"), "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unknown field `min_similarity`"), "{e}");
         let e = Scenario::from_file(Path::new("/nonexistent/x.toml"))
             .unwrap_err()
             .to_string();

@@ -1,7 +1,8 @@
 //! `rodyman lutgen` (DESIGN.md sections 7-9): the transition LUT from the SPH simulator.
 //!
 //! - `lutgen [--scenario FILE] [--out FILE] [--shards N --shard I] [--states K] [--checkpoint F]
-//!   [--figures DIR]`: generates (or resumes) one shard and writes it as a LUT file;
+//!   [--figures DIR] [--extend TABLE]`: generates (or resumes) one shard and writes it as a LUT
+//!   file; with `--extend`, a table with more states than TABLE, taking TABLE's transitions;
 //! - `lutgen merge OUT SHARD...`: joins shard files into one table;
 //! - `lutgen info FILE [--json]`: states, actions, grids and simulator parameters of a table;
 //! - `lutgen validate [--json] [--coarse] [--case NAME]... [--solver coupled|split | --scenario
@@ -15,7 +16,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Parser;
-use dough_sim::lutgen::{run_shard, ShardOutput, ShardSpec};
+use dough_sim::lutgen::{check_extension, run_shard_extending, Base, ShardOutput, ShardSpec};
 use dough_sim::scenario::Scenario;
 use dough_sim::sph::SolverParams;
 use dough_sim::validate::{run_case_with, Level, CASES};
@@ -45,6 +46,11 @@ struct GenArgs {
     /// Write a PNG figure of the first transition of each state here.
     #[arg(long)]
     figures: Option<PathBuf>,
+    /// Extend this table: the scenario must be the table's with more states and seeds appended
+    /// (after the expansion, `lut.seeds_after_expansion`); the table's transitions are taken, not
+    /// simulated again, so only the new states' passes (and the table's missing ones) run.
+    #[arg(long)]
+    extend: Option<PathBuf>,
 }
 
 #[derive(Parser, Debug)]
@@ -182,7 +188,26 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
     // Transitions simulated when the shard phase began, and when: the rate counts only what this
     // run simulates (indicatif's, and `done`, count the jump over a checkpoint's entries).
     let mut resumed: Option<(usize, std::time::Instant)> = None;
-    let out = run_shard(&scn, spec, n_states, &ck, &mut |p| {
+    let base = match &a.extend {
+        Some(p) => {
+            let what = || format!("--extend {}", p.display());
+            let old = Lut::read(p).with_context(what)?;
+            let old_scn =
+                Scenario::from_toml_str(&old.header.sim_params, "the table's simulator parameters")
+                    .with_context(what)?;
+            check_extension(&old_scn, old.states.len(), &scn, n_states).with_context(what)?;
+            Some(Base {
+                states: old.states.clone(),
+                transitions: old
+                    .transitions
+                    .iter()
+                    .map(|t| ((t.state, t.action), t.result.clone()))
+                    .collect(),
+            })
+        }
+        None => None,
+    };
+    let out = run_shard_extending(&scn, spec, n_states, &ck, base.as_ref(), &mut |p| {
         if p.discovering != phase || bar.length() != Some(p.total as u64) {
             phase = p.discovering;
             bar.set_length(p.total as u64);
@@ -256,6 +281,11 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             "states": lut.states.len(),
             "transitions": lut.transitions.len(),
             "simulated_now": out.simulated,
+            "from_extended_table": base.as_ref().map(|b| out
+                .entries
+                .iter()
+                .filter(|e| b.transitions.contains_key(&(e.state, e.action)))
+                .count()),
             "diverged": out.diverged.iter().map(|d| [d.state, d.action]).collect::<Vec<_>>(),
             "wall_seconds": t0.elapsed().as_secs_f64(),
             "transition_seconds_sum": sim_seconds,
