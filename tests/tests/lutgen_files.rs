@@ -295,13 +295,19 @@ fn generate(scn: &Path, out: &Path, extra: &[&str]) -> anyhow::Result<()> {
     lutgen(&a)
 }
 
+/// The tiny scenario's 2-state table, to be extended: (its scenario, the table) in `d`.
+fn table_to_extend(d: &Path) -> (PathBuf, PathBuf) {
+    let scn = tiny_with(d, "old", 2, "", "");
+    let table = d.join("old.lut");
+    generate(&scn, &table, &[]).unwrap();
+    (scn, table)
+}
+
 #[test]
 fn extending_a_table_with_a_seed_takes_its_transitions_and_equals_a_run_from_scratch() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let old_scn = tiny_with(d, "old", 2, "", "");
-    let old = d.join("old.lut");
-    generate(&old_scn, &old, &[]).unwrap();
+    let (old_scn, old) = table_to_extend(d);
     let seed = format!("{SEED}{}", seed_radii());
     let new_scn = tiny_with(d, "new", 3, "seeds_after_expansion = true", &seed);
     let extended = d.join("extended.lut");
@@ -328,7 +334,10 @@ fn extending_a_table_with_a_seed_takes_its_transitions_and_equals_a_run_from_scr
         "the extension differs from a full run"
     );
     assert_eq!(ext.transitions.len(), 12);
-    assert_eq!(std::fs::read(&extended).unwrap(), std::fs::read(&scratch).unwrap());
+    assert_eq!(
+        std::fs::read(&extended).unwrap(),
+        std::fs::read(&scratch).unwrap()
+    );
     // Only the new state's 4 passes were simulated: the taken ones carry no particle steps in
     // the checkpoint, the simulated ones do.
     let ck = std::fs::read_to_string(d.join("extended.lut.ckpt")).unwrap();
@@ -347,9 +356,7 @@ fn extending_a_table_with_a_seed_takes_its_transitions_and_equals_a_run_from_scr
 fn a_table_is_not_extended_by_another_scenario_or_seeds_that_move_its_states() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let old_scn = tiny_with(d, "old", 2, "", "");
-    let old = d.join("old.lut");
-    generate(&old_scn, &old, &[]).unwrap();
+    let (old_scn, old) = table_to_extend(d);
     let ext = ["--extend", old.to_str().unwrap()];
     let out = d.join("x.lut");
     let refused = |scn: &Path| {
