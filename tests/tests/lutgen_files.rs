@@ -307,7 +307,7 @@ fn table_to_extend(d: &Path) -> (PathBuf, PathBuf) {
 fn extending_a_table_with_a_seed_takes_its_transitions_and_equals_a_run_from_scratch() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let (old_scn, old) = table_to_extend(d);
+    let (_, old) = table_to_extend(d);
     let seed = format!("{SEED}{}", seed_radii());
     let new_scn = tiny_with(d, "new", 3, "seeds_after_expansion = true", &seed);
     let extended = d.join("extended.lut");
