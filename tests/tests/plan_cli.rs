@@ -257,9 +257,12 @@ fn a_pass_the_plant_refuses_as_diverged_stops_the_run_with_its_record_written() 
         ],
     )
     .unwrap_err();
-    assert!(e.contains("SPH plant, action 1"), "{e}");
-    assert!(e.contains("the pass diverged"), "{e}");
-    assert!(e.contains("recorded in"), "{e}");
+    assert!(
+        e.starts_with("the SPH plant failed on action 1 (height"),
+        "{e}"
+    );
+    assert!(e.contains("the 0 actions before it are recorded in"), "{e}");
+    assert!(e.contains("summary.json: the pass diverged"), "{e}");
     // The run's record up to the failure is there: the summary says why it stopped, and the
     // start figure and the pin routine of the refused action were drawn.
     let summary: serde_json::Value =

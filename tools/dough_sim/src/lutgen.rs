@@ -476,8 +476,12 @@ pub fn run_shard_extending(
         if ck.diverged.contains_key(&(s, a)) {
             return Ok(None);
         }
-        // `states[s]` was checked equal to the table's state s when it was found (`kept`).
-        if let Some(r) = base.and_then(|b| b.transitions.get(&(s, a))) {
+        // `states[s]` was checked equal to the table's state s when it was found (`kept`); a
+        // transition of the table from a state it does not hold is never taken.
+        let from_table = base
+            .filter(|b| s < b.states.len())
+            .and_then(|b| b.transitions.get(&(s, a)));
+        if let Some(r) = from_table {
             let e = Entry {
                 state: s,
                 action: a,
@@ -628,7 +632,7 @@ pub fn run_shard_extending(
         .filter(|k| {
             !ck.done.contains_key(k)
                 && !ck.diverged.contains_key(k)
-                && !base.is_some_and(|b| b.transitions.contains_key(k))
+                && !base.is_some_and(|b| k.0 < b.states.len() && b.transitions.contains_key(k))
         })
         .count();
     let mut entries = Vec::with_capacity(total);
@@ -637,7 +641,7 @@ pub fn run_shard_extending(
         if let Some(e) = run(&mut ck, &states, s, a, &mut simulated)? {
             entries.push(e);
         }
-        to_simulate -= simulated - before;
+        to_simulate = to_simulate.saturating_sub(simulated - before);
         progress(Progress {
             done: i + 1,
             total,

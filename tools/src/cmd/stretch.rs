@@ -133,7 +133,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     let mut done = 0usize;
     let mut guard = OverworkGuard::new(&cfg.monitor);
     let mut reason = String::from("action budget spent");
-    let mut plant_failure: Option<anyhow::Error> = None;
+    let mut plant_failure: Option<(String, dough_sim::transition::TransitionError)> = None;
     loop {
         let c = planner.cost.cost(&y);
         if c.value == 0.0 {
@@ -223,12 +223,13 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
                 // so far: written below before the error is returned, not lost with it.
                 reason = format!("the SPH plant failed on action {}: {e}", done + 1);
                 eprintln!("stretch: {reason}");
-                plant_failure = Some(anyhow::Error::new(e).context(format!(
-                    "SPH plant, action {} (height {:.1} mm, angle {:.1} deg)",
+                let pass = format!(
+                    "action {} (height {:.1} mm, angle {:.1} deg)",
                     done + 1,
                     step.action.height * 1e3,
                     step.action.angle.to_degrees()
-                )));
+                );
+                plant_failure = Some((pass, e));
                 break;
             }
         };
@@ -311,9 +312,10 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     let p = a.out.join("summary.json");
     std::fs::write(&p, serde_json::to_string_pretty(&summary)?)
         .with_context(|| p.display().to_string())?;
-    if let Some(e) = plant_failure {
-        return Err(e.context(format!(
-            "the run stopped there; the {done} actions done before it are recorded in {}",
+    if let Some((pass, e)) = plant_failure {
+        return Err(anyhow::Error::new(e).context(format!(
+            "the SPH plant failed on {pass}; the run stopped there, and the {done} actions \
+             before it are recorded in {}",
             p.display()
         )));
     }
