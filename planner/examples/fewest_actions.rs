@@ -19,17 +19,6 @@ use planner::{Planner, PlannerConfig};
 /// States predicted at most per target: depth 4 needs about 10 million.
 const MAX_NODES: u64 = 40_000_000;
 
-fn default_targets() -> Vec<String> {
-    let mut t: Vec<String> = [0.14, 0.15, 0.16, 0.17, 0.18, 0.19, 0.20]
-        .iter()
-        .map(|d| format!("circle:{d:.2}"))
-        .collect();
-    for e in ["0.18x0.12", "0.20x0.14", "0.22x0.15", "0.24x0.16"] {
-        t.extend([0, 45, 90, 135].iter().map(|a| format!("ellipse:{e}@{a}")));
-    }
-    t
-}
-
 fn fail(what: &str) -> ! {
     eprintln!("fewest_actions: {what}");
     std::process::exit(1)
@@ -39,7 +28,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut lut_path = "planner/data/default.lut".to_string();
     let mut depth = 4usize;
-    let mut targets = default_targets();
+    let mut targets = planner::target::evaluation_targets();
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {

@@ -114,6 +114,22 @@ pub fn parse_state(
     Err(TargetError::UnknownSyntax(spec.into()))
 }
 
+/// The planner's 23 evaluation targets: circles of 0.14-0.20 m and ellipses of 0.18x0.12 to
+/// 0.24x0.16 m at 0, 45, 90 and 135 degrees, every disk and ellipse size the default dough covers
+/// on the plate (a 0.21 m circle is infeasible by volume; 0.13 m needs a pass above the grid's
+/// 20 mm). The open-loop (`examples/fewest_actions.rs`) and closed-loop
+/// (`tools/examples/closed_loop.rs`) figures of the planner issue are over these.
+pub fn evaluation_targets() -> Vec<String> {
+    let mut t: Vec<String> = [0.14, 0.15, 0.16, 0.17, 0.18, 0.19, 0.20]
+        .iter()
+        .map(|d| format!("circle:{d:.2}"))
+        .collect();
+    for e in ["0.18x0.12", "0.20x0.14", "0.22x0.15", "0.24x0.16"] {
+        t.extend([0, 45, 90, 135].iter().map(|a| format!("ellipse:{e}@{a}")));
+    }
+    t
+}
+
 /// Reads a STATE.json and validates it.
 pub fn load_state(path: &Path) -> Result<DoughShape, TargetError> {
     let file = |why: String| TargetError::File {
@@ -141,6 +157,23 @@ pub fn expect_radii(what: &str, s: &DoughShape, n: usize) -> Result<(), TargetEr
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_evaluation_targets_are_23_distinct_shapes_the_default_dough_covers() {
+        let t = evaluation_targets();
+        assert_eq!(t.len(), 23);
+        let shapes: Vec<DoughShape> = t
+            .iter()
+            .map(|s| parse_state(s, 36, 300e-6, 0.01).unwrap())
+            .collect();
+        for (i, a) in shapes.iter().enumerate() {
+            // Covered by 300 cm^3 no thinner than the grid's lowest pass (8 mm).
+            assert!(a.area() * 0.008 < 300e-6, "{}: {} m^2", t[i], a.area());
+            for b in &shapes[..i] {
+                assert_ne!(a, b, "{}", t[i]);
+            }
+        }
+    }
 
     #[test]
     fn the_three_forms_give_the_described_shapes() {

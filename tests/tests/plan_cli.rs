@@ -279,6 +279,67 @@ fn a_pass_the_plant_refuses_as_diverged_stops_the_run_with_its_record_written() 
 }
 
 #[test]
+fn a_batch_of_stretch_runs_keeps_the_targets_order_and_reports_a_failed_run_as_a_row() {
+    let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
+    let dir = tempfile::tempdir().unwrap();
+    let targets: Vec<String> = ["circle:0.16", "square:0.1", "ellipse:0.20x0.14@45"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    // A summary left in the bad target's directory by an earlier run must not be taken for its.
+    let stale = dir.path().join("square_0.1");
+    std::fs::create_dir_all(&stale).unwrap();
+    std::fs::write(
+        stale.join("summary.json"),
+        r#"{"final_cost": 0.05, "reached": true, "actions": [], "stop_reason": "old"}"#,
+    )
+    .unwrap();
+    let common: Vec<String> = [
+        "--lut",
+        lut,
+        "--max-actions",
+        "1",
+        "--plant-particle-radius",
+        "0.004",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let seen = std::sync::Mutex::new(Vec::new());
+    let rows = tools::cmd::stretch::run_batch(&targets, &common, dir.path(), 2, &|r, k, n| {
+        seen.lock().unwrap().push((r.target.clone(), k, n));
+    });
+    let names: Vec<&str> = rows.iter().map(|r| r.target.as_str()).collect();
+    assert_eq!(names, ["circle:0.16", "square:0.1", "ellipse:0.20x0.14@45"]);
+    let mut progress: Vec<usize> = seen.lock().unwrap().iter().map(|s| s.1).collect();
+    progress.sort();
+    assert_eq!(progress, [1, 2, 3]);
+    for r in [&rows[0], &rows[2]] {
+        // One pass each, and the row is what that run's summary says.
+        assert_eq!(r.error, None, "{r:?}");
+        assert_eq!(r.actions, 1, "{r:?}");
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(r.out.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(r.final_cost, s["final_cost"].as_f64());
+        assert_eq!(r.reached, s["reached"].as_bool().unwrap());
+        assert_eq!(r.stop_reason, s["stop_reason"].as_str().unwrap());
+    }
+    let bad = &rows[1];
+    let e = bad.error.as_deref().unwrap();
+    assert!(e.contains("square:0.1"), "{e}");
+    assert_eq!((bad.final_cost, bad.reached), (None, false));
+    assert_eq!(bad.stop_reason, "no summary written");
+    let md = tools::cmd::stretch::batch_markdown(&rows);
+    assert!(md.contains("| square:0.1 | - | - | 0 | **no** |"), "{md}");
+    let reached = rows.iter().filter(|r| r.reached).count();
+    assert!(
+        md.ends_with(&format!("reached {reached} of 3 (1 runs failed)\n")),
+        "{md}"
+    );
+}
+
+#[test]
 fn stretch_stops_when_a_pass_raised_the_cost_and_missed_by_what_the_next_one_promises() {
     // The SPH plant against the shipped LUT on ellipse:0.18x0.12 at 90 degrees (a 17.7 mm sheet)
     // with no finishing pass below the sheet floor, as the planner was before they were allowed:

@@ -65,7 +65,7 @@ pub fn main(args: &[String]) -> i32 {
 
 /// One line: the error and its causes, joined; a cause that the message before it already ends
 /// with (an error whose text embeds its source) is said once.
-fn error_line(sub: &str, e: &anyhow::Error) -> String {
+pub(crate) fn error_line(sub: &str, e: &anyhow::Error) -> String {
     let mut line = format!("rodyman {sub}: {e}");
     for cause in e.chain().skip(1) {
         let c = cause.to_string();

@@ -79,6 +79,13 @@ struct Args {
 
 /// Entry point.
 pub fn run(args: &[String]) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string(&stretch(args)?)?);
+    Ok(())
+}
+
+/// The closed loop of `args` (the command's options), its one-line result as JSON (what `run`
+/// prints) after DIR/summary.json and the figures are written.
+pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
     let a: Args = crate::cli::parse("stretch", args)?;
     if a.plant != "sph" {
         bail!("unknown plant `{}`: the only plant is sph", a.plant);
@@ -319,12 +326,144 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             p.display()
         )));
     }
-    println!(
-        "{}",
-        serde_json::to_string(&serde_json::json!({
-            "final_cost": fin.raw, "iou": fin.iou, "actions": done, "replans": replans,
-            "reached": fin.value == 0.0, "summary": p,
-        }))?
+    Ok(serde_json::json!({
+        "final_cost": fin.raw, "iou": fin.iou, "actions": done, "replans": replans,
+        "reached": fin.value == 0.0, "summary": p,
+    }))
+}
+
+/// One target's closed loop in [`run_batch`]: what its summary.json says, or why it has none.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BatchRow {
+    /// Target spec.
+    pub target: String,
+    /// Raw cost at the end; `None` when the run wrote no summary.
+    pub final_cost: Option<f64>,
+    /// IoU with the target at the end.
+    pub iou: Option<f64>,
+    /// Actions executed.
+    pub actions: usize,
+    /// Whether the target was reached (cost <= the saturation, 0.1).
+    pub reached: bool,
+    /// Why the run stopped (the summary's `stop_reason`).
+    pub stop_reason: String,
+    /// The command's error, when it failed (a plant failure keeps its summary).
+    pub error: Option<String>,
+    /// Output directory of this run.
+    pub out: PathBuf,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+/// The directory name of a target's run: its spec with `:` and `@` made file-name safe.
+fn batch_dir_name(target: &str) -> String {
+    target
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// `rodyman stretch --target T --out OUT/<T> COMMON...` for each target, `jobs` at a time (each
+/// run's own SPH shares the rayon pool), in the targets' order; `done(row, finished, total)` as
+/// each ends. A failed run is a row with its error (and whatever summary it wrote), not the end
+/// of the batch.
+pub fn run_batch(
+    targets: &[String],
+    common: &[String],
+    out: &std::path::Path,
+    jobs: usize,
+    done: &(dyn Fn(&BatchRow, usize, usize) + Sync),
+) -> Vec<BatchRow> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let rows = std::sync::Mutex::new(vec![None; targets.len()]);
+    let one = |t: &String| {
+        let dir = out.join(batch_dir_name(t));
+        let mut a = vec![
+            "--target".to_string(),
+            t.clone(),
+            "--out".to_string(),
+            dir.display().to_string(),
+        ];
+        a.extend_from_slice(common);
+        let t0 = std::time::Instant::now();
+        // A summary left by an earlier run must not pass for this one's.
+        let summary_path = dir.join("summary.json");
+        let _ = std::fs::remove_file(&summary_path);
+        let error = stretch(&a)
+            .err()
+            .map(|e| crate::cli::error_line("stretch", &e));
+        let summary: Option<serde_json::Value> = std::fs::read_to_string(&summary_path)
+            .ok()
+            .and_then(|s| serde_json::from_str(&s).ok());
+        let s = summary.as_ref();
+        BatchRow {
+            target: t.clone(),
+            final_cost: s.and_then(|s| s["final_cost"].as_f64()),
+            iou: s.and_then(|s| s["iou"].as_f64()),
+            actions: s
+                .and_then(|s| s["actions"].as_array().map(Vec::len))
+                .unwrap_or(0),
+            reached: s.and_then(|s| s["reached"].as_bool()).unwrap_or(false),
+            stop_reason: s
+                .and_then(|s| s["stop_reason"].as_str())
+                .unwrap_or("no summary written")
+                .to_string(),
+            error,
+            out: dir,
+            seconds: t0.elapsed().as_secs_f64(),
+        }
+    };
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, targets.len().max(1)) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                let Some(t) = targets.get(i) else { break };
+                let row = one(t);
+                let k = finished.fetch_add(1, Ordering::SeqCst) + 1;
+                done(&row, k, targets.len());
+                if let Ok(mut r) = rows.lock() {
+                    r[i] = Some(row);
+                }
+            });
+        }
+    });
+    rows.into_inner()
+        .unwrap_or_default()
+        .into_iter()
+        .flatten()
+        .collect()
+}
+
+/// A markdown table of a batch, and the count reached.
+pub fn batch_markdown(rows: &[BatchRow]) -> String {
+    let mut s = String::from("| target | cost | IoU | actions | reached | stopped because |\n");
+    s += "| --- | ---: | ---: | ---: | --- | --- |\n";
+    for r in rows {
+        let num = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+        let why = r.error.as_deref().unwrap_or(&r.stop_reason);
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            r.target,
+            num(r.final_cost),
+            num(r.iou),
+            r.actions,
+            if r.reached { "yes" } else { "**no**" },
+            why.replace('|', "/")
+        );
+    }
+    let reached = rows.iter().filter(|r| r.reached).count();
+    let failed = rows.iter().filter(|r| r.error.is_some()).count();
+    s += &format!(
+        "\nreached {reached} of {} ({failed} runs failed)\n",
+        rows.len()
     );
-    Ok(())
+    s
 }
