@@ -330,6 +330,16 @@ fn a_batch_of_stretch_runs_keeps_the_targets_order_and_reports_a_failed_run_as_a
     assert!(e.contains("square:0.1"), "{e}");
     assert_eq!((bad.final_cost, bad.reached), (None, false));
     assert_eq!(bad.stop_reason, "no summary written");
+    // The end shapes: one action each, over the target the run parsed.
+    assert!(rows[0].final_state.is_some() && rows[0].target_state.is_some());
+    assert_eq!(bad.final_state, None);
+    let png = dir.path().join("batch.png");
+    tools::cmd::stretch::batch_figure(&png, &rows).unwrap();
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    // Three panels in one row of 240 x 200 pixels (IHDR width and height).
+    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 720);
+    assert_eq!(u32::from_be_bytes(bytes[20..24].try_into().unwrap()), 200);
     let md = tools::cmd::stretch::batch_markdown(&rows);
     assert!(md.contains("| square:0.1 | - | - | 0 | **no** |"), "{md}");
     let reached = rows.iter().filter(|r| r.reached).count();

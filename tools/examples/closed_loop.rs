@@ -6,7 +6,8 @@
 //! `closed_loop [--out DIR] [--jobs N] [--targets T1,T2,...] [STRETCH OPTION]...`: every other
 //! option goes to each `stretch` run as given (`--lut`, `--search greedy`, `--config`,
 //! `--max-actions`, `--plant-particle-radius`, ...). Each run's figures and summary.json go to
-//! DIR/<target>; DIR/closed_loop.md and DIR/closed_loop.json hold the table. About 3.5 min for
+//! DIR/<target>; DIR/closed_loop.md and DIR/closed_loop.json hold the table, DIR/closed_loop.png
+//! every run's end shape over its target (green reached, red not). About 4.5 min for
 //! the 23 targets on 2 cores with the shipped table. Exits 1 when a run failed (its row says
 //! why), 2 on bad options.
 
@@ -76,6 +77,10 @@ fn main() {
         }
     };
     write("closed_loop.md", md.clone());
+    let png = out.join("closed_loop.png");
+    if let Err(e) = tools::cmd::stretch::batch_figure(&png, &rows) {
+        fail(&format!("{}: {e:#}", png.display()));
+    }
     write(
         "closed_loop.json",
         serde_json::to_string_pretty(&json).unwrap_or_default(),

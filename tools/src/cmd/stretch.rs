@@ -349,6 +349,10 @@ pub struct BatchRow {
     pub stop_reason: String,
     /// The command's error, when it failed (a plant failure keeps its summary).
     pub error: Option<String>,
+    /// The dough at the end (the last action's observed state; `None` when no action ran).
+    pub final_state: Option<hw_config::dough::DoughShape>,
+    /// The target as the run parsed it.
+    pub target_state: Option<hw_config::dough::DoughShape>,
     /// Output directory of this run.
     pub out: PathBuf,
     /// Wall-clock seconds.
@@ -417,6 +421,10 @@ pub fn run_batch(
                 .unwrap_or("no summary written")
                 .to_string(),
             error,
+            final_state: s
+                .and_then(|s| s["actions"].as_array()?.last().cloned())
+                .and_then(|a| serde_json::from_value(a["state"].clone()).ok()),
+            target_state: s.and_then(|s| serde_json::from_value(s["target"].clone()).ok()),
             out: dir,
             seconds: t0.elapsed().as_secs_f64(),
         }
@@ -440,6 +448,25 @@ pub fn run_batch(
         .into_iter()
         .flatten()
         .collect()
+}
+
+/// The batch's end shapes over their targets, one panel per run (`figures::shapes_grid`), on
+/// the default plate.
+pub fn batch_figure(path: &std::path::Path, rows: &[BatchRow]) -> anyhow::Result<()> {
+    let plate = hw_config::map::HardwareMap::default_map().plate;
+    let cells: Vec<figures::GridCell> = rows
+        .iter()
+        .map(|r| figures::GridCell {
+            shape: r.final_state.as_ref(),
+            target: r.target_state.as_ref(),
+            title: match r.final_cost {
+                Some(c) => format!("{} {c:.3} ({})", r.target, r.actions),
+                None => format!("{} failed", r.target),
+            },
+            reached: r.reached,
+        })
+        .collect();
+    figures::shapes_grid(path, &cells, [plate.width, plate.height], 6)
 }
 
 /// A markdown table of a batch, and the count reached.

@@ -82,6 +82,70 @@ pub fn shape_over_target(
     Ok(())
 }
 
+/// One panel of [`shapes_grid`]: where a run ended over its target.
+#[derive(Debug)]
+pub struct GridCell<'a> {
+    /// The dough at the end (`None`: the run took no action or wrote no summary).
+    pub shape: Option<&'a DoughShape>,
+    /// The target (`None`: the target did not parse).
+    pub target: Option<&'a DoughShape>,
+    /// Panel caption.
+    pub title: String,
+    /// Reached: the outline is green, else red.
+    pub reached: bool,
+}
+
+/// Many runs at a glance (a batch of Fig. 9.17): one small panel per cell, `cols` to a row, each
+/// the end shape (filled, green when the target was reached, red when not) over its target
+/// (black) on the plate.
+pub fn shapes_grid(path: &Path, cells: &[GridCell], plate: [f64; 2], cols: usize) -> Result<()> {
+    let text = font_ok();
+    let cols = cols.clamp(1, cells.len().max(1));
+    let rows = cells.len().div_ceil(cols).max(1);
+    let (pw, ph) = (240u32, 200u32);
+    let root = BitMapBackend::new(path, (pw * cols as u32, ph * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).context("figure")?;
+    let (w, h) = (0.5 * plate[0], 0.5 * plate[1]);
+    let err = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("figure {}: {e:?}", path.display());
+    for (panel, cell) in root.split_evenly((rows, cols)).iter().zip(cells) {
+        let mut b = ChartBuilder::on(panel);
+        b.margin(6);
+        if text {
+            b.caption(&cell.title, ("sans-serif", 13));
+        }
+        let mut chart = b
+            .build_cartesian_2d(-w..w, -h..h)
+            .map_err(|e| anyhow::anyhow!("figure {}: {e}", path.display()))?;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(-w, -h), (w, h)],
+                RGBColor(200, 200, 200).stroke_width(1),
+            )))
+            .map_err(err)?;
+        let (fill, line) = if cell.reached {
+            (RGBColor(190, 235, 190), RGBColor(0, 140, 0))
+        } else {
+            (RGBColor(255, 190, 190), RED)
+        };
+        if let Some(s) = cell.shape {
+            chart
+                .draw_series(std::iter::once(Polygon::new(outline(s), fill.filled())))
+                .map_err(err)?;
+            chart
+                .draw_series(LineSeries::new(outline(s), line.stroke_width(2)))
+                .map_err(err)?;
+        }
+        if let Some(t) = cell.target {
+            chart
+                .draw_series(LineSeries::new(outline(t), BLACK.stroke_width(1)))
+                .map_err(err)?;
+        }
+    }
+    root.present()
+        .map_err(|e| anyhow::anyhow!("figure {}: {e}", path.display()))?;
+    Ok(())
+}
+
 /// The score table of one decision as a heatmap (Fig. 9.16): columns the angles, rows the
 /// heights; white is a low score, dark blue a high one, grey not predictable or infeasible, the
 /// chosen (highest-scoring) cell circled red.
