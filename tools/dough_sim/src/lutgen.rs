@@ -431,6 +431,12 @@ fn parse_entry(text: &str) -> Option<Entry> {
     })
 }
 
+/// The extended table's transition (state, action), if it has one from a state it holds.
+fn from_table(base: Option<&Base>, (s, a): (usize, usize)) -> Option<&DoughShape> {
+    base.filter(|b| s < b.states.len())
+        .and_then(|b| b.transitions.get(&(s, a)))
+}
+
 /// Runs (or resumes) one shard: discovers the `n_states` states, then simulates this shard's
 /// transitions not yet in `checkpoint`, reporting progress after each.
 pub fn run_shard(
@@ -478,10 +484,7 @@ pub fn run_shard_extending(
         }
         // `states[s]` was checked equal to the table's state s when it was found (`kept`); a
         // transition of the table from a state it does not hold is never taken.
-        let from_table = base
-            .filter(|b| s < b.states.len())
-            .and_then(|b| b.transitions.get(&(s, a)));
-        if let Some(r) = from_table {
+        if let Some(r) = from_table(base, (s, a)) {
             let e = Entry {
                 state: s,
                 action: a,
@@ -632,7 +635,7 @@ pub fn run_shard_extending(
         .filter(|k| {
             !ck.done.contains_key(k)
                 && !ck.diverged.contains_key(k)
-                && !base.is_some_and(|b| k.0 < b.states.len() && b.transitions.contains_key(k))
+                && from_table(base, **k).is_none()
         })
         .count();
     let mut entries = Vec::with_capacity(total);
