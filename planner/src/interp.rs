@@ -50,8 +50,13 @@ pub struct InterpConfig {
     /// the split one before it), but closed-loop `stretch` runs (on the 3.75 mm plant of the
     /// time, before the sheet floor) did not follow: worse on 6 of 7 targets with the split
     /// table, and on the coupled one better on circle:0.16 (0.141 against 0.198) and
-    /// circle:0.20 (0.103 against 0.114) but lost on circle:0.18 (0.607 against 0.137). So it
-    /// is an option to study, not the default.
+    /// circle:0.20 (0.103 against 0.114) but lost on circle:0.18 (0.607 against 0.137). With
+    /// the 13-state table, the sheet floor and the 2.5 mm plant (2026-12-23, 23 targets) it
+    /// reached 21 against the default's 22, so it is not the default reading; the search falls
+    /// back to it when eq. 9.13 finds no action ([`SearchConfig::change_fallback`], which
+    /// reaches all 23).
+    ///
+    /// [`SearchConfig::change_fallback`]: crate::search::SearchConfig::change_fallback
     #[serde(default)]
     pub change: bool,
     /// Blend the neighbours' results along a smooth boundary ([`resample_smooth`]) and find the

@@ -74,6 +74,9 @@ pub struct Planner {
     pub actions: ActionLattice,
     /// The finer lattice of the fallback search (`config.search.fine_*`), when it is finer.
     pub fine_actions: Option<ActionLattice>,
+    /// The same LUT read as changes ([`InterpConfig::change`]) for the last fallback
+    /// (`config.search.change_fallback`), when the main model does not already read it so.
+    pub change_predictor: Option<Predictor>,
 }
 
 impl Planner {
@@ -129,7 +132,18 @@ impl Planner {
                 config.search.fine_height_subdivisions,
             )
         };
+        let change_predictor =
+            (config.search.change_fallback && !config.interp.change).then(|| {
+                Predictor::new(
+                    lut.clone(),
+                    InterpConfig {
+                        change: true,
+                        ..config.interp.clone()
+                    },
+                )
+            });
         Ok(Planner {
+            change_predictor,
             fine_actions: (fine != actions).then_some(fine),
             actions,
             predictor: Predictor::new(lut, config.interp.clone()),
@@ -151,8 +165,12 @@ impl Planner {
     }
 
     /// A plan from `start` with the greedy (`beam == false`) or the beam search over the grid
-    /// actions; when that finds no action predicted to improve and a finer lattice is configured,
-    /// the same search again over the finer lattice (its plan says so in `search`).
+    /// actions. When that finds no action predicted to improve, two fallbacks are tried in turn
+    /// and the first that finds an action is the plan (its `search` says which):
+    /// - the same search over the finer lattice, when one is configured (`search.fine_*`);
+    /// - the same search with the table read as changes (`search.change_fallback`).
+    ///
+    /// Otherwise the grid's empty plan is returned, with its reason and table.
     pub fn plan(&self, start: &DoughShape, beam: bool) -> Result<Plan, PlanError> {
         let run = |p: Problem<'_>| {
             if beam {
@@ -162,29 +180,64 @@ impl Planner {
             }
         };
         let plan = run(self.problem())?;
-        match &self.fine_actions {
-            Some(fine) if plan.steps.is_empty() && !plan.reached => {
-                let mut p = run(Problem {
-                    actions: fine,
-                    ..self.problem()
-                })?;
-                if p.steps.is_empty() {
-                    return Ok(plan);
-                }
+        if !plan.steps.is_empty() || plan.reached {
+            return Ok(plan);
+        }
+        if let Some(fine) = &self.fine_actions {
+            let mut p = run(Problem {
+                actions: fine,
+                ..self.problem()
+            })?;
+            if !p.steps.is_empty() {
                 p.search = format!(
                     "{} over the finer action lattice (the grid's found none)",
                     p.search
                 );
-                Ok(p)
+                return Ok(p);
             }
-            _ => Ok(plan),
         }
+        if let Some(change) = &self.change_predictor {
+            let mut p = run(Problem {
+                predictor: change,
+                ..self.problem()
+            })?;
+            if !p.steps.is_empty() {
+                p.search = format!(
+                    "{} on the table read as changes (eq. 9.13 as written found none)",
+                    p.search
+                );
+                return Ok(p);
+            }
+        }
+        Ok(plan)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::PlannerConfig;
+
+    #[test]
+    fn the_change_fallback_is_built_only_when_the_main_model_reads_the_table_otherwise() {
+        use hw_config::dough::DoughShape;
+        let ball = DoughShape::ball(300e-6, 36);
+        let lut = crate::standin::lut(&ball, 20, &crate::lut::ActionGrid::default());
+        let map = hw_config::map::HardwareMap::default_map();
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let with = |f: &dyn Fn(&mut PlannerConfig)| {
+            let mut c = PlannerConfig::default();
+            f(&mut c);
+            super::Planner::new(lut.clone(), &target, &map, c).unwrap()
+        };
+        let d = with(&|_| {});
+        assert!(!d.predictor.config().change);
+        assert!(d.change_predictor.as_ref().unwrap().config().change);
+        assert!(with(&|c| c.search.change_fallback = false)
+            .change_predictor
+            .is_none());
+        // Already the main model's reading: a fallback to it would repeat the same search.
+        assert!(with(&|c| c.interp.change = true).change_predictor.is_none());
+    }
 
     #[test]
     fn a_settings_file_may_name_one_search_field_and_a_typo_is_refused_by_name() {

@@ -202,6 +202,23 @@ pub struct SearchConfig {
     /// plant showed 0.13-0.16 (closed loop, 2026-12-22), where a 14 mm pass on ellipse:0.18x0.12
     /// was predicted 0.095 and observed 0.092.
     pub sheet_floor_finish_min_height: f64,
+    /// When no action is predicted to improve the cost, plan again with the table read as
+    /// changes ([`InterpConfig::change`]): each neighbour's change added to the observed shape,
+    /// instead of eq. 9.13's mix of the neighbours' results. A state far from every table state
+    /// (a sheet the table has seen few of) is predicted to become its neighbours' results
+    /// whatever it is, and those can say that every pass makes it worse.
+    ///
+    /// Measured in closed loop (`rodyman stretch`, 2.5 mm plant, the 23 evaluation targets,
+    /// the 13-state table, 2026-12-23): 23 reached with it, 22 without. On
+    /// ellipse:0.20x0.14@135 two passes leave a 13.6 mm sheet at 0.103, where eq. 9.13
+    /// predicts every pass above the floor to end at 0.23-0.30 (a 14 mm pass on a 13.6 mm
+    /// sheet cannot move it that far); read as changes, a 12 mm pass along the target's axis is
+    /// predicted to 0.078 and the plant ends at 0.068. No other run changed: a fallback acts
+    /// only where the run would otherwise stop. Reading the table as changes for every decision
+    /// reached 21 (circle:0.17 and 0.18 lost at 0.104 and 0.116).
+    ///
+    /// [`InterpConfig::change`]: crate::interp::InterpConfig::change
+    pub change_fallback: bool,
     /// Measure a round dough's local angles from the target's long axis
     /// ([`ActionLattice::round_elongation`]): off by default, see [`InterpConfig::smooth_axis`]
     /// for what the two together were measured to do (the chapter's frame is the longest ray).
@@ -222,6 +239,7 @@ impl Default for SearchConfig {
             sheet_floor_margin: 0.002,
             sheet_floor_finish: true,
             sheet_floor_finish_min_height: 0.012,
+            change_fallback: true,
             round_frame: false,
         }
     }
@@ -338,6 +356,11 @@ pub struct Plan {
     pub reached: bool,
     /// Why the search stopped.
     pub stop_reason: String,
+    /// The score table of the decision on the plan's last state when that decision ended the
+    /// plan (no action improves the predicted cost by `min_gain`): the one table that shows why
+    /// the plan is as short as it is. None when the target was reached, the budget was spent,
+    /// or the state left the LUT.
+    pub final_table: Option<ScoreTable>,
 }
 
 impl Plan {
@@ -532,6 +555,7 @@ impl Problem<'_> {
             steps: Vec::new(),
             reached: start_cost.value == 0.0,
             stop_reason: String::new(),
+            final_table: None,
         };
         let mut y = start.clone();
         let mut c = start_cost;
@@ -548,6 +572,7 @@ impl Problem<'_> {
                     "no action improves the predicted cost (excluded: {})",
                     table.excluded
                 );
+                plan.final_table = Some(table);
                 return Ok(plan);
             };
             y = step.predicted.clone();
@@ -641,6 +666,15 @@ impl Problem<'_> {
             Some(n) => (n, true),
             None => (best, start_cost.value == 0.0),
         };
+        // Why the beam's best state is where the plan ends: its own decision, when the depth
+        // budget was not what stopped it (the beam does not keep tables of states it dropped).
+        let final_table = if reached || node.steps.len() >= cfg.max_actions {
+            None
+        } else if node.steps.is_empty() {
+            greedy.final_table.clone()
+        } else {
+            self.decide(&node.state).ok().map(|(_, t)| t)
+        };
         let beam_plan = Plan {
             search: "beam".into(),
             start_cost,
@@ -653,6 +687,7 @@ impl Problem<'_> {
                 "no beam state reached the target".into()
             },
             steps: node.steps,
+            final_table,
         };
         let greedy_better = match (greedy.reached, beam_plan.reached) {
             (true, true) => greedy.steps.len() < beam_plan.steps.len(),
@@ -835,6 +870,43 @@ mod tests {
             y = s.predicted.clone();
         }
         assert!(bm.final_cost().raw <= 0.1);
+    }
+
+    #[test]
+    fn a_plan_that_stops_for_want_of_a_good_action_keeps_the_table_that_stopped_it() {
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let s = setup(&target);
+        let pr = problem(&s);
+        let ball = DoughShape::ball(300e-6, 36);
+        // No pass gains a whole cost unit: the first decision ends the plan.
+        let strict = SearchConfig {
+            min_gain: 1.0,
+            ..SearchConfig::default()
+        };
+        let (_, first) = pr.decide(&ball).unwrap();
+        let g = pr.greedy(&ball, &strict).unwrap();
+        assert!(g.steps.is_empty() && !g.reached);
+        assert!(
+            g.stop_reason.starts_with("no action improves"),
+            "{}",
+            g.stop_reason
+        );
+        assert_eq!(g.final_table.as_ref(), Some(&first));
+        assert!(first.cost.iter().flatten().any(Option::is_some));
+        // A reached plan and a spent budget have no such decision.
+        let reached = pr.greedy(&ball, &SearchConfig::default()).unwrap();
+        assert!(reached.reached && reached.final_table.is_none());
+        let one = SearchConfig {
+            max_actions: 1,
+            ..SearchConfig::default()
+        };
+        for p in [
+            pr.greedy(&ball, &one).unwrap(),
+            pr.beam(&ball, &one).unwrap(),
+        ] {
+            assert!(!p.reached && p.steps.len() == 1, "{}", p.stop_reason);
+            assert!(p.final_table.is_none(), "{}", p.search);
+        }
     }
 
     #[test]

@@ -423,9 +423,96 @@ fn stretch_reaches_the_thick_ellipse_with_a_finishing_pass_below_the_sheet_floor
     }
 }
 
+#[test]
+fn stretch_plans_on_the_table_read_as_changes_when_eq_9_13_finds_no_action() {
+    // ellipse:0.20x0.14@135 with the shipped LUT and the 2.5 mm plant (2026-12-23): two passes
+    // leave a 13.6 mm sheet at 0.103, and eq. 9.13's mix of the neighbours' results predicts
+    // every pass the floor allows to end at 0.23-0.30. Without the fallback the run ends there,
+    // with that decision's table written; with it (the default) the table read as changes
+    // predicts a 12 mm pass along the target's axis to 0.078, and the plant reaches the target.
+    let off = stretch_shipped_lut_in(
+        "ellipse:0.20x0.14@135",
+        Some("[search]\nchange_fallback = false\n"),
+    );
+    let (s, out) = (&off.0, off.1.path().join("out"));
+    assert_eq!(s["reached"], false);
+    let reason = s["stop_reason"].as_str().unwrap();
+    assert!(
+        reason.starts_with("no action to take: no action improves"),
+        "{reason}"
+    );
+    let n = s["actions"].as_array().unwrap().len();
+    let t = &s["final_score_table"];
+    assert_eq!(t["cost_before"].as_f64(), s["final_cost"].as_f64());
+    let scored: Vec<f64> = t["cost"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|row| row.as_array().unwrap().iter().filter_map(|c| c.as_f64()))
+        .collect();
+    assert!(!scored.is_empty());
+    let before = t["cost_before"].as_f64().unwrap();
+    assert!(
+        scored.iter().all(|c| *c > before - 1e-3),
+        "{scored:?} from {before}"
+    );
+    assert!(out.join(format!("scores_{:02}.png", n + 1)).is_file());
+
+    let (s, _dir) = stretch_shipped_lut_in("ellipse:0.20x0.14@135", None);
+    assert_eq!(s["reached"], true, "{}", s["stop_reason"]);
+    let actions = s["actions"].as_array().unwrap();
+    // The runs agree up to the stop, and the pass after it was planned by the fallback.
+    assert_eq!(actions.len(), n + 1);
+    let last = &actions[n];
+    let search = last["search"].as_str().unwrap();
+    assert!(search.contains("read as changes"), "{search}");
+    assert!(last["predicted_cost"].as_f64().unwrap() <= 0.1);
+    assert!(s["final_cost"].as_f64().unwrap() <= 0.1);
+    assert!(s["final_score_table"].is_null());
+}
+
+#[test]
+fn plan_verbose_prints_the_decision_that_ended_a_plan_short_of_the_target() {
+    let dir = tempfile::tempdir().unwrap();
+    let lut = fixture_lut(dir.path());
+    let cfg = dir.path().join("strict.toml");
+    // No pass gains a whole cost unit, under either reading of the table.
+    std::fs::write(&cfg, "[search]\nmin_gain = 1.0\n").unwrap();
+    let args = |verbose: bool| {
+        let mut a = vec![
+            "--lut",
+            lut.to_str().unwrap(),
+            "--target",
+            "circle:0.16",
+            "--search",
+            "greedy",
+            "--config",
+            cfg.to_str().unwrap(),
+        ];
+        if verbose {
+            a.push("--verbose");
+        }
+        plan(&a).unwrap()
+    };
+    let v = args(true);
+    assert_eq!(v["actions"].as_array().unwrap().len(), 0);
+    let t = &v["final_score_table"];
+    assert_eq!(t["cost_before"], v["start_cost"]);
+    assert_eq!(t["cost"].as_array().unwrap().len(), 7);
+    assert!(args(false).get("final_score_table").is_none());
+}
+
 /// `rodyman stretch` on the shipped LUT to `target`, with planner settings `config` (TOML) if
 /// given; its summary.json.
 fn stretch_shipped_lut(target: &str, config: Option<&str>) -> serde_json::Value {
+    stretch_shipped_lut_in(target, config).0
+}
+
+/// [`stretch_shipped_lut`], with the directory its figures are in (`DIR/out`).
+fn stretch_shipped_lut_in(
+    target: &str,
+    config: Option<&str>,
+) -> (serde_json::Value, tempfile::TempDir) {
     let lut = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/default.lut");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
@@ -440,5 +527,7 @@ fn stretch_shipped_lut(target: &str, config: Option<&str>) -> serde_json::Value 
         a.extend(["--config".to_string(), path.to_str().unwrap().into()]);
     }
     tools::cmd::stretch::run(&a).unwrap();
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+    let s =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    (s, dir)
 }

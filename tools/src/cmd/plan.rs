@@ -37,7 +37,8 @@ struct Args {
     /// Most actions.
     #[arg(long)]
     max_actions: Option<usize>,
-    /// Also print the predicted state and the score table of every decision.
+    /// Also print the predicted state and the score table of every decision, and
+    /// `final_score_table`, the decision that ended a plan short of the target.
     #[arg(long)]
     verbose: bool,
 }
@@ -116,12 +117,19 @@ pub fn plan_json(args: &[String]) -> anyhow::Result<serde_json::Value> {
             v
         })
         .collect();
-    let out = serde_json::json!({
+    let mut out = serde_json::json!({
         "actions": actions,
         "search": plan.search,
         "reached": plan.reached,
         "start_cost": plan.start_cost.raw,
         "stop_reason": plan.stop_reason,
     });
+    if a.verbose {
+        // The decision that found nothing worth doing: without it a plan that stops early shows
+        // the reason's counts but not the predicted costs behind them.
+        if let Some(t) = &plan.final_table {
+            out["final_score_table"] = serde_json::to_value(t).unwrap_or_default();
+        }
+    }
     Ok(out)
 }

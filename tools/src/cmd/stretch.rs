@@ -10,7 +10,8 @@
 //! plant re-extrudes the dough from its state (a slab of the state's outline and thickness): the
 //! state is what a pass depends on in the LUT model too. Writes DIR/summary.json and the figures:
 //! shape over target after each action (Fig. 9.17), the score table of each decision
-//! (Fig. 9.16), cost/IoU per action, and the holding points' paths of each action's pin routine
+//! (Fig. 9.16; also of the one that ended the run finding no action, `final_score_table` in the
+//! summary), cost/IoU per action, and the holding points' paths of each action's pin routine
 //! (Fig. 9.9). When the plant fails on a pass (a simulation the solver refuses as diverged), the
 //! run stops there: the summary and figures of the actions before it are written, its
 //! `stop_reason` names the failure, and the command then fails with the same error.
@@ -141,6 +142,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
     let mut guard = OverworkGuard::new(&cfg.monitor);
     let mut reason = String::from("action budget spent");
     let mut plant_failure: Option<(String, dough_sim::transition::TransitionError)> = None;
+    let mut final_table: Option<planner::search::ScoreTable> = None;
     loop {
         let c = planner.cost.cost(&y);
         if c.value == 0.0 {
@@ -188,6 +190,21 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
             );
             if p.steps.is_empty() {
                 reason = format!("no action to take: {}", p.stop_reason);
+                if let Some(t) = &p.final_table {
+                    // The decision that ended the run, drawn like the others: which cells were
+                    // scored and how close they came is what a reader of a miss wants to see.
+                    figures::score_table(
+                        &a.out.join(format!("scores_{:02}.png", done + 1)),
+                        t,
+                        None,
+                        &format!(
+                            "decision {} (cost before {:.3}): no action improves",
+                            done + 1,
+                            t.cost_before
+                        ),
+                    )?;
+                    final_table = Some(t.clone());
+                }
                 break;
             }
             plan = Some(p);
@@ -278,6 +295,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
             ),
         )?;
         records.push(serde_json::json!({
+            "search": p.search,
             "height": step.action.height,
             "angle": step.action.angle.to_degrees(),
             "predicted_cost": step.cost.raw,
@@ -315,6 +333,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
         "decisions": monitor.log,
         "target": target,
         "plant_particle_radius": scn.solver.particle_radius,
+        "final_score_table": final_table,
     });
     let p = a.out.join("summary.json");
     std::fs::write(&p, serde_json::to_string_pretty(&summary)?)
