@@ -51,7 +51,8 @@ pub struct ProcessOptions {
     /// iceoryx2 node name.
     pub node_name: String,
     /// Where each executed decision's score table is written as `decision_NN.json` (Fig. 9.16;
-    /// the demo report draws them). None: not written.
+    /// the demo report draws them), and a decision that found no action as
+    /// `final_decision.json`. None: not written.
     pub log_dir: Option<PathBuf>,
 }
 
@@ -71,6 +72,20 @@ pub struct DecisionLog {
     /// Predicted raw cost after the action.
     pub predicted_cost: f64,
     /// The whole table of the decision.
+    pub table: crate::search::ScoreTable,
+}
+
+/// The decision that found no action to take, as written to the log directory
+/// (`final_decision.json`): the table that shows why the run ended where it did.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FinalDecisionLog {
+    /// Actions executed before it.
+    pub after_actions: u32,
+    /// Replans so far.
+    pub replans: u32,
+    /// Why the plan was empty.
+    pub reason: String,
+    /// Its score table (`cost_before` is the observed cost).
     pub table: crate::search::ScoreTable,
 }
 
@@ -428,6 +443,23 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
                     c.raw, p.stop_reason
                 );
                 eprintln!("planner: {why}");
+                if let (Some(dir), Some(table)) = (&a.log_dir, &p.final_table) {
+                    let log = FinalDecisionLog {
+                        after_actions: st.done,
+                        replans: st.replans,
+                        reason: p.stop_reason.clone(),
+                        table: table.clone(),
+                    };
+                    let path = dir.join("final_decision.json");
+                    // The run is ending with an error either way; a log that cannot be written
+                    // is said, not allowed to replace the reason the run ended.
+                    if let Err(e) = serde_json::to_string_pretty(&log)
+                        .map_err(anyhow::Error::from)
+                        .and_then(|j| std::fs::write(&path, j).map_err(anyhow::Error::from))
+                    {
+                        eprintln!("planner: writing {}: {e:#}", path.display());
+                    }
+                }
                 st.phase = PlanPhase::Failed.code();
                 publish(&ports.status, &st)?;
                 bail!("{why}");

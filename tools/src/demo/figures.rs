@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use hw_config::dough::DoughShape;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 
@@ -40,6 +40,25 @@ fn fig(figures: &mut Vec<Figure>, title: &str, file: &str, caption: &str) {
         file: file.into(),
         caption: caption.into(),
     });
+}
+
+/// `DIR/final_decision.json` (the planner's decision that found no action) drawn as
+/// `DIR/final_decision.png`; None when the planner wrote none (it stopped otherwise).
+fn final_decision(dir: &Path) -> Result<Option<planner::process::FinalDecisionLog>> {
+    let path = dir.join("final_decision.json");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let d: planner::process::FinalDecisionLog = std::fs::read_to_string(&path)
+        .map_err(anyhow::Error::from)
+        .and_then(|t| serde_json::from_str(&t).map_err(anyhow::Error::from))
+        .with_context(|| format!("score table {} unreadable", path.display()))?;
+    let title = format!(
+        "Decision after action {}: no action (cost {:.3})",
+        d.after_actions, d.table.cost_before
+    );
+    crate::figures::score_table(&dir.join("final_decision.png"), &d.table, None, &title)?;
+    Ok(Some(d))
 }
 
 /// Draws every figure into `out`, appending their entries (and notes on what could not be drawn).
@@ -171,6 +190,23 @@ pub fn all(
                 "Predicted cost of every (height, angle) action at this decision; the chosen action is circled (Fig. 9.16).");
             tables += 1;
         }
+    }
+    // The decision that found nothing to do, when the planner stopped on one.
+    match final_decision(&planner_dir) {
+        Ok(Some(d)) => {
+            fig(
+                figures,
+                "Score table of the decision that ended the run",
+                "planner/final_decision.png",
+                &format!(
+                    "Predicted cost of every action the planner could score where it stopped: {}.",
+                    d.reason
+                ),
+            );
+            tables += 1;
+        }
+        Ok(None) => {}
+        Err(e) => notes.push(format!("{e:#}")),
     }
     if tables == 0 {
         notes.push("the planner wrote no score-table figures into planner/".into());
@@ -417,4 +453,41 @@ pub fn all(
     fig(figures, "Perception latency", "perception_latency.png",
         "Frame timestamp to DoughState publication: iceoryx2 delivery of the 6 MB frame plus the OpenCV pipeline. `rodyman bench ipc` measures the IPC part alone.");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::final_decision;
+    use planner::process::FinalDecisionLog;
+    use planner::search::{Excluded, ScoreTable};
+
+    #[test]
+    fn the_decision_that_ended_a_run_is_drawn_and_a_bad_log_of_it_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(final_decision(dir.path()).unwrap().is_none());
+        let log = FinalDecisionLog {
+            after_actions: 2,
+            replans: 1,
+            reason: "no action improves the predicted cost".into(),
+            table: ScoreTable {
+                heights_m: vec![0.012, 0.014],
+                angles_deg: vec![0.0, 90.0],
+                theta: 0.3,
+                cost_before: 0.103,
+                cost: vec![vec![Some(0.2), None], vec![Some(0.25), Some(0.3)]],
+                excluded: Excluded::default(),
+            },
+        };
+        let json = dir.path().join("final_decision.json");
+        std::fs::write(&json, serde_json::to_string(&log).unwrap()).unwrap();
+        assert_eq!(final_decision(dir.path()).unwrap(), Some(log));
+        let png = std::fs::read(dir.path().join("final_decision.png")).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        std::fs::write(&json, "{\"after_actions\": 2").unwrap();
+        let e = format!("{:#}", final_decision(dir.path()).unwrap_err());
+        assert!(
+            e.contains("final_decision.json") && e.contains("unreadable"),
+            "{e}"
+        );
+    }
 }
