@@ -183,29 +183,29 @@ impl Planner {
         if !plan.steps.is_empty() || plan.reached {
             return Ok(plan);
         }
-        if let Some(fine) = &self.fine_actions {
-            let mut p = run(Problem {
-                actions: fine,
-                ..self.problem()
-            })?;
+        let fallbacks = [
+            self.fine_actions.as_ref().map(|fine| {
+                let p = Problem {
+                    actions: fine,
+                    ..self.problem()
+                };
+                (p, "over the finer action lattice (the grid's found none)")
+            }),
+            self.change_predictor.as_ref().map(|change| {
+                let p = Problem {
+                    predictor: change,
+                    ..self.problem()
+                };
+                (
+                    p,
+                    "on the table read as changes (eq. 9.13 as written found none)",
+                )
+            }),
+        ];
+        for (problem, how) in fallbacks.into_iter().flatten() {
+            let mut p = run(problem)?;
             if !p.steps.is_empty() {
-                p.search = format!(
-                    "{} over the finer action lattice (the grid's found none)",
-                    p.search
-                );
-                return Ok(p);
-            }
-        }
-        if let Some(change) = &self.change_predictor {
-            let mut p = run(Problem {
-                predictor: change,
-                ..self.problem()
-            })?;
-            if !p.steps.is_empty() {
-                p.search = format!(
-                    "{} on the table read as changes (eq. 9.13 as written found none)",
-                    p.search
-                );
+                p.search = format!("{} {how}", p.search);
                 return Ok(p);
             }
         }
