@@ -97,9 +97,10 @@ fn measured_pin(ports: &Ports, map: &hw_config::map::HardwareMap) -> Option<pinp
     (w.0.iter().all(|v| v.is_finite()) && w.1.is_finite()).then_some(w)
 }
 
-fn write_decision(dir: &std::path::Path, d: &DecisionLog) -> anyhow::Result<()> {
-    let path = dir.join(format!("decision_{:02}.json", d.action_index));
-    let json = serde_json::to_string_pretty(d)?;
+/// Writes one decision log, `dir/name`, as JSON.
+fn write_log(dir: &std::path::Path, name: &str, log: &impl serde::Serialize) -> anyhow::Result<()> {
+    let path = dir.join(name);
+    let json = serde_json::to_string_pretty(log)?;
     std::fs::write(&path, json).with_context(|| format!("writing {}", path.display()))
 }
 
@@ -450,14 +451,10 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
                         reason: p.stop_reason.clone(),
                         table: table.clone(),
                     };
-                    let path = dir.join("final_decision.json");
                     // The run is ending with an error either way; a log that cannot be written
                     // is said, not allowed to replace the reason the run ended.
-                    if let Err(e) = serde_json::to_string_pretty(&log)
-                        .map_err(anyhow::Error::from)
-                        .and_then(|j| std::fs::write(&path, j).map_err(anyhow::Error::from))
-                    {
-                        eprintln!("planner: writing {}: {e:#}", path.display());
+                    if let Err(e) = write_log(dir, "final_decision.json", &log) {
+                        eprintln!("planner: {e:#}");
                     }
                 }
                 st.phase = PlanPhase::Failed.code();
@@ -484,8 +481,9 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         st.phase = PlanPhase::Executing.code();
         publish(&ports.status, &st)?;
         if let Some(dir) = &a.log_dir {
-            write_decision(
+            write_log(
                 dir,
+                &format!("decision_{:02}.json", st.done + 1),
                 &DecisionLog {
                     action_index: st.done + 1,
                     replans: st.replans,

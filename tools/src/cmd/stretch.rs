@@ -190,7 +190,8 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
             );
             if p.steps.is_empty() {
                 reason = format!("no action to take: {}", p.stop_reason);
-                if let Some(t) = &p.final_table {
+                final_table = p.final_table.clone();
+                if let Some(t) = &final_table {
                     // The decision that ended the run, drawn like the others: which cells were
                     // scored and how close they came is what a reader of a miss wants to see.
                     figures::score_table(
@@ -203,7 +204,6 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
                             t.cost_before
                         ),
                     )?;
-                    final_table = Some(t.clone());
                 }
                 break;
             }

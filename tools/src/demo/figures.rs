@@ -42,6 +42,15 @@ fn fig(figures: &mut Vec<Figure>, title: &str, file: &str, caption: &str) {
     });
 }
 
+/// One of the planner's decision logs (`decision_NN.json`, `final_decision.json`); an error that
+/// names the file when it cannot be read or parsed.
+fn read_log<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    std::fs::read_to_string(path)
+        .map_err(anyhow::Error::from)
+        .and_then(|t| serde_json::from_str(&t).map_err(anyhow::Error::from))
+        .with_context(|| format!("score table {} unreadable", path.display()))
+}
+
 /// `DIR/final_decision.json` (the planner's decision that found no action) drawn as
 /// `DIR/final_decision.png`; None when the planner wrote none (it stopped otherwise).
 fn final_decision(dir: &Path) -> Result<Option<planner::process::FinalDecisionLog>> {
@@ -49,10 +58,7 @@ fn final_decision(dir: &Path) -> Result<Option<planner::process::FinalDecisionLo
     if !path.is_file() {
         return Ok(None);
     }
-    let d: planner::process::FinalDecisionLog = std::fs::read_to_string(&path)
-        .map_err(anyhow::Error::from)
-        .and_then(|t| serde_json::from_str(&t).map_err(anyhow::Error::from))
-        .with_context(|| format!("score table {} unreadable", path.display()))?;
+    let d: planner::process::FinalDecisionLog = read_log(&path)?;
     let title = format!(
         "Decision after action {}: no action (cost {:.3})",
         d.after_actions, d.table.cost_before
@@ -164,16 +170,10 @@ pub fn all(
             .collect();
         files.sort();
         for f in files {
-            let parsed = std::fs::read_to_string(&f)
-                .map_err(anyhow::Error::from)
-                .and_then(|t| {
-                    serde_json::from_str::<planner::process::DecisionLog>(&t)
-                        .map_err(anyhow::Error::from)
-                });
-            let d = match parsed {
+            let d = match read_log::<planner::process::DecisionLog>(&f) {
                 Ok(d) => d,
                 Err(e) => {
-                    notes.push(format!("score table {} unreadable: {e}", f.display()));
+                    notes.push(format!("{e:#}"));
                     continue;
                 }
             };
