@@ -225,6 +225,13 @@ fn run_demo(a: &Args) -> Result<()> {
     let t0 = Instant::now();
     let out = a.out.clone();
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let stale = crate::demo::clear_planner_logs(&out.join("planner"))?;
+    if stale > 0 {
+        eprintln!(
+            "[demo] removed {stale} decision log(s) of an earlier run from {}",
+            out.join("planner").display()
+        );
+    }
     // Resources of a crashed earlier run are removed, not fatal.
     let cleaned = ipc_schema::ports::cleanup_dead_nodes()?;
     if cleaned.removed > 0 {

@@ -124,6 +124,32 @@ pub fn planner_args(lut: &Path, target: &str, max_actions: u32, log_dir: &Path) 
     ]
 }
 
+/// Removes the planner's decision logs (`decision_NN.*`, `final_decision.*`) that an earlier
+/// run left in `log_dir`, returning how many: the report draws every one it finds there, and an
+/// old one would pass for this run's (a run that reached its target in two actions showing a
+/// longer run's fifth decision, or its `final_decision`). Only at the start of a run: within one,
+/// a restarted planner adds to the logs of the one before it.
+pub fn clear_planner_logs(log_dir: &Path) -> Result<usize> {
+    let rd = match std::fs::read_dir(log_dir) {
+        Ok(rd) => rd,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", log_dir.display())),
+    };
+    let mut removed = 0;
+    for entry in rd {
+        let path = entry
+            .with_context(|| format!("reading {}", log_dir.display()))?
+            .path();
+        let name = path.file_name().unwrap_or_default().to_string_lossy();
+        if name.starts_with("decision_") || name.starts_with("final_decision.") {
+            std::fs::remove_file(&path)
+                .with_context(|| format!("removing the earlier run's {}", path.display()))?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
 /// Command lines of the demo's children.
 #[derive(Debug, Clone)]
 pub struct ChildPlan {
@@ -194,6 +220,29 @@ mod tests {
     use super::monitor::MonitorEvent;
     use super::*;
     use ipc_schema::FaultCode;
+
+    #[test]
+    fn an_earlier_runs_decision_logs_are_removed_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let logs = dir.path().join("planner");
+        assert_eq!(clear_planner_logs(&logs).unwrap(), 0, "no directory yet");
+        std::fs::create_dir_all(&logs).unwrap();
+        for f in [
+            "decision_01.json",
+            "decision_01.png",
+            "final_decision.json",
+            "final_decision.png",
+            "notes.txt",
+        ] {
+            std::fs::write(logs.join(f), "x").unwrap();
+        }
+        assert_eq!(clear_planner_logs(&logs).unwrap(), 4);
+        let left: Vec<_> = std::fs::read_dir(&logs)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left, ["notes.txt"]);
+    }
 
     #[test]
     fn a_planner_that_exits_on_an_rt_control_fault_ends_the_run_in_that_fault() {
