@@ -4,7 +4,8 @@
 //! when the beam does not reach the target). A markdown table and the counts the planner issue
 //! asks about: where the beam is shorter than greedy, and where nothing is.
 //!
-//! `fewest_actions [LUT] [--depth N] [--targets circle:0.16,ellipse:0.18x0.12@0,...]`; the
+//! `fewest_actions [LUT] [--depth N] [--config SETTINGS.toml] [--targets circle:0.16,...]`
+//! (settings as `rodyman plan --config`, e.g. `[search] exact_depth = 2`); the
 //! default targets are the 23 disks and ellipses of the planner's evaluation (the range the
 //! default dough can cover on the plate). About 1 s per target for plans of 3 actions, a minute
 //! per 4 actions searched to the end (56^4 predicted states).
@@ -29,6 +30,7 @@ fn main() {
     let mut lut_path = "planner/data/default.lut".to_string();
     let mut depth = 4usize;
     let mut targets = planner::target::evaluation_targets();
+    let mut config = PlannerConfig::default();
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -46,6 +48,14 @@ fn main() {
                     .map(str::to_string)
                     .collect()
             }
+            "--config" => {
+                let path = it
+                    .next()
+                    .unwrap_or_else(|| fail("--config needs a settings file"));
+                let text =
+                    std::fs::read_to_string(path).unwrap_or_else(|e| fail(&format!("{path}: {e}")));
+                config = toml::from_str(&text).unwrap_or_else(|e| fail(&format!("{path}: {e}")));
+            }
             s if s.starts_with("--") => fail(&format!("unknown option {s}")),
             s => lut_path = s.to_string(),
         }
@@ -62,7 +72,7 @@ fn main() {
     for t in &targets {
         let target = parse_state(t, n, map.dough.volume, 0.01)
             .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
-        let planner = Planner::new(lut.clone(), &target, &map, PlannerConfig::default())
+        let planner = Planner::new(lut.clone(), &target, &map, config.clone())
             .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
         let pr = planner.problem();
         let cfg = &planner.config.search;

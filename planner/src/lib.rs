@@ -95,6 +95,14 @@ impl Planner {
             map.pin_path.pass_margin,
         );
         bounds.check_target(target, map.dough.volume, config.cost.saturation)?;
+        if config.search.exact_depth > search::MAX_EXACT_DEPTH {
+            return Err(SetupError::Config(format!(
+                "search.exact_depth must be at most {} (every sequence of that many actions is \
+                 predicted, 56 per action: depth 3 is about 180 000 states, 2.5 s), got {}",
+                search::MAX_EXACT_DEPTH,
+                config.search.exact_depth
+            )));
+        }
         if config.search.sheet_floor {
             // Both lengths come from a settings file: a NaN or infinity is refused by name.
             let finite = |name: &str, v: f64| {
@@ -256,6 +264,16 @@ mod tests {
                 d.search.fine_height_subdivisions
             )
         );
+        let deep: PlannerConfig = toml::from_str("[search]\nexact_depth = 4\n").unwrap();
+        let map = hw_config::map::HardwareMap::default_map();
+        let ball = hw_config::dough::DoughShape::ball(300e-6, 36);
+        let target = hw_config::dough::DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let lut = crate::standin::lut(&ball, 20, &deep.grid);
+        let e = super::Planner::new(lut, &target, &map, deep)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("search.exact_depth must be at most 3"), "{e}");
         let e = toml::from_str::<PlannerConfig>("[search]\nbeam_widht = 3\n")
             .unwrap_err()
             .to_string();

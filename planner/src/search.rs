@@ -156,6 +156,25 @@ pub struct SearchConfig {
     pub max_actions: usize,
     /// States kept per depth by the beam search.
     pub beam_width: usize,
+    /// Before the beam, predict every sequence of up to this many grid actions
+    /// ([`Problem::fewest_actions`]) and plan the cheapest of the shortest that reach the target;
+    /// the beam plans only when none does (0, the default: beam only; at most
+    /// [`MAX_EXACT_DEPTH`]). A beam of `beam_width` states can drop the first action of the
+    /// shortest plan; the exhaustive search cannot.
+    ///
+    /// Measured on the shipped 13-state table and the 23 evaluation targets (2026-12-23):
+    /// - open loop (`planner/examples/fewest_actions.rs --config`), 2 makes the beam plan as
+    ///   short as possible on all 23, where the beam alone is on 22 (circle:0.16: 2 actions,
+    ///   predicted 0.074, instead of 3); a plan takes 22-36 ms instead of 5-8 ms
+    ///   (`rodyman bench planner --config`);
+    /// - closed loop (`tools/examples/closed_loop.rs --config`, 2.5 mm plant), 2 reaches 22 of
+    ///   23, where the default reaches 23: on circle:0.16 the plant ends the two-action plan's
+    ///   second pass at 0.132 (predicted 0.074), and five passes end at 0.123. Every other run
+    ///   takes as many actions as with the default (circle:0.14, 0.15 and 0.18 by other
+    ///   plans of the same length, ending 0.003-0.005 apart). The beam's 3-action plan to circle:0.16 is the one
+    ///   the plant follows, as with `beam_width` 12, which finds the same 2-action plan. So
+    ///   it stays off: the table's shortest plans are not the ones the dough follows best.
+    pub exact_depth: usize,
     /// Smallest predicted cost decrease for greedy to take an action.
     pub min_gain: f64,
     /// When no sequence of the LUT's grid actions is predicted to improve the cost, search again
@@ -232,6 +251,7 @@ impl Default for SearchConfig {
         SearchConfig {
             max_actions: 12,
             beam_width: 6,
+            exact_depth: 0,
             min_gain: 1e-3,
             fine_angle_subdivisions: 1,
             fine_height_subdivisions: 1,
@@ -609,8 +629,20 @@ impl Problem<'_> {
         }];
         let mut best = beam[0].clone();
         let mut found: Option<Node> = None;
+        let mut search = "beam";
+        if cfg.exact_depth > 0 && start_cost.value > 0.0 {
+            let f =
+                self.fewest_actions(start, cfg.exact_depth, exact_node_budget(cfg.exact_depth))?;
+            if let Some(steps) = f.reached.and_then(|(seq, _)| self.replay(start, &seq)) {
+                let last = steps.last().map(|s| (s.predicted.clone(), s.cost));
+                if let Some((state, cost)) = last {
+                    found = Some(Node { state, cost, steps });
+                    search = "beam (exhaustive over the first actions)";
+                }
+            }
+        }
         let beta = self.predictor.config().beta;
-        if start_cost.value > 0.0 {
+        if start_cost.value > 0.0 && found.is_none() {
             'depth: for _ in 0..cfg.max_actions {
                 let mut next: Vec<Node> = Vec::new();
                 for node in &beam {
@@ -676,7 +708,7 @@ impl Problem<'_> {
             self.decide(&node.state).ok().map(|(_, t)| t)
         };
         let beam_plan = Plan {
-            search: "beam".into(),
+            search: search.into(),
             start_cost,
             reached,
             stop_reason: if reached {
@@ -703,6 +735,42 @@ impl Problem<'_> {
         } else {
             beam_plan
         })
+    }
+}
+
+/// Deepest exhaustive prefix [`SearchConfig::exact_depth`] may ask for: depth 4 is up to ten
+/// million predicted states, minutes per decision.
+pub const MAX_EXACT_DEPTH: usize = 3;
+
+/// States [`SearchConfig::exact_depth`] may predict: what iterative deepening to that depth
+/// predicts when each state offers the whole 7 x 8 grid (depth `d` predicts `56 + ... + 56^d`
+/// again), and no more: past it the search falls to the beam.
+fn exact_node_budget(depth: usize) -> u64 {
+    let per_depth = |d: u32| (1..=d).map(|k| 56u64.saturating_pow(k)).sum::<u64>();
+    (1..=depth as u32).map(per_depth).sum()
+}
+
+impl Problem<'_> {
+    /// The steps of a sequence of grid actions from `start`, each with its decision's table;
+    /// `None` when one of them is no longer among the feasible actions of its state (it was
+    /// found by the same expansion, so only if the model changed in between).
+    fn replay(&self, start: &DoughShape, seq: &[Action]) -> Option<Vec<Step>> {
+        let mut y = start.clone();
+        let mut steps = Vec::with_capacity(seq.len());
+        for a in seq {
+            let c = self.cost.cost(&y);
+            let (children, table) = self.expand(&y, &c).ok()?;
+            let ch = children.into_iter().find(|ch| ch.action == *a)?;
+            y = ch.state.clone();
+            steps.push(Step {
+                action: ch.action,
+                cell: ch.cell,
+                predicted: ch.state,
+                cost: ch.cost,
+                table,
+            });
+        }
+        Some(steps)
     }
 }
 
@@ -1323,5 +1391,59 @@ mod tests {
         let there = pr.fewest_actions(&target, 3, 1).unwrap();
         assert_eq!(there.reached.map(|(s, _)| s.len()), Some(0));
         assert_eq!(there.nodes, 0);
+    }
+
+    #[test]
+    fn an_exhaustive_prefix_plans_the_cheapest_shortest_sequence_and_else_leaves_it_to_the_beam() {
+        // The stand-in model needs three passes to this disk, none of two reaches it.
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let s = setup(&target);
+        let pr = problem(&s);
+        let ball = DoughShape::ball(300e-6, 36);
+        let shortest = pr.fewest_actions(&ball, 3, u64::MAX).unwrap();
+        let (seq, cost) = shortest.reached.expect("reachable in 3");
+        assert_eq!(seq.len(), 3);
+        let exact = SearchConfig {
+            exact_depth: 3,
+            ..SearchConfig::default()
+        };
+        let p = pr.beam(&ball, &exact).unwrap();
+        assert!(p.reached, "{}", p.stop_reason);
+        assert_eq!(p.search, "beam (exhaustive over the first actions)");
+        let planned: Vec<Action> = p.steps.iter().map(|s| s.action).collect();
+        assert_eq!(planned, seq);
+        assert!((p.final_cost().raw - cost.raw).abs() < 1e-12);
+        // Each step is what the model predicts from the one before, with that decision's table.
+        let mut y = ball.clone();
+        for st in &p.steps {
+            let (_, table) = pr.decide(&y).unwrap();
+            assert_eq!(st.table, table);
+            let again = pr.predictor.predict(&y, st.action).unwrap();
+            assert!(sim_x(&again, &st.predicted, 10.0) < 1e-6);
+            y = st.predicted.clone();
+        }
+        // Two actions reach nothing here: the plan is the beam's own.
+        let two = SearchConfig {
+            exact_depth: 2,
+            ..SearchConfig::default()
+        };
+        let beam_only = pr.beam(&ball, &SearchConfig::default()).unwrap();
+        assert_eq!(pr.beam(&ball, &two).unwrap(), beam_only);
+        assert_eq!(beam_only.search, "beam");
+    }
+
+    #[test]
+    fn the_exhaustive_prefix_budget_covers_iterative_deepening_over_the_whole_grid() {
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let s = setup(&target);
+        let pr = problem(&s);
+        let ball = DoughShape::ball(300e-6, 36);
+        let per_state = pr.fewest_actions(&ball, 1, u64::MAX).unwrap().nodes;
+        // Depth 2 predicts the first depth twice, and the second once.
+        assert_eq!(exact_node_budget(1), 56);
+        assert_eq!(exact_node_budget(2), 56 + 56 + 56 * 56);
+        let f = pr.fewest_actions(&ball, 2, exact_node_budget(2)).unwrap();
+        assert!(!f.budget_spent, "{} states over budget", f.nodes);
+        assert!(f.nodes > per_state && f.nodes <= exact_node_budget(2));
     }
 }

@@ -531,3 +531,64 @@ fn stretch_shipped_lut_in(
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     (s, dir)
 }
+
+#[test]
+fn bench_planner_times_the_settings_it_is_given_and_refuses_a_bad_settings_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let bench = |extra: &[&str]| {
+        let mut a: Vec<String> = [
+            "--json",
+            "--target",
+            "circle:0.16",
+            "--decisions",
+            "3",
+            "--plans",
+            "2",
+            "--costs",
+            "10",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        tools::bench::planner::report(&a).map(|r| r.json)
+    };
+    let file = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    // The shipped table to circle:0.16: the beam plans 3 actions, with an exhaustive prefix
+    // of two the shortest plan there is, 2 (docs/DEVIATIONS.md item 15).
+    let plain = bench(&[]).unwrap();
+    assert_eq!(plain["search"], "beam");
+    assert_eq!(plain["config"], serde_json::Value::Null);
+    assert_eq!(plain["beam_plan"]["actions"], 3);
+    let exact = file("exact.toml", "[search]\nexact_depth = 2\n");
+    let j = bench(&["--config", &exact]).unwrap();
+    assert_eq!(j["search"], "beam (exhaustive over the first actions)");
+    assert_eq!(j["config"], exact.as_str());
+    assert_eq!(j["beam_plan"]["actions"], 2);
+    assert_eq!(j["beam_plan"]["reached"], true);
+    assert_eq!(j["beam_plan_ms"]["n"], 2);
+    // Bad files: named, with what is wrong in them.
+    for (name, text, needle) in [
+        ("typo.toml", "[search]\nexact_dept = 2\n", "exact_dept"),
+        (
+            "deep.toml",
+            "[search]\nexact_depth = 5\n",
+            "exact_depth must be at most 3",
+        ),
+        ("broken.toml", "[search\n", "broken.toml"),
+    ] {
+        let p = file(name, text);
+        let e = format!("{:#}", bench(&["--config", &p]).unwrap_err());
+        assert!(e.contains(needle), "{name}: {e}");
+    }
+    let missing = dir.path().join("none.toml");
+    let e = format!(
+        "{:#}",
+        bench(&["--config", missing.to_str().unwrap()]).unwrap_err()
+    );
+    assert!(e.contains("none.toml"), "{e}");
+}

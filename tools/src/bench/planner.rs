@@ -16,7 +16,7 @@ use clap::Parser;
 use hw_config::map::HardwareMap;
 use planner::lut::Lut;
 use planner::target::parse_state;
-use planner::{Planner, PlannerConfig};
+use planner::Planner;
 
 use crate::bench::stats::{summarize, Summary};
 
@@ -37,6 +37,9 @@ struct Args {
     /// Target: `circle:D`, `ellipse:LxW@DEG` or STATE.json.
     #[arg(long, default_value = "circle:0.18")]
     target: String,
+    /// Planner settings (TOML, as `rodyman plan --config`); default: built-in.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Timed greedy decisions.
     #[arg(long, default_value_t = 300)]
     decisions: usize,
@@ -65,8 +68,30 @@ fn summary_json(s: &Summary) -> serde_json::Value {
     serde_json::json!({"p50": s.p50, "p90": s.p90, "p99": s.p99, "p999": s.p999, "max": s.max, "mean": s.mean, "n": s.n})
 }
 
-/// Entry point.
+/// What one `rodyman bench planner` run measured, in both of its forms.
+#[derive(Debug)]
+pub struct Report {
+    /// The figures as JSON (printed with `--json`).
+    pub json: serde_json::Value,
+    /// The same as a table with the goals' verdict (printed otherwise).
+    pub table: String,
+    /// `--json` was given.
+    pub as_json: bool,
+}
+
+/// Entry point: prints [`report`]'s JSON or table.
 pub fn run(args: &[String]) -> anyhow::Result<()> {
+    let r = report(args)?;
+    if r.as_json {
+        println!("{}", serde_json::to_string_pretty(&r.json)?);
+    } else {
+        print!("{}", r.table);
+    }
+    Ok(())
+}
+
+/// Measures what `rodyman bench planner ARGS` reports.
+pub fn report(args: &[String]) -> anyhow::Result<Report> {
     let a: Args = crate::cli::parse("bench planner", args)?;
     if a.decisions == 0 || a.plans == 0 || a.costs == 0 {
         anyhow::bail!("--decisions, --plans and --costs must be at least 1");
@@ -75,13 +100,15 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         Some(p) => p.clone(),
         None => crate::demo::default_lut_path()?,
     };
+    // The settings first: a bad file is refused before the table is read.
+    let (_, cfg) = crate::cmd::plan::load_setup(None, a.config.as_ref())?;
     let map = HardwareMap::default_map();
     let n = map.dough.n_radii;
     let ball = parse_state("ball", n, map.dough.volume, 0.01).context("start")?;
     let target = parse_state(&a.target, n, map.dough.volume, 0.01).context("--target")?;
     let lut = Lut::read(&lut_path).with_context(|| format!("LUT {}", lut_path.display()))?;
     let (states, transitions) = (lut.states.len(), lut.transitions.len());
-    let p = Planner::new(lut, &target, &map, PlannerConfig::default()).context("planner")?;
+    let p = Planner::new(lut, &target, &map, cfg).context("planner")?;
     let pr = p.problem();
 
     // One of each untimed first: a failing decision or plan is an error, not a fast sample.
@@ -124,6 +151,8 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         "lut_states": states,
         "lut_transitions": transitions,
         "start": "ball",
+        "config": a.config.as_ref().map(|c| c.display().to_string()),
+        "search": plan.search,
         "target": a.target,
         "baseline_one_cost_ms": summary_json(&cost),
         "baseline": "one cost evaluation of eq. 9.6 on the plate grid",
@@ -147,32 +176,37 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             "beam_p99_le_200ms": (!plan.steps.is_empty()).then_some(beam.p99 <= GOAL_BEAM_P99_MS),
         },
     });
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
-    } else {
-        let line = |name: &str, s: &Summary| {
-            println!(
-                "{name:<26} p50 {:8.3} ms  p99 {:8.3} ms  max {:8.3} ms",
-                s.p50, s.p99, s.max
-            )
-        };
-        line("baseline one cost (9.6)", &cost);
-        line("greedy decision", &greedy);
-        line("beam plan", &beam);
-        let verdict = |valid: bool, ok: bool| match (valid, ok) {
-            (false, _) => "not judged (no action chosen)",
-            (true, true) => "met",
-            (true, false) => "missed",
-        };
-        println!(
-            "goals: greedy p99 <= {GOAL_GREEDY_P99_MS} ms {}, beam p99 <= {GOAL_BEAM_P99_MS} ms {}; beam plan: {} actions, cost {:.3} -> {:.3} ({})",
-            verdict(step.is_some(), greedy.p99 <= GOAL_GREEDY_P99_MS),
-            verdict(!plan.steps.is_empty(), beam.p99 <= GOAL_BEAM_P99_MS),
-            plan.steps.len(),
-            plan.start_cost.raw,
-            plan.final_cost().raw,
-            plan.stop_reason
+    use std::fmt::Write as _;
+    let mut table = String::new();
+    let mut line = |name: &str, s: &Summary| {
+        let _ = writeln!(
+            table,
+            "{name:<26} p50 {:8.3} ms  p99 {:8.3} ms  max {:8.3} ms",
+            s.p50, s.p99, s.max
         );
-    }
-    Ok(())
+    };
+    line("baseline one cost (9.6)", &cost);
+    line("greedy decision", &greedy);
+    line("beam plan", &beam);
+    let verdict = |valid: bool, ok: bool| match (valid, ok) {
+        (false, _) => "not judged (no action chosen)",
+        (true, true) => "met",
+        (true, false) => "missed",
+    };
+    let _ = writeln!(
+        table,
+        "goals: greedy p99 <= {GOAL_GREEDY_P99_MS} ms {}, beam p99 <= {GOAL_BEAM_P99_MS} ms {}; beam plan ({}): {} actions, cost {:.3} -> {:.3} ({})",
+        verdict(step.is_some(), greedy.p99 <= GOAL_GREEDY_P99_MS),
+        verdict(!plan.steps.is_empty(), beam.p99 <= GOAL_BEAM_P99_MS),
+        plan.search,
+        plan.steps.len(),
+        plan.start_cost.raw,
+        plan.final_cost().raw,
+        plan.stop_reason
+    );
+    Ok(Report {
+        json: out,
+        table,
+        as_json: a.json,
+    })
 }
