@@ -12,6 +12,7 @@
 
 use std::time::Instant;
 
+use hw_config::dough::DoughShape;
 use hw_config::map::HardwareMap;
 use planner::lut::Lut;
 use planner::target::parse_state;
@@ -66,13 +67,21 @@ fn main() {
     let n = map.dough.n_radii;
     let ball =
         parse_state("ball", n, map.dough.volume, 0.01).unwrap_or_else(|e| fail(&e.to_string()));
+    // Every target is parsed before the table starts: a typo in the last one is reported at
+    // once, not after minutes of exhaustive search on the others.
+    let targets: Vec<(String, DoughShape)> = targets
+        .iter()
+        .map(|t| {
+            let shape = parse_state(t, n, map.dough.volume, 0.01)
+                .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
+            (t.clone(), shape)
+        })
+        .collect();
     println!("| target | greedy (actions, cost) | beam | fewest possible (exhaustive) | states predicted | s |");
     println!("| --- | --- | --- | --- | ---: | ---: |");
     let (mut beam_fewer, mut greedy_shortest, mut beam_shortest, mut reached_any) = (0, 0, 0, 0);
-    for t in &targets {
-        let target = parse_state(t, n, map.dough.volume, 0.01)
-            .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
-        let planner = Planner::new(lut.clone(), &target, &map, config.clone())
+    for (t, target) in &targets {
+        let planner = Planner::new(lut.clone(), target, &map, config.clone())
             .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
         let pr = planner.problem();
         let cfg = &planner.config.search;
