@@ -61,7 +61,17 @@ fn main() {
             t0.elapsed().as_secs_f64()
         );
     });
-    let md = batch_markdown(&rows);
+    // The options head the table: runs with and without `--search greedy` share the default
+    // --out, and a table that does not say which search made it cannot be told from the other.
+    let options = if common.is_empty() {
+        "none (the defaults)".to_string()
+    } else {
+        format!("`{}`", common.join(" "))
+    };
+    let md = format!(
+        "`rodyman stretch` options: {options}\n\n{}",
+        batch_markdown(&rows)
+    );
     print!("{md}");
     let json = serde_json::json!({
         "stretch_options": common,
