@@ -32,6 +32,7 @@ fn main() {
     let mut depth = 4usize;
     let mut targets = planner::target::evaluation_targets();
     let mut config = PlannerConfig::default();
+    let mut settings = "the defaults".to_string();
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -56,6 +57,7 @@ fn main() {
                 let text =
                     std::fs::read_to_string(path).unwrap_or_else(|e| fail(&format!("{path}: {e}")));
                 config = toml::from_str(&text).unwrap_or_else(|e| fail(&format!("{path}: {e}")));
+                settings = format!("`{path}`");
             }
             s if s.starts_with("--") => fail(&format!("unknown option {s}")),
             s => lut_path = s.to_string(),
@@ -77,6 +79,8 @@ fn main() {
             (t.clone(), shape)
         })
         .collect();
+    // Which table and settings made the numbers: runs with and without --config look alike.
+    println!("LUT `{lut_path}`, planner settings: {settings}\n");
     println!("| target | greedy (actions, cost) | beam | fewest possible (exhaustive) | states predicted | s |");
     println!("| --- | --- | --- | --- | ---: | ---: |");
     let (mut beam_fewer, mut greedy_shortest, mut beam_shortest, mut reached_any) = (0, 0, 0, 0);
