@@ -54,9 +54,8 @@ fn main() {
                 let path = it
                     .next()
                     .unwrap_or_else(|| fail("--config needs a settings file"));
-                let text =
-                    std::fs::read_to_string(path).unwrap_or_else(|e| fail(&format!("{path}: {e}")));
-                config = toml::from_str(&text).unwrap_or_else(|e| fail(&format!("{path}: {e}")));
+                config = PlannerConfig::load(std::path::Path::new(path))
+                    .unwrap_or_else(|e| fail(&e.to_string()));
                 settings = format!("`{path}`");
             }
             s if s.starts_with("--") => fail(&format!("unknown option {s}")),

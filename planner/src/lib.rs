@@ -40,6 +40,42 @@ pub struct PlannerConfig {
     pub monitor: MonitorConfig,
 }
 
+/// Why a planner settings file could not be loaded; both name the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigFileError {
+    /// The file could not be read.
+    #[error("planner config {}: {source}", path.display())]
+    Read {
+        /// The settings file.
+        path: std::path::PathBuf,
+        /// What reading it said.
+        source: std::io::Error,
+    },
+    /// The file is not planner settings (bad TOML, an unknown key, a wrong type).
+    #[error("planner config {}: {source}", path.display())]
+    Parse {
+        /// The settings file.
+        path: std::path::PathBuf,
+        /// What the TOML parser said.
+        source: toml::de::Error,
+    },
+}
+
+impl PlannerConfig {
+    /// The settings of a TOML file (`rodyman plan --config`, the planner process, the
+    /// examples); keys left out keep their defaults, unknown keys are refused.
+    pub fn load(path: &std::path::Path) -> Result<Self, ConfigFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|source| ConfigFileError::Parse {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+}
+
 /// Why a planner could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum SetupError {
@@ -223,7 +259,37 @@ impl Planner {
 
 #[cfg(test)]
 mod tests {
-    use super::PlannerConfig;
+    use super::{ConfigFileError, PlannerConfig};
+
+    #[test]
+    fn a_settings_file_is_loaded_over_the_defaults_and_a_bad_one_is_refused_by_name() {
+        let d = tempfile::tempdir().unwrap();
+        let file = |name: &str, text: &str| {
+            let p = d.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let c = PlannerConfig::load(&file("ok.toml", "[search]\nbeam_width = 3\n")).unwrap();
+        assert_eq!(c.search.beam_width, 3);
+        assert_eq!(c.cost, PlannerConfig::default().cost);
+        for (name, text, kind) in [
+            ("typo.toml", "[search]\nbeam_widht = 3\n", "parse"),
+            ("broken.toml", "[search\n", "parse"),
+            ("gone.toml", "", "read"),
+        ] {
+            let p = d.path().join(name);
+            if kind == "parse" {
+                file(name, text);
+            }
+            let e = PlannerConfig::load(&p).unwrap_err();
+            assert_eq!(
+                matches!(e, ConfigFileError::Read { .. }),
+                kind == "read",
+                "{e}"
+            );
+            assert!(e.to_string().contains(name), "{e}");
+        }
+    }
 
     #[test]
     fn the_change_fallback_is_built_only_when_the_main_model_reads_the_table_otherwise() {

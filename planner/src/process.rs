@@ -97,9 +97,21 @@ fn measured_pin(ports: &Ports, map: &hw_config::map::HardwareMap) -> Option<pinp
     (w.0.iter().all(|v| v.is_finite()) && w.1.is_finite()).then_some(w)
 }
 
-/// Writes one decision log, `dir/name`, as JSON.
-fn write_log(dir: &std::path::Path, name: &str, log: &impl serde::Serialize) -> anyhow::Result<()> {
-    let path = dir.join(name);
+/// Start of the name of every executed decision's log in `--log-dir` ([`decision_log_stem`]).
+pub const DECISION_LOG_PREFIX: &str = "decision_";
+/// Name, without extension, of the log of the decision that found no action.
+pub const FINAL_DECISION_STEM: &str = "final_decision";
+
+/// Name, without extension, of the log of the decision that chose action `action_index`. The
+/// planner writes `STEM.json`; the demo report draws `STEM.png` beside it and clears both at the
+/// start of a run, so all three go by these names.
+pub fn decision_log_stem(action_index: u32) -> String {
+    format!("{DECISION_LOG_PREFIX}{action_index:02}")
+}
+
+/// Writes one decision log, `dir/STEM.json`.
+fn write_log(dir: &std::path::Path, stem: &str, log: &impl serde::Serialize) -> anyhow::Result<()> {
+    let path = dir.join(format!("{stem}.json"));
     let json = serde_json::to_string_pretty(log)?;
     std::fs::write(&path, json).with_context(|| format!("writing {}", path.display()))
 }
@@ -306,11 +318,8 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
         None => HardwareMap::default_map(),
     };
-    let mut cfg: PlannerConfig = match &a.config {
-        Some(p) => {
-            toml::from_str(&std::fs::read_to_string(p).with_context(|| p.display().to_string())?)
-                .with_context(|| format!("planner config {}", p.display()))?
-        }
+    let mut cfg = match &a.config {
+        Some(p) => PlannerConfig::load(p)?,
         None => PlannerConfig::default(),
     };
     cfg.search.max_actions = a.max_actions;
@@ -453,7 +462,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
                     };
                     // The run is ending with an error either way; a log that cannot be written
                     // is said, not allowed to replace the reason the run ended.
-                    if let Err(e) = write_log(dir, "final_decision.json", &log) {
+                    if let Err(e) = write_log(dir, FINAL_DECISION_STEM, &log) {
                         eprintln!("planner: {e:#}");
                     }
                 }
@@ -483,7 +492,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         if let Some(dir) = &a.log_dir {
             write_log(
                 dir,
-                &format!("decision_{:02}.json", st.done + 1),
+                &decision_log_stem(st.done + 1),
                 &DecisionLog {
                     action_index: st.done + 1,
                     replans: st.replans,

@@ -53,11 +53,7 @@ pub(crate) fn load_setup(
         None => HardwareMap::default_map(),
     };
     let cfg = match config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("planner config {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("planner config {}", p.display()))?
-        }
+        Some(p) => PlannerConfig::load(p)?,
         None => PlannerConfig::default(),
     };
     Ok((map, cfg))

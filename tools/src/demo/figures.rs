@@ -8,6 +8,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use hw_config::dough::DoughShape;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
+use planner::process::{decision_log_stem, DECISION_LOG_PREFIX, FINAL_DECISION_STEM};
 
 use super::monitor::Monitor;
 use super::plots::{histogram, line_plot, Series};
@@ -54,7 +55,7 @@ fn read_log<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
 /// `DIR/final_decision.json` (the planner's decision that found no action) drawn as
 /// `DIR/final_decision.png`; None when the planner wrote none (it stopped otherwise).
 fn final_decision(dir: &Path) -> Result<Option<planner::process::FinalDecisionLog>> {
-    let path = dir.join("final_decision.json");
+    let path = dir.join(format!("{FINAL_DECISION_STEM}.json"));
     if !path.is_file() {
         return Ok(None);
     }
@@ -63,7 +64,12 @@ fn final_decision(dir: &Path) -> Result<Option<planner::process::FinalDecisionLo
         "Decision after action {}: no action (cost {:.3})",
         d.after_actions, d.table.cost_before
     );
-    crate::figures::score_table(&dir.join("final_decision.png"), &d.table, None, &title)?;
+    crate::figures::score_table(
+        &dir.join(format!("{FINAL_DECISION_STEM}.png")),
+        &d.table,
+        None,
+        &title,
+    )?;
     Ok(Some(d))
 }
 
@@ -164,7 +170,7 @@ pub fn all(
             .filter(|p| {
                 p.extension().map(|x| x == "json").unwrap_or(false)
                     && p.file_name()
-                        .map(|n| n.to_string_lossy().starts_with("decision_"))
+                        .map(|n| n.to_string_lossy().starts_with(DECISION_LOG_PREFIX))
                         .unwrap_or(false)
             })
             .collect();
@@ -177,7 +183,7 @@ pub fn all(
                     continue;
                 }
             };
-            let name = format!("decision_{:02}.png", d.action_index);
+            let name = format!("{}.png", decision_log_stem(d.action_index));
             let title = format!(
                 "Decision {}: {:.0} mm at {:.0} deg, predicted cost {:.3}",
                 d.action_index,
@@ -197,7 +203,7 @@ pub fn all(
             fig(
                 figures,
                 "Score table of the decision that ended the run",
-                "planner/final_decision.png",
+                &format!("planner/{FINAL_DECISION_STEM}.png"),
                 &format!(
                     "Predicted cost of every action the planner could score where it stopped: {}.",
                     d.reason

@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use hw_config::dough::DoughShape;
+use planner::process::{DECISION_LOG_PREFIX, FINAL_DECISION_STEM};
 
 /// The default demo target: a 200 x 140 mm ellipse along the plate's x axis, which the default
 /// 300 cm^3 ball covers at a sheet of ~14 mm. The closed loop reaches it (cost <= 0.1) in two
@@ -141,7 +142,9 @@ pub fn clear_planner_logs(log_dir: &Path) -> Result<usize> {
             .with_context(|| format!("reading {}", log_dir.display()))?
             .path();
         let name = path.file_name().unwrap_or_default().to_string_lossy();
-        if name.starts_with("decision_") || name.starts_with("final_decision.") {
+        if name.starts_with(DECISION_LOG_PREFIX)
+            || name.starts_with(&format!("{FINAL_DECISION_STEM}."))
+        {
             std::fs::remove_file(&path)
                 .with_context(|| format!("removing the earlier run's {}", path.display()))?;
             removed += 1;
