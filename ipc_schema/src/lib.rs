@@ -364,6 +364,10 @@ pub struct RtStats {
     pub log_dropped: u64,
 }
 
+/// [`FaultReport::detail`] of a DriveFault whose drive left Operation Enabled without reporting a
+/// fault (its own quick stop, safe torque off): above every 16-bit EMCY code.
+pub const DRIVE_LEFT_OPERATION_ENABLED: u32 = 0x1_0000;
+
 /// A fault raised by rt_control.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::FaultReport")]
@@ -375,7 +379,8 @@ pub struct FaultReport {
     pub code: u32,
     /// Drive or joint index (u32::MAX when none).
     pub index: u32,
-    /// Drive-specific detail, e.g. the EMCY error code.
+    /// Drive-specific detail: for DriveFault the EMCY error code (0 when the statusword said
+    /// Fault without one) or [`DRIVE_LEFT_OPERATION_ENABLED`].
     pub detail: u32,
     /// When (CLOCK_MONOTONIC ns).
     pub timestamp_ns: u64,

@@ -25,7 +25,7 @@ use hw_config::model::{
 };
 use ipc_schema::{
     FaultCode, FaultReport, PathPhase, PinSample, Pose, RobotState, RtCommandKind, RtMode,
-    ToolPath, SCHEMA_VERSION, TOOL_PATH_CHUNK,
+    ToolPath, DRIVE_LEFT_OPERATION_ENABLED, SCHEMA_VERSION, TOOL_PATH_CHUNK,
 };
 use nalgebra::{Isometry3, SVector, Vector2};
 
@@ -684,7 +684,9 @@ impl<D: Drives> Controller<D> {
         self.log(LogEvent::Command, u32::MAX, kind.code() as f64, 0.0);
         match kind {
             RtCommandKind::EnableHold => {
-                if self.mode == RtMode::Disabled {
+                // A latched fault is cleared only by ResetFault: enabling past it would run the
+                // robot with `raise` disarmed (the first fault wins until reset), e-stop included.
+                if self.mode == RtMode::Disabled && self.fault == FaultCode::None {
                     self.set_mode(RtMode::Init);
                 }
             }
@@ -699,12 +701,18 @@ impl<D: Drives> Controller<D> {
             }
             RtCommandKind::Disable => self.request_stop(true),
             RtCommandKind::ResetFault => {
-                if self.mode == RtMode::Fault {
+                let latched = self.fault != FaultCode::None;
+                if self.mode == RtMode::Fault || (self.mode == RtMode::Disabled && latched) {
                     self.fault = FaultCode::None;
                     self.fault_index = u32::MAX;
                     self.estop_requested = false;
                     self.have_prev = false;
-                    self.set_mode(RtMode::Init);
+                    // From Fault the drives are enabled again; a fault that ended disabled (the
+                    // operator disabled during or after the stop) stays disabled until
+                    // EnableHold, as disabled means the operator said so.
+                    if self.mode == RtMode::Fault {
+                        self.set_mode(RtMode::Init);
+                    }
                 }
             }
         }
@@ -767,8 +775,15 @@ impl<D: Drives> Controller<D> {
                 self.raise(FaultCode::FeedbackTimeout, j32, 0);
                 return;
             }
-            if f.fault || f.emcy.is_some() {
+            if f.fault {
                 self.raise(FaultCode::DriveFault, j32, u32::from(f.emcy.unwrap_or(0)));
+                return;
+            }
+            // Enabled by us and out of Operation Enabled without a fault: the drive stopped on
+            // its own (its quick-stop input, safe torque off). The robot is no longer under
+            // control on that axis, so every axis stops.
+            if !f.enabled {
+                self.raise(FaultCode::DriveFault, j32, DRIVE_LEFT_OPERATION_ENABLED);
                 return;
             }
             if !(f.position.is_finite() && f.velocity.is_finite()) {

@@ -19,7 +19,8 @@ pub struct DriveFeedback {
     pub last_rx_cycle: Option<u64>,
     /// The drive reports a fault (statusword Fault / Fault reaction active).
     pub fault: bool,
-    /// Error code of the last EMCY received, if any since the last fault reset.
+    /// Error code of the last EMCY received while the drive is in fault (`fault` true), `None`
+    /// otherwise.
     pub emcy: Option<u16>,
     /// The drive is in Operation Enabled.
     pub enabled: bool,
@@ -250,7 +251,9 @@ impl<T: crate::can::CanTransport> Drives for crate::can::DriveSet<T> {
             velocity: f.velocity,
             last_rx_cycle: f.received.then_some(f.last_rx_cycle),
             fault: f.fault,
-            emcy: f.last_emcy,
+            // The EMCY names the fault while there is one; after a fault reset it is history
+            // (the drive set keeps it for reports) and must not fault the drive again.
+            emcy: if f.fault { f.last_emcy } else { None },
             enabled: f.state == crate::can::Cia402State::OperationEnabled,
             sync_lag: f.sync_lag,
             answered_earliest: f.received.then_some(f.answered_earliest),

@@ -458,3 +458,109 @@ fn malformed_gapped_and_foreign_tool_path_chunks_are_refused_with_the_reason() {
     assert_eq!(c.robot_state().tool_path_buffered, 249);
     assert_eq!(c.fault(), FaultCode::None);
 }
+
+/// Runs until `mode` or `cycles` have passed; the mode reached.
+fn run_until(c: &mut Controller<EmulatedRig>, mode: RtMode, cycles: usize) -> RtMode {
+    for _ in 0..cycles {
+        if c.mode() == mode {
+            break;
+        }
+        run(c, 1);
+    }
+    c.mode()
+}
+
+#[test]
+fn a_latched_fault_is_cleared_only_by_a_reset_and_disabling_does_not_disarm_the_safety() {
+    use ipc_schema::RtCommandKind::{Disable, EnableHold, ResetFault};
+    let (_map, mut c) = holding();
+    c.estop();
+    assert_eq!(run_until(&mut c, RtMode::Fault, 3000), RtMode::Fault);
+    // Disabling a faulted robot keeps the fault: enabling past it would leave every safety
+    // reaction off, as the first fault wins until it is reset.
+    c.command(Disable);
+    run(&mut c, 10);
+    assert_eq!((c.mode(), c.fault()), (RtMode::Disabled, FaultCode::EStop));
+    c.command(EnableHold);
+    run(&mut c, 100);
+    assert_eq!(
+        c.mode(),
+        RtMode::Disabled,
+        "enabled with the e-stop latched"
+    );
+    // The reset clears it and leaves the drives disabled, as the operator asked.
+    c.command(ResetFault);
+    run(&mut c, 10);
+    assert_eq!((c.mode(), c.fault()), (RtMode::Disabled, FaultCode::None));
+    c.command(EnableHold);
+    assert_eq!(run_until(&mut c, RtMode::Holding, 3000), RtMode::Holding);
+    // And the safety reactions are armed again.
+    // (Standing still, the controlled stop ends in the cycle it starts.)
+    c.estop();
+    run(&mut c, 1);
+    assert_eq!((c.mode(), c.fault()), (RtMode::Fault, FaultCode::EStop));
+}
+
+#[test]
+fn disabling_during_a_fault_stop_ends_disabled_with_the_fault_still_latched() {
+    use ipc_schema::RtCommandKind::{Disable, EnableHold};
+    let (_map, mut c) = holding();
+    let start = pin_now(&c);
+    let chunks = line_path(8, &start, Vector3::new(0.06, 0.0, 0.0), 1500, 100);
+    track(&mut c, &chunks, 600);
+    c.estop();
+    run(&mut c, 1);
+    assert_eq!(c.mode(), RtMode::Stopping);
+    c.command(Disable);
+    assert_eq!(run_until(&mut c, RtMode::Disabled, 3000), RtMode::Disabled);
+    assert_eq!(c.fault(), FaultCode::EStop);
+    c.command(EnableHold);
+    run(&mut c, 100);
+    assert_eq!(
+        c.mode(),
+        RtMode::Disabled,
+        "enabled with the e-stop latched"
+    );
+}
+
+#[test]
+fn after_an_emcy_a_fault_reset_brings_the_robot_back_to_holding() {
+    let (_map, mut c) = holding();
+    inject(&mut c, 9, InjectedFault::Emcy { code: 0x2310 });
+    assert_eq!(run_until(&mut c, RtMode::Fault, 3000), RtMode::Fault);
+    assert_eq!(c.fault(), FaultCode::DriveFault);
+    c.command(ipc_schema::RtCommandKind::ResetFault);
+    // The drive's fault is reset on the way up; its old EMCY must not fault it again.
+    assert_eq!(
+        run_until(&mut c, RtMode::Holding, 3000),
+        RtMode::Holding,
+        "{:?}",
+        c.fault()
+    );
+    run(&mut c, 500);
+    assert_eq!((c.mode(), c.fault()), (RtMode::Holding, FaultCode::None));
+}
+
+#[test]
+fn a_drive_that_stops_on_its_own_stops_every_axis_with_a_drive_fault() {
+    let (_map, mut c) = holding();
+    let j = 6;
+    inject(&mut c, j, InjectedFault::QuickStop);
+    run(&mut c, 10);
+    assert_eq!(c.fault(), FaultCode::DriveFault);
+    let r = c.take_fault().expect("a fault report");
+    assert_eq!(
+        (r.index, r.detail),
+        (j as u32, ipc_schema::DRIVE_LEFT_OPERATION_ENABLED)
+    );
+    // The input is released; enabling the drive again is still the operator's reset.
+    inject(&mut c, j, InjectedFault::Heal);
+    assert_eq!(run_until(&mut c, RtMode::Fault, 3000), RtMode::Fault);
+    run(&mut c, 500);
+    // Neither the stop nor the fault's hold enabled the drive again behind the operator.
+    let state = c.drives_mut().emulated_drive_mut(j).unwrap().state();
+    assert_eq!(state, rt_control::can::Cia402State::QuickStopActive);
+    c.command(ipc_schema::RtCommandKind::ResetFault);
+    assert_eq!(run_until(&mut c, RtMode::Holding, 3000), RtMode::Holding);
+    assert_eq!(c.fault(), FaultCode::None);
+}

@@ -1,12 +1,14 @@
 //! Zero allocations in steady state (DESIGN.md section 3): a counting global allocator around
 //! 10,000 cycles of the real controller on the in-process CANopen rig (codec, master state
 //! machine, emulated CiA 402 drives over memory buses), with ToolPath chunks fed as the planner
-//! streams them, input ports polled and RobotState published over iceoryx2 in-process.
+//! streams them, input ports polled and RobotState published over iceoryx2 in-process; then
+//! the safety path once (e-stop while tracking, controlled stop, fault, reset, enable walk,
+//! holding).
 //!
 //! Finding: iceoryx2 0.10's `Publisher::loan_uninit` heap-allocates one small shared-state
 //! object per loaned sample (`ChunkMutSharedState`), i.e. one allocation per published message.
 //! The test therefore attributes every allocation: it requires zero in the controller cycle and
-//! the input path, and reports the publishing figure separately (see the rt_control report).
+//! the input path, and reports the publishing figure separately (docs/DEVIATIONS.md item 16).
 
 mod common;
 
@@ -104,14 +106,52 @@ fn ten_thousand_steady_state_cycles_of_the_controller_and_its_inputs_allocate_no
         "the steady state was tracking throughout"
     );
     while consumer.pop().is_some() {}
+    let (n_update, n_publish) = (in_update.get(), in_publish.get());
+    eprintln!(
+        "{allocations} allocations in {cycles} cycles: {n_update} in update(), {n_publish} in \
+         iceoryx2 publishing of RobotState"
+    );
+    assert_eq!(
+        allocations - n_publish,
+        0,
+        "the controller cycle or the input path allocated ({n_update} in update())"
+    );
+
+    // The safety paths run on the same thread and must not allocate either: an e-stop in the
+    // middle of tracking, the controlled stop, the fault, the operator's reset, the drives'
+    // enable walk and the return to holding. Nothing of this ran before counting.
+    in_update.set(0);
+    in_publish.set(0);
+    let ((), allocations) = alloc_count::allocations_in(|| {
+        c.estop();
+        for _ in 0..3000 {
+            cycle(&mut c);
+            if c.mode() == RtMode::Fault {
+                break;
+            }
+        }
+        assert_eq!((c.mode(), c.fault()), (RtMode::Fault, FaultCode::EStop));
+        c.command(ipc_schema::RtCommandKind::ResetFault);
+        for _ in 0..5000 {
+            cycle(&mut c);
+            if c.mode() == RtMode::Holding {
+                break;
+            }
+        }
+        assert_eq!(c.mode(), RtMode::Holding, "{:?}", c.fault());
+        for _ in 0..500 {
+            cycle(&mut c);
+        }
+    });
+    while consumer.pop().is_some() {}
     let (in_update, in_publish) = (in_update.get(), in_publish.get());
     eprintln!(
-        "{allocations} allocations in {cycles} cycles: {in_update} in update(), {in_publish} in \
-         iceoryx2 publishing of RobotState"
+        "stop, fault, reset, enable and hold: {allocations} allocations, {in_update} in update(), \
+         {in_publish} in publishing"
     );
     assert_eq!(
         allocations - in_publish,
         0,
-        "the controller cycle or the input path allocated ({in_update} in update())"
+        "the stop/fault/reset path allocated ({in_update} in update())"
     );
 }

@@ -261,6 +261,23 @@ pub const fn enable_controlword(state: Cia402State, prev_cw: u16) -> u16 {
     }
 }
 
+/// The master side: the controlword that keeps a drive in `state` where it is, for a drive that
+/// left Operation Enabled on its own (its quick-stop input, safe torque off, a local disable)
+/// while the master was not enabling it. Sending Enable Operation there would undo the drive's
+/// own stop (transitions 4 and 16) and jump it to a setpoint it no longer follows; a drive that
+/// stopped itself is enabled again only through a fault reset and a new enable walk.
+pub const fn hold_controlword(state: Cia402State) -> u16 {
+    use Cia402State::*;
+    match state {
+        QuickStopActive => controlword::QUICK_STOP,
+        SwitchedOn | OperationEnabled => controlword::SWITCH_ON,
+        ReadyToSwitchOn => controlword::SHUTDOWN,
+        NotReadyToSwitchOn | SwitchOnDisabled | FaultReactionActive | Fault => {
+            controlword::DISABLE_VOLTAGE
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -292,6 +309,21 @@ mod tests {
                     Ok(s),
                     "{s:?} {e:#x}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn the_hold_controlword_leaves_every_state_but_operation_enabled_where_it_is() {
+        // Checked against the drive-side transitions: holding never enables, never resets.
+        for s in ALL {
+            let cw = hold_controlword(s);
+            assert_eq!(cw & controlword::FAULT_RESET, 0, "{s:?}: no fault reset");
+            let after = drive_transition(s, controlword::ENABLE_OPERATION, cw);
+            if s == OperationEnabled {
+                assert_eq!(after, SwitchedOn, "disable operation (transition 5)");
+            } else {
+                assert_eq!(after, s, "{s:?} held with {cw:#06x}");
             }
         }
     }

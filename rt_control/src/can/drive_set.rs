@@ -16,7 +16,7 @@
 use hw_config::map::{DriveConfig, HardwareMap};
 use hw_config::model::JOINT_NAMES;
 
-use super::cia402::{controlword, enable_controlword, statusword, Cia402State};
+use super::cia402::{controlword, enable_controlword, hold_controlword, statusword, Cia402State};
 use super::codec::{self, Message, NmtCommand, NmtState, Rpdo1, VELOCITY_UNIT_RAD_S};
 use super::frame::{CanTransport, TransportError};
 
@@ -684,7 +684,7 @@ impl<T: CanTransport> DriveSet<T> {
             let cw = enable_controlword(fb.state, d.last_sent_cw);
             if fb.state == Cia402State::Fault && cw == controlword::FAULT_RESET {
                 if d.fault_resets >= self.limits.max_fault_resets {
-                    return EnableProgress::Failed { joint: j };
+                    return self.enable_failed(j);
                 }
                 d.fault_resets += 1;
             }
@@ -704,10 +704,20 @@ impl<T: CanTransport> DriveSet<T> {
                         || !self.feedback[j].received
                 })
                 .unwrap_or(0);
-            self.enable_start_cycle = None;
-            return EnableProgress::Failed { joint };
+            return self.enable_failed(joint);
         }
         EnableProgress::InProgress
+    }
+
+    /// Ends a failed enable so that the next one starts afresh: its own timeout and every
+    /// drive's fault-reset allowance. Without this, a drive that used up its resets while the
+    /// cause was still there (an open e-stop chain) could never be enabled after a fault reset.
+    fn enable_failed(&mut self, joint: usize) -> EnableProgress {
+        self.enable_start_cycle = None;
+        for d in self.drives.iter_mut() {
+            d.fault_resets = 0;
+        }
+        EnableProgress::Failed { joint }
     }
 
     /// Sends RPDO1 (controlword + target position) to every drive, then one SYNC per bus.
@@ -723,9 +733,21 @@ impl<T: CanTransport> DriveSet<T> {
             return Err(DriveError::NonFinite { joint });
         }
         let mut first = Ok(());
+        let enabling = self.enable_start_cycle.is_some();
         for j in 0..JOINTS {
-            let d = self.drives[j];
             let fb = &self.feedback[j];
+            // A drive enabled by us that left Operation Enabled on its own (its quick-stop
+            // input, safe torque off) is held where it is: Enable Operation would undo its stop
+            // (transitions 4 and 16) and jump it to a setpoint it stopped following. The
+            // controller sees it leave (`enabled` false) and stops with a drive fault.
+            if !enabling
+                && fb.received
+                && fb.state != Cia402State::OperationEnabled
+                && self.drives[j].controlword == controlword::ENABLE_OPERATION
+            {
+                self.drives[j].controlword = hold_controlword(fb.state);
+            }
+            let d = self.drives[j];
             let target = if fb.state == Cia402State::OperationEnabled
                 && d.controlword == controlword::ENABLE_OPERATION
             {
@@ -799,9 +821,14 @@ impl<T: CanTransport> DriveSet<T> {
         self.command_all(controlword::QUICK_STOP);
     }
 
-    /// Disable voltage on every drive now (to Switch On Disabled, power stage off).
-    pub fn disable(&mut self, _cycle: u64) {
+    /// Disable voltage on every drive now (to Switch On Disabled, power stage off), followed by a
+    /// SYNC: drives with synchronous RPDOs apply a controlword at the next SYNC, and once
+    /// disabled the controller sends no more, so without it the command would never apply.
+    pub fn disable(&mut self, cycle: u64) {
         self.command_all(controlword::DISABLE_VOLTAGE);
+        // A failed send is counted in BusStats; the drives then stay as they were, which the
+        // next enable walk starts from.
+        let _ = self.sync(cycle);
     }
 
     /// The first fault in joint order, or `Ok` when every drive is healthy at `cycle`:

@@ -87,7 +87,14 @@ pub enum InjectedFault {
         /// Delay in SYNCs.
         syncs: u8,
     },
-    /// Remove Silent and LateTpdo (EMCY faults are cleared by a fault reset, jumps stay).
+    /// The drive's own quick-stop input goes active (a stop button wired to the drive, safe
+    /// torque off): from Operation Enabled to Quick Stop Active without a fault, ramping down to
+    /// a hold, and no controlword enables it while the input stays active. Once
+    /// [`InjectedFault::Heal`] releases it, Enable Operation would (transition 16): the master
+    /// must not send it on its own.
+    QuickStop,
+    /// Remove Silent, LateTpdo and the quick-stop input (EMCY faults are cleared by a fault
+    /// reset, jumps stay).
     Heal,
 }
 
@@ -114,6 +121,9 @@ pub struct EmulatedDrive {
     internal_limit: bool,
     silent: bool,
     delay: u8,
+    /// The drive's own quick-stop input is active ([`InjectedFault::QuickStop`]): no controlword
+    /// enables it until [`InjectedFault::Heal`] releases it.
+    quick_stop_input: bool,
     pending_emcy: Option<u16>,
     pending_boot: bool,
     fault_code: u16,
@@ -168,6 +178,7 @@ impl EmulatedDrive {
             internal_limit: false,
             silent: false,
             delay: 0,
+            quick_stop_input: false,
             pending_emcy: None,
             pending_boot: true,
             fault_code: 0,
@@ -226,9 +237,18 @@ impl EmulatedDrive {
                 }
             }
             InjectedFault::LateTpdo { syncs } => self.delay = syncs.min(MAX_TPDO_DELAY),
+            InjectedFault::QuickStop => {
+                self.quick_stop_input = true;
+                if self.state == Cia402State::OperationEnabled {
+                    self.state = Cia402State::QuickStopActive;
+                    self.target = self.q; // ramp down on the loop to a hold, as transition 11
+                    self.segment_start = self.q;
+                }
+            }
             InjectedFault::Heal => {
                 self.silent = false;
                 self.delay = 0;
+                self.quick_stop_input = false;
             }
         }
     }
@@ -259,7 +279,10 @@ impl EmulatedDrive {
 
     fn on_controlword(&mut self, cw: u16, target_counts: i32) {
         let before = self.state;
-        let after = drive_transition(before, self.prev_cw, cw);
+        let mut after = drive_transition(before, self.prev_cw, cw);
+        if self.quick_stop_input && after == Cia402State::OperationEnabled {
+            after = before; // the active input wins over the controlword
+        }
         self.prev_cw = cw;
         if after == Cia402State::OperationEnabled && before != Cia402State::OperationEnabled {
             // Enabling starts from where the joint is, whatever target came with the command.

@@ -895,3 +895,128 @@ fn a_drive_that_boots_after_the_nmt_start_is_started_again_from_its_heartbeat() 
         .iter()
         .all(|f| f.nmt == codec::NmtState::Operational));
 }
+
+#[test]
+fn disable_is_followed_by_a_sync_so_that_drives_with_synchronous_rpdos_apply_it() {
+    // Drives whose RPDO is synchronous (transmission type 1) apply its controlword at the next
+    // SYNC, and a disabled controller sends no more: the disable must carry its own SYNC.
+    let mut rig = Rig::new();
+    rig.enable();
+    let q = rig.master.positions();
+    rig.cycle(&q, false); // the peers are drained after every cycle
+    rig.master.disable(rig.cycle);
+    for (bus, peer) in rig.peers.iter_mut().enumerate() {
+        let mut seen = Vec::new();
+        while let Some(f) = peer.recv().unwrap() {
+            seen.push(codec::decode(&f).unwrap());
+        }
+        let disables = seen
+            .iter()
+            .filter(|m| {
+                matches!(m, codec::Message::Rpdo1 { pdo, .. }
+                    if pdo.controlword == cia402::controlword::DISABLE_VOLTAGE)
+            })
+            .count();
+        assert!(disables > 0, "bus {bus}: no disable sent: {seen:?}");
+        assert!(
+            matches!(seen.last(), Some(codec::Message::Sync { .. })),
+            "bus {bus}: the disable is not followed by a SYNC: {seen:?}"
+        );
+    }
+}
+
+#[test]
+fn after_a_fault_reset_the_drive_interface_no_longer_reports_the_emcy() {
+    use crate::hardware::Drives;
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 4;
+    rig.emulated(j).inject(InjectedFault::Emcy { code: 0x8611 });
+    let q = rig.master.positions();
+    rig.cycle(&q, false);
+    rig.cycle(&q, false);
+    let f = Drives::feedback(&rig.master, j);
+    assert!(f.fault);
+    assert_eq!(f.emcy, Some(0x8611));
+    rig.enable();
+    // The drive set keeps the code for reports; what the controller reads must not fault the
+    // healthy drive again (it did, so a robot that had one EMCY could never be enabled).
+    assert_eq!(rig.master.feedback()[j].last_emcy, Some(0x8611));
+    let f = Drives::feedback(&rig.master, j);
+    assert!(!f.fault && f.enabled, "{f:?}");
+    assert_eq!(f.emcy, None);
+}
+
+#[test]
+fn an_enable_that_failed_on_a_drive_that_kept_faulting_can_be_retried_once_it_stops() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 12;
+    rig.emulated(j).inject(InjectedFault::Emcy { code: 0x5441 });
+    // The cause stays (an open e-stop chain): every fault reset is answered by a new fault,
+    // until the master gives up after its allowance of resets.
+    let mut failed = None;
+    for _ in 0..400 {
+        if !rig.emulated(j).state().is_fault() {
+            rig.emulated(j).inject(InjectedFault::Emcy { code: 0x5441 });
+        }
+        let q = rig.master.positions();
+        if let EnableProgress::Failed { joint } = rig.cycle(&q, true) {
+            failed = Some(joint);
+            break;
+        }
+    }
+    assert_eq!(
+        failed,
+        Some(j),
+        "the enable did not give up on the faulting drive"
+    );
+    // The cause is gone: a new enable walks every drive up again, resets and timeout afresh.
+    let mut outcome = EnableProgress::InProgress;
+    for _ in 0..200 {
+        let q = rig.master.positions();
+        outcome = rig.cycle(&q, true);
+        if outcome != EnableProgress::InProgress {
+            break;
+        }
+    }
+    assert_eq!(outcome, EnableProgress::AllEnabled);
+    assert_eq!(rig.emulated(j).state(), Cia402State::OperationEnabled);
+}
+
+#[test]
+fn a_drive_that_quick_stops_on_its_own_is_held_there_and_not_enabled_again() {
+    let mut rig = Rig::new();
+    rig.enable();
+    let j = 3;
+    let mut q = rig.master.positions();
+    for _ in 0..50 {
+        q[j] += 0.0005;
+        rig.cycle(&q, false);
+    }
+    rig.emulated(j).inject(InjectedFault::QuickStop);
+    for _ in 0..5 {
+        rig.cycle(&q, false);
+    }
+    // The input is released (the button let go): Enable Operation would now enable the drive
+    // again (transition 16), jumping it to the command it stopped following.
+    rig.emulated(j).inject(InjectedFault::Heal);
+    for i in 0..300 {
+        q[j] += 0.0005; // the controller's command keeps going; the stopped drive must not follow
+        rig.cycle(&q, false);
+        assert_eq!(
+            rig.emulated(j).state(),
+            Cia402State::QuickStopActive,
+            "cycle {i}: the master enabled the drive again"
+        );
+    }
+    assert!(rig.emulated(j).velocity().abs() < 1e-6);
+    for (k, fb) in rig.master.feedback().iter().enumerate() {
+        if k != j {
+            assert_eq!(fb.state, Cia402State::OperationEnabled, "joint {k}");
+        }
+    }
+    // Enabled again only by a new enable walk (after the controller's fault reset).
+    rig.enable();
+    assert_eq!(rig.emulated(j).state(), Cia402State::OperationEnabled);
+}

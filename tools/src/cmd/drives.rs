@@ -10,7 +10,8 @@
 //!
 //! * KIND: `silent` (stop answering), `emcy[=CODE]` (EMCY + Fault; CODE hex `0x2310` default or
 //!   decimal), `jump[=RAD]` (position jump, default 0.05 rad), `late[=SYNCS]` (every TPDO answers
-//!   SYNCS SYNCs late, default 3), `heal` (end silent/late);
+//!   SYNCS SYNCs late, default 3), `quickstop` (the drive's own quick stop, no fault), `heal`
+//!   (end silent/late);
 //! * WHEN: `T` seconds after the emulator started, or `op+T`: T seconds after that drive first
 //!   reached Operation Enabled (start-up time independent, for scripted HIL checks).
 //!
@@ -109,6 +110,7 @@ pub fn parse_fault(spec: &str) -> Result<FaultSpec> {
     let fault = match (kind, value) {
         ("silent", None) => InjectedFault::Silent,
         ("heal", None) => InjectedFault::Heal,
+        ("quickstop", None) => InjectedFault::QuickStop,
         ("emcy", v) => {
             let code = match v {
                 None => 0x2310,
@@ -156,9 +158,11 @@ pub fn parse_fault(spec: &str) -> Result<FaultSpec> {
             };
             InjectedFault::LateTpdo { syncs }
         }
-        ("silent" | "heal", Some(_)) => bail!("fault `{spec}`: `{kind}` takes no value"),
+        ("silent" | "heal" | "quickstop", Some(_)) => {
+            bail!("fault `{spec}`: `{kind}` takes no value")
+        }
         (other, _) => {
-            bail!("fault `{spec}`: unknown kind `{other}` (silent, emcy, jump, late, heal)")
+            bail!("fault `{spec}`: unknown kind `{other}` (silent, emcy, jump, late, quickstop, heal)")
         }
     };
     let when = match when.strip_prefix("op+") {
@@ -436,6 +440,12 @@ mod tests {
             parse_fault("torso_1_joint:silent@0").unwrap().fault,
             InjectedFault::Silent
         );
+        assert_eq!(
+            parse_fault("arm_right_3_joint:quickstop@op+1")
+                .unwrap()
+                .fault,
+            InjectedFault::QuickStop
+        );
     }
 
     #[test]
@@ -451,6 +461,7 @@ mod tests {
             ("torso_1_joint:late=99@1", "SYNCs"),
             ("torso_1_joint:jump=far@1", "radians"),
             ("torso_1_joint:silent=3@1", "takes no value"),
+            ("torso_1_joint:quickstop=1@1", "takes no value"),
             ("torso_1_joint", "expected JOINT"),
         ];
         for (spec, needle) in cases {
