@@ -2,12 +2,15 @@
 //!
 //! Place in the data flow: between the planner (ToolPath in), any process (EStop, RtCommand in)
 //! and everyone downstream (RobotState every cycle, RtStats at 10 Hz, FaultReport on faults
-//! out), around one [`Controller`]. Every port is created by [`Ports::open`] before the loop;
-//! inside it `receive()` is only polled. [`run_loop`] is what the binary and `rodyman bench loop`
-//! run on the real-time thread.
+//! out), around one [`Controller`]. Every port is created before the loop; inside it the
+//! loop thread only polls `receive()` on its [`InputPorts`] and hands what it publishes to a
+//! non-real-time publisher thread ([`run_publisher`], owning the [`OutputPorts`]) through a
+//! lock-free ring, because an iceoryx2 0.10 loan allocates. [`run_loop`] is what the binary
+//! runs on the real-time thread.
 
 use crate::controller::Controller;
 use crate::hardware::Drives;
+use crate::ring::{RingConsumer, RingProducer};
 use crate::rt::Ticker;
 use ipc_schema::ports::{self, IpcError, IpcNode, Publisher, Subscriber};
 use ipc_schema::{
@@ -19,30 +22,63 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// Cycles per RtStats window (10 Hz at 1 kHz).
 pub const STATS_WINDOW: usize = 100;
 
-/// The ports of the loop.
+/// What the loop thread publishes, handed to the publisher thread through a lock-free ring:
+/// iceoryx2 0.10 heap-allocates a small block on every loan, so no loan happens on the 1 kHz
+/// thread (DESIGN.md section 3; the allocation is pinned by `ipc_schema/tests/hot_path.rs`).
+// Plain data in fixed ring slots: boxing the large variant would allocate on the loop thread.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy)]
+pub enum Outgoing {
+    /// This cycle's RobotState.
+    State(RobotState),
+    /// A fault raised in this cycle.
+    Fault(FaultReport),
+    /// The statistics of a window.
+    Stats(RtStats),
+}
+
+/// Messages the hand-off ring holds: a quarter of a second of the loop's output at 1 kHz, for a
+/// publisher thread that the kernel keeps from running that long.
+pub const OUTGOING_RING: usize = 256;
+
+/// The ring between the loop thread and the publisher thread, allocated before the loop.
+pub fn outgoing_ring() -> (RingProducer<Outgoing>, RingConsumer<Outgoing>) {
+    crate::ring::ring(OUTGOING_RING)
+}
+
+/// The subscribers of the loop thread (receiving allocates nothing).
 #[derive(Debug)]
-pub struct Ports {
+pub struct InputPorts {
     tool_path: Subscriber<ToolPath>,
     estop: Subscriber<EStop>,
     command: Subscriber<RtCommand>,
+}
+
+/// The publishers, on the publisher thread ([`run_publisher`]).
+#[derive(Debug)]
+pub struct OutputPorts {
     robot_state: Publisher<RobotState>,
     rt_stats: Publisher<RtStats>,
     fault: Publisher<FaultReport>,
 }
 
-impl Ports {
-    /// Opens every service of rt_control on `node`; `prefix` is prepended to the service names
+impl InputPorts {
+    /// Opens rt_control's input services on `node`; `prefix` is prepended to the service names
     /// (tests run side by side with unique prefixes; the stack uses none).
     pub fn open(node: &IpcNode, prefix: &str) -> Result<Self, IpcError> {
         let name = |s: &str| format!("{prefix}{s}");
-        Ok(Ports {
+        Ok(InputPorts {
             tool_path: ports::subscriber(node, &name(service::TOOL_PATH))?,
             estop: ports::subscriber(node, &name(service::ESTOP))?,
             command: ports::subscriber(node, &name(service::RT_COMMAND))?,
-            robot_state: ports::publisher(node, &name(service::ROBOT_STATE))?,
-            rt_stats: ports::publisher(node, &name(service::RT_STATS))?,
-            fault: ports::publisher(node, &name(service::FAULT))?,
         })
+    }
+
+    /// Opens a node named `name` and the input ports on it.
+    pub fn open_with_node(name: &str, prefix: &str) -> Result<(IpcNode, InputPorts), IpcError> {
+        let node = ports::open_node(name)?;
+        let p = InputPorts::open(&node, prefix)?;
+        Ok((node, p))
     }
 
     /// Hands everything received since the last cycle to the controller. Never blocks.
@@ -90,39 +126,87 @@ impl Ports {
         }
         bad
     }
+}
 
-    /// Publishes this cycle's RobotState and a pending FaultReport.
-    pub fn publish<D: Drives>(&self, c: &mut Controller<D>) -> Result<(), IpcError> {
-        let sample = self.robot_state.loan_uninit().map_err(IpcError::Loan)?;
-        sample
-            .write_payload(*c.robot_state())
-            .send()
-            .map_err(IpcError::Send)?;
-        if let Some(report) = c.take_fault() {
-            let sample = self.fault.loan_uninit().map_err(IpcError::Loan)?;
-            sample
-                .write_payload(report)
-                .send()
-                .map_err(IpcError::Send)?;
-        }
-        Ok(())
+impl OutputPorts {
+    /// Opens rt_control's output services on `node` (see [`InputPorts::open`] for `prefix`).
+    pub fn open(node: &IpcNode, prefix: &str) -> Result<Self, IpcError> {
+        let name = |s: &str| format!("{prefix}{s}");
+        Ok(OutputPorts {
+            robot_state: ports::publisher(node, &name(service::ROBOT_STATE))?,
+            rt_stats: ports::publisher(node, &name(service::RT_STATS))?,
+            fault: ports::publisher(node, &name(service::FAULT))?,
+        })
     }
 
-    /// Publishes an RtStats message.
-    pub fn publish_stats(&self, stats: &RtStats) -> Result<(), IpcError> {
-        let sample = self.rt_stats.loan_uninit().map_err(IpcError::Loan)?;
-        sample
-            .write_payload(*stats)
-            .send()
-            .map_err(IpcError::Send)?;
-        Ok(())
-    }
-
-    /// Opens a node named `name` and the ports on it.
-    pub fn open_with_node(name: &str, prefix: &str) -> Result<(IpcNode, Ports), IpcError> {
+    /// Opens a node named `name` and the output ports on it.
+    pub fn open_with_node(name: &str, prefix: &str) -> Result<(IpcNode, OutputPorts), IpcError> {
         let node = ports::open_node(name)?;
-        let p = Ports::open(&node, prefix)?;
+        let p = OutputPorts::open(&node, prefix)?;
         Ok((node, p))
+    }
+
+    /// Publishes one message of the loop.
+    pub fn publish(&self, message: &Outgoing) -> Result<(), IpcError> {
+        fn send<T: ipc_schema::ports::Message + Copy>(
+            p: &Publisher<T>,
+            value: T,
+        ) -> Result<(), IpcError> {
+            let sample = p.loan_uninit().map_err(IpcError::Loan)?;
+            sample.write_payload(value).send().map_err(IpcError::Send)?;
+            Ok(())
+        }
+        match *message {
+            Outgoing::State(s) => send(&self.robot_state, s),
+            Outgoing::Fault(f) => send(&self.fault, f),
+            Outgoing::Stats(s) => send(&self.rt_stats, s),
+        }
+    }
+}
+
+/// Hands this cycle's RobotState and any pending FaultReport to the publisher thread; how many
+/// did not fit in the ring (dropped and counted). Wait-free, no allocation.
+pub fn hand_off<D: Drives>(c: &mut Controller<D>, outbox: &mut RingProducer<Outgoing>) -> u64 {
+    let mut dropped = u64::from(!outbox.push(Outgoing::State(*c.robot_state())));
+    if let Some(report) = c.take_fault() {
+        dropped += u64::from(!outbox.push(Outgoing::Fault(report)));
+    }
+    dropped
+}
+
+/// What the publisher thread did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct PublisherSummary {
+    /// Messages published.
+    pub published: u64,
+    /// Messages iceoryx2 refused (loan or send failed).
+    pub errors: u64,
+}
+
+/// The publisher thread: publishes, in order, everything the loop hands off, polling the ring
+/// every half period; returns once `done` is set and the ring is drained (so the loop's last
+/// RobotState, the one of the controlled stop, goes out).
+pub fn run_publisher(
+    ports: &OutputPorts,
+    inbox: &mut RingConsumer<Outgoing>,
+    period_ns: u64,
+    done: &AtomicBool,
+) -> PublisherSummary {
+    let mut summary = PublisherSummary::default();
+    let nap = std::time::Duration::from_nanos((period_ns / 2).max(10_000));
+    loop {
+        // Read before draining: a message handed off before `done` was set is published.
+        let finished = done.load(Ordering::Acquire);
+        while let Some(m) = inbox.pop() {
+            match ports.publish(&m) {
+                Ok(()) => summary.published += 1,
+                Err(_) => summary.errors += 1,
+            }
+        }
+        if finished {
+            return summary;
+        }
+        std::thread::sleep(nap);
     }
 }
 
@@ -231,7 +315,7 @@ pub struct LoopSummary {
     pub skipped: u64,
     /// Faults raised.
     pub faults: u64,
-    /// Failed publishes.
+    /// Messages dropped because the publisher thread's ring was full.
     pub publish_errors: u64,
     /// Unreadable or foreign input messages.
     pub bad_inputs: u64,
@@ -244,7 +328,7 @@ pub struct LoopSummary {
     pub worst_inputs: WorstCycle,
     /// The longest controller update (drive I/O, CLIK, safety).
     pub worst_update: WorstCycle,
-    /// The longest publish (iceoryx2 send; a new subscriber's connection is made here).
+    /// The longest hand-off of the cycle's messages to the publisher thread.
     pub worst_publish: WorstCycle,
 }
 
@@ -270,7 +354,8 @@ impl WorstCycle {
 /// real-time thread (`crate::rt::prepare_thread`). Allocation-free after the first cycle.
 pub fn run_loop<D: Drives>(
     c: &mut Controller<D>,
-    ports: Option<&Ports>,
+    ports: Option<&InputPorts>,
+    mut outbox: Option<&mut RingProducer<Outgoing>>,
     options: &LoopOptions,
     shutdown: &AtomicBool,
     mut recorder: Option<&mut Recorder>,
@@ -293,10 +378,8 @@ pub fn run_loop<D: Drives>(
         }
         c.update(wake.now_ns, options.period_ns);
         let updated = ipc_schema::monotonic_ns();
-        if let Some(p) = ports {
-            if p.publish(c).is_err() {
-                summary.publish_errors += 1;
-            }
+        if let Some(out) = outbox.as_deref_mut() {
+            summary.publish_errors += hand_off(c, out);
         }
         let end = ipc_schema::monotonic_ns();
         let consecutive = ticker.finish_cycle_at(end);
@@ -328,10 +411,8 @@ pub fn run_loop<D: Drives>(
                 faults: c.faults_raised(),
                 log_dropped: c.log_dropped(),
             };
-            if let Some(p) = ports {
-                if p.publish_stats(&stats).is_err() {
-                    summary.publish_errors += 1;
-                }
+            if let Some(out) = outbox.as_deref_mut() {
+                summary.publish_errors += u64::from(!out.push(Outgoing::Stats(stats)));
             }
         }
         if let Some(since) = stopping_since {
@@ -376,7 +457,7 @@ mod tests {
             stop_grace_cycles: 1000,
             realtime: false,
         };
-        let s = run_loop(&mut c, None, &options, &AtomicBool::new(false), None);
+        let s = run_loop(&mut c, None, None, &options, &AtomicBool::new(false), None);
         assert!(s.cycles >= 50, "{s:?}");
         for w in [s.worst_compute, s.worst_lateness, s.worst_update] {
             assert!(w.cycle < s.cycles && w.us > 0.0, "{s:?}");

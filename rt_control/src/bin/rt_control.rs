@@ -13,8 +13,12 @@ use rt_control::can::{AnyTransport, DriveSet, TransportKind};
 use rt_control::controller::Controller;
 use rt_control::hardware::Drives;
 use rt_control::log::{log_ring, LogConsumer};
-use rt_control::node::{run_loop, LoopOptions, LoopSummary, Ports};
+use rt_control::node::{
+    outgoing_ring, run_loop, run_publisher, InputPorts, LoopOptions, LoopSummary, Outgoing,
+    OutputPorts,
+};
 use rt_control::rig::EmulatedRig;
+use rt_control::ring::RingProducer;
 use rt_control::rt::{prepare_thread, RtRequest};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -164,14 +168,47 @@ fn run() -> Result<()> {
         wait_enable: args.wait_enable,
     };
     let prefix = args.service_prefix.clone();
+    // The publisher thread owns the output ports (an iceoryx2 loan allocates, so none happens
+    // on the loop thread). Its ports exist before the loop starts, or rt_control does not.
+    let (mut outbox, mut inbox) = outgoing_ring();
+    let publisher_done = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<()>>();
+    let publisher = {
+        let done = publisher_done.clone();
+        let prefix = prefix.clone();
+        std::thread::Builder::new()
+            .name("rt_control-publisher".into())
+            .stack_size(8 << 20)
+            .spawn(move || {
+                let opened = OutputPorts::open_with_node("rt_control_publisher", &prefix)
+                    .context("iceoryx2 output ports");
+                let (_node, ports) = match opened {
+                    Ok(p) => {
+                        let _ = ready_tx.send(Ok(()));
+                        p
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return None;
+                    }
+                };
+                Some(run_publisher(&ports, &mut inbox, period_ns, &done))
+            })
+            .context("spawning the publisher thread")?
+    };
+    match ready_rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => return Err(e),
+        Err(_) => bail!("the publisher thread ended before opening its ports"),
+    }
     let request = RtRequest {
         priority: (priority > 0).then_some(priority),
         cpu,
         lock_memory: true,
     };
-    // Everything real-time (drives, ports, controller) is built on the loop thread itself:
-    // iceoryx2 ports stay on the thread that created them, and all of it exists before the
-    // first cycle.
+    // Everything real-time (drives, input ports, controller) is built on the loop thread
+    // itself: iceoryx2 ports stay on the thread that created them, and all of it exists before
+    // the first cycle.
     let rt = std::thread::Builder::new()
         .name("rt_control-loop".into())
         .stack_size(8 << 20)
@@ -185,12 +222,21 @@ fn run() -> Result<()> {
                 ..options
             };
             let (_node, ports) =
-                Ports::open_with_node("rt_control", &prefix).context("iceoryx2 ports")?;
+                InputPorts::open_with_node("rt_control", &prefix).context("iceoryx2 ports")?;
+            let outbox = &mut outbox;
             match transport.as_str() {
                 "memory" => {
                     eprintln!("rt_control: transport memory: emulated drives in this process");
                     let rig = EmulatedRig::new(&map).context("emulated drives")?;
-                    go(&map, &robot, rig, &ports, &options, startup, producer)
+                    go(
+                        &map,
+                        &robot,
+                        rig,
+                        (&ports, outbox),
+                        &options,
+                        startup,
+                        producer,
+                    )
                 }
                 other => {
                     let kind: TransportKind = other
@@ -204,7 +250,15 @@ fn run() -> Result<()> {
                     }
                     let transports = AnyTransport::open_map(kind, &map, "rt_control")?;
                     let drives = DriveSet::new(&map, transports).context("drives")?;
-                    go(&map, &robot, drives, &ports, &options, startup, producer)
+                    go(
+                        &map,
+                        &robot,
+                        drives,
+                        (&ports, outbox),
+                        &options,
+                        startup,
+                        producer,
+                    )
                 }
             }
         })
@@ -212,8 +266,19 @@ fn run() -> Result<()> {
     let result = rt
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    publisher_done.store(true, Ordering::Release);
+    let published = publisher.join().ok().flatten();
     done.store(true, Ordering::Release);
     let _ = drainer.join();
+    if let Some(p) = published {
+        if p.errors > 0 {
+            eprintln!(
+                "rt_control: warning: iceoryx2 refused {} of {} messages",
+                p.errors,
+                p.errors + p.published
+            );
+        }
+    }
     let summary = result?;
     eprintln!(
         "rt_control: {} cycles, {} overruns (longest run {}), {} skipped, {} faults; \
@@ -265,7 +330,7 @@ fn go<D: Drives>(
     map: &HardwareMap,
     robot: &urdf_rs::Robot,
     drives: D,
-    ports: &Ports,
+    (ports, outbox): (&InputPorts, &mut RingProducer<Outgoing>),
     options: &LoopOptions,
     startup: Startup,
     log: rt_control::log::LogProducer,
@@ -278,5 +343,12 @@ fn go<D: Drives>(
     if startup.wait_enable {
         c.wait_for_enable();
     }
-    Ok(run_loop(&mut c, Some(ports), options, &SHUTDOWN, None))
+    Ok(run_loop(
+        &mut c,
+        Some(ports),
+        Some(outbox),
+        options,
+        &SHUTDOWN,
+        None,
+    ))
 }
