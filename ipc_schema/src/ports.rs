@@ -15,7 +15,8 @@
 //! Allocation (measured by `ipc_schema/tests/hot_path.rs`): receiving allocates nothing. Every
 //! loan allocates one small heap block inside iceoryx2 0.10 (the loaned sample's state lives in an
 //! `Rc`), freed on send; `send_copy` loans too. A loop that must not touch the heap at all
-//! publishes from a non-RT thread fed by a lock-free queue. Creating nodes and ports needs more
+//! publishes from a non-RT thread fed by a lock-free queue, as rt_control's 1 kHz loop does
+//! (`rt_control::node::run_publisher`). Creating nodes and ports needs more
 //! than 256 KiB of stack.
 //!
 //! # Writing large payloads in place

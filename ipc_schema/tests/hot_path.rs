@@ -72,9 +72,9 @@ fn ten_thousand_cycles_of_polled_and_latest_wins_receives_allocate_nothing() {
 fn each_publish_costs_exactly_one_small_heap_block_in_iceoryx2_0_10() {
     // iceoryx2 0.10 keeps the state of every loaned sample in an `Rc` (SampleMutUninit::new ->
     // ChunkMutSharedState::new), so `loan_uninit`, `loan_default` and `send_copy` each allocate
-    // one block, freed on send. rt_control must therefore publish from a non-RT thread (or accept
-    // one malloc/free per cycle). If an iceoryx2 upgrade removes the allocation this test fails:
-    // then drop the caveat in ports.rs and README.md.
+    // one block, freed on send. rt_control therefore publishes from a non-RT thread
+    // (rt_control::node::run_publisher). If an iceoryx2 upgrade removes the allocation this test
+    // fails: then drop the caveat in ports.rs and the publisher thread may go.
     let node = ports::open_node("hot_path_publish").unwrap();
     let name = unique("publish");
     let subscriber = ports::subscriber::<RobotState>(&node, &name).unwrap();

@@ -328,6 +328,46 @@ fn io_error(e: &std::io::Error) -> TransportError {
     }
 }
 
+/// Foreign frames a [`SocketCanTransport::recv`] skips before it returns `None` for this poll.
+pub const MAX_SKIPPED_PER_RECV: usize = 32;
+
+/// What a frame read from a CAN socket is to the master.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Received {
+    /// An 11-bit data frame (classical or FD): ours to decode.
+    Frame(CanFrame),
+    /// The controller reported bus-off.
+    BusOff,
+    /// Anything else on the wire: 29-bit traffic of another protocol, remote frames (CANopen
+    /// uses none here), error reports that carry no frame ("restarted", warnings).
+    Foreign,
+}
+
+fn classify(any: &CanAnyFrame) -> Received {
+    let (id_word, data, fd) = match any {
+        CanAnyFrame::Normal(f) => (f.id_word(), f.data(), false),
+        CanAnyFrame::Fd(f) => (f.id_word(), f.data(), true),
+        CanAnyFrame::Error(f) => {
+            return if f.error_bits() & libc::CAN_ERR_BUSOFF != 0 {
+                Received::BusOff
+            } else {
+                Received::Foreign
+            };
+        }
+        CanAnyFrame::Remote(_) => return Received::Foreign,
+    };
+    if id_word & libc::CAN_EFF_FLAG != 0 {
+        return Received::Foreign;
+    }
+    let mut out = CanFrame::EMPTY;
+    out.id = id_word & libc::CAN_SFF_MASK;
+    let n = data.len().min(CAN_MAX_DATA);
+    out.data[..n].copy_from_slice(&data[..n]);
+    out.len = n as u8;
+    out.fd = fd;
+    Received::Frame(out)
+}
+
 impl CanTransport for SocketCanTransport {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         let id = StandardId::new(frame.id as u16)
@@ -356,35 +396,21 @@ impl CanTransport for SocketCanTransport {
     }
 
     fn recv(&mut self) -> Result<Option<CanFrame>, TransportError> {
-        loop {
+        // Bounded: a babbling foreign node (29-bit or remote frames, error reports) must not
+        // keep the 1 kHz thread reading; what is left waits for the next cycle's poll.
+        for _ in 0..MAX_SKIPPED_PER_RECV {
             let any = match self.socket.read_frame() {
                 Ok(f) => f,
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(None),
                 Err(e) => return Err(io_error(&e)),
             };
-            let (id_word, data, fd) = match &any {
-                CanAnyFrame::Normal(f) => (f.id_word(), f.data(), false),
-                CanAnyFrame::Fd(f) => (f.id_word(), f.data(), true),
-                CanAnyFrame::Error(f) => {
-                    if f.error_bits() & libc::CAN_ERR_BUSOFF != 0 {
-                        return Err(TransportError::BusOff);
-                    }
-                    continue; // "restarted" and other reports carry no frame
-                }
-                // CANopen uses no remote frames here; skip them like any foreign traffic.
-                CanAnyFrame::Remote(_) => continue,
-            };
-            if id_word & libc::CAN_EFF_FLAG != 0 {
-                continue; // 29-bit traffic belongs to someone else on the bus
+            match classify(&any) {
+                Received::Frame(f) => return Ok(Some(f)),
+                Received::BusOff => return Err(TransportError::BusOff),
+                Received::Foreign => {}
             }
-            let mut out = CanFrame::EMPTY;
-            out.id = id_word & libc::CAN_SFF_MASK;
-            let n = data.len().min(CAN_MAX_DATA);
-            out.data[..n].copy_from_slice(&data[..n]);
-            out.len = n as u8;
-            out.fd = fd;
-            return Ok(Some(out));
         }
+        Ok(None)
     }
 
     fn name(&self) -> &str {
@@ -616,6 +642,32 @@ mod tests {
 
     fn frame(id: u32, b: u8) -> CanFrame {
         CanFrame::new(id, &[b; 8], false).unwrap()
+    }
+
+    #[test]
+    fn socket_frames_are_ours_only_when_11_bit_data_and_bus_off_is_told_apart() {
+        use socketcan::{CanErrorFrame, CanRemoteFrame, ExtendedId};
+        let data = CanDataFrame::new(StandardId::new(0x181).unwrap(), &[1, 2, 3]).unwrap();
+        match classify(&CanAnyFrame::Normal(data)) {
+            Received::Frame(f) => {
+                assert_eq!((f.id, f.len, f.fd), (0x181, 3, false));
+                assert_eq!(&f.data[..3], &[1, 2, 3]);
+            }
+            other => panic!("an 11-bit data frame is ours: {other:?}"),
+        }
+        let fd = CanFdFrame::new(StandardId::new(0x201).unwrap(), &[7; 12]).unwrap();
+        assert!(matches!(
+            classify(&CanAnyFrame::Fd(fd)),
+            Received::Frame(f) if f.fd && f.id == 0x201 && f.len == 12
+        ));
+        let extended = CanDataFrame::new(ExtendedId::new(0x181).unwrap(), &[0; 8]).unwrap();
+        assert_eq!(classify(&CanAnyFrame::Normal(extended)), Received::Foreign);
+        let remote = CanRemoteFrame::new_remote(StandardId::new(0x181).unwrap(), 8).unwrap();
+        assert_eq!(classify(&CanAnyFrame::Remote(remote)), Received::Foreign);
+        let bus_off = CanErrorFrame::new_error(libc::CAN_ERR_BUSOFF, &[0; 8]).unwrap();
+        assert_eq!(classify(&CanAnyFrame::Error(bus_off)), Received::BusOff);
+        let restarted = CanErrorFrame::new_error(libc::CAN_ERR_RESTARTED, &[0; 8]).unwrap();
+        assert_eq!(classify(&CanAnyFrame::Error(restarted)), Received::Foreign);
     }
 
     #[test]
