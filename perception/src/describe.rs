@@ -407,6 +407,90 @@ mod tests {
     }
 
     #[test]
+    fn the_rays_of_a_lopsided_blob_go_clockwise_from_its_longest() {
+        // Eq. 9.1: ray k points theta - k 2pi/N. The ellipses above are mirror-symmetric about
+        // their long axis, so a counter-clockwise ray order would describe them just as well;
+        // this blob, dented on one side of its axis only, is not.
+        let v = TopView::of_plate(0.40, 0.30, 0.0, 0.0005);
+        let (p0, axis) = ([0.012, -0.018], 0.7f64);
+        // Radius around p0 by absolute angle: a 0.10 x 0.07 m ellipse whose end at `axis` is
+        // pushed out (so that it is the one longest ray seen from the centroid, which a
+        // first-harmonic egg would not be: that is a shifted circle), dented 70 degrees
+        // clockwise of the axis and not counter-clockwise.
+        let r_of = |psi: f64| {
+            let u = wrap_angle(psi - axis);
+            let dent = wrap_angle(u + 70f64.to_radians());
+            let ellipse = 0.1 * 0.07 / ((0.07 * u.cos()).powi(2) + (0.1 * u.sin()).powi(2)).sqrt();
+            ellipse
+                * (1.0 + 0.08 * (-(u / 0.4).powi(2)).exp())
+                * (1.0 - 0.2 * (-(dent / 0.35).powi(2)).exp())
+        };
+        let inside = |p: [f64; 2]| {
+            let d = [p[0] - p0[0], p[1] - p0[1]];
+            d[0].hypot(d[1]) <= r_of(d[1].atan2(d[0]))
+        };
+        let mut data = vec![0u8; v.nx * v.ny];
+        for j in 0..v.ny {
+            for i in 0..v.nx {
+                if inside(v.to_plate(i as f64, j as f64)) {
+                    data[j * v.nx + i] = 255;
+                }
+            }
+        }
+        let mask = MaskView {
+            data: &data,
+            width: v.nx,
+            height: v.ny,
+            stride: v.nx,
+        };
+        let s = describe(&mask, &v, &contour_of(&data, &v), 36, 0.01).unwrap();
+        // The true boundary seen from the measured centroid (the centroid itself is checked by
+        // the ellipse test): the outermost point inside along each direction, to a micrometre.
+        let truth = |a: f64| {
+            let (c, d) = (s.center, [a.cos(), a.sin()]);
+            let at = |t: f64| inside([c[0] + t * d[0], c[1] + t * d[1]]);
+            let mut t = 0.2;
+            while !at(t) {
+                t -= 1e-4;
+            }
+            let (mut lo, mut hi) = (t, t + 1e-4);
+            while hi - lo > 1e-7 {
+                let m = 0.5 * (lo + hi);
+                if at(m) {
+                    lo = m;
+                } else {
+                    hi = m;
+                }
+            }
+            lo
+        };
+        let dt = 2.0 * PI / 36.0;
+        let (mut worst, mut sq, mut mirror_worst) = (0.0f64, 0.0f64, 0.0f64);
+        for k in 0..36 {
+            let clockwise = truth(s.theta - k as f64 * dt);
+            let mirrored = truth(s.theta + k as f64 * dt);
+            worst = worst.max((s.radii[k] - clockwise).abs());
+            sq += (s.radii[k] - clockwise).powi(2);
+            mirror_worst = mirror_worst.max((s.radii[k] - mirrored).abs());
+        }
+        let rms = (sq / 36.0).sqrt();
+        eprintln!(
+            "lopsided blob: rms {rms:.2e} m, worst ray {worst:.2e} m, mirrored {mirror_worst:.2e} m"
+        );
+        // Sub-pixel (0.5 mm pixels): under half a pixel rms (the dent's flanks are steeper than
+        // an ellipse's, so a little above the ellipse's quarter), a pixel on every ray; the
+        // mirrored reading is centimetres off (the dent is about 15 mm deep).
+        assert!(rms < 2.5e-4, "radius rms {rms}");
+        assert!(worst < 5e-4, "worst ray error {worst}");
+        assert!(
+            mirror_worst > 0.005,
+            "mirrored reading within {mirror_worst}"
+        );
+        // The longest ray is on the pushed-out end (the dent moves the centroid a little).
+        assert!(wrap_angle(s.theta - axis).abs() < 0.05, "theta {}", s.theta);
+    }
+
+    #[test]
     fn an_empty_mask_is_an_error_not_a_state() {
         let v = TopView::of_plate(0.04, 0.03, 0.0, 0.001);
         let data = vec![0u8; v.nx * v.ny];

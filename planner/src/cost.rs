@@ -34,6 +34,31 @@ impl Default for CostConfig {
     }
 }
 
+impl CostConfig {
+    /// Refuses a grid, kappa or saturation [`CostModel::new`] cannot use, by field. The
+    /// saturation is a cost (in [0, 1]) below which the target counts as reached: NaN would
+    /// never reach it, and 1 or more would call any overlap reached.
+    pub fn validate(&self) -> Result<(), crate::BadSetting> {
+        crate::finite_positive("cost.cell", self.cell)?;
+        if self.cell > 0.05 {
+            return Err(crate::BadSetting {
+                field: "cost.cell",
+                rule: "at most 0.05 m",
+                value: self.cell,
+            });
+        }
+        crate::finite_non_negative("cost.kappa", self.kappa)?;
+        if !(self.saturation >= 0.0 && self.saturation < 1.0) {
+            return Err(crate::BadSetting {
+                field: "cost.saturation",
+                rule: "in [0, 1)",
+                value: self.saturation,
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Cost and overlap of one state against the target.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Cost {
@@ -89,6 +114,10 @@ impl CostModel {
         if !(config.kappa >= 0.0 && config.kappa.is_finite()) {
             return Err(CostError::BadConfig(format!("kappa {}", config.kappa)));
         }
+        // The rest of the settings by field (cell and kappa keep their messages above).
+        config
+            .validate()
+            .map_err(|e| CostError::BadConfig(e.to_string()))?;
         let nx = (plate.width / config.cell).round() as i32;
         let ny = (plate.height / config.cell).round() as i32;
         let mut m = CostModel {
@@ -335,6 +364,20 @@ mod tests {
             }
         )
         .is_err());
+        // A saturation that is not a cost in [0, 1) is refused by name here too.
+        let e = CostModel::new(
+            &plate,
+            &g,
+            CostConfig {
+                saturation: f64::NAN,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("cost.saturation must be in [0, 1)"),
+            "{e}"
+        );
         let off = DoughShape::disk([5.0, 5.0], 0.1, 36, 0.01);
         assert_eq!(
             CostModel::new(&plate, &off, CostConfig::default()).unwrap_err(),

@@ -91,6 +91,18 @@ impl Default for InterpConfig {
     }
 }
 
+impl InterpConfig {
+    /// Refuses a weight or kernel range that is not finite and > 0: a NaN range or weight makes
+    /// every query "outside the LUT's support" (or a NaN similarity), far from the setting that
+    /// caused it.
+    pub fn validate(&self) -> Result<(), crate::BadSetting> {
+        crate::finite_positive("interp.beta", self.beta)?;
+        crate::finite_positive("interp.gamma", self.gamma)?;
+        crate::finite_positive("interp.h_y", self.h_y)?;
+        crate::finite_positive("interp.h_a", self.h_a)
+    }
+}
+
 /// Why a prediction could not be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum InterpError {

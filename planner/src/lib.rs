@@ -74,6 +74,54 @@ impl PlannerConfig {
             source,
         })
     }
+
+    /// Refuses values no part of the planner can use. The file only checks types, and a NaN or
+    /// a negative weight, range or threshold otherwise surfaces far from its cause: a NaN kernel
+    /// range reports every observation as outside the LUT, a NaN replanning bound never fires.
+    pub fn validate(&self) -> Result<(), BadSetting> {
+        self.cost.validate()?;
+        self.interp.validate()?;
+        self.search.validate()?;
+        self.monitor.validate()
+    }
+}
+
+/// A planner setting out of its range, named as in the settings file (`interp.gamma`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field} must be {rule}, got {value}")]
+pub struct BadSetting {
+    /// Table and key, e.g. `interp.gamma`.
+    pub field: &'static str,
+    /// What it must be, e.g. `finite and > 0`.
+    pub rule: &'static str,
+    /// What it is.
+    pub value: f64,
+}
+
+/// Refuses `value` unless it is finite and > 0.
+pub(crate) fn finite_positive(field: &'static str, value: f64) -> Result<(), BadSetting> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(BadSetting {
+            field,
+            rule: "finite and > 0",
+            value,
+        })
+    }
+}
+
+/// Refuses `value` unless it is finite and >= 0.
+pub(crate) fn finite_non_negative(field: &'static str, value: f64) -> Result<(), BadSetting> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(BadSetting {
+            field,
+            rule: "finite and >= 0",
+            value,
+        })
+    }
 }
 
 /// Why a planner could not be set up.
@@ -91,6 +139,9 @@ pub enum SetupError {
     /// A planner setting out of range.
     #[error("planner settings: {0}")]
     Config(String),
+    /// A planner setting out of range, by field.
+    #[error("planner settings: {0}")]
+    Setting(#[from] BadSetting),
 }
 
 /// A LUT, a target and the robot's bounds, ready to plan.
@@ -124,6 +175,8 @@ impl Planner {
         map: &HardwareMap,
         config: PlannerConfig,
     ) -> Result<Planner, SetupError> {
+        // First: the target check below already uses cost.saturation.
+        config.validate()?;
         lut.expect_grid(map.dough.n_radii, &config.grid)?;
         let mut bounds = Bounds::new(
             &map.plate,
@@ -373,6 +426,63 @@ mod tests {
                 .to_string();
             assert!(e.contains(typo), "{e}");
         }
+    }
+
+    #[test]
+    fn a_weight_range_saturation_gain_or_bound_out_of_range_is_refused_by_name() {
+        use hw_config::dough::DoughShape;
+        let ball = DoughShape::ball(300e-6, 36);
+        let map = hw_config::map::HardwareMap::default_map();
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let lut = crate::standin::lut(&ball, 5, &crate::lut::ActionGrid::default());
+        // Each of these is accepted by the file's types and would surface far from its cause.
+        for (text, field, value) in [
+            ("[interp]\nbeta = -10.0\n", "interp.beta", "-10"),
+            ("[interp]\ngamma = nan\n", "interp.gamma", "NaN"),
+            ("[interp]\nh_y = 0.0\n", "interp.h_y", "0"),
+            ("[interp]\nh_a = inf\n", "interp.h_a", "inf"),
+            ("[cost]\nsaturation = nan\n", "cost.saturation", "NaN"),
+            ("[cost]\nsaturation = -0.1\n", "cost.saturation", "-0.1"),
+            ("[cost]\nsaturation = 1.0\n", "cost.saturation", "1"),
+            ("[search]\nmin_gain = nan\n", "search.min_gain", "NaN"),
+            ("[search]\nmin_gain = -0.01\n", "search.min_gain", "-0.01"),
+            ("[monitor]\nmax_sim_x = nan\n", "monitor.max_sim_x", "NaN"),
+            (
+                "[monitor]\nmax_center_drift = -0.01\n",
+                "monitor.max_center_drift",
+                "-0.01",
+            ),
+            (
+                "[monitor]\nmax_angle_drift = inf\n",
+                "monitor.max_angle_drift",
+                "inf",
+            ),
+            (
+                "[monitor]\nmin_elongation = nan\n",
+                "monitor.min_elongation",
+                "NaN",
+            ),
+            ("[monitor]\nbeta = 0.0\n", "monitor.beta", "0"),
+        ] {
+            let cfg: PlannerConfig = toml::from_str(text).unwrap();
+            let e = super::Planner::new(lut.clone(), &target, &map, cfg).unwrap_err();
+            assert!(
+                matches!(&e, super::SetupError::Setting(b) if b.field == field),
+                "{text}: {e}"
+            );
+            let e = e.to_string();
+            assert!(e.contains(&format!("{field} must be ")), "{text}: {e}");
+            assert!(e.ends_with(&format!("got {value}")), "{text}: {e}");
+        }
+        // The defaults pass, and so do the edges that mean something: no saturation, no kappa,
+        // no least gain, the axis compared on every shape.
+        let edges: PlannerConfig = toml::from_str(
+            "[cost]\nsaturation = 0.0\nkappa = 0.0\n[search]\nmin_gain = 0.0\n\
+             [monitor]\nmin_elongation = 0.0\n",
+        )
+        .unwrap();
+        assert!(PlannerConfig::default().validate().is_ok());
+        assert!(super::Planner::new(lut, &target, &map, edges).is_ok());
     }
 
     #[test]

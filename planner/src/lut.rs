@@ -98,6 +98,26 @@ pub enum LutError {
     /// Content that is well-formed bytes but not a valid table.
     #[error("LUT content is invalid: {0}")]
     Invalid(String),
+    /// Any of the errors above in the file at `path` ([`Lut::read`]): the message names the
+    /// file, and [`LutError::root`] gives the error itself to match on.
+    #[error("LUT file {path}: {error}")]
+    InFile {
+        /// File.
+        path: String,
+        /// What was wrong with it.
+        error: Box<LutError>,
+    },
+}
+
+impl LutError {
+    /// The error without the file it was found in: what to match on whether the table came
+    /// from [`Lut::read`] or [`Lut::from_bytes`].
+    pub fn root(&self) -> &LutError {
+        match self {
+            LutError::InFile { error, .. } => error.root(),
+            other => other,
+        }
+    }
 }
 
 /// The action grid of eq. 9.8 as the LUT samples it.
@@ -232,7 +252,8 @@ impl LutBuilder {
     /// Adds a start state (its centre and theta are dropped: the table is in the local frame);
     /// returns its index.
     pub fn add_state(&mut self, chi: &DoughShape) -> Result<usize, LutError> {
-        check_shape(chi, self.lut.header.n_radii, "state")?;
+        let index = self.lut.states.len();
+        check_shape(chi, self.lut.header.n_radii, &format!("state {index}"))?;
         self.lut.states.push(chi.local());
         Ok(self.lut.states.len() - 1)
     }
@@ -244,19 +265,24 @@ impl LutBuilder {
         action: usize,
         result: &DoughShape,
     ) -> Result<(), LutError> {
+        // Named by its index and entry, so a bad one can be found in the file or the generator.
+        let which = format!(
+            "transition {} (state {state}, action {action})",
+            self.lut.transitions.len()
+        );
         if state >= self.lut.states.len() {
             return Err(LutError::Invalid(format!(
-                "transition from state {state}, table has {} states",
+                "{which}: from state {state}, table has {} states",
                 self.lut.states.len()
             )));
         }
         if action >= self.lut.header.grid.len() {
             return Err(LutError::Invalid(format!(
-                "transition with action {action}, grid has {} actions",
+                "{which}: action {action}, grid has {} actions",
                 self.lut.header.grid.len()
             )));
         }
-        check_shape(result, self.lut.header.n_radii, "transition result")?;
+        check_shape(result, self.lut.header.n_radii, &format!("{which} result"))?;
         self.lut.transitions.push(Transition {
             state,
             action,
@@ -370,14 +396,18 @@ impl Lut {
         })
     }
 
-    /// Reads and checks the table at `path`.
+    /// Reads and checks the table at `path`. Every error names the file: an I/O error as
+    /// [`LutError::Io`], anything wrong with the content as [`LutError::InFile`].
     pub fn read(path: impl AsRef<Path>) -> Result<Lut, LutError> {
         let p = path.as_ref();
         let bytes = std::fs::read(p).map_err(|source| LutError::Io {
             path: p.display().to_string(),
             source,
         })?;
-        Lut::from_bytes(&bytes)
+        Lut::from_bytes(&bytes).map_err(|e| LutError::InFile {
+            path: p.display().to_string(),
+            error: Box::new(e),
+        })
     }
 
     /// Refuses a table whose radius count or action grid differs from what the caller expects.
@@ -714,6 +744,124 @@ mod tests {
             Lut::merge(&[a, c]).unwrap_err(),
             LutError::GridMismatch { .. }
         ));
+    }
+
+    /// `bytes` with its checksum recomputed: content that is wrong but not corrupted.
+    fn resealed(mut bytes: Vec<u8>) -> Vec<u8> {
+        let n = bytes.len() - 4;
+        let crc = crc32fast::hash(&bytes[..n]);
+        bytes[n..].copy_from_slice(&crc.to_le_bytes());
+        bytes
+    }
+
+    #[test]
+    fn every_error_reading_a_file_names_the_file_and_keeps_its_kind() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = small().to_bytes();
+        // Layout of small(): 8 radii, the default grid (7 heights, 8 angles), the parameters.
+        let states_at = 8 + 4 + 4 + 4 + 7 * 8 + 4 + 8 * 8 + 4 + small().header.sim_params.len();
+        let mut flipped = good.clone();
+        let i = flipped.len() - 30;
+        flipped[i] ^= 0x40;
+        let mut magic = good.clone();
+        magic[0] = b'X';
+        let mut version = good.clone();
+        version[8..12].copy_from_slice(&7u32.to_le_bytes());
+        // State 1's first radius NaN, checksum intact: parses, and is refused as content.
+        let mut nan_state = good.clone();
+        let at = states_at + 4 + 9 * 8;
+        nan_state[at..at + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+        let nan_state = resealed(nan_state);
+        // (file name, bytes, the kind of error, what its message says)
+        type Case = (&'static str, Vec<u8>, fn(&LutError) -> bool, &'static str);
+        let cases: [Case; 5] = [
+            (
+                "truncated.lut",
+                good[..good.len() / 2].to_vec(),
+                |e| matches!(e, LutError::Truncated { .. }),
+                "truncated",
+            ),
+            (
+                "flipped.lut",
+                flipped,
+                |e| matches!(e, LutError::Checksum { .. }),
+                "corrupted",
+            ),
+            (
+                "magic.lut",
+                magic,
+                |e| matches!(e, LutError::BadMagic { .. }),
+                "not a RoDyMan LUT",
+            ),
+            (
+                "version.lut",
+                version,
+                |e| {
+                    matches!(
+                        e,
+                        LutError::UnsupportedVersion {
+                            found: 7,
+                            supported: FORMAT_VERSION
+                        }
+                    )
+                },
+                "version 7",
+            ),
+            (
+                "nan_state.lut",
+                nan_state,
+                |e| matches!(e, LutError::Invalid(_)),
+                "state 1: ",
+            ),
+        ];
+        for (name, bytes, kind, says) in cases {
+            let p = dir.path().join(name);
+            std::fs::write(&p, &bytes).unwrap();
+            let e = Lut::read(&p).unwrap_err();
+            let text = e.to_string();
+            assert!(
+                text.starts_with(&format!("LUT file {}: ", p.display())),
+                "{text}"
+            );
+            assert!(text.contains(says), "{name}: {text}");
+            assert!(kind(e.root()), "{name}: {text}");
+            // The same bytes from memory: the bare error, no file to name.
+            let bare = Lut::from_bytes(&bytes).unwrap_err();
+            assert!(kind(&bare) && bare.root().to_string() == bare.to_string());
+        }
+        let e = Lut::read(dir.path().join("missing.lut")).unwrap_err();
+        assert!(e.to_string().contains("missing.lut"), "{e}");
+        assert!(matches!(e.root(), LutError::Io { .. }));
+    }
+
+    #[test]
+    fn a_bad_entry_is_refused_with_its_state_or_transition_index() {
+        let mut b = LutBuilder::new(small().header).unwrap();
+        let s0 = b
+            .add_state(&DoughShape::disk([0.0, 0.0], 0.04, 8, 0.08))
+            .unwrap();
+        let mut bad = DoughShape::disk([0.0, 0.0], 0.04, 8, 0.08);
+        bad.thickness = f64::INFINITY;
+        let e = b.add_state(&bad).unwrap_err().to_string();
+        assert!(e.contains("state 1: "), "{e}");
+        let e = b
+            .add_state(&DoughShape::disk([0.0, 0.0], 0.04, 36, 0.08))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("(state 1)"), "{e}");
+        let r = DoughShape::disk([0.0, 0.0], 0.05, 8, 0.05);
+        b.add_transition(s0, 0, &r).unwrap();
+        let mut nan = r.clone();
+        nan.radii[2] = f64::NAN;
+        let e = b.add_transition(s0, 13, &nan).unwrap_err().to_string();
+        assert!(
+            e.contains("transition 1 (state 0, action 13) result: "),
+            "{e}"
+        );
+        let e = b.add_transition(s0, 56, &r).unwrap_err().to_string();
+        assert!(e.contains("transition 1 (state 0, action 56): "), "{e}");
+        let e = b.add_transition(4, 0, &r).unwrap_err().to_string();
+        assert!(e.contains("transition 1 (state 4, action 0): "), "{e}");
     }
 
     #[test]

@@ -56,6 +56,19 @@ impl Default for MonitorConfig {
     }
 }
 
+impl MonitorConfig {
+    /// Refuses bounds that cannot be compared with: a NaN bound is never exceeded, so the
+    /// monitor would silently never replan, and a negative one always is.
+    pub fn validate(&self) -> Result<(), crate::BadSetting> {
+        crate::finite_positive("monitor.max_sim_x", self.max_sim_x)?;
+        crate::finite_positive("monitor.max_center_drift", self.max_center_drift)?;
+        crate::finite_positive("monitor.max_angle_drift", self.max_angle_drift)?;
+        // 0 (or anything up to 1, a disk's elongation) compares the axis of every shape.
+        crate::finite_non_negative("monitor.min_elongation", self.min_elongation)?;
+        crate::finite_positive("monitor.beta", self.beta)
+    }
+}
+
 /// What one executed action did to the cost (raw costs of eq. 9.6/9.7).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ActionOutcome {

@@ -265,6 +265,16 @@ impl Default for SearchConfig {
     }
 }
 
+impl SearchConfig {
+    /// Refuses a `min_gain` that is not finite and >= 0: with NaN no action ever counts as a
+    /// gain, so greedy silently plans nothing; a negative one takes actions that worsen the cost.
+    /// (`exact_depth` and the sheet floor's lengths are checked by `Planner::new`, which uses
+    /// them.)
+    pub fn validate(&self) -> Result<(), crate::BadSetting> {
+        crate::finite_non_negative("search.min_gain", self.min_gain)
+    }
+}
+
 /// The score table of one decision (Fig. 9.16): predicted cost of every grid action.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScoreTable {

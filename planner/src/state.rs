@@ -233,6 +233,18 @@ mod tests {
         assert_eq!(canonicalize_refined(disk.clone()), disk);
     }
 
+    /// A boundary with no mirror symmetry about its longest ray, as radius by absolute angle
+    /// `psi` around its centre: an egg (longest at `axis`) with a dent 70 degrees clockwise
+    /// of its axis and none on the other side.
+    fn lopsided(axis: f64) -> impl Fn(f64) -> f64 {
+        move |psi: f64| {
+            let u = wrap_angle(psi - axis);
+            let dent = wrap_angle(u + 70f64.to_radians());
+            let egg = 0.09 * (1.0 + 0.12 * u.cos()) / (1.0 + 0.3 * u.sin().powi(2));
+            egg * (1.0 - 0.2 * (-(dent / 0.35).powi(2)).exp())
+        }
+    }
+
     #[test]
     fn extension_undoes_projection_for_any_pose() {
         // A result stored in the local frame of y, carried back to D, seen again from y's frame,
@@ -254,6 +266,78 @@ mod tests {
             [0.03 + ox + 0.10 * a.cos(), -0.02 + oy + 0.10 * a.sin()]
         };
         assert!((tip[0] - expect[0]).abs() < 1e-12 && (tip[1] - expect[1]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn every_ray_is_carried_clockwise_by_extension_projection_and_resampling() {
+        // Eq. 9.1: ray k points theta - k 2pi/N (clockwise). On a lopsided boundary a reversed
+        // (counter-clockwise) ray order gives other radii, which a mirror-symmetric shape such
+        // as an ellipse cannot tell; every ray is checked against the boundary, and against its
+        // mirror image to show the two differ.
+        let n = 36;
+        let dt = 2.0 * PI / n as f64;
+        let axis = 0.3;
+        let g = lopsided(axis);
+        let local = DoughShape {
+            center: [0.006, 0.002],
+            theta: axis,
+            radii: (0..n).map(|k| g(axis - k as f64 * dt)).collect(),
+            thickness: 0.012,
+        };
+        assert_eq!(
+            canonicalize(local.clone()),
+            local,
+            "the test shape is canonical"
+        );
+        let y = DoughShape::ellipse([0.03, -0.02], 0.08, 0.05, 2.5, n, 0.02);
+        let d = extend(&y, &local);
+        // In D the boundary is g turned by y's theta, around the extended centre.
+        let truth_d = |beta: f64| g(beta - y.theta);
+        let (mut worst, mut mirror_worst) = (0.0f64, 0.0f64);
+        for k in 0..n {
+            let a = d.theta - k as f64 * dt;
+            worst = worst.max((d.radii[k] - truth_d(a)).abs());
+            mirror_worst = mirror_worst.max((d.radii[k] - truth_d(d.theta + k as f64 * dt)).abs());
+            // The tip of ray k is that boundary point, at its place in D.
+            let (s, c) = y.theta.sin_cos();
+            let [ox, oy] = local.center;
+            let o = [y.center[0] + c * ox - s * oy, y.center[1] + s * ox + c * oy];
+            let tip = d.ray_tip(k);
+            let want = [o[0] + truth_d(a) * a.cos(), o[1] + truth_d(a) * a.sin()];
+            assert!(
+                (tip[0] - want[0]).abs() < 1e-12 && (tip[1] - want[1]).abs() < 1e-12,
+                "ray {k}: {tip:?} vs {want:?}"
+            );
+        }
+        assert!(worst < 1e-12, "extension: {worst}");
+        assert!(mirror_worst > 0.01, "the shape is lopsided: {mirror_worst}");
+        // Projection back: every ray of the local result, clockwise from its theta.
+        let back = to_local(&y, &d);
+        for k in 0..n {
+            let want = g(back.theta - k as f64 * dt);
+            assert!((back.radii[k] - want).abs() < 1e-12, "projection ray {k}");
+        }
+        // Resampling along the shape's own rays gives its radii, not their mirror.
+        for (k, (r, want)) in resample(&d, d.theta, n).iter().zip(&d.radii).enumerate() {
+            assert!((r - want).abs() < 1e-12, "resample ray {k}: {r} vs {want}");
+        }
+        // Along the rays of another frame (the predictor's profiles, from 0 in the local
+        // frame): the boundary there, to the sag of a chord between rays (under 1 %), and far
+        // from its mirror image.
+        let (mut worst, mut mirror_worst) = (0.0f64, 0.0f64);
+        for (k, r) in resample(&local, 0.0, n).iter().enumerate() {
+            let want = g(-(k as f64) * dt);
+            assert!(
+                (r - want).abs() < 1e-2 * want,
+                "profile ray {k}: {r} vs {want}"
+            );
+            worst = worst.max((r - want).abs());
+            mirror_worst = mirror_worst.max((r - g(k as f64 * dt)).abs());
+        }
+        assert!(
+            mirror_worst > 10.0 * worst,
+            "{worst} vs mirror {mirror_worst}"
+        );
     }
 
     #[test]

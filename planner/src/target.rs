@@ -6,6 +6,8 @@ use std::path::Path;
 
 use hw_config::dough::DoughShape;
 
+use crate::state::canonicalize;
+
 /// Why a state specification was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TargetError {
@@ -130,7 +132,10 @@ pub fn evaluation_targets() -> Vec<String> {
     t
 }
 
-/// Reads a STATE.json and validates it.
+/// Reads a STATE.json, refuses non-finite or negative values, and returns the state in the
+/// canonical layout of C_Y (longest ray first, theta in (-pi, pi]): the search's local frame
+/// (eq. 9.10) and its comparison with the LUT's states assume it, and a file written by hand or
+/// by another tool may start its rays elsewhere and still describe the same dough.
 pub fn load_state(path: &Path) -> Result<DoughShape, TargetError> {
     let file = |why: String| TargetError::File {
         path: path.display().to_string(),
@@ -139,7 +144,7 @@ pub fn load_state(path: &Path) -> Result<DoughShape, TargetError> {
     let text = std::fs::read_to_string(path).map_err(|e| file(e.to_string()))?;
     let s: DoughShape = serde_json::from_str(&text).map_err(|e| file(e.to_string()))?;
     s.validate().map_err(|e| file(e.to_string()))?;
-    Ok(s)
+    Ok(canonicalize(s))
 }
 
 /// Refuses a state whose radius count differs from `n`.
@@ -201,6 +206,51 @@ mod tests {
             parse_state("/nonexistent/state.json", 36, 3e-4, 0.01),
             Err(TargetError::File { .. })
         ));
+    }
+
+    #[test]
+    fn a_state_file_in_another_ray_layout_is_loaded_in_the_canonical_one_and_nan_is_refused() {
+        use std::f64::consts::PI;
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("rotated.json");
+        // Lopsided, so that one ray is the longest.
+        let mut canonical = DoughShape::ellipse([0.01, 0.02], 0.1, 0.07, -0.6, 36, 0.01);
+        canonical.radii[0] *= 1.04;
+        canonical.radii[11] *= 0.85;
+        let mut rotated = canonical.clone();
+        rotated.radii.rotate_right(8);
+        rotated.theta += 8.0 * 2.0 * PI / 36.0 - 6.0 * PI;
+        std::fs::write(&p, serde_json::to_string(&rotated).unwrap()).unwrap();
+        let back = load_state(&p).unwrap();
+        // serde_json's float parsing is exact to the last bit or two.
+        assert_eq!(back.radii.len(), 36);
+        for (k, (a, b)) in back.radii.iter().zip(&canonical.radii).enumerate() {
+            assert!((a - b).abs() < 1e-15, "ray {k}: {a} vs {b}");
+        }
+        assert!(
+            (back.theta - canonical.theta).abs() < 1e-9,
+            "{}",
+            back.theta
+        );
+        assert!((back.center[0] - 0.01).abs() < 1e-15 && (back.center[1] - 0.02).abs() < 1e-15);
+        // Values no dough has are refused, not canonicalised: a negative radius by its field,
+        // and a number beyond f64 (JSON's only way to an infinity) by the parser.
+        let mut negative = canonical.clone();
+        negative.radii[5] = -0.01;
+        std::fs::write(&p, serde_json::to_string(&negative).unwrap()).unwrap();
+        let e = load_state(&p).unwrap_err();
+        assert!(matches!(e, TargetError::File { .. }), "{e}");
+        assert!(e.to_string().contains("radii"), "{e}");
+        let text = serde_json::to_string(&canonical).unwrap();
+        let theta = format!(
+            "\"theta\":{}",
+            serde_json::to_string(&canonical.theta).unwrap()
+        );
+        assert!(text.contains(&theta), "{text}");
+        std::fs::write(&p, text.replace(&theta, "\"theta\":1e999")).unwrap();
+        let e = load_state(&p).unwrap_err();
+        assert!(matches!(e, TargetError::File { .. }), "{e}");
+        assert!(e.to_string().contains("out of range"), "{e}");
     }
 
     #[test]

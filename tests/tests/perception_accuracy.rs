@@ -28,6 +28,33 @@ fn thick() -> DoughShape {
     s
 }
 
+/// A sheet with no mirror symmetry about its longest ray, seen from its area centroid: a
+/// 0.24 x 0.16 m ellipse at 20 degrees whose end on the axis is pushed out (the one longest ray)
+/// and which is dented 70 degrees clockwise of the axis, not counter-clockwise. The ellipses
+/// above are symmetric about their axis, so a reversed (counter-clockwise) ray order would meet
+/// their targets too; this one tells.
+fn lopsided() -> DoughShape {
+    use hw_config::dough::{wrap_angle, MAX_RADII};
+    let axis = 20f64.to_radians();
+    let r_of = |u: f64| {
+        let dent = wrap_angle(u + 70f64.to_radians());
+        let ellipse = 0.12 * 0.08 / ((0.08 * u.cos()).powi(2) + (0.12 * u.sin()).powi(2)).sqrt();
+        ellipse
+            * (1.0 + 0.08 * (-(u / 0.4).powi(2)).exp())
+            * (1.0 - 0.2 * (-(dent / 0.35).powi(2)).exp())
+    };
+    let dt = 2.0 * std::f64::consts::PI / MAX_RADII as f64;
+    let polar = DoughShape {
+        center: [0.01, -0.005],
+        theta: axis,
+        radii: (0..MAX_RADII).map(|k| r_of(-(k as f64) * dt)).collect(),
+        thickness: 0.0,
+    };
+    let mut s = DoughShape::from_polygon(&polar.boundary(), MAX_RADII, 0.0).unwrap();
+    s.thickness = DoughConfig::default().volume / s.area();
+    s
+}
+
 /// Tilted head-camera poses: the nominal mounting, from the side, from a corner, steep and
 /// shallow.
 const POSES: [[f64; 3]; 5] = [
@@ -111,6 +138,41 @@ fn the_longest_ray_is_the_long_axis_of_an_elongated_dough() {
     );
     let longest = o.shape.radii.iter().cloned().fold(0.0, f64::max);
     assert_eq!(o.shape.radii[0], longest);
+}
+
+#[test]
+fn a_lopsided_dough_is_described_clockwise_from_its_longest_ray_and_meets_the_targets() {
+    let truth = lopsided();
+    let sc = scene(vec![Dough::Slab(truth.clone())]);
+    for (i, pos) in POSES[..2].iter().enumerate() {
+        let r = shoot(&sc, &camera_at(*pos, [0.0, 0.0, 0.0]), 61 + i as u64);
+        let o = perceive(&r, true).unwrap_or_else(|e| panic!("pose {i}: {e}"));
+        let what = format!("lopsided pose {i}");
+        // `errors` compares each ray with the truth along the same absolute angle, ray k at
+        // theta - k 2pi/N (eq. 9.1, clockwise).
+        check(&truth, &errors(&o, &truth), true, &what);
+        let s = &o.shape;
+        let dt = 2.0 * std::f64::consts::PI / s.n() as f64;
+        let d = hw_config::dough::wrap_angle(s.theta - truth.theta).abs();
+        assert!(
+            d < 2f64.to_radians(),
+            "{what}: theta {} vs {}",
+            s.theta,
+            truth.theta
+        );
+        // The same radii read counter-clockwise are centimetres off the truth.
+        let mirrored = ((0..s.n())
+            .map(|k| (s.radii[k] - truth.radius_at(s.theta + k as f64 * dt)).powi(2))
+            .sum::<f64>()
+            / s.n() as f64)
+            .sqrt();
+        eprintln!("{what}: mirrored reading rms {:.1} mm", mirrored / MM);
+        assert!(
+            mirrored > 3.0 * MM,
+            "{what}: mirrored rms {:.3} mm",
+            mirrored / MM
+        );
+    }
 }
 
 #[test]

@@ -107,6 +107,25 @@ impl Stats {
     }
 }
 
+/// Why a command-line value was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+enum ArgError {
+    /// `--rate` gives no usable frame period.
+    #[error(
+        "--rate must be a finite frame rate in Hz > 0 whose period 1/rate fits a duration, got {0}"
+    )]
+    Rate(f64),
+}
+
+/// The frame period of `--rate`. A rate that is positive but so small that 1/rate overflows (or
+/// is infinite) is refused with the others: `Duration::from_secs_f64` would panic on it.
+fn frame_period(rate: f64) -> Result<Duration, ArgError> {
+    if !(rate.is_finite() && rate > 0.0) {
+        return Err(ArgError::Rate(rate));
+    }
+    Duration::try_from_secs_f64(1.0 / rate).map_err(|_| ArgError::Rate(rate))
+}
+
 fn parse_intrinsics(s: &str) -> anyhow::Result<[f64; 4]> {
     let v: Vec<f64> = s
         .split(',')
@@ -142,16 +161,13 @@ fn main() {
 
 fn run() -> anyhow::Result<()> {
     let a = Args::parse();
+    // Before anything else runs or prints: a bad value gets its one line.
+    let period = frame_period(a.rate)?;
     if !perception::keep_heap() {
         eprintln!(
             "perception: warning: the allocator settings were refused (page faults per frame)"
         );
     }
-    anyhow::ensure!(
-        a.rate > 0.0 && a.rate.is_finite(),
-        "--rate must be positive, got {}",
-        a.rate
-    );
     let plate = match &a.plate {
         Some(p) => {
             let s =
@@ -172,7 +188,6 @@ fn run() -> anyhow::Result<()> {
     let publisher = ports::publisher::<DoughState>(&node, &state_service)?;
     let mut stats = Stats::new();
     let mut seq = 0u64;
-    let period = Duration::from_secs_f64(1.0 / a.rate);
     let done = |seq: u64| a.max_frames > 0 && seq >= a.max_frames;
 
     match &a.source {
@@ -307,4 +322,21 @@ fn run() -> anyhow::Result<()> {
     }
     stats.report();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rate_without_a_usable_period_is_refused_and_a_usual_one_gives_its_period() {
+        assert_eq!(frame_period(5.0), Ok(Duration::from_millis(200)));
+        // 5e-324 is positive and finite, but 1/rate is infinite; 1e-300 overflows a Duration.
+        for bad in [0.0, -0.0, -5.0, f64::NAN, f64::INFINITY, 5e-324, 1e-300] {
+            let e = frame_period(bad).unwrap_err();
+            let ArgError::Rate(got) = e.clone();
+            assert_eq!(got.to_bits(), bad.to_bits());
+            assert!(e.to_string().starts_with("--rate must be"), "{e}");
+        }
+    }
 }

@@ -1,0 +1,30 @@
+//! The `planner` binary's command line: a `--timeout-s` that is not a positive, finite,
+//! representable number of seconds is refused with one line naming the option and a non-zero
+//! exit, before the LUT is read or a port is opened (the LUT here does not exist).
+
+use std::process::Command;
+
+#[test]
+fn a_timeout_that_is_not_a_positive_finite_duration_is_refused_in_one_line() {
+    for bad in ["nan", "inf", "-1", "0", "1e300"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_planner"))
+            .args([
+                "--lut",
+                "/nonexistent/planner_cli_test.lut",
+                "--target",
+                "circle:0.18",
+                &format!("--timeout-s={bad}"),
+            ])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "--timeout-s={bad}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "--timeout-s={bad}: {stderr}");
+        assert!(
+            stderr.starts_with("planner: --timeout-s must be a finite number of seconds > 0"),
+            "--timeout-s={bad}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(out.stdout.is_empty());
+    }
+}
