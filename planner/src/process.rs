@@ -370,6 +370,14 @@ struct Deadlines {
     ack_grace: Duration,
 }
 
+/// The id before this run's first path. rt_control keeps a finished path's id and takes a
+/// chunk of that id as a re-sent one (skipped); a restarted planner counting from 1 again would
+/// see its first path "consumed" without a pass. The monotonic clock never repeats on a boot,
+/// and rt_control runs on the same one, so ids of one run never meet those of an earlier run.
+fn first_path_id() -> u64 {
+    ipc_schema::monotonic_ns()
+}
+
 /// How often `execute` says that rt_control holds the path without tracking it.
 const HELD_NOTE_EVERY: Duration = Duration::from_secs(5);
 
@@ -688,7 +696,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
     let mut plan: Option<Plan> = None;
     let mut next = 0usize; // index of the next step of `plan`
     let mut after_ns = 0u64;
-    let mut path_id = 0u64;
+    let mut path_id = first_path_id();
     let mut guard = OverworkGuard::new(&cfg.monitor);
     loop {
         let y = match fresh_observation(&ports, after_ns, timeout) {
@@ -1231,6 +1239,21 @@ mod tests {
         assert!(p
             .observe(at(5.6), &in_mode(RtMode::Tracking, 0), 1.0)
             .is_err());
+    }
+
+    #[test]
+    fn a_restarted_planner_never_reuses_an_earlier_runs_path_ids() {
+        // An earlier run's ids are its start plus the actions it executed (at most a few
+        // hundred); a later run starts after it on the same clock.
+        let earlier = first_path_id();
+        let earlier_last = earlier + 500;
+        std::thread::sleep(Duration::from_millis(1));
+        let later = first_path_id();
+        assert!(
+            later + 1 > earlier_last,
+            "{earlier} .. {earlier_last} then {later}"
+        );
+        assert!(earlier > 0, "0 is rt_control's \"no path\"");
     }
 
     #[test]
