@@ -376,6 +376,15 @@ impl Compiled {
                 // q_ji = mm * q_leader + mo, and the outer expression is m * q_ji + o.
                 o += m * mo;
                 m *= mm;
+                // A robot built in code skips parse_urdf's check, and finite factors can still
+                // overflow along a mimic chain: either would make every pose NaN.
+                if !(m.is_finite() && o.is_finite()) {
+                    return Err(ChainError::BadMimic {
+                        joint: robot.joints[ji].name.clone(),
+                        leader: mimic.joint.clone(),
+                        why: "it follows with a multiplier or offset that is not finite",
+                    });
+                }
                 hops += 1;
                 if hops > robot.joints.len() {
                     return Err(ChainError::BadMimic {

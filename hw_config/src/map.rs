@@ -7,8 +7,12 @@
 //! camera, dough). [`HardwareMap::validate`] checks it against the URDF and the bus budget; its
 //! errors name the entry and its line in the file.
 //!
-//! Bus load (DESIGN.md section 5). Per cycle each bus carries one SYNC and, per drive, the RPDO
-//! frames (to the drive) and TPDO frames (from it) of [`PdoLayout`]. Frame lengths, standard 11-bit
+//! Bus load (DESIGN.md section 5). Per cycle each bus carries exactly what rt_control's CAN codec
+//! sends and the drives answer: one SYNC with its counter ([`SYNC_BYTES`]) and, per drive, one
+//! RPDO1 ([`RPDO1_BYTES`], to the drive) and one TPDO1 ([`TPDO1_BYTES`], from it), each as a CAN FD
+//! frame with bit-rate switch on an FD bus and a classical frame otherwise. The `[pdo]` table of a
+//! map can only repeat that layout ([`PdoLayout`]): the codec does not read it, so a table that
+//! said otherwise would budget frames the buses do not carry. Frame lengths, standard 11-bit
 //! identifiers:
 //!
 //! * classical CAN, `n` data bytes: `47 + 8n` bits (SOF, id, RTR, IDE, r0, DLC, data, CRC 15, CRC
@@ -20,12 +24,12 @@
 //!   `8L` data bits with their worst-case dynamic stuff bits, the stuff count (4) and CRC (17 bits
 //!   up to 16 bytes, else 21) with their fixed stuff bits (6, or 7).
 //!
-//! load = (sum of frame times per cycle) / period. With the default PDOs (RPDO 6 bytes:
-//! controlword + target position; TPDO 8 bytes: statusword + actual position + velocity i16) a
-//! 1 Mbit/s classical bus at 1 kHz carries 3 axes at 66.5 % without stuffing but 80.5 % at worst-case
-//! stuffing, so 2 axes (55.5 %) is the safe figure; CAN FD at 1/5 Mbit/s carries 5 axes (60 %) at
-//! worst case and 6 without stuffing (62 %). Validation uses the worst case and refuses more
-//! than [`MAX_BUS_LOAD`].
+//! load = (sum of frame times per cycle) / period. With these frames (RPDO 6 bytes: controlword +
+//! target position; TPDO 8 bytes: statusword + actual position + velocity i16; SYNC 1 byte) a
+//! 1 Mbit/s classical bus at 1 kHz carries 3 axes at 67.3 % without stuffing but 81.5 % at
+//! worst-case stuffing, so 2 axes (56.5 %) is the safe figure; CAN FD at 1/5 Mbit/s carries 6 axes
+//! at worst case (69.8 %, just under the limit; 5 axes 58.9 %). Validation uses the worst case and
+//! refuses more than [`MAX_BUS_LOAD`].
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -41,6 +45,20 @@ pub const DEFAULT_MAP_TOML: &str = include_str!("../config/rodyman.toml");
 
 /// Highest accepted worst-case bus load (DESIGN.md section 5).
 pub const MAX_BUS_LOAD: f64 = 0.70;
+
+/// Payload bytes of RPDO1, the one frame rt_control sends each drive per cycle: controlword u16 +
+/// target position i32. The bus budget is only right while rt_control's codec
+/// (`rt_control::can::codec`) and the DBC send exactly this; rt_control's test
+/// `bus_model_matches_codec` checks the encoded frames against these constants.
+pub const RPDO1_BYTES: u8 = 6;
+
+/// Payload bytes of TPDO1, the one frame each drive answers per cycle: statusword u16 + actual
+/// position i32 + actual velocity i16 (see [`RPDO1_BYTES`] for why it is fixed here).
+pub const TPDO1_BYTES: u8 = 8;
+
+/// Payload bytes of the SYNC rt_control sends on every bus once per cycle: the CiA 301 counter
+/// (1..=240) the drives echo in their statusword.
+pub const SYNC_BYTES: u8 = 1;
 
 /// One CAN bus.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -110,7 +128,10 @@ impl DriveConfig {
     }
 }
 
-/// Frames per drive and cycle (see the module docs); the CAN codec must match.
+/// Frames per drive and cycle (see the module docs). The layout is the CAN codec's and nothing
+/// reads it from the map: validation accepts a `[pdo]` table only when it equals
+/// [`PdoLayout::default`] (RPDO1 [`RPDO1_BYTES`], TPDO1 [`TPDO1_BYTES`], one SYNC), so that a map
+/// cannot shrink the bus budget below what is sent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PdoLayout {
@@ -120,15 +141,16 @@ pub struct PdoLayout {
     /// Payload bytes of each frame a drive answers every cycle (TPDO1: statusword u16 + actual
     /// position i32 + velocity i16 = 8).
     pub tpdo_bytes: Vec<u8>,
-    /// One SYNC (no data) per bus and cycle.
+    /// One SYNC ([`SYNC_BYTES`] of counter) per bus and cycle.
     pub sync: bool,
 }
 
 impl Default for PdoLayout {
+    /// What rt_control's codec sends.
     fn default() -> Self {
         PdoLayout {
-            rpdo_bytes: vec![6],
-            tpdo_bytes: vec![8],
+            rpdo_bytes: vec![RPDO1_BYTES],
+            tpdo_bytes: vec![TPDO1_BYTES],
             sync: true,
         }
     }
@@ -352,9 +374,10 @@ impl BusConfig {
         }
     }
 
-    /// Seconds of a SYNC (a classical frame without data, also on FD buses).
+    /// Seconds of the SYNC rt_control sends: [`SYNC_BYTES`] of counter, an FD frame on an FD bus
+    /// like every frame of the codec.
     pub fn sync_time(&self, worst_case_stuffing: bool) -> f64 {
-        f64::from(classical_frame_bits(0, worst_case_stuffing)) / f64::from(self.bitrate.max(1))
+        self.frame_time(SYNC_BYTES, worst_case_stuffing)
     }
 }
 
@@ -491,26 +514,24 @@ impl HardwareMap {
                     .filter(|d| d.bus == b.name)
                     .map(|d| d.joint.clone())
                     .collect();
+                // The codec's frames, not the map's `[pdo]` table: validation refuses a table
+                // that differs, and the figures must stay true for the map being refused.
+                let pdo = PdoLayout::default();
                 let per_drive = |worst: bool| -> f64 {
-                    self.pdo
-                        .rpdo_bytes
+                    pdo.rpdo_bytes
                         .iter()
-                        .chain(self.pdo.tpdo_bytes.iter())
+                        .chain(pdo.tpdo_bytes.iter())
                         .map(|&n| b.frame_time(n, worst))
                         .sum()
                 };
                 let n_drives = drives.len() as f64;
                 let time = |worst: bool| -> f64 {
-                    let sync = if self.pdo.sync {
-                        b.sync_time(worst)
-                    } else {
-                        0.0
-                    };
+                    let sync = if pdo.sync { b.sync_time(worst) } else { 0.0 };
                     sync + n_drives * per_drive(worst)
                 };
                 let worst = time(true);
-                let frames = usize::from(self.pdo.sync)
-                    + drives.len() * (self.pdo.rpdo_bytes.len() + self.pdo.tpdo_bytes.len());
+                let frames = usize::from(pdo.sync)
+                    + drives.len() * (pdo.rpdo_bytes.len() + pdo.tpdo_bytes.len());
                 BusLoad {
                     name: b.name.clone(),
                     interface: b.interface.clone(),
@@ -706,6 +727,7 @@ impl HardwareMap {
                     self.drive_key_line(i, "joint").or(line),
                     format!("joint `{}` is not in URDF `{}`", d.joint, robot.name),
                 ),
+
                 Some(j) => {
                     use urdf_rs::JointType as T;
                     let actuated =
@@ -720,6 +742,19 @@ impl HardwareMap {
                                 d.joint,
                                 j.joint_type,
                                 if j.mimic.is_some() { ", mimic" } else { "" }
+                            ),
+                        );
+                    } else if !crate::model::JOINT_NAMES.contains(&d.joint.as_str()) {
+                        // A calibrated URDF may name other joints, but every process indexes its
+                        // joint arrays by JOINT_NAMES: a drive elsewhere has no slot (rt_control's
+                        // emulator gives it usize::MAX).
+                        push(
+                            entry.clone(),
+                            self.drive_key_line(i, "joint").or(line),
+                            format!(
+                                "joint `{}` is not one of the stack's joints \
+                                 (hw_config::model::JOINT_NAMES)",
+                                d.joint
                             ),
                         );
                     } else {
@@ -777,6 +812,28 @@ impl HardwareMap {
             }
         }
 
+        // The frame layout is the codec's (module docs): a table that differs describes frames
+        // that are never sent, and the budget computed from it would be fiction.
+        let codec = PdoLayout::default();
+        if self.pdo != codec {
+            push(
+                "pdo".into(),
+                self.table_line("pdo"),
+                format!(
+                    "rpdo_bytes = {:?}, tpdo_bytes = {:?}, sync = {} is not what rt_control sends \
+                     (rpdo_bytes = {:?}, tpdo_bytes = {:?}, sync = {}: RPDO1, TPDO1 and one SYNC \
+                     per bus and cycle); the CAN codec fixes the layout, so give exactly that or \
+                     omit the table",
+                    self.pdo.rpdo_bytes,
+                    self.pdo.tpdo_bytes,
+                    self.pdo.sync,
+                    codec.rpdo_bytes,
+                    codec.tpdo_bytes,
+                    codec.sync
+                ),
+            );
+        }
+
         // Bus load.
         for (i, l) in self.bus_loads().iter().enumerate() {
             if l.load > MAX_BUS_LOAD {
@@ -805,21 +862,313 @@ impl HardwareMap {
             );
         }
         let pin = &self.rolling_pin;
-        if !(pin.radius > 0.0
+        if !(pin.radius.is_finite()
+            && pin.radius > 0.0
+            && pin.grip_separation.is_finite()
             && pin.grip_separation > 0.0
+            && pin.length.is_finite()
             && pin.length > pin.grip_separation * 0.5)
         {
-            push("rolling_pin".into(), self.table_line("rolling_pin"), format!("needs radius > 0, grip_separation > 0 and a length that spans the grip (length {}, grip_separation {})", pin.length, pin.grip_separation));
+            push("rolling_pin".into(), self.table_line("rolling_pin"), format!("needs a finite radius > 0, grip_separation > 0 and a length that spans the grip (radius {}, length {}, grip_separation {})", pin.radius, pin.length, pin.grip_separation));
         }
+        out.extend(self.value_problems());
+        out
+    }
+
+    /// Line of `key` in the `[table]` (dotted for nested tables, e.g. `plate.dough_hsv`), else the
+    /// table's header line, else `None` (a table left to its defaults has no line).
+    fn key_line(&self, table: &str, key: &str) -> Option<usize> {
+        let text = self.source.text.as_deref()?;
+        let start = self.table_line(table)?;
+        text.lines()
+            .enumerate()
+            .skip(start)
+            .take_while(|(_, l)| !l.trim_start().starts_with('['))
+            .find(|(_, l)| l.split('=').next().map(str::trim) == Some(key))
+            .map(|(i, _)| i + 1)
+            .or(Some(start))
+    }
+
+    /// The plain numbers outside the drive and bus tables: each must be what the process that
+    /// reads it can use, or it is refused by its key (`table.key`) and line. A NaN, an infinity
+    /// or a wrong sign here would otherwise reach the 1 kHz loop, the path generator, perception
+    /// or the plant, which trust the map.
+    fn value_problems(&self) -> Vec<Problem> {
+        let mut out = Vec::new();
+        let mut bad = |table: &str, key: &str, message: String| {
+            out.push(Problem {
+                entry: format!("{table}.{key}"),
+                line: self.key_line(table, key),
+                message,
+            });
+        };
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+
+        // Real-time loop.
+        let rt = &self.rt;
+        if !positive(rt.stop_deceleration) {
+            // limits::braking_step moves the velocity toward zero by this much per second: a
+            // negative value would make the controlled stop speed the joints up.
+            bad(
+                "rt",
+                "stop_deceleration",
+                format!(
+                    "must be a positive, finite deceleration in rad/s^2, not {}",
+                    rt.stop_deceleration
+                ),
+            );
+        }
+        for (key, v) in [
+            ("max_consecutive_overruns", rt.max_consecutive_overruns),
+            ("feedback_timeout_cycles", rt.feedback_timeout_cycles),
+        ] {
+            if v == 0 {
+                bad("rt", key, "must be at least 1 cycle, not 0".into());
+            }
+        }
+        if !(0..=99).contains(&rt.priority) {
+            bad(
+                "rt",
+                "priority",
+                format!("must be a SCHED_FIFO priority 0..=99, not {}", rt.priority),
+            );
+        }
+        if !finite(&rt.neck_target_in_plate) {
+            bad(
+                "rt",
+                "neck_target_in_plate",
+                format!("must be finite, not {:?}", rt.neck_target_in_plate),
+            );
+        }
+
+        // CLIK gains: the three tracking gains pull the pin onto its reference, e^(k+1) =
+        // (1 - gain * period) e^(k); at or above 1 / period the discrete loop overshoots or
+        // diverges, at 0 or below it drifts or runs away.
         let g = &self.gains;
-        if !(g.damping_max >= 0.0
-            && g.singular_threshold > 0.0
-            && g.posture.iter().all(|v| v.is_finite()))
+        let period = self.period();
+        for (key, v) in [
+            ("clik_position_gain", g.clik_position_gain),
+            ("clik_orientation_gain", g.clik_orientation_gain),
+            ("relative_gain", g.relative_gain),
+        ] {
+            if !positive(v) {
+                bad(
+                    "gains",
+                    key,
+                    format!("must be a positive, finite gain in 1/s, not {v}"),
+                );
+            } else if period > 0.0 && v * period >= 1.0 {
+                bad(
+                    "gains",
+                    key,
+                    format!(
+                        "{v} 1/s is at or above 1 / period ({} 1/s): the discrete loop would \
+                         overshoot or diverge",
+                        1.0 / period
+                    ),
+                );
+            }
+        }
+        for (key, v) in [
+            ("damping_max", g.damping_max),
+            ("joint_limit_gain", g.joint_limit_gain),
+            ("posture_gain", g.posture_gain),
+        ] {
+            if !non_negative(v) {
+                bad("gains", key, format!("must be finite and >= 0, not {v}"));
+            }
+        }
+        if !positive(g.singular_threshold) {
+            bad(
+                "gains",
+                "singular_threshold",
+                format!("must be positive and finite, not {}", g.singular_threshold),
+            );
+        }
+        if !finite(&g.posture) {
+            bad("gains", "posture", "must be finite".into());
+        }
+
+        // Rolling-pin path (planner::pinpath, Ruckig limits).
+        let p = &self.pin_path;
+        for (key, v) in [
+            ("ready_position_in_plate", p.ready_position_in_plate),
+            ("final_position_in_plate", p.final_position_in_plate),
+        ] {
+            if !finite(&v) {
+                bad("pin_path", key, format!("must be finite, not {v:?}"));
+            }
+        }
+        for (key, v) in [("clearance", p.clearance), ("pass_margin", p.pass_margin)] {
+            if !non_negative(v) {
+                bad(
+                    "pin_path",
+                    key,
+                    format!("must be a finite length >= 0 m, not {v}"),
+                );
+            }
+        }
+        if !positive(p.primitive_speed) {
+            bad(
+                "pin_path",
+                "primitive_speed",
+                format!(
+                    "must be a positive, finite speed, not {}",
+                    p.primitive_speed
+                ),
+            );
+        }
+        for (key, v) in [
+            ("max_velocity", p.max_velocity),
+            ("max_acceleration", p.max_acceleration),
+            ("max_jerk", p.max_jerk),
+        ] {
+            if !v.iter().all(|&x| positive(x)) {
+                bad(
+                    "pin_path",
+                    key,
+                    format!("must be positive and finite [linear, angular], not {v:?}"),
+                );
+            }
+        }
+
+        // Where the plate is.
+        for (key, v) in [
+            ("xyz", self.plate_in_base.xyz),
+            ("rpy", self.plate_in_base.rpy),
+        ] {
+            if !finite(&v) {
+                bad("plate_in_base", key, format!("must be finite, not {v:?}"));
+            }
+        }
+
+        // Plate (perception, the renderer, the planner's bounds).
+        let pl = &self.plate;
+        for (key, v) in [
+            ("width", pl.width),
+            ("height", pl.height),
+            ("marker_size", pl.marker_size),
+            ("top_view_resolution", pl.top_view_resolution),
+        ] {
+            if !positive(v) {
+                bad(
+                    "plate",
+                    key,
+                    format!("must be positive and finite, not {v}"),
+                );
+            }
+        }
+        if !non_negative(pl.edge_margin) {
+            bad(
+                "plate",
+                "edge_margin",
+                format!("must be a finite length >= 0 m, not {}", pl.edge_margin),
+            );
+        }
+        if positive(pl.width) && positive(pl.height) && positive(pl.marker_size) {
+            let (hx, hy, h) = (0.5 * pl.width, 0.5 * pl.height, 0.5 * pl.marker_size);
+            for m in &pl.markers {
+                let [x, y] = m.center;
+                let inside = x.is_finite()
+                    && y.is_finite()
+                    && x.abs() + h <= hx + 1e-12
+                    && y.abs() + h <= hy + 1e-12;
+                if !inside {
+                    bad(
+                        "plate",
+                        "markers",
+                        format!(
+                            "marker {} at {:?} (side {} m) is not on the {} x {} m plate",
+                            m.id, m.center, pl.marker_size, pl.width, pl.height
+                        ),
+                    );
+                }
+            }
+        }
+        let hsv = &pl.dough_hsv;
+        if (0..3).any(|c| hsv.low[c] > hsv.high[c]) || hsv.high[0] > 180 {
+            bad(
+                "plate.dough_hsv",
+                "low",
+                format!(
+                    "needs low <= high in every channel and H <= 180 (OpenCV), not low {:?} \
+                     high {:?}",
+                    hsv.low, hsv.high
+                ),
+            );
+        }
+
+        // Camera (renderer and perception).
+        let c = &self.camera;
+        for (key, v) in [("width", c.width), ("height", c.height)] {
+            if v == 0 {
+                bad("camera", key, "must be at least 1 pixel, not 0".into());
+            }
+        }
+        let [fx, fy, cx, cy] = c.intrinsics;
+        if !(positive(fx) && positive(fy) && cx.is_finite() && cy.is_finite()) {
+            bad(
+                "camera",
+                "intrinsics",
+                format!(
+                    "needs fx, fy positive and cx, cy finite (pixels), not {:?}",
+                    c.intrinsics
+                ),
+            );
+        }
+        if !(finite(&c.position_in_plate) && finite(&c.look_at_in_plate))
+            || c.position_in_plate == c.look_at_in_plate
         {
-            push(
-                "gains".into(),
-                self.table_line("gains"),
-                "damping_max must be >= 0, singular_threshold > 0, posture finite".into(),
+            bad(
+                "camera",
+                "look_at_in_plate",
+                format!(
+                    "position_in_plate {:?} and look_at_in_plate {:?} must be finite and apart",
+                    c.position_in_plate, c.look_at_in_plate
+                ),
+            );
+        }
+        if !non_negative(c.depth_noise) {
+            bad(
+                "camera",
+                "depth_noise",
+                format!("must be finite and >= 0 m, not {}", c.depth_noise),
+            );
+        }
+        if !positive(c.fps) {
+            bad(
+                "camera",
+                "fps",
+                format!("must be positive and finite, not {}", c.fps),
+            );
+        }
+
+        // Default dough.
+        let d = &self.dough;
+        for (key, v) in [
+            ("volume", d.volume),
+            ("density", d.density),
+            ("min_pin_height", d.min_pin_height),
+        ] {
+            if !positive(v) {
+                bad(
+                    "dough",
+                    key,
+                    format!("must be positive and finite, not {v}"),
+                );
+            }
+        }
+        if !(3..=crate::dough::MAX_RADII).contains(&d.n_radii) {
+            bad(
+                "dough",
+                "n_radii",
+                format!(
+                    "must be 3..={} (a state's ray count), not {}",
+                    crate::dough::MAX_RADII,
+                    d.n_radii
+                ),
             );
         }
         out
@@ -827,8 +1176,10 @@ impl HardwareMap {
 
     /// Checks the map against `robot`: every actuated (non-mimic) URDF joint mapped to exactly one
     /// drive, drives only on actuated joints, known buses, node ids 1..=127 unique per bus, drive
-    /// limits inside the URDF's, sane conversion factors, worst-case bus load at most
-    /// [`MAX_BUS_LOAD`]. The error names the first offending entry and its line, and counts the rest.
+    /// limits inside the URDF's, sane conversion factors, a `[pdo]` table equal to the codec's
+    /// frames, worst-case bus load at most [`MAX_BUS_LOAD`], and the ranges of the plain numbers
+    /// (rt, gains, pin_path, plate_in_base, rolling_pin, plate, camera, dough). The error names the
+    /// first offending entry and its line, and counts the rest.
     pub fn validate(&self, robot: &urdf_rs::Robot) -> Result<(), ConfigError> {
         let problems = self.problems(robot);
         match problems.first() {

@@ -59,12 +59,29 @@ pub fn rodyman_urdf() -> urdf_rs::Robot {
     parse_urdf(RODYMAN_URDF, "<embedded rodyman.urdf>").expect("embedded rodyman.urdf parses")
 }
 
-/// Parses URDF text; `origin` names it in errors.
+/// Parses URDF text; `origin` names it in errors. A mimic joint whose multiplier or offset is not
+/// finite is refused here, naming the joint: urdf-rs reads `inf` and `nan` as numbers, and a chain
+/// through such a joint would compute NaN poses without any error.
 pub fn parse_urdf(text: &str, origin: &str) -> Result<urdf_rs::Robot, ConfigError> {
-    urdf_rs::read_from_string(text).map_err(|e| ConfigError::Urdf {
+    let robot = urdf_rs::read_from_string(text).map_err(|e| ConfigError::Urdf {
         origin: origin.to_string(),
         message: one_line(&e.to_string()),
-    })
+    })?;
+    for j in &robot.joints {
+        let Some(m) = &j.mimic else { continue };
+        for (attr, v) in [("multiplier", m.multiplier), ("offset", m.offset)] {
+            if let Some(v) = v.filter(|v| !v.is_finite()) {
+                return Err(ConfigError::Urdf {
+                    origin: origin.to_string(),
+                    message: format!(
+                        "joint `{}`: mimic {attr} {v} is not a finite number",
+                        j.name
+                    ),
+                });
+            }
+        }
+    }
+    Ok(robot)
 }
 
 /// Reads and parses a URDF file.

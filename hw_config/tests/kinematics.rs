@@ -533,3 +533,52 @@ fn a_malformed_urdf_file_is_refused_with_its_path() {
         "{e}"
     );
 }
+
+/// The mimic URDF of `mimic_multiplier_and_offset_give_the_hand_computed_pose` with the given
+/// mimic attributes.
+fn mimic_urdf(attrs: &str) -> String {
+    format!(
+        r#"<robot name="mimic">
+      <link name="a"/><link name="b"/><link name="c"/>
+      <joint name="j1" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>
+        <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+      <joint name="j2" type="revolute"><parent link="b"/><child link="c"/><axis xyz="0 0 1"/>
+        <origin xyz="1 0 0"/><mimic joint="j1" {attrs}/>
+        <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+    </robot>"#
+    )
+}
+
+#[test]
+fn a_non_finite_mimic_multiplier_or_offset_is_refused_at_loading_naming_the_joint() {
+    for (attrs, what) in [
+        (r#"multiplier="inf""#, "multiplier inf"),
+        (r#"multiplier="-inf" offset="0""#, "multiplier -inf"),
+        (r#"multiplier="2" offset="nan""#, "offset NaN"),
+    ] {
+        let e = hw_config::model::parse_urdf(&mimic_urdf(attrs), "m.urdf")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("m.urdf") && e.contains("`j2`") && e.contains(what),
+            "{attrs}: {e}"
+        );
+    }
+    // Finite values still load.
+    hw_config::model::parse_urdf(&mimic_urdf(r#"multiplier="2" offset="0.1""#), "m.urdf").unwrap();
+}
+
+#[test]
+fn a_chain_through_a_mimic_with_non_finite_factors_is_refused_even_without_parse_urdf() {
+    // A robot built in code (or a mimic chain whose finite factors overflow) skips the loader.
+    let mut robot = urdf_rs::read_from_string(&mimic_urdf(r#"multiplier="2""#)).unwrap();
+    robot.joints[1].mimic.as_mut().unwrap().multiplier = Some(f64::INFINITY);
+    let e = DynChain::from_urdf(&robot, "a", "c").unwrap_err();
+    assert!(
+        matches!(&e, ChainError::BadMimic { joint, .. } if joint == "j2"),
+        "{e}"
+    );
+    robot.joints[1].mimic.as_mut().unwrap().multiplier = Some(1.0);
+    robot.joints[1].mimic.as_mut().unwrap().offset = Some(f64::NAN);
+    assert!(DynChain::from_urdf(&robot, "a", "c").is_err());
+}

@@ -68,7 +68,8 @@ fn classical_frame_lengths_follow_the_iso_11898_bit_count() {
 #[test]
 fn a_classical_bus_carries_two_csp_axes_at_worst_case_and_three_without_stuffing() {
     // The DESIGN.md figure (about three axes under 70 %) holds without stuff bits; the worst case
-    // allows two. Axis = RPDO 6 bytes + TPDO 8 bytes, plus one SYNC per cycle at 1 kHz.
+    // allows two. Axis = RPDO 6 bytes + TPDO 8 bytes, plus one SYNC (1-byte counter) per cycle at
+    // 1 kHz.
     let b = BusConfig {
         name: "x".into(),
         interface: "vcan0".into(),
@@ -78,10 +79,16 @@ fn a_classical_bus_carries_two_csp_axes_at_worst_case_and_three_without_stuffing
     };
     let axis = |worst| b.frame_time(6, worst) + b.frame_time(8, worst);
     let load = |n: f64, worst| (b.sync_time(worst) + n * axis(worst)) / 1e-3;
+    // (55 + 3 * (95 + 111)) bits in 1000 us.
     assert!(
-        (load(3.0, false) - 0.665).abs() < 1e-9,
+        (load(3.0, false) - 0.673).abs() < 1e-9,
         "{}",
         load(3.0, false)
+    );
+    assert!(
+        (b.sync_time(false) - 55e-6).abs() < 1e-15,
+        "{}",
+        b.sync_time(false)
     );
     assert!(load(2.0, true) < MAX_BUS_LOAD && load(3.0, true) > MAX_BUS_LOAD);
     let fd = BusConfig {
@@ -91,10 +98,15 @@ fn a_classical_bus_carries_two_csp_axes_at_worst_case_and_three_without_stuffing
     };
     let axis = |worst| fd.frame_time(6, worst) + fd.frame_time(8, worst);
     let load = |n: f64, worst| (fd.sync_time(worst) + n * axis(worst)) / 1e-3;
+    // The SYNC goes out as a 1-byte FD frame there, like every frame of the codec.
+    assert_eq!(fd.sync_time(true), fd.frame_time(1, true));
     assert!(
         load(6.0, false) < MAX_BUS_LOAD
-            && load(5.0, true) < MAX_BUS_LOAD
-            && load(6.0, true) > MAX_BUS_LOAD
+            && load(6.0, true) < MAX_BUS_LOAD
+            && load(7.0, true) > MAX_BUS_LOAD,
+        "{} {}",
+        load(6.0, true),
+        load(7.0, true)
     );
 }
 
@@ -155,11 +167,15 @@ fn an_overloaded_bus_is_refused_with_its_load() {
     );
     let load = map.bus_loads()[0].load;
     assert!(load > 2.0, "{load}");
-    // Six drives on a 5 Mbit/s FD bus are over the worst case too.
+    // Seven drives on a 5 Mbit/s FD bus are over the worst case too.
     let mut map = HardwareMap::default_map();
     map.drives
         .iter_mut()
-        .filter(|d| d.joint.starts_with("arm_left_5") || d.joint.starts_with("arm_left_6"))
+        .filter(|d| {
+            d.joint.starts_with("arm_left_5")
+                || d.joint.starts_with("arm_left_6")
+                || d.joint.starts_with("arm_left_7")
+        })
         .for_each(|d| {
             d.bus = "left_shoulder".into();
             d.node_id += 10;
@@ -296,4 +312,290 @@ fn the_plate_frame_sits_in_front_of_the_robot_at_table_height() {
     let far = map.plate_point_in_base([0.0, 0.15, 0.0]);
     let right = map.plate_point_in_base([0.2, 0.0, 0.0]);
     assert!(far.x > c.x && right.y < c.y);
+}
+
+/// 1-based line of the first line of `text` that starts with `prefix`.
+fn line_of(text: &str, prefix: &str) -> usize {
+    text.lines()
+        .position(|l| l.starts_with(prefix))
+        .unwrap_or_else(|| panic!("{prefix} not found"))
+        + 1
+}
+
+#[test]
+fn a_pdo_table_other_than_the_codecs_frames_is_refused_and_not_used_for_the_load() {
+    // Empty PDOs and no SYNC would have made 18 drives on one bus a 0 % load.
+    let mut text = DEFAULT_MAP_TOML
+        .replacen("rpdo_bytes = [6]", "rpdo_bytes = []", 1)
+        .replacen("tpdo_bytes = [8]", "tpdo_bytes = []", 1)
+        .replacen("sync = true", "sync = false", 1);
+    for bus in [
+        "left_shoulder",
+        "left_wrist",
+        "right_shoulder",
+        "right_wrist",
+    ] {
+        text = text.replace(&format!("bus = \"{bus}\""), "bus = \"body\"");
+    }
+    let mut node = 0;
+    text = text
+        .lines()
+        .map(|l| {
+            if l.starts_with("node_id") {
+                node += 1;
+                format!("node_id = {node}")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let map = HardwareMap::from_toml_str(&text).unwrap();
+    let problems = map.problems(&rodyman_urdf());
+    let pdo = problems
+        .iter()
+        .find(|p| p.entry == "pdo")
+        .unwrap_or_else(|| panic!("{problems:?}"));
+    assert_eq!(pdo.line, Some(line_of(&text, "[pdo]")));
+    assert!(
+        pdo.message.contains("not what rt_control sends") && pdo.message.contains("[6]"),
+        "{}",
+        pdo.message
+    );
+    // The load is the codec's frames': 18 axes are far over the budget whatever the table says.
+    let load = map.bus_loads()[0].load;
+    assert!(load > 1.5, "{load}");
+    assert_eq!(map.bus_loads()[0].frames_per_cycle, 1 + 18 * 2);
+    assert!(
+        problems.iter().any(|p| p.message.contains("exceeds 70 %")),
+        "{problems:?}"
+    );
+    // A single wrong size alone is refused too; the table can be left out.
+    let (s, _) = refuse(&DEFAULT_MAP_TOML.replacen("tpdo_bytes = [8]", "tpdo_bytes = [4]", 1));
+    assert!(s.contains(": pdo: ") && s.contains("[4]"), "{s}");
+    let text = DEFAULT_MAP_TOML
+        .replacen("[pdo]\n", "", 1)
+        .replacen("rpdo_bytes = [6]\n", "", 1)
+        .replacen("tpdo_bytes = [8]\n", "", 1)
+        .replacen("sync = true\n", "", 1);
+    assert!(!text.contains("[pdo]"));
+    let map = HardwareMap::from_toml_str(&text).unwrap();
+    map.validate(&rodyman_urdf()).unwrap();
+}
+
+#[test]
+fn out_of_range_numbers_are_refused_naming_the_key_and_its_line() {
+    let cases = [
+        // A negative deceleration makes the controlled stop accelerate.
+        (
+            "stop_deceleration = 4.0",
+            "stop_deceleration = -4.0",
+            "rt.stop_deceleration",
+        ),
+        (
+            "stop_deceleration = 4.0",
+            "stop_deceleration = nan",
+            "rt.stop_deceleration",
+        ),
+        (
+            "max_consecutive_overruns = 5",
+            "max_consecutive_overruns = 0",
+            "rt.max_consecutive_overruns",
+        ),
+        (
+            "feedback_timeout_cycles = 10",
+            "feedback_timeout_cycles = 0",
+            "rt.feedback_timeout_cycles",
+        ),
+        ("priority = 80", "priority = 120", "rt.priority"),
+        (
+            "neck_target_in_plate = [0.0, 0.0, 0.0]",
+            "neck_target_in_plate = [0.0, inf, 0.0]",
+            "rt.neck_target_in_plate",
+        ),
+        (
+            "clik_position_gain = 50.0",
+            "clik_position_gain = -50.0",
+            "gains.clik_position_gain",
+        ),
+        (
+            "clik_orientation_gain = 30.0",
+            "clik_orientation_gain = inf",
+            "gains.clik_orientation_gain",
+        ),
+        // 2000 1/s at 1 kHz: the discrete loop overshoots.
+        (
+            "relative_gain = 50.0",
+            "relative_gain = 2000.0",
+            "gains.relative_gain",
+        ),
+        (
+            "damping_max = 0.08",
+            "damping_max = inf",
+            "gains.damping_max",
+        ),
+        (
+            "joint_limit_gain = 2.0",
+            "joint_limit_gain = -2.0",
+            "gains.joint_limit_gain",
+        ),
+        (
+            "posture_gain = 1.0",
+            "posture_gain = nan",
+            "gains.posture_gain",
+        ),
+        (
+            "singular_threshold = 0.05",
+            "singular_threshold = 0.0",
+            "gains.singular_threshold",
+        ),
+        (
+            "ready_position_in_plate = [0.0, -0.20, 0.10]",
+            "ready_position_in_plate = [0.0, nan, 0.10]",
+            "pin_path.ready_position_in_plate",
+        ),
+        (
+            "clearance = 0.03",
+            "clearance = -0.03",
+            "pin_path.clearance",
+        ),
+        (
+            "primitive_speed = 0.05",
+            "primitive_speed = 0.0",
+            "pin_path.primitive_speed",
+        ),
+        (
+            "max_velocity = [0.25, 1.0]",
+            "max_velocity = [0.25, -1.0]",
+            "pin_path.max_velocity",
+        ),
+        (
+            "max_jerk = [10.0, 30.0]",
+            "max_jerk = [inf, 30.0]",
+            "pin_path.max_jerk",
+        ),
+        (
+            "pass_margin = 0.03",
+            "pass_margin = nan",
+            "pin_path.pass_margin",
+        ),
+        (
+            "xyz = [0.55, 0.0, 0.80]",
+            "xyz = [0.55, 0.0, nan]",
+            "plate_in_base.xyz",
+        ),
+        (
+            "rpy = [0.0, 0.0, -1.5707963267948966]",
+            "rpy = [0.0, inf, 0.0]",
+            "plate_in_base.rpy",
+        ),
+        ("length = 0.40", "length = inf", "rolling_pin"),
+    ];
+    for (from, to, entry) in cases {
+        let text = DEFAULT_MAP_TOML.replacen(&format!("{from}\n"), &format!("{to}\n"), 1);
+        assert_ne!(text, DEFAULT_MAP_TOML, "{from} not in the default map");
+        let map = HardwareMap::from_toml_str(&text).unwrap();
+        let problems = map.problems(&rodyman_urdf());
+        assert_eq!(problems.len(), 1, "{to}: {problems:?}");
+        let p = &problems[0];
+        assert_eq!(p.entry, entry, "{to}: {p:?}");
+        let key = to.split(" =").next().unwrap();
+        let line = if entry.contains('.') {
+            line_of(&text, &format!("{key} ="))
+        } else {
+            line_of(&text, &format!("[{entry}]"))
+        };
+        assert_eq!(p.line, Some(line), "{to}: {p:?}");
+        let e = map.validate(&rodyman_urdf()).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("<string>:{line}: {entry}")),
+            "{to}: {e}"
+        );
+    }
+}
+
+#[test]
+fn out_of_range_plate_camera_and_dough_numbers_are_refused_by_key() {
+    type Edit = fn(&mut HardwareMap);
+    let cases: [(Edit, &str, &str); 14] = [
+        (|m| m.plate.width = 0.0, "plate.width", "positive"),
+        (|m| m.plate.height = f64::NAN, "plate.height", "positive"),
+        (
+            |m| m.plate.marker_size = -0.04,
+            "plate.marker_size",
+            "positive",
+        ),
+        (
+            |m| m.plate.top_view_resolution = f64::INFINITY,
+            "plate.top_view_resolution",
+            "positive",
+        ),
+        (
+            |m| m.plate.edge_margin = -0.001,
+            "plate.edge_margin",
+            ">= 0",
+        ),
+        (
+            |m| m.plate.markers[1].center = [0.19, 0.12],
+            "plate.markers",
+            "marker 1",
+        ),
+        (
+            |m| m.plate.dough_hsv.low[0] = 140,
+            "plate.dough_hsv.low",
+            "low <= high",
+        ),
+        (|m| m.camera.width = 0, "camera.width", "at least 1"),
+        (
+            |m| m.camera.intrinsics[0] = 0.0,
+            "camera.intrinsics",
+            "fx, fy positive",
+        ),
+        (
+            |m| m.camera.look_at_in_plate = m.camera.position_in_plate,
+            "camera.look_at_in_plate",
+            "apart",
+        ),
+        (|m| m.camera.fps = f64::NAN, "camera.fps", "positive"),
+        (
+            |m| m.camera.depth_noise = -1.0,
+            "camera.depth_noise",
+            ">= 0",
+        ),
+        (|m| m.dough.volume = -300e-6, "dough.volume", "positive"),
+        (|m| m.dough.n_radii = 2, "dough.n_radii", "3..="),
+    ];
+    for (edit, entry, needle) in cases {
+        let mut map = HardwareMap::default_map();
+        edit(&mut map);
+        let problems = map.problems(&rodyman_urdf());
+        assert_eq!(problems.len(), 1, "{entry}: {problems:?}");
+        assert_eq!(problems[0].entry, entry, "{problems:?}");
+        assert!(problems[0].message.contains(needle), "{problems:?}");
+    }
+    // A table given in the file names the key's line.
+    let text = format!(
+        "{DEFAULT_MAP_TOML}\n[dough]\nvolume = 300e-6\ndensity = -1276.0\nn_radii = 36\n\
+         min_pin_height = 0.008\n"
+    );
+    let (s, e) = refuse(&text);
+    let line = line_of(&text, "density = -1276.0");
+    assert!(
+        matches!(&e, ConfigError::Invalid { line: Some(l), entry, .. } if *l == line && entry == "dough.density"),
+        "{s}"
+    );
+}
+
+#[test]
+fn a_drive_on_a_urdf_joint_outside_the_stacks_joint_names_is_refused() {
+    // A calibrated URDF that renamed a joint: the map follows it, but no process has a slot for it.
+    let urdf = hw_config::model::RODYMAN_URDF.replace("\"neck_2_joint\"", "\"neck_tilt_joint\"");
+    let robot = hw_config::model::parse_urdf(&urdf, "calibrated.urdf").unwrap();
+    let text = DEFAULT_MAP_TOML.replacen("\"neck_2_joint\"", "\"neck_tilt_joint\"", 1);
+    let map = HardwareMap::from_toml_str(&text).unwrap();
+    let e = map.validate(&robot).unwrap_err().to_string();
+    assert!(
+        e.contains("(neck_tilt_joint)") && e.contains("not one of the stack's joints"),
+        "{e}"
+    );
 }

@@ -46,7 +46,8 @@ pub fn main(args: &[String]) -> i32 {
         "can-up" => cmd::can_up::run(rest),
         "up" => cmd::up::run(rest),
         "-h" | "--help" | "help" => {
-            println!("{USAGE}");
+            // Nothing is left to report if even the usage cannot be written.
+            let _ = crate::outln!("{USAGE}");
             return 0;
         }
         other => {
@@ -77,6 +78,57 @@ pub(crate) fn error_line(sub: &str, e: &anyhow::Error) -> String {
     line
 }
 
+/// Writes `text` to stdout, the one way the subcommands print their results (JSON, tables). A
+/// reader that has gone away (`rodyman kin ... | head -c 300`) ends the output quietly: the
+/// command's work is done and the reader asked for no more, so EPIPE is not an error, and it must
+/// not be `println!`'s panic. Other write errors (a full disk behind a redirect) are.
+pub fn print_stdout(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(anyhow::Error::new(e).context("cannot write to stdout"))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// `seconds` given as `flag` as a [`std::time::Duration`], refused with one line unless it is a
+/// positive number a `Duration` can hold: `Duration::from_secs_f64` panics on NaN, on negative
+/// values and on anything past about 1.8e19 s (`--timeout 1e300`), so every user-given time goes
+/// through here before a process is started or a file written.
+pub fn duration_arg(flag: &str, seconds: f64) -> anyhow::Result<std::time::Duration> {
+    anyhow::ensure!(
+        seconds.is_finite() && seconds > 0.0,
+        "{flag} must be a positive number of seconds, got {seconds:?}"
+    );
+    // `{:?}`: Display would write 1e300 out in 301 digits.
+    std::time::Duration::try_from_secs_f64(seconds).map_err(|_| {
+        anyhow::anyhow!(
+            "{flag} {seconds:?} s is too long: at most about 1.8e19 s can be waited for"
+        )
+    })
+}
+
+/// `println!` through [`print_stdout`]: evaluates to `anyhow::Result<()>`, EPIPE is quiet.
+#[macro_export]
+macro_rules! outln {
+    () => {
+        $crate::cli::print_stdout("\n")
+    };
+    ($($arg:tt)*) => {
+        $crate::cli::print_stdout(&format!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// `print!` through [`print_stdout`].
+#[macro_export]
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cli::print_stdout(&format!($($arg)*))
+    };
+}
+
 /// Parses `args` with clap for subcommand `name`; `--help` prints and exits 0.
 pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> {
     let argv = std::iter::once(format!("rodyman {name}")).chain(args.iter().cloned());
@@ -88,7 +140,8 @@ pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> 
                 clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion
             ) =>
         {
-            print!("{e}");
+            // Nothing is left to report if even the help cannot be written.
+            let _ = crate::out!("{e}");
             std::process::exit(0);
         }
         Err(e) => {
@@ -125,6 +178,21 @@ mod tests {
     #[error("transition (state 7, action 29): {source}")]
     struct Embeds {
         source: std::io::Error,
+    }
+
+    #[test]
+    fn a_time_flag_a_duration_cannot_hold_is_refused_naming_the_flag() {
+        assert_eq!(
+            duration_arg("--timeout", 1.5).unwrap(),
+            std::time::Duration::from_millis(1500)
+        );
+        for bad in [1e300, f64::INFINITY, f64::NAN, -1.0, 0.0] {
+            let e = duration_arg("--timeout", bad).unwrap_err().to_string();
+            assert!(
+                e.starts_with("--timeout") && !e.contains('\n'),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -858,10 +858,10 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             v
         }
     };
-    let timeout = a.timeout.unwrap_or(if a.quick { 600.0 } else { 3600.0 });
-    if !(timeout.is_finite() && timeout > 0.0) {
-        anyhow::bail!("--timeout must be a positive number of seconds, got {timeout}");
-    }
+    let timeout = crate::cli::duration_arg(
+        "--timeout",
+        a.timeout.unwrap_or(if a.quick { 600.0 } else { 3600.0 }),
+    )?;
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -877,7 +877,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             kinds.len(),
             args[3..].join(" ")
         );
-        let r = run_child(kind, &exe, &args, Duration::from_secs_f64(timeout));
+        let r = run_child(kind, &exe, &args, timeout);
         match &r.outcome {
             Outcome::Ok(_) => eprintln!(
                 "bench all: [{}/{}] {kind}: done in {:.1} s",
@@ -917,9 +917,9 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         );
     }
     if a.json {
-        println!("{text}");
+        crate::outln!("{text}")?;
     } else {
-        print!("{md}");
+        crate::out!("{md}")?;
     }
     let failed: Vec<&str> = json["summary"]["failed_kinds"]
         .as_array()
@@ -1215,6 +1215,23 @@ mod tests {
         assert!(e.to_string().contains("unknown kind `warp`"), "{e}");
         let e = run(&["--bogus".into()]).unwrap_err();
         assert!(e.to_string().contains("--bogus"), "{e}");
+    }
+
+    #[test]
+    fn a_timeout_no_duration_holds_is_refused_before_any_kind_runs() {
+        let d = tempfile::tempdir().unwrap();
+        let out = d.path().join("bench");
+        let args: Vec<String> = ["--only", "clik", "--timeout", "1e300", "--out"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain([out.display().to_string()])
+            .collect();
+        let e = format!("{:#}", run(&args).unwrap_err());
+        assert!(e.contains("--timeout 1e300") && !e.contains('\n'), "{e}");
+        assert!(
+            !out.exists(),
+            "the output directory was made before the refusal"
+        );
     }
 
     #[test]

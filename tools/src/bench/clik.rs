@@ -165,23 +165,28 @@ pub fn run(args: &[String]) -> Result<()> {
         "sched_fifo": rt.fifo,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&out)?)?;
     } else {
-        println!(
+        crate::outln!(
             "CLIK step      p50 {:7.2} us  p99 {:7.2} us  max {:7.2} us  ({} allocations / step)",
-            clik_s.p50, clik_s.p99, clik_s.max, per_cycle
-        );
-        println!(
+            clik_s.p50,
+            clik_s.p99,
+            clik_s.max,
+            per_cycle
+        )?;
+        crate::outln!(
             "FK+J ours      p50 {:7.3} us  p99 {:7.3} us  max {:7.2} us",
-            ours.p50, ours.p99, ours.max
-        );
-        println!(
+            ours.p50,
+            ours.p99,
+            ours.max
+        )?;
+        crate::outln!(
             "FK+J k crate   p50 {:7.3} us  p99 {:7.3} us  max {:7.2} us  (ours {:.1}x faster at p50)",
             theirs.p50,
             theirs.p99,
             theirs.max,
             theirs.p50 / ours.p50
-        );
+        )?;
     }
     Ok(())
 }

@@ -451,9 +451,9 @@ fn producer(args: &Args, frame_samples: usize) -> Result<()> {
         },
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        print_table(&report);
+        print_table(&report)?;
     }
     Ok(())
 }
@@ -561,7 +561,8 @@ fn consumer(prefix: &str, socket: &Path, args: &Args, frame_samples: usize) -> R
     let states = ports::subscriber::<RobotState>(&node, &service(prefix, RobotState::NAME))?;
     let frames = ports::subscriber::<RgbdFrame>(&node, &service(prefix, RgbdFrame::NAME))?;
     let acks = ports::publisher_with::<u64>(&node, &service(prefix, "ack"), &ACK_QOS)?;
-    println!("ready");
+    // The producer's handshake, not output for a reader: a producer that has gone is an error.
+    writeln!(std::io::stdout(), "ready").context("telling the producer we are ready")?;
     std::io::stdout().flush()?;
     let mut busy_since = Instant::now();
     consume(
@@ -709,26 +710,37 @@ fn write_all_polling(stream: &mut UnixStream, mut buf: &[u8]) -> Result<()> {
     Ok(())
 }
 
-fn print_table(r: &Report) {
-    println!("| payload | bytes | transport | p50 us | p99 us | max us | socket/iceoryx2 p50 |");
-    println!("| --- | ---: | --- | ---: | ---: | ---: | ---: |");
+fn print_table(r: &Report) -> Result<()> {
+    crate::outln!(
+        "| payload | bytes | transport | p50 us | p99 us | max us | socket/iceoryx2 p50 |"
+    )?;
+    crate::outln!("| --- | ---: | --- | ---: | ---: | ---: | ---: |")?;
     for (name, k) in [("RobotState", &r.robot_state), ("RgbdFrame", &r.rgbd_frame)] {
-        println!(
+        crate::outln!(
             "| {name} | {} | iceoryx2 | {:.2} | {:.2} | {:.2} | {:.1} |",
-            k.payload_bytes, k.iceoryx2_us.p50, k.iceoryx2_us.p99, k.iceoryx2_us.max, k.ratio_p50
-        );
-        println!(
+            k.payload_bytes,
+            k.iceoryx2_us.p50,
+            k.iceoryx2_us.p99,
+            k.iceoryx2_us.max,
+            k.ratio_p50
+        )?;
+        crate::outln!(
             "| {name} | {} | Unix socket | {:.2} | {:.2} | {:.2} | |",
-            k.payload_bytes, k.uds_us.p50, k.uds_us.p99, k.uds_us.max
-        );
+            k.payload_bytes,
+            k.uds_us.p50,
+            k.uds_us.p99,
+            k.uds_us.max
+        )?;
     }
     for (name, k) in [("RobotState", &r.robot_state), ("RgbdFrame", &r.rgbd_frame)] {
-        println!(
+        crate::outln!(
             "\n{name}: producer send() p50 {:.2} us, p99 {:.2} us; loan and write p50 {:.1} us",
-            k.send_us.p50, k.send_us.p99, k.loan_write_us.p50
-        );
+            k.send_us.p50,
+            k.send_us.p99,
+            k.loan_write_us.p50
+        )?;
     }
-    println!(
+    crate::outln!(
         "\n{} samples (RobotState), {} (RgbdFrame) per transport in blocks of {}; {} ({} CPUs, \
          kernel {}), {}, load {:.2} -> {:.2}",
         r.robot_state.iceoryx2_us.n,
@@ -740,7 +752,7 @@ fn print_table(r: &Report) {
         r.machine.scheduling,
         r.machine.loadavg_1m_at_start,
         r.machine.loadavg_1m_at_end
-    );
+    )
 }
 
 fn read_trim(path: &str) -> String {

@@ -390,36 +390,40 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         },
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&out)?)?;
     } else {
         let line = |name: &str, s: &Summary| {
-            println!(
+            crate::outln!(
                 "{name:<34} p50 {:7.3} ms  p99 {:7.3} ms  max {:7.3} ms",
-                s.p50, s.p99, s.max
+                s.p50,
+                s.p99,
+                s.max
             )
         };
-        println!("{:<34} {cold_ms:7.3} ms", "first frame, cold (RGB-D)");
-        line("frame -> state (RGB-D, tracked)", &rgbd);
-        line("frame -> state (RGB-D, full search)", &whole);
-        line("frame -> state (RGB, tracked)", &rgb_s);
-        line("baseline RGB -> gray", &base);
+        crate::outln!("{:<34} {cold_ms:7.3} ms", "first frame, cold (RGB-D)")?;
+        line("frame -> state (RGB-D, tracked)", &rgbd)?;
+        line("frame -> state (RGB-D, full search)", &whole)?;
+        line("frame -> state (RGB, tracked)", &rgb_s)?;
+        line("baseline RGB -> gray", &base)?;
         let [f, t, l] = tracked.searches;
-        println!(
+        crate::outln!(
             "  RGB-D tracked run: {t} tracked, {l} track lost, {f} full searches; {} fine views looked at whole",
             tracked.dense
-        );
-        println!(
+        )?;
+        crate::outln!(
             "  {:<26} {:>9} {:>12}",
-            "stage p50 (ms)", "tracked", "full search"
-        );
+            "stage p50 (ms)",
+            "tracked",
+            "full search"
+        )?;
         for (k, name) in perception::pipeline::STAGES.iter().enumerate() {
-            println!("  {name:<26} {:9.3} {:12.3}", st_tracked[k], st_full[k]);
+            crate::outln!("  {name:<26} {:9.3} {:12.3}", st_tracked[k], st_full[k])?;
         }
-        println!(
+        crate::outln!(
             "goal p99 <= {GOAL_P99_MS} ms: RGB-D {}, RGB {}; state check: centre off by {c0:.2} mm, area {a0:+.2} % (stream: <= {c_max:.2} mm, <= {a_max:.2} %; tracked vs full <= {max_diff_mm:.4} mm)",
             if rgbd.p99 <= GOAL_P99_MS { "met" } else { "missed" },
             if rgb_s.p99 <= GOAL_P99_MS { "met" } else { "missed" },
-        );
+        )?;
     }
     Ok(())
 }

@@ -83,9 +83,9 @@ pub struct Report {
 pub fn run(args: &[String]) -> anyhow::Result<()> {
     let r = report(args)?;
     if r.as_json {
-        println!("{}", serde_json::to_string_pretty(&r.json)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&r.json)?)?;
     } else {
-        print!("{}", r.table);
+        crate::out!("{}", r.table)?;
     }
     Ok(())
 }

@@ -709,9 +709,9 @@ pub fn vm_run(base: &HardwareMap, seconds: f64, priority: Option<i32>) -> Result
     Ok(v)
 }
 
-fn show(name: &str, p: &Value) {
+fn show(name: &str, p: &Value) -> Result<()> {
     let f = |ptr: &str| p.pointer(ptr).and_then(Value::as_f64).unwrap_or(f64::NAN);
-    println!(
+    crate::outln!(
         "{name:<10} jitter p50 {:6.1} p99 {:7.1} max {:8.1} us | compute p50 {:5.1} p99 {:6.1} max {:7.1} us | missed {} (skipped {}) of {} cycles | host steal {}",
         f("/wakeup_jitter_us/p50"),
         f("/wakeup_jitter_us/p99"),
@@ -723,33 +723,34 @@ fn show(name: &str, p: &Value) {
         p["skipped_periods"],
         p["cycles"],
         crate::demo::steal::fmt_ms(p["host_steal_ms"].as_f64()),
-    );
+    )
 }
 
-fn print_text(out: &Value) {
-    println!(
+fn print_text(out: &Value) -> Result<()> {
+    crate::outln!(
         "{}, period {} us; SCHED_FIFO {}, memory locked {}, pinned {}",
         out["transport_detail"].as_str().unwrap_or("?"),
         out["period_us"],
         out["sched_fifo"],
         out["memory_locked"],
         out["pinned"]
-    );
-    show("baseline", &out["baseline_empty_loop"]);
-    show("controller", &out["controller"]);
+    )?;
+    show("baseline", &out["baseline_empty_loop"])?;
+    show("controller", &out["controller"])?;
     if let Some(vm) = out.get("vcan_vm") {
-        println!(
+        crate::outln!(
             "over vcan in the VM [emulated: qemu TCG without KVM, kernel {}], period {} us; SCHED_FIFO {}",
             vm["kernel"].as_str().unwrap_or("?"),
             vm["period_us"],
             vm["sched_fifo"]
-        );
-        show("baseline", &vm["baseline_empty_loop"]);
-        show("controller", &vm["controller"]);
+        )?;
+        show("baseline", &vm["baseline_empty_loop"])?;
+        show("controller", &vm["controller"])?;
     }
     if let Some(e) = out.get("vcan_vm_error").and_then(Value::as_str) {
-        println!("over vcan in the VM: FAILED: {e}");
+        crate::outln!("over vcan in the VM: FAILED: {e}")?;
     }
+    Ok(())
 }
 
 /// Entry point.
@@ -790,9 +791,9 @@ pub fn run(args: &[String]) -> Result<()> {
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&out)?)?;
     } else {
-        print_text(&out);
+        print_text(&out)?;
     }
     match vm_error {
         Some(e) => Err(e.context("the run over vcan in the VM")),

@@ -113,6 +113,6 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             "baseline_step_us_1_thread": summarize(&single),
         }));
     }
-    println!("{}", serde_json::json!({ "sph": out }));
+    crate::outln!("{}", serde_json::json!({ "sph": out }))?;
     Ok(())
 }

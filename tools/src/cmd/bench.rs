@@ -30,7 +30,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         "perception" => crate::bench::perception::run(rest),
         "planner" => crate::bench::planner::run(rest),
         "-h" | "--help" => {
-            println!("{USAGE}");
+            crate::outln!("{USAGE}")?;
             Ok(())
         }
         other => anyhow::bail!(

@@ -47,10 +47,11 @@ pub fn commands(bus: &BusSpec, vcan: bool, txqueuelen: u32) -> Result<Vec<Vec<St
     if vcan {
         out.push(s(&["modprobe", "vcan"]));
         out.push(s(&["ip", "link", "add", "dev", &i, "type", "vcan"]));
-        if bus.fd {
-            // vcan carries FD frames once its MTU is CANFD_MTU.
-            out.push(s(&["ip", "link", "set", &i, "mtu", "72"]));
-        }
+        // vcan carries FD frames with MTU CANFD_MTU and only classical ones with CAN_MTU; it is
+        // created with 72, so a classical bus is set to 16 like a real classical controller
+        // (`rodyman check-system` expects the MTU of the map's frame format).
+        let mtu = if bus.fd { "72" } else { "16" };
+        out.push(s(&["ip", "link", "set", &i, "mtu", mtu]));
     } else {
         out.push(s(&["ip", "link", "set", &i, "down"]));
         let mut c = s(&["ip", "link", "set", &i, "type", "can", "bitrate"]);
@@ -60,6 +61,9 @@ pub fn commands(bus: &BusSpec, vcan: bool, txqueuelen: u32) -> Result<Vec<Vec<St
                 .data_bitrate
                 .with_context(|| format!("bus {i} is CAN FD but the map gives no data_bitrate"))?;
             c.extend(s(&["dbitrate", &d.to_string(), "fd", "on"]));
+        } else {
+            // A controller left in FD mode by an earlier setup stays there unless told.
+            c.extend(s(&["fd", "off"]));
         }
         // Bus-off recovery by the controller after 100 ms instead of staying off for good.
         c.extend(s(&["restart-ms", "100"]));
@@ -93,7 +97,7 @@ pub fn run(args: &[String]) -> Result<()> {
         };
         for c in commands(&spec, a.vcan, a.txqueuelen)? {
             if a.dry_run {
-                println!("{}", c.join(" "));
+                crate::outln!("{}", c.join(" "))?;
                 continue;
             }
             eprintln!("$ {}", c.join(" "));
@@ -135,6 +139,34 @@ mod tests {
         );
         assert_eq!(joined[2], "ip link set can1 txqueuelen 1000");
         assert_eq!(joined[3], "ip link set can1 up");
+    }
+
+    #[test]
+    fn a_classical_bus_turns_fd_off_and_its_vcan_gets_the_classical_mtu() {
+        let b = BusSpec {
+            interface: "can3".into(),
+            bitrate: 500_000,
+            fd: false,
+            data_bitrate: None,
+        };
+        let joined: Vec<String> = commands(&b, false, 1000)
+            .unwrap()
+            .iter()
+            .map(|x| x.join(" "))
+            .collect();
+        assert_eq!(
+            joined[1],
+            "ip link set can3 type can bitrate 500000 fd off restart-ms 100"
+        );
+        let joined: Vec<String> = commands(&b, true, 1000)
+            .unwrap()
+            .iter()
+            .map(|x| x.join(" "))
+            .collect();
+        assert!(
+            joined.contains(&"ip link set can3 mtu 16".to_string()),
+            "{joined:?}"
+        );
     }
 
     #[test]

@@ -66,7 +66,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     let mut checks = check_all(&a.root, &buses, &a.camera, a.min_shm_mib);
     checks.push(unbound_work_check(&a.root, map.rt.cpu));
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&checks)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&checks)?)?;
     } else {
         for c in &checks {
             let tag = match c.level {
@@ -74,9 +74,9 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
                 Level::Warn => "warn",
                 Level::Fail => "FAIL",
             };
-            println!("{tag}  {:<28} {}", c.name, c.found);
+            crate::outln!("{tag}  {:<28} {}", c.name, c.found)?;
             if !c.fix.is_empty() {
-                println!("      {:<28} fix: {}", "", c.fix);
+                crate::outln!("      {:<28} fix: {}", "", c.fix)?;
             }
         }
     }
@@ -259,6 +259,13 @@ pub fn check_all(
         let txq: u64 = read(root, &format!("{base}/tx_queue_len"))
             .and_then(|s| s.trim().parse().ok())
             .unwrap_or(0);
+        // The MTU is the one trace of the frame format in sysfs: CANFD_MTU (72) once the
+        // controller (or vcan) carries FD frames, CAN_MTU (16) when it does only classical ones.
+        // An FD bus on a classical interface cannot send a single frame of the codec; a classical
+        // bus on an FD interface means the controller is set up for another bus than the map's.
+        let mtu_text = read(root, &format!("{base}/mtu"));
+        let mtu: Option<u32> = mtu_text.as_deref().and_then(|s| s.trim().parse().ok());
+        let want_mtu = if *fd { CANFD_MTU } else { CAN_MTU };
         let mut problems = Vec::new();
         if up != "up" && up != "unknown" {
             problems.push(format!("state {up}"));
@@ -266,10 +273,25 @@ pub fn check_all(
         if txq < 100 {
             problems.push(format!("txqueuelen {txq} < 100 (writes fail at once)"));
         }
+        match mtu {
+            Some(m) if m == want_mtu => {}
+            Some(m) => problems.push(format!(
+                "MTU {m}, but the map's bus is {} (needs MTU {want_mtu})",
+                if *fd { "CAN FD" } else { "classical CAN" }
+            )),
+            None => problems.push(format!(
+                "MTU {} (needs {want_mtu})",
+                mtu_text
+                    .as_deref()
+                    .map(|t| format!("`{}` unreadable as a number", t.trim()))
+                    .unwrap_or_else(|| "not readable".into())
+            )),
+        }
         let want = match (fd, dbitrate) {
             (true, Some(d)) => format!("{bitrate} bit/s, FD data {d} bit/s"),
             _ => format!("{bitrate} bit/s"),
         };
+        let format = if *fd { "CAN FD" } else { "classical" };
         out.push(check(
             &name,
             if problems.is_empty() {
@@ -278,7 +300,11 @@ pub fn check_all(
                 Level::Fail
             },
             if problems.is_empty() {
-                format!("up, txqueuelen {txq}, expected {want}")
+                // sysfs has no bitrate (it is a netlink attribute), so it is not checked here.
+                format!(
+                    "up, txqueuelen {txq}, MTU {want_mtu} ({format}); bitrate not read, the map \
+                     expects {want} (see `ip -details link show {iface}`)"
+                )
             } else {
                 problems.join(", ")
             },
@@ -300,6 +326,11 @@ pub fn check_all(
     ));
     out
 }
+
+/// MTU of a CAN interface that carries CAN FD frames (`CANFD_MTU`, linux/can.h).
+pub const CANFD_MTU: u32 = 72;
+/// MTU of a CAN interface limited to classical frames (`CAN_MTU`).
+pub const CAN_MTU: u32 = 16;
 
 fn limits() -> (u64, u64) {
     let get = |res: libc::__rlimit_resource_t| {
@@ -379,8 +410,10 @@ mod tests {
         write(r, "proc/mounts", "tmpfs /dev/shm tmpfs rw,size=1g 0 0\n");
         write(r, "sys/class/net/can0/operstate", "up\n");
         write(r, "sys/class/net/can0/tx_queue_len", "1000\n");
+        write(r, "sys/class/net/can0/mtu", "72\n");
         write(r, "sys/class/net/can1/operstate", "up\n");
         write(r, "sys/class/net/can1/tx_queue_len", "10\n");
+        write(r, "sys/class/net/can1/mtu", "16\n");
         write(r, "dev/video0", "");
         let buses = vec![
             ("can0".to_string(), 1_000_000, true, Some(5_000_000)),
@@ -392,7 +425,13 @@ mod tests {
         assert_eq!(by("kernel PREEMPT_RT").level, Level::Ok);
         assert_eq!(by("isolated CPU for rt_control").level, Level::Ok);
         assert_eq!(by("/dev/shm size").level, Level::Ok);
-        assert_eq!(by("CAN can0").level, Level::Ok);
+        let can0 = by("CAN can0");
+        assert_eq!(can0.level, Level::Ok);
+        assert!(
+            can0.found.contains("MTU 72") && can0.found.contains("bitrate not read"),
+            "{}",
+            can0.found
+        );
         let can1 = by("CAN can1");
         assert_eq!(can1.level, Level::Fail);
         assert!(can1.found.contains("txqueuelen 10"), "{}", can1.found);
@@ -400,6 +439,51 @@ mod tests {
         assert_eq!(can2.level, Level::Fail);
         assert!(can2.fix.contains("rodyman can-up"));
         assert_eq!(by("camera").level, Level::Ok);
+    }
+
+    #[test]
+    fn a_bus_whose_interface_mtu_is_not_its_frame_formats_fails() {
+        let d = tempfile::tempdir().unwrap();
+        let r = d.path();
+        // (interface, map says FD, MTU file or None for missing)
+        let cases = [
+            (
+                "can0",
+                true,
+                Some("16\n"),
+                "MTU 16, but the map's bus is CAN FD",
+            ),
+            (
+                "can1",
+                false,
+                Some("72\n"),
+                "MTU 72, but the map's bus is classical",
+            ),
+            ("can2", true, None, "MTU not readable"),
+            ("can3", true, Some("x\n"), "`x` unreadable"),
+            ("can4", false, Some("16\n"), ""),
+            ("can5", true, Some("72\n"), ""),
+        ];
+        let mut buses = Vec::new();
+        for (iface, fd, mtu, _) in cases {
+            write(r, &format!("sys/class/net/{iface}/operstate"), "up\n");
+            write(r, &format!("sys/class/net/{iface}/tx_queue_len"), "1000\n");
+            if let Some(m) = mtu {
+                write(r, &format!("sys/class/net/{iface}/mtu"), m);
+            }
+            buses.push((iface.to_string(), 1_000_000, fd, fd.then_some(5_000_000)));
+        }
+        let c = check_all(r, &buses, "/dev/video0", 256);
+        for (iface, _, _, needle) in cases {
+            let got = c.iter().find(|x| x.name == format!("CAN {iface}")).unwrap();
+            if needle.is_empty() {
+                assert_eq!(got.level, Level::Ok, "{iface}: {}", got.found);
+            } else {
+                assert_eq!(got.level, Level::Fail, "{iface}: {}", got.found);
+                assert!(got.found.contains(needle), "{iface}: {}", got.found);
+                assert!(got.fix.contains("rodyman can-up"), "{iface}: {}", got.fix);
+            }
+        }
     }
 
     #[test]

@@ -221,6 +221,8 @@ fn choose_can(requested: &str) -> Result<(String, String)> {
 }
 
 fn run_demo(a: &Args) -> Result<()> {
+    // Checked before anything is started: the loop below is past the point of no return.
+    let deadline = crate::cli::duration_arg("--timeout", a.timeout)?;
     install_stop_handler();
     let t0 = Instant::now();
     let out = a.out.clone();
@@ -309,7 +311,6 @@ fn run_demo(a: &Args) -> Result<()> {
     sup.spawn("perception", &sibling("perception")?, &plan.perception)?;
     sup.spawn("planner", &sibling("planner")?, &plan.planner)?;
 
-    let deadline = Duration::from_secs_f64(a.timeout);
     // Each drill runs once; the killed child is restarted inside the drill, so any other exit
     // of a child is unexpected.
     let mut planner_drilled = false;
@@ -389,7 +390,7 @@ fn run_demo(a: &Args) -> Result<()> {
         },
         &sup,
     )?;
-    println!("{}", serde_json::to_string_pretty(&summary)?);
+    crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     eprintln!("[demo] report: {}", out.join("report.html").display());
     if a.check {
         anyhow::ensure!(
@@ -467,6 +468,22 @@ mod tests {
         for bad in ["0", "-3", "many", ""] {
             let e = overrun_fault_after(bad, vm).unwrap_err().to_string();
             assert!(e.contains("--overrun-fault-after"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_timeout_no_duration_holds_is_refused_before_anything_starts() {
+        let d = tempfile::tempdir().unwrap();
+        let out = d.path().join("demo");
+        for bad in ["1e300", "nan", "-5"] {
+            let args = vec![
+                format!("--timeout={bad}"),
+                "--out".to_string(),
+                out.display().to_string(),
+            ];
+            let e = super::run(&args).unwrap_err().to_string();
+            assert!(e.starts_with("--timeout"), "{bad}: {e}");
+            assert!(!out.exists(), "{bad}: the report directory was made first");
         }
     }
 

@@ -214,6 +214,11 @@ pub fn run(args: &[String]) -> Result<()> {
         Some(p) => HardwareMap::load(p)?,
         None => HardwareMap::default_map(),
     };
+    // As rt_control does: the emulator indexes the stack's joint arrays by each drive's joint,
+    // which only a validated map guarantees to be one of JOINT_NAMES (and the DBC of an invalid
+    // map would describe a bus that cannot run).
+    let robot = map.robot().context("robot model of the hardware map")?;
+    map.validate(&robot)?;
     if let Some(path) = &a.write_dbc {
         std::fs::write(path, rt_control::can::dbc::render(&map))
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -411,7 +416,7 @@ pub fn run(args: &[String]) -> Result<()> {
         "faults_injected": injected,
         "faults_not_fired": pending_json,
     });
-    println!("{}", serde_json::to_string_pretty(&summary)?);
+    crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     Ok(())
 }
 
@@ -446,6 +451,34 @@ mod tests {
                 .fault,
             InjectedFault::QuickStop
         );
+    }
+
+    #[test]
+    fn a_map_with_a_drive_on_an_unknown_joint_is_refused_before_any_emulator_runs() {
+        let d = tempfile::tempdir().unwrap();
+        let map = d.path().join("bad.toml");
+        let text = hw_config::map::DEFAULT_MAP_TOML.replacen(
+            "joint = \"neck_2_joint\"",
+            "joint = \"neck_3_joint\"",
+            1,
+        );
+        assert_ne!(text, hw_config::map::DEFAULT_MAP_TOML);
+        std::fs::write(&map, text).unwrap();
+        let dbc = d.path().join("bad.dbc");
+        let m = map.display().to_string();
+        for extra in [
+            vec!["--write-dbc".to_string(), dbc.display().to_string()],
+            vec!["--duration".to_string(), "0.2".to_string()],
+        ] {
+            let mut args = vec!["--map".to_string(), m.clone()];
+            args.extend(extra);
+            let e = run(&args).expect_err("refused").to_string();
+            assert!(
+                e.contains("bad.toml") && e.contains("neck_3_joint") && !e.contains('\n'),
+                "{args:?}: {e}"
+            );
+        }
+        assert!(!dbc.exists());
     }
 
     #[test]

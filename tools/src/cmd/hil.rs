@@ -323,7 +323,7 @@ pub fn run(args: &[String]) -> Result<()> {
     if a.probe {
         match availability() {
             Ok(mode) => {
-                println!("{mode}");
+                crate::outln!("{mode}")?;
                 return Ok(());
             }
             Err(why) => bail!("{why}"),

@@ -62,19 +62,25 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             valid: verdict.is_ok(),
             buses: loads,
         };
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        println!(
+        crate::outln!(
             "map {}  urdf {}  cycle {} us  limit {:.0} % (worst-case bit stuffing)",
             map.origin(),
             urdf_name,
             map.rt.period_us,
             100.0 * MAX_BUS_LOAD
-        );
-        println!(
+        )?;
+        crate::outln!(
             "{:<16} {:<8} {:<14} {:>6} {:>7} {:>8} {:>10}  joints",
-            "bus", "iface", "rate", "drives", "frames", "load %", "unstuffed"
-        );
+            "bus",
+            "iface",
+            "rate",
+            "drives",
+            "frames",
+            "load %",
+            "unstuffed"
+        )?;
         for l in &loads {
             let bus = map.bus(&l.name);
             let rate = match bus {
@@ -86,7 +92,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
                 Some(b) => format!("{}M", f64::from(b.bitrate) / 1e6),
                 None => "?".into(),
             };
-            println!(
+            crate::outln!(
                 "{:<16} {:<8} {:<14} {:>6} {:>7} {:>8.1} {:>10.1}  {}",
                 l.name,
                 l.interface,
@@ -96,16 +102,16 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
                 100.0 * l.load,
                 100.0 * l.load_unstuffed,
                 l.drives.join(",")
-            );
+            )?;
         }
     }
     verdict?;
     if !a.json {
-        println!(
+        crate::outln!(
             "valid: {} drives on {} buses",
             map.drives.len(),
             map.buses.len()
-        );
+        )?;
     }
     Ok(())
 }

@@ -82,7 +82,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
             .map(|row| (0..chain.dof()).map(|c| jac[(row, c)]).collect())
             .collect(),
     };
-    println!("{}", serde_json::to_string(&out)?);
+    crate::outln!("{}", serde_json::to_string(&out)?)?;
     Ok(())
 }
 

@@ -148,7 +148,7 @@ pub fn perceive(a: &Args) -> anyhow::Result<Output> {
 pub fn run(args: &[String]) -> anyhow::Result<()> {
     let a: Args = crate::cli::parse("perceive", args)?;
     let out = perceive(&a)?;
-    println!("{}", serde_json::to_string(&out)?);
+    crate::outln!("{}", serde_json::to_string(&out)?)?;
     Ok(())
 }
 

@@ -8,7 +8,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
+use hw_config::dough::DoughShape;
 use hw_config::map::HardwareMap;
+use hw_config::plate::PlateConfig;
 use planner::lut::Lut;
 use planner::target::{expect_radii, parse_state};
 use planner::{Planner, PlannerConfig};
@@ -59,10 +61,43 @@ pub(crate) fn load_setup(
     Ok((map, cfg))
 }
 
+/// Refuses a start state that is not wholly on the map's plate (every ray tip inside it). The
+/// planner checks only the target against the plate (planner::search::Bounds::check_target): from
+/// a start off the plate no action is reachable, and the plan came out empty with exit 0.
+pub(crate) fn check_start_on_plate(start: &DoughShape, plate: &PlateConfig) -> anyhow::Result<()> {
+    let (hx, hy) = (0.5 * plate.width, 0.5 * plate.height);
+    // `!(a <= b)` so that a NaN (refused earlier by DoughShape::validate) is off the plate too.
+    if let Some(p) = start
+        .boundary()
+        .into_iter()
+        .find(|p| !(p[0].abs() <= hx && p[1].abs() <= hy))
+    {
+        // Metres to the millimetre, and a far-off value (1e300) short rather than in 301 digits.
+        let m = |v: f64| {
+            if v.abs() < 1e6 {
+                format!("{v:.3}")
+            } else {
+                format!("{v:e}")
+            }
+        };
+        anyhow::bail!(
+            "--start: the dough centred at [{}, {}] is not on the {} x {} m plate (its edge \
+             reaches [{}, {}] m; the plate spans +-{hx} x +-{hy} m about its centre)",
+            m(start.center[0]),
+            m(start.center[1]),
+            plate.width,
+            plate.height,
+            m(p[0]),
+            m(p[1])
+        );
+    }
+    Ok(())
+}
+
 /// Entry point: prints [`plan_json`].
 pub fn run(args: &[String]) -> anyhow::Result<()> {
     let out = plan_json(args)?;
-    println!("{}", serde_json::to_string_pretty(&out)?);
+    crate::outln!("{}", serde_json::to_string_pretty(&out)?)?;
     Ok(())
 }
 
@@ -81,6 +116,7 @@ pub fn plan_json(args: &[String]) -> anyhow::Result<serde_json::Value> {
     let n = map.dough.n_radii;
     let start = parse_state(&a.start, n, map.dough.volume, 0.01).context("--start")?;
     expect_radii("--start", &start, n)?;
+    check_start_on_plate(&start, &map.plate)?;
     let target = parse_state(&a.target, n, map.dough.volume, 0.01).context("--target")?;
     let lut = Lut::read(&a.lut)?;
     let planner = Planner::new(lut, &target, &map, cfg)?;
@@ -128,4 +164,52 @@ pub fn plan_json(args: &[String]) -> anyhow::Result<serde_json::Value> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `rodyman plan` from a STATE.json start at `center` with radius `r`, to the shipped target
+    /// and LUT.
+    fn plan_from(center: [f64; 2], r: f64) -> anyhow::Result<serde_json::Value> {
+        let d = tempfile::tempdir().unwrap();
+        let state = d.path().join("start.json");
+        let n = HardwareMap::default_map().dough.n_radii;
+        let s = DoughShape::disk(center, r, n, 0.02);
+        std::fs::write(&state, serde_json::to_string(&s).unwrap()).unwrap();
+        let lut = crate::demo::default_lut_path().unwrap();
+        let args: Vec<String> = [
+            "--lut",
+            &lut.display().to_string(),
+            "--start",
+            &state.display().to_string(),
+            "--target",
+            "circle:0.2",
+            "--max-actions",
+            "1",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        plan_json(&args)
+    }
+
+    #[test]
+    fn a_start_state_off_the_plate_is_refused_naming_the_plate() {
+        for (center, r) in [
+            ([1e300, 0.0], 0.05),
+            ([0.0, 0.14], 0.05),
+            ([-0.3, 0.0], 0.04),
+        ] {
+            let e = plan_from(center, r).unwrap_err().to_string();
+            assert!(
+                e.starts_with("--start:") && e.contains("not on the 0.4 x 0.3 m plate"),
+                "{center:?}: {e}"
+            );
+        }
+        // A start on the plate still plans.
+        let out = plan_from([0.02, -0.01], 0.05).unwrap();
+        assert!(out["actions"].is_array(), "{out}");
+    }
 }

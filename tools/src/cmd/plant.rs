@@ -232,6 +232,18 @@ impl World {
 /// Entry point.
 pub fn run(args: &[String]) -> Result<()> {
     let a: Args = crate::cli::parse("plant", args)?;
+    if let Some(fps) = a.fps {
+        // A NaN or negative rate used to become 0.1 fps without a word.
+        anyhow::ensure!(
+            fps.is_finite() && fps > 0.0,
+            "--fps must be a positive number of frames per second, got {fps}"
+        );
+    }
+    anyhow::ensure!(
+        a.duration.is_finite() && a.duration >= 0.0,
+        "--duration must be a number of seconds >= 0 (0: until SIGTERM), got {}",
+        a.duration
+    );
     // The plant stands in for the physical world, the drive emulator for hardware: on two cores
     // the SPH passes must not take CPU time from the drives' and the stack's processes (a
     // starved drive emulator answered late and rt_control stopped on a feedback timeout).
@@ -305,7 +317,11 @@ pub fn run(args: &[String]) -> Result<()> {
     let robot = ports::subscriber::<RobotState>(&node, service::ROBOT_STATE)?;
     crate::demo::supervisor::install_stop_handler();
 
-    let period = Duration::from_secs_f64(1.0 / a.fps.unwrap_or(map.camera.fps).max(0.1));
+    // The floor (also for a NaN rate in the map) keeps a frame at least every 10 s.
+    let period = crate::cli::duration_arg(
+        "the frame period (1 / fps)",
+        1.0 / a.fps.unwrap_or(map.camera.fps).max(0.1),
+    )?;
     let mut detector = PassDetector::new(0.002, 0.03);
     let mut seq = 0u64;
     let mut dirty = true;
@@ -364,6 +380,19 @@ pub fn run(args: &[String]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rate_or_duration_that_is_not_a_positive_number_is_refused_by_flag() {
+        for (flag, bad) in [
+            ("--fps", "nan"),
+            ("--fps", "-15"),
+            ("--fps", "0"),
+            ("--duration", "nan"),
+        ] {
+            let e = run(&[format!("{flag}={bad}")]).unwrap_err().to_string();
+            assert!(e.starts_with(flag), "{flag} {bad}: {e}");
+        }
+    }
 
     #[test]
     fn a_gap_of_a_particle_between_two_parts_is_closed_and_the_outline_kept() {

@@ -80,7 +80,7 @@ struct Args {
 
 /// Entry point.
 pub fn run(args: &[String]) -> anyhow::Result<()> {
-    println!("{}", serde_json::to_string(&stretch(args)?)?);
+    crate::outln!("{}", serde_json::to_string(&stretch(args)?)?)?;
     Ok(())
 }
 
@@ -102,6 +102,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
     let target = parse_state(&a.target, n, map.dough.volume, 0.01).context("--target")?;
     let start_spec = parse_state(&a.start, n, map.dough.volume, 0.01).context("--start")?;
     expect_radii("--start", &start_spec, n)?;
+    crate::cmd::plan::check_start_on_plate(&start_spec, &map.plate)?;
     let lut = Lut::read(&a.lut)?;
     let mut scn = match &a.plant_scenario {
         Some(p) => Scenario::from_file(p)?,

@@ -283,7 +283,7 @@ pub fn run(args: &[String]) -> Result<()> {
     }
     let p = plan(&a)?;
     if a.dry_run {
-        println!("{}", serde_json::to_string_pretty(&p)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&p)?)?;
         return Ok(());
     }
     anyhow::ensure!(!p.refused, "{}", refusal(&p.checks));
@@ -419,7 +419,7 @@ fn run_up(a: &Args, p: &UpPlan) -> Result<()> {
         "missed_deadlines_last_window": monitor.missed_deadlines(),
         "logs": a.out.join("logs"),
     });
-    println!("{}", serde_json::to_string_pretty(&summary)?);
+    crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     Ok(())
 }
 
@@ -448,6 +448,8 @@ mod tests {
                     &format!("sys/class/net/{}/tx_queue_len", b.interface),
                     "1000\n",
                 );
+                let mtu = if b.fd { "72\n" } else { "16\n" };
+                w(&format!("sys/class/net/{}/mtu", b.interface), mtu);
             }
         }
         d

@@ -245,7 +245,7 @@ fn run() -> Result<i32> {
         "drives": drives,
         "buses": buses,
     });
-    println!("{}", serde_json::to_string_pretty(&report)?);
+    tools::outln!("{}", serde_json::to_string_pretty(&report)?)?;
     Ok(if failed.is_some() {
         2
     } else if stopped_on_fault {
