@@ -436,6 +436,20 @@ impl HardwareMap {
         )
     }
 
+    /// The map at `path`, or the embedded one when `None`, checked against its robot model:
+    /// what every command that drives, simulates or plans for the robot starts from, so that a
+    /// bad value is refused by its key and line before anything runs (a negative stop
+    /// deceleration, a drive on an unknown joint) instead of surfacing later as a wrong motion
+    /// or an index out of bounds.
+    pub fn load_validated(path: Option<&Path>) -> Result<Self, ConfigError> {
+        let map = match path {
+            Some(p) => Self::load(p)?,
+            None => Self::default_map(),
+        };
+        map.validate(&map.robot()?)?;
+        Ok(map)
+    }
+
     fn parse(text: &str, origin: &str, dir: Option<PathBuf>) -> Result<Self, ConfigError> {
         let mut map: HardwareMap = toml::from_str(text).map_err(|e: toml::de::Error| {
             let line = e

@@ -599,3 +599,26 @@ fn a_drive_on_a_urdf_joint_outside_the_stacks_joint_names_is_refused() {
         "{e}"
     );
 }
+
+#[test]
+fn load_validated_refuses_a_map_that_parses_but_is_invalid_and_takes_the_default_as_is() {
+    use hw_config::map::HardwareMap;
+    assert!(HardwareMap::load_validated(None).is_ok());
+    let dir = std::env::temp_dir().join(format!("rodyman_load_validated_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("map.toml");
+    let mut text = HardwareMap::default_map().to_toml_string();
+    // Parses (a number where a number goes) but brakes backwards: refused by key, not loaded.
+    let key = "stop_deceleration = ";
+    let at = text.find(key).expect("the map has rt.stop_deceleration");
+    let end = at + text[at..].find('\n').unwrap();
+    text.replace_range(at..end, "stop_deceleration = -5.0");
+    std::fs::write(&path, &text).unwrap();
+    assert!(HardwareMap::load(&path).is_ok(), "it parses");
+    let e = HardwareMap::load_validated(Some(&path))
+        .unwrap_err()
+        .to_string();
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(e.contains("stop_deceleration"), "{e}");
+    assert!(e.contains("map.toml"), "the file is named: {e}");
+}

@@ -652,10 +652,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
     // Checked first: a bad value is refused before the LUT is read or a port opened.
     let timeout = timeout_from_secs(a.timeout_s)?;
     let beam = a.beam;
-    let map = match &a.map {
-        Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
-        None => HardwareMap::default_map(),
-    };
+    let map = HardwareMap::load_validated(a.map.as_deref()).context("hardware map")?;
     let mut cfg = match &a.config {
         Some(p) => PlannerConfig::load(p)?,
         None => PlannerConfig::default(),

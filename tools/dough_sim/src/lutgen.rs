@@ -17,9 +17,12 @@
 //!
 //! Checkpoint. Every finished transition is appended as one JSON line (floats as their IEEE bits,
 //! so a resumed run is bit-identical to an uninterrupted one) to the checkpoint file, after a
-//! header line naming the scenario; a run finds the transitions already there and skips them. A
-//! torn last line (the process killed mid-write) is dropped; a checkpoint of another scenario or
-//! shard split is refused.
+//! header line naming the scenario, the number of states and the shard split; a run finds the
+//! transitions already there and skips them. A torn last line (the process killed mid-write) is
+//! dropped; a checkpoint of another scenario, state count or shard split is refused
+//! ([`LutgenError::Checkpoint`] says which and how to go on): with `seeds_after_expansion` the
+//! state count moves states (2 states: the ball and the seed; 3: the ball, an expanded state,
+//! the seed), so a checkpoint's "state 1" may be another state than this run's.
 //!
 //! Extending a table. A scenario that differs from a table's only by more states and appended
 //! seeds ([`check_extension`]) keeps the table's states in their places when the seeds come after
@@ -235,6 +238,65 @@ pub struct Progress {
     pub discovering: bool,
 }
 
+/// When a run whose progress goes to a log (stderr not a terminal, so no progress bar) prints a
+/// line: after every [`ProgressLog::EVERY`] transitions simulated or [`ProgressLog::INTERVAL`]
+/// after the last line, whichever comes first, and at the end of the shard. Every tenth of a
+/// shard, as before, was hours between lines at the default resolution. Transitions read from
+/// a checkpoint or an extended table do not count (a resumed run replays hundreds at once); the
+/// minute does. A report comes after each transition, so a single transition longer than the
+/// interval gives one line when it ends.
+#[derive(Debug, Clone)]
+pub struct ProgressLog {
+    every: usize,
+    interval: std::time::Duration,
+    last_simulated: usize,
+    last_at: std::time::Instant,
+    discovering: Option<bool>,
+}
+
+impl ProgressLog {
+    /// Transitions simulated between lines at most.
+    pub const EVERY: usize = 10;
+    /// Time between lines at most (as long as transitions end within it).
+    pub const INTERVAL: std::time::Duration = std::time::Duration::from_secs(60);
+
+    /// A log with the default spacing of lines, its clock started at `now`.
+    pub fn new(now: std::time::Instant) -> ProgressLog {
+        ProgressLog::with(Self::EVERY, Self::INTERVAL, now)
+    }
+
+    /// A log with a line every `every` transitions simulated or `interval`.
+    pub fn with(
+        every: usize,
+        interval: std::time::Duration,
+        now: std::time::Instant,
+    ) -> ProgressLog {
+        ProgressLog {
+            every: every.max(1),
+            interval,
+            last_simulated: 0,
+            last_at: now,
+            discovering: None,
+        }
+    }
+
+    /// Whether the report `p`, arriving at `now`, is to be printed (and, if so, counts as the
+    /// last line printed).
+    pub fn due(&mut self, p: &Progress, now: std::time::Instant) -> bool {
+        let first_of_phase = self.discovering != Some(p.discovering);
+        self.discovering = Some(p.discovering);
+        let due = first_of_phase
+            || p.simulated >= self.last_simulated + self.every
+            || now.saturating_duration_since(self.last_at) >= self.interval
+            || (!p.discovering && p.done == p.total);
+        if due {
+            self.last_simulated = p.simulated;
+            self.last_at = now;
+        }
+        due
+    }
+}
+
 /// The action of index `a` of the scenario's grid, in the local frame.
 pub fn action_of(scn: &Scenario, a: usize) -> Action {
     let na = scn.lut.angles_deg.len();
@@ -292,18 +354,82 @@ fn unbits(v: &serde_json::Value) -> Option<Vec<f64>> {
         .collect()
 }
 
-fn header_line(scn: &Scenario) -> String {
-    serde_json::json!({"rodyman_lutgen_checkpoint": 1, "scenario": scn.to_toml()}).to_string()
+/// Version of the checkpoint header: 2 adds the state count and the shard split to version 1's
+/// scenario.
+const CHECKPOINT_VERSION: u64 = 2;
+
+fn header_line(scn: &Scenario, n_states: usize, spec: ShardSpec) -> String {
+    serde_json::json!({
+        "rodyman_lutgen_checkpoint": CHECKPOINT_VERSION,
+        "scenario": scn.to_toml(),
+        "states": n_states,
+        "shards": spec.shards,
+        "shard": spec.shard,
+    })
+    .to_string()
+}
+
+/// Why a checkpoint's header line is not this run's (`None`: it is), with what to do.
+fn header_mismatch(text: &str, scn: &Scenario, n_states: usize, spec: ShardSpec) -> Option<String> {
+    let how =
+        "delete the checkpoint to start afresh, or rerun with the options it was written with";
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(text) else {
+        return Some(format!("its first line is not a checkpoint header ({how})"));
+    };
+    let version = v.get("rodyman_lutgen_checkpoint").and_then(|x| x.as_u64());
+    if version != Some(CHECKPOINT_VERSION) {
+        return Some(match version {
+            Some(1) => "was written by an older generator, whose header does not record the state \
+                 count and the shard split it was made for, so its transitions cannot be \
+                 checked against this run's: delete it (or rerun it with the generator that \
+                 wrote it)"
+                .to_string(),
+            other => format!(
+                "has header version {other:?}, this generator writes {CHECKPOINT_VERSION} ({how})"
+            ),
+        });
+    }
+    if v.get("scenario").and_then(|x| x.as_str()) != Some(scn.to_toml().as_str()) {
+        return Some(
+            "was written for another scenario (delete it or use the same scenario)".to_string(),
+        );
+    }
+    let field = |k: &str| v.get(k).and_then(|x| x.as_u64()).map(|x| x as usize);
+    if field("states") != Some(n_states) {
+        return Some(format!(
+            "was written for {} states, this run asks for {n_states} (--states): the state \
+             indices need not mean the same states (seeds after the expansion move them); \
+             {how}, here --states {0}",
+            field("states").map_or("an unknown number of".to_string(), |n| n.to_string()),
+        ));
+    }
+    let (shards, shard) = (field("shards"), field("shard"));
+    if (shards, shard) != (Some(spec.shards), Some(spec.shard)) {
+        let theirs = match (shards, shard) {
+            (Some(n), Some(i)) => format!("shard {i} of {n}"),
+            _ => "an unknown shard split".to_string(),
+        };
+        return Some(format!(
+            "was written for {theirs}, this run is shard {} of {}: {how} (--shards, --shard)",
+            spec.shard, spec.shards
+        ));
+    }
+    None
 }
 
 impl Checkpoint {
-    fn open(path: &Path, scn: &Scenario) -> Result<Checkpoint, LutgenError> {
+    fn open(
+        path: &Path,
+        scn: &Scenario,
+        n_states: usize,
+        spec: ShardSpec,
+    ) -> Result<Checkpoint, LutgenError> {
         let ps = path.display().to_string();
         let err = |m: String| LutgenError::Checkpoint {
             path: ps.clone(),
             message: m,
         };
-        let header = header_line(scn);
+        let header = header_line(scn, n_states, spec);
         let mut done = BTreeMap::new();
         let mut diverged = BTreeMap::new();
         let mut valid_len = 0u64;
@@ -325,10 +451,10 @@ impl Checkpoint {
                 let text = line.trim_end();
                 if first {
                     if text != header {
-                        return Err(err(
-                            "was written for another scenario (delete it or use the same scenario)"
-                                .into(),
-                        ));
+                        let why = header_mismatch(text, scn, n_states, spec).unwrap_or_else(|| {
+                            "has a header in another layout (delete it to start afresh)".into()
+                        });
+                        return Err(err(why));
                     }
                     first = false;
                 } else if let Some(e) = parse_entry(text) {
@@ -467,7 +593,7 @@ pub fn run_shard_extending(
         action: 0,
         source: e.into(),
     })?;
-    let mut ck = Checkpoint::open(checkpoint, scn)?;
+    let mut ck = Checkpoint::open(checkpoint, scn, n_states, spec)?;
     let na = scn.lut.heights_m.len() * scn.lut.angles_deg.len();
     let mut simulated = 0usize;
     let run = |ck: &mut Checkpoint,
@@ -691,6 +817,45 @@ mod tests {
     }
 
     #[test]
+    fn a_log_gets_a_line_every_ten_passes_or_every_minute_whichever_first() {
+        use std::time::{Duration, Instant};
+        let t0 = Instant::now();
+        let at = |s: u64| t0 + Duration::from_secs(s);
+        let report = |done: usize, simulated: usize| Progress {
+            done,
+            total: 5000,
+            simulated,
+            to_simulate: 5000 - simulated,
+            discovering: false,
+        };
+        // Fast passes (1 s each): a line at the first report, then every 10 simulated ones,
+        // not every 500 (a tenth of the shard).
+        let mut log = ProgressLog::new(t0);
+        let lines: Vec<usize> = (1..=35)
+            .filter(|&k| log.due(&report(k, k), at(k as u64)))
+            .collect();
+        assert_eq!(lines, vec![1, 11, 21, 31]);
+        // Slow passes (40 s each): the minute comes first.
+        let mut log = ProgressLog::new(t0);
+        let lines: Vec<usize> = (1..=6)
+            .filter(|&k| log.due(&report(k, k), at(40 * k as u64)))
+            .collect();
+        assert_eq!(lines, vec![1, 3, 5]);
+        // A checkpoint replayed at once (nothing simulated) gives no line per ten, but the end
+        // of the shard does.
+        let mut log = ProgressLog::new(t0);
+        let replay: Vec<usize> = (1..=5000).filter(|&k| log.due(&report(k, 0), t0)).collect();
+        assert_eq!(replay, vec![1, 5000]);
+        // The discovery's reports start a phase of their own.
+        let mut log = ProgressLog::new(t0);
+        let mut d = report(1, 1);
+        d.discovering = true;
+        assert!(log.due(&d, t0));
+        assert!(log.due(&report(2, 2), t0));
+        assert!(!log.due(&report(3, 3), t0));
+    }
+
+    #[test]
     fn a_bad_shard_split_is_refused() {
         for (shards, shard) in [(0, 0), (2, 2)] {
             assert!(matches!(
@@ -752,6 +917,80 @@ mod tests {
         other.pin.speed = 0.2;
         let e = run_shard(&other, spec, 2, &ck, &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("another scenario"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_checkpoint_of_another_state_count_or_shard_split_is_refused_saying_how_to_go_on() {
+        use hw_config::dough::DoughShape;
+        // The reviewer's case: a seed after the expansion. With 2 states the seed is state 1;
+        // with 3, state 1 is the first expansion result and the seed state 2, so resuming the
+        // 2-state checkpoint with 3 states took the seed's passes for the expanded state's.
+        let mut scn = tiny();
+        scn.lut.min_similarity = 0.005;
+        let sheet = DoughShape::ellipse([0.03, -0.02], 0.05, 0.03, 0.7, scn.n_radii, 0.008);
+        scn.lut.seeds = vec![sheet];
+        scn.lut.seeds_after_expansion = true;
+        let dir = tempfile_dir("ck_states");
+        let ck = dir.join("c.ckpt");
+        // Shard 0 of 8: transition (0, 0) only; 2 states need no expansion pass.
+        let spec = ShardSpec {
+            shards: 8,
+            shard: 0,
+        };
+        let two = run_shard(&scn, spec, 2, &ck, &mut |_| {}).unwrap();
+        assert_eq!(two.simulated, 1);
+        let header = std::fs::read_to_string(&ck).unwrap();
+        let bytes = header.len();
+        let e = run_shard(&scn, spec, 3, &ck, &mut |_| {}).unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, LutgenError::Checkpoint { .. }), "{msg}");
+        assert!(
+            msg.contains("written for 2 states, this run asks for 3")
+                && msg.contains("delete the checkpoint")
+                && msg.contains("--states 2")
+                && msg.contains("c.ckpt"),
+            "{msg}"
+        );
+        // Another shard split of the same states is refused too.
+        for other in [
+            ShardSpec {
+                shards: 4,
+                shard: 0,
+            },
+            ShardSpec {
+                shards: 8,
+                shard: 1,
+            },
+        ] {
+            let msg = run_shard(&scn, other, 2, &ck, &mut |_| {})
+                .unwrap_err()
+                .to_string();
+            assert!(
+                msg.contains("written for shard 0 of 8")
+                    && msg.contains(&format!(
+                        "this run is shard {} of {}",
+                        other.shard, other.shards
+                    ))
+                    && msg.contains("delete the checkpoint"),
+                "{msg}"
+            );
+        }
+        // A refused run leaves the checkpoint as it was, and the same options resume it.
+        assert_eq!(std::fs::read_to_string(&ck).unwrap().len(), bytes);
+        let again = run_shard(&scn, spec, 2, &ck, &mut |_| {}).unwrap();
+        assert_eq!((again.simulated, again.entries), (0, two.entries));
+        // A checkpoint of the version-1 layout (scenario only) cannot be checked: refused.
+        let old = dir.join("old.ckpt");
+        let v1 = serde_json::json!({"rodyman_lutgen_checkpoint": 1, "scenario": scn.to_toml()});
+        std::fs::write(&old, format!("{v1}\n")).unwrap();
+        let msg = run_shard(&scn, spec, 2, &old, &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("older generator") && msg.contains("delete it"),
+            "{msg}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -46,6 +46,16 @@ impl From<SolverError> for ScenarioError {
     }
 }
 
+/// Speeds of the pin accepted, m/s: a robot's pass (the chapter's 0.2 m/s) and the slow pins
+/// the divergence tests use (1 mm/s), not a pin creeping for ever.
+pub const PIN_SPEED_RANGE: [f64; 2] = [1e-3, 10.0];
+/// Longest rest after a pass accepted, s (the chapter's 0.25 s; a minute is 7500 longest steps).
+pub const REST_TIME_MAX: f64 = 60.0;
+/// Largest pin radius accepted, m (the robot's is 25 mm).
+pub const PIN_RADIUS_MAX: f64 = 0.5;
+/// Largest pin clearance accepted, m (5 mm by default).
+pub const PIN_MARGIN_MAX: f64 = 0.1;
+
 /// How the dough starts.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "shape", rename_all = "snake_case", deny_unknown_fields)]
@@ -265,31 +275,69 @@ impl Scenario {
         toml::to_string(self).unwrap_or_default()
     }
 
-    /// Checks ranges.
+    /// Checks every number: finite, and in its range (named by its key in errors). What a
+    /// transition cannot finish with (a pin creeping at 1e-9 m/s, a rest of 1e9 s, a NaN angle
+    /// that never lets a pass end) and a resolution that cannot be allocated are refused here,
+    /// before anything runs.
     pub fn validate(&self) -> Result<(), ScenarioError> {
         self.solver.validate()?;
         let bad = |m: String| Err(ScenarioError::Invalid(m));
+        match &self.dough {
+            InitialShape::Ball { volume } => {
+                if !(volume.is_finite() && *volume > 0.0) {
+                    return bad(format!(
+                        "dough.volume = {volume} m^3 must be finite and > 0"
+                    ));
+                }
+            }
+            InitialShape::Disk { radius, thickness } => {
+                for (name, x) in [("dough.radius", radius), ("dough.thickness", thickness)] {
+                    if !(x.is_finite() && *x > 0.0) {
+                        return bad(format!("{name} = {x} m must be finite and > 0"));
+                    }
+                }
+            }
+            InitialShape::State { state } => {
+                state
+                    .validate()
+                    .map_err(|e| ScenarioError::Invalid(format!("dough.state: {e}")))?;
+            }
+        }
         let v = self.dough.volume();
         if !(v.is_finite() && v > 0.0) {
             return bad(format!("dough volume {v} m^3 is not positive"));
         }
-        if let InitialShape::State { state } = &self.dough {
-            state
-                .validate()
-                .map_err(|e| ScenarioError::Invalid(format!("dough.state: {e}")))?;
-        }
+        crate::transition::particle_estimate(&self.dough, self.solver.spacing()).map_err(|e| {
+            ScenarioError::Invalid(format!(
+                "solver.particle_radius = {} m: {e}",
+                self.solver.particle_radius
+            ))
+        })?;
         let p = &self.pin;
-        for (name, x) in [
-            ("pin.radius", p.radius),
-            ("pin.speed", p.speed),
-            ("pin.margin", p.margin),
+        for (name, x, lo, hi, unit) in [
+            ("pin.radius", p.radius, 0.0, PIN_RADIUS_MAX, "m"),
+            (
+                "pin.speed",
+                p.speed,
+                PIN_SPEED_RANGE[0],
+                PIN_SPEED_RANGE[1],
+                "m/s",
+            ),
+            ("pin.margin", p.margin, 0.0, PIN_MARGIN_MAX, "m"),
         ] {
-            if !(x.is_finite() && x > 0.0) {
-                return bad(format!("{name} = {x} must be > 0"));
+            // The lower bounds are exclusive for the lengths, inclusive for the speed.
+            let above = if lo == 0.0 { x > lo } else { x >= lo };
+            if !(x.is_finite() && above && x <= hi) {
+                return bad(format!(
+                    "{name} = {x} {unit} must be > 0 and in {lo}..={hi} {unit}"
+                ));
             }
         }
-        if !(p.rest_time.is_finite() && p.rest_time >= 0.0) {
-            return bad(format!("pin.rest_time = {} must be >= 0", p.rest_time));
+        if !(p.rest_time.is_finite() && (0.0..=REST_TIME_MAX).contains(&p.rest_time)) {
+            return bad(format!(
+                "pin.rest_time = {} s must be >= 0 and <= {REST_TIME_MAX} s",
+                p.rest_time
+            ));
         }
         if !self.lattice_turn_deg.is_finite() {
             return bad(format!(
@@ -306,6 +354,17 @@ impl Scenario {
         }
         if l.heights_m.iter().any(|h| !(h.is_finite() && *h > 0.0)) {
             return bad(format!("lut.heights_m {:?} must be > 0", l.heights_m));
+        }
+        if l.angles_deg.iter().any(|a| !a.is_finite()) {
+            return bad(format!("lut.angles_deg {:?} must be finite", l.angles_deg));
+        }
+        for (k, [h, a]) in l.expansion.iter().enumerate() {
+            if !(h.is_finite() && *h > 0.0 && a.is_finite()) {
+                return bad(format!(
+                    "lut.expansion[{k}] = [{h}, {a}]: the height must be finite and > 0 m, the \
+                     angle finite"
+                ));
+            }
         }
         if l.lattice_turns_deg.iter().any(|t| !t.is_finite()) {
             return bad(format!(
@@ -336,6 +395,8 @@ impl Scenario {
                     "lut.seeds[{k}]: radii and thickness must be finite and > 0"
                 ));
             }
+            seed.validate()
+                .map_err(|e| ScenarioError::Invalid(format!("lut.seeds[{k}]: {e}")))?;
         }
         Ok(())
     }
@@ -465,6 +526,63 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("/nonexistent/x.toml"), "{e}");
+    }
+
+    #[test]
+    fn every_number_is_checked_when_loading_naming_its_key() {
+        let refused = |text: &str, key: &str| {
+            let e = Scenario::from_toml_str(text, "t")
+                .expect_err(text)
+                .to_string();
+            assert!(e.contains(key), "{text:?}: {e}");
+            e
+        };
+        // A NaN angle would never let a pass end (transition.rs's loop waits for the distance
+        // left to be <= 1e-9).
+        refused("[lut]\nangles_deg = [0.0, nan]\n", "lut.angles_deg");
+        refused("[lut]\nangles_deg = [inf]\n", "lut.angles_deg");
+        refused("[lut]\nexpansion = [[0.008, nan]]\n", "lut.expansion[0]");
+        refused(
+            "[lut]\nexpansion = [[0.008, 0.0], [-0.01, 90.0]]\n",
+            "lut.expansion[1]",
+        );
+        // A pin creeping or resting for ever.
+        refused("[pin]\nspeed = 1e-9\n", "pin.speed");
+        refused("[pin]\nspeed = nan\n", "pin.speed");
+        refused("[pin]\nrest_time = 1e9\n", "pin.rest_time");
+        refused("[pin]\nrest_time = nan\n", "pin.rest_time");
+        refused("[pin]\nradius = 1e6\n", "pin.radius");
+        refused("[pin]\nmargin = inf\n", "pin.margin");
+        // A disk of negative radius and thickness has a positive volume: each is checked.
+        refused(
+            "[dough]\nshape = \"disk\"\nradius = -0.1\nthickness = -0.01\n",
+            "dough.radius",
+        );
+        refused("[dough]\nshape = \"ball\"\nvolume = nan\n", "dough.volume");
+        // A resolution that cannot be allocated, or that overflows the lattice's indices.
+        let e = refused(
+            "[solver]\nparticle_radius = 2e-4\n",
+            "solver.particle_radius",
+        );
+        assert!(
+            e.contains("4.688e6 particles") && e.contains("limit of 2000000"),
+            "{e}"
+        );
+        refused(
+            "[solver]\nparticle_radius = 1e-300\n",
+            "solver.particle_radius",
+        );
+        refused("[solver]\ncfl = 5.0\n", "cfl");
+        // A seed placed off at infinity.
+        let seed = "n_radii = 3\n[[lut.seeds]]\ncenter = [nan, 0.0]\ntheta = 0.0\n\
+                    thickness = 0.01\nradii = [0.05, 0.05, 0.05]\n";
+        refused(seed, "lut.seeds[0]");
+        // The range ends themselves are accepted (the divergence tests run a pin at 1 mm/s).
+        let edge = format!(
+            "[pin]\nspeed = {}\nrest_time = {REST_TIME_MAX}\n",
+            PIN_SPEED_RANGE[0]
+        );
+        Scenario::from_toml_str(&edge, "t").unwrap();
     }
 
     #[test]

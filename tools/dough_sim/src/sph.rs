@@ -35,6 +35,17 @@ const MAX_WALLS: usize = 3;
 /// Chunk of the fixed-order reductions.
 const CHUNK: usize = 1024;
 
+/// Most particles a simulation takes. A particle costs about 3.8 kB of solver state (its
+/// neighbour list of [`MAX_NEIGHBOURS`] indices, kernel gradients and Laplacian weights, 3.5 kB,
+/// plus positions, velocities, pressures and wall contacts) and some 0.5 kB more of per-step
+/// temporaries, so 2 million take about 9 GB: comfortable on a 24 GB machine, and 100 times the
+/// chapter's 1.25 mm ball (19 200 particles). 0.2 mm particles (4.7 million for the 300 cm^3
+/// dough) asked for 10.8 GB in one allocation and aborted.
+pub const MAX_PARTICLES: usize = 2_000_000;
+
+/// Approximate solver memory per particle, bytes (see [`MAX_PARTICLES`]).
+pub const BYTES_PER_PARTICLE: usize = 4300;
+
 /// Physical and numerical parameters of the solver (SI units).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -126,6 +137,19 @@ pub enum SolverError {
     /// No particles.
     #[error("the dough has no particles (shape smaller than one particle?)")]
     NoParticles,
+    /// More particles than [`MAX_PARTICLES`], refused before anything is allocated.
+    #[error(
+        "{what}: more than the limit of {limit} particles (about {BYTES_PER_PARTICLE} bytes of \
+         solver memory each); use larger particles"
+    )]
+    TooManyParticles {
+        /// Which input and value (e.g. the spacing and the dough volume).
+        what: String,
+        /// Estimated particle count (volume / spacing^3; may be infinite).
+        estimate: f64,
+        /// [`MAX_PARTICLES`].
+        limit: usize,
+    },
     /// The state diverged (NaN or particles flying off).
     #[error("the simulation diverged at t = {time:.4} s ({what})")]
     Diverged {
@@ -208,6 +232,13 @@ impl SolverParams {
         pos("bingham_epsilon", self.bingham_epsilon)?;
         nonneg("gravity", self.gravity)?;
         pos("cfl", self.cfl)?;
+        if self.cfl > 1.0 {
+            return Err(SolverError::BadParam {
+                name: "cfl",
+                value: self.cfl,
+                why: "<= 1: a particle may not cross more than a spacing per step",
+            });
+        }
         pos("dt_min", self.dt_min)?;
         pos("dt_max", self.dt_max)?;
         pos("pressure_tolerance", self.pressure_tolerance)?;
@@ -317,6 +348,14 @@ impl Wall {
             Wall::Cylinder {
                 center, velocity, ..
             } => *center += *velocity * dt,
+        }
+    }
+
+    /// Speed at which the wall's surface moves (its translation; a cylinder's spin moves its
+    /// points along the surface, not the surface).
+    pub fn translation_speed(&self) -> f64 {
+        match self {
+            Wall::Plane { velocity, .. } | Wall::Cylinder { velocity, .. } => velocity.norm(),
         }
     }
 
@@ -443,6 +482,13 @@ impl Sim {
             return Err(SolverError::NoParticles);
         }
         let n = positions.len();
+        if n > MAX_PARTICLES {
+            return Err(SolverError::TooManyParticles {
+                what: format!("a dough of {n} particles"),
+                estimate: n as f64,
+                limit: MAX_PARTICLES,
+            });
+        }
         let h = 2.0 * params.spacing();
         let kernel = CubicKernel::new(h);
         let tables = WallTables::new(&kernel);
@@ -788,6 +834,14 @@ impl Sim {
     /// Time step for the current velocities (CFL on the particles and on the wall velocities
     /// where particles touch a wall: the top of a rolling pin moves at twice its speed but never
     /// touches the dough, so it must not shrink the step), within the bounds.
+    ///
+    /// A wall not yet touching the dough counts too when it could reach it within one longest
+    /// step: when any particle is closer than the support plus the wall's travel in `dt_max`,
+    /// the wall's translation speed (what moves its surface; a spin does not) enters the CFL
+    /// bound, so the wall moves at most `cfl` spacings per step while near (under half the
+    /// support), and a wall further off cannot reach the support in one step. Counting only the
+    /// walls within the support let a pin faster than `support / dt_max` jump into the dough
+    /// before contact was seen.
     pub fn next_dt(&self) -> f64 {
         let vmax = self
             .v
@@ -801,7 +855,24 @@ impl Sim {
             .zip(&self.hit_count)
             .flat_map(|(h, &c)| h[..c as usize].iter().map(|h| h.v.norm()))
             .fold(0.0, f64::max);
-        let vm = vmax.max(wmax);
+        let approach = self
+            .walls
+            .iter()
+            .map(|w| {
+                let speed = w.translation_speed();
+                if speed == 0.0 {
+                    return 0.0;
+                }
+                let reach = self.kernel.h + speed * self.params.dt_max;
+                let near = self.x.par_iter().any(|x| w.query(x).0 < reach);
+                if near {
+                    speed
+                } else {
+                    0.0
+                }
+            })
+            .fold(0.0, f64::max);
+        let vm = vmax.max(wmax).max(approach);
         let dt = if vm > 0.0 {
             self.params.cfl * self.params.spacing() / vm
         } else {
@@ -1379,6 +1450,109 @@ mod tests {
     }
 
     #[test]
+    fn the_colour_volume_sees_a_lattice_compressed_or_expanded_by_its_geometry() {
+        // Theory: the same particles (same mass) spread by a factor k along each axis fill k^3
+        // the volume. The colour field is a kernel sum evaluated at voxels, not at particles,
+        // and its c = 1/2 level is drawn from where the particles are: an estimate of the volume
+        // from geometry, not from the densities IISPH drives to rho0. It is a biased one: the
+        // level is at a fixed colour, so on a compressed body (interior colour 1/k^3) it lies
+        // further out than the body's edge, by a share of the kernel's surface layer; the
+        // estimate sees 1 - O(h A / V) of a compression (0.8 for this block, less for a thinner
+        // one), and a face aligned with the voxels moves in voxel steps.
+        let params = two_mm();
+        let s = params.spacing();
+        let body = block(&params, 20, 20, 10);
+        let vol = body.len() as f64 * s * s * s;
+        let mass = vol * params.density;
+        let at_rest = Sim::new(params.clone(), body.clone(), mass, vec![plate()]).unwrap();
+        let v0 = at_rest.colour_volume(0.25 * s);
+        assert!(
+            (v0 / vol - 1.0).abs() < 0.005,
+            "lattice block {v0} vs {vol}"
+        );
+        for k in [0.97, 0.98, 1.02, 1.03] {
+            let moved: Vec<V3> = body.iter().map(|x| x * k).collect();
+            let sim = Sim::new(params.clone(), moved, mass, vec![plate()]).unwrap();
+            let seen = sim.colour_volume(0.25 * s) / v0 - 1.0;
+            let theory = f64::powi(k, 3) - 1.0;
+            let share = seen / theory;
+            assert!(
+                (0.7..=1.0).contains(&share),
+                "spread x {k}: colour volume {seen:+.4}, geometry {theory:+.4}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_fast_pin_coming_down_from_beyond_the_support_does_not_jump_into_the_dough() {
+        // The pin comes down at 2 m/s from 1.5 supports above the block: 16 mm in a longest step
+        // of 8 ms, twice its gap. No particle touches it yet, so the particles' CFL bound is
+        // nothing (all at rest); the step must still keep the pin's travel to a CFL fraction of
+        // a spacing, or it lands 4 mm deep in the dough before any contact is computed.
+        let params = two_mm();
+        let s = params.spacing();
+        let pos = block(&params, 10, 10, 4);
+        let top = pos.iter().fold(0.0f64, |m, p| m.max(p.z));
+        let vol = pos.len() as f64 * s * s * s;
+        let (radius, u) = (0.025, 2.0);
+        let pin_at = |gap: f64| Wall::Cylinder {
+            center: V3::new(0.0, 0.0, top + gap + radius),
+            axis: V3::new(0.0, 1.0, 0.0),
+            radius,
+            velocity: V3::new(0.0, 0.0, -u),
+            spin: 0.0,
+        };
+        let mut sim = Sim::new(
+            params.clone(),
+            pos.clone(),
+            vol * params.density,
+            vec![plate(), pin_at(1.5 * 2.0 * s)],
+        )
+        .unwrap();
+        let h = sim.support();
+        assert!(1.5 * h < u * params.dt_max, "the case needs u dt_max > gap");
+        let dt = sim.step().unwrap();
+        assert!(
+            u * dt <= params.cfl * s * (1.0 + 1e-12),
+            "the pin moved {} m in one step",
+            u * dt
+        );
+        let deepest = sim
+            .x
+            .iter()
+            .map(|x| sim.walls[1].query(x).0)
+            .fold(f64::INFINITY, f64::min);
+        assert!(deepest > 0.0, "a particle {} m inside the pin", -deepest);
+        // Out of reach (further than the support plus a longest step's travel) it does not
+        // shorten the step.
+        let far = Sim::new(
+            params.clone(),
+            pos,
+            vol * params.density,
+            vec![plate(), pin_at(h + 1.1 * u * params.dt_max)],
+        )
+        .unwrap();
+        assert_eq!(far.next_dt(), params.dt_max);
+    }
+
+    #[test]
+    fn more_particles_than_the_limit_are_refused_before_the_solver_allocates() {
+        let n = MAX_PARTICLES + 1;
+        let pos = vec![V3::new(0.0, 0.0, 0.01); n];
+        match Sim::new(two_mm(), pos, 1.0, vec![plate()]) {
+            Err(SolverError::TooManyParticles {
+                estimate, limit, ..
+            }) => {
+                assert_eq!((estimate, limit), (n as f64, MAX_PARTICLES));
+            }
+            other => panic!(
+                "expected TooManyParticles, got {:?}",
+                other.map(|s| s.len())
+            ),
+        }
+    }
+
+    #[test]
     fn a_stray_particle_far_off_leaves_the_colour_volume_as_it_was() {
         let params = two_mm();
         let s = params.spacing();
@@ -1514,6 +1688,7 @@ mod tests {
         .with_coupling();
         let s = params.spacing();
         let (mut sim, vol) = block_on_plate(&params, 12, 12, 6);
+        let colour_start = sim.colour_volume(0.25 * s);
         let eps = 0.5;
         let centre = V3::new(0.0, 0.0, 3.0 * s);
         sim.v = sim.x.iter().map(|x| (x - centre) * eps).collect();
@@ -1521,8 +1696,22 @@ mod tests {
             sim.step().unwrap();
         }
         let v = sim.median_density_volume();
-        eprintln!("dilatation: volume x {:.4}", v / vol);
+        let colour = sim.colour_volume(0.25 * s) / colour_start;
+        eprintln!(
+            "dilatation: volume x {:.4}, colour-field volume x {colour:.4}",
+            v / vol
+        );
         assert!(sim.stats.stokes_iterations > 0);
+        // The same from geometry (the colour field, independent of the densities the pressure
+        // solve works on): x 1.002 here, x 1.013 with the split solve, which this refuses. On a
+        // block this small, with faces still near the lattice's moving in voxel steps, the
+        // estimate sees only part of a uniform change (0.14 to 0.7 of a 1-2 % spread of this
+        // lattice; the test above has a larger block), so this checks that the body did not
+        // open up unseen by the densities; it is not a second 1 % judgement.
+        assert!(
+            (colour - 1.0).abs() < 0.01,
+            "colour-field volume x {colour}"
+        );
         // Unresisted, it would grow by exp(3 eps t) - 1 = 16 %; the plate's friction and the
         // surface slow it, and with the pressure clamped at zero it still opened by 3.3 %.
         assert!((v / vol - 1.0).abs() < 0.01, "volume {v} vs {vol}");

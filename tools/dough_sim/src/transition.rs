@@ -14,7 +14,7 @@ use hw_config::dough::{DoughError, DoughShape, ScalarGrid};
 use nalgebra::Vector3;
 
 use crate::scenario::{InitialShape, Scenario, ScenarioError};
-use crate::sph::{Sim, SimStats, SolverError, Wall};
+use crate::sph::{Sim, SimStats, SolverError, Wall, MAX_PARTICLES};
 
 type V3 = Vector3<f64>;
 
@@ -42,6 +42,20 @@ pub enum TransitionError {
     /// A bad action.
     #[error("action height {0} m is not positive")]
     BadAction(f64),
+    /// An action angle that is not a finite number.
+    #[error("action angle {0} rad is not finite")]
+    BadAngle(f64),
+    /// The pass would take, or took, more time steps than [`MAX_TRANSITION_STEPS`] allows.
+    #[error(
+        "the pass {what}, more than the limit of {limit} time steps of one transition: check \
+         pin.speed, pin.rest_time and solver.dt_max"
+    )]
+    TooLong {
+        /// How many steps it would take (at the least) or took, and why.
+        what: String,
+        /// The limit.
+        limit: u64,
+    },
     /// The particles blew up (a time step too long for the pin's contact) and no shorter step
     /// in [`STEP_RETRIES`] halvings kept them in hand.
     #[error(
@@ -72,6 +86,76 @@ pub const DIVERGED_SPEED_FACTOR: f64 = 10.0;
 
 /// How often a diverged pass is rerun with the CFL number and the longest step halved.
 pub const STEP_RETRIES: u32 = 2;
+
+/// Most time steps one try at a pass may take. A pass of the shipped scenarios takes 100 to 300
+/// (a 10 cm pass at 0.2 m/s and a 0.25 s rest, steps of a few ms); a pin creeping at 1e-9 m/s or
+/// a rest of 1e9 s would take billions and hang the LUT generator without a word. A pass that
+/// cannot finish within this many steps of `dt_max` is refused before it starts
+/// ([`TransitionError::TooLong`]), and one that reaches it is stopped.
+pub const MAX_TRANSITION_STEPS: u64 = 100_000;
+
+/// Cells of the sampling box per particle allowed (the lattice is laid over the box around the
+/// longest ray, and each cell is tested): a ball's box holds 1.9 cells per particle, a round
+/// sheet's 1.3; a star with one long spike has a huge box and little volume.
+pub const BOX_CELLS_PER_PARTICLE: f64 = 16.0;
+
+/// Particles `shape` samples into at `spacing`, estimated before anything is sampled or
+/// allocated: its volume over the lattice cell `spacing^3`. Refuses a spacing that is not finite
+/// and > 0, an estimate above [`MAX_PARTICLES`] (0.2 mm particles in the 300 cm^3 dough asked for
+/// 10.8 GB and aborted; 1e-300 overflowed the lattice's index range and came out as "no
+/// particles"), and a sampling box of more than [`BOX_CELLS_PER_PARTICLE`] times that many cells.
+pub fn particle_estimate(shape: &InitialShape, spacing: f64) -> Result<f64, SolverError> {
+    let s = spacing;
+    if !(s.is_finite() && s > 0.0) {
+        return Err(SolverError::BadParam {
+            name: "spacing (twice the particle radius)",
+            value: s,
+            why: "finite and > 0",
+        });
+    }
+    let volume = shape.volume();
+    let estimate = volume / (s * s * s);
+    let refuse = |what: String, estimate: f64| {
+        Err(SolverError::TooManyParticles {
+            what,
+            estimate,
+            limit: MAX_PARTICLES,
+        })
+    };
+    if estimate.is_nan() || estimate > MAX_PARTICLES as f64 {
+        return refuse(
+            format!(
+                "a spacing of {s:e} m in {:.1} cm^3 of dough makes about {estimate:.3e} particles",
+                volume * 1e6
+            ),
+            estimate,
+        );
+    }
+    // The box the sampler walks (see `particles_for_turned`).
+    let cells = match shape {
+        InitialShape::Ball { volume } => {
+            let r = (3.0 * volume / (4.0 * std::f64::consts::PI)).cbrt();
+            (2.0 * ((r / s).ceil() + 1.0)).powi(3)
+        }
+        InitialShape::Disk { radius, thickness } => {
+            (2.0 * ((radius / s).ceil() + 1.0)).powi(2) * (thickness / s).round().max(1.0)
+        }
+        InitialShape::State { state } => {
+            let rmax = state.radii.iter().cloned().fold(0.0, f64::max);
+            (2.0 * ((rmax / s).ceil() + 1.0)).powi(2) * (state.thickness / s).round().max(1.0)
+        }
+    };
+    if cells.is_nan() || cells > BOX_CELLS_PER_PARTICLE * MAX_PARTICLES as f64 {
+        return refuse(
+            format!(
+                "a spacing of {s:e} m gives the shape's sampling box {cells:.3e} lattice cells \
+                 (its longest ray over its volume)"
+            ),
+            cells / BOX_CELLS_PER_PARTICLE,
+        );
+    }
+    Ok(estimate)
+}
 
 /// A descent shorter than this fraction of the longest step (`dt_max` at the pin speed: 0.2 mm
 /// and 1 ms by default) is not stepped ([`skips_descent`]). A first step of `dt` turns the start
@@ -141,7 +225,9 @@ impl TransitionOutcome {
 }
 
 /// Particles for a start shape on a lattice of `spacing`; returns positions and the volume the
-/// lattice represents (particle count times cell volume).
+/// lattice represents (particle count times cell volume). A spacing [`particle_estimate`]
+/// refuses (not finite and > 0, or too many particles) gives no particles: call that first for
+/// the reason, as [`simulate_transition`] does.
 pub fn particles_for(shape: &InitialShape, spacing: f64) -> (Vec<V3>, f64) {
     particles_for_turned(shape, spacing, 0.0)
 }
@@ -150,6 +236,9 @@ pub fn particles_for(shape: &InitialShape, spacing: f64) -> (Vec<V3>, f64) {
 /// dough's centre (the shape stays where it is): the same dough sampled into other particles, to
 /// tell what a pass does from what the lattice does. `turn = 0` is [`particles_for`] to the bit.
 pub fn particles_for_turned(shape: &InitialShape, spacing: f64, turn: f64) -> (Vec<V3>, f64) {
+    if particle_estimate(shape, spacing).is_err() {
+        return (Vec::new(), 0.0);
+    }
     let s = spacing;
     let (tsn, tcs) = turn.sin_cos();
     let mut pts = Vec::new();
@@ -462,15 +551,33 @@ pub fn simulate_transition(
     start: &InitialShape,
     action: Action,
 ) -> Result<TransitionOutcome, TransitionError> {
+    simulate_transition_capped(scn, start, action, MAX_TRANSITION_STEPS)
+}
+
+/// [`simulate_transition`] with at most `max_steps` time steps per try.
+fn simulate_transition_capped(
+    scn: &Scenario,
+    start: &InitialShape,
+    action: Action,
+    max_steps: u64,
+) -> Result<TransitionOutcome, TransitionError> {
     scn.validate()?;
     if !(action.height.is_finite() && action.height > 0.0) {
         return Err(TransitionError::BadAction(action.height));
+    }
+    if !action.angle.is_finite() {
+        return Err(TransitionError::BadAngle(action.angle));
+    }
+    if let InitialShape::State { state } = start {
+        state
+            .validate()
+            .map_err(|e| ScenarioError::Invalid(format!("the start state: {e}")))?;
     }
     let t0 = Instant::now();
     let mut solver = scn.solver.clone();
     let mut retries = 0;
     loop {
-        match try_pass(scn, &solver, start, action) {
+        match try_pass(scn, &solver, start, action, max_steps) {
             Ok(mut out) => {
                 out.step_retries = retries;
                 out.wall_seconds = t0.elapsed().as_secs_f64();
@@ -515,14 +622,25 @@ fn try_pass(
     sp: &crate::sph::SolverParams,
     start: &InitialShape,
     action: Action,
+    max_steps: u64,
 ) -> Result<TransitionOutcome, TryError> {
     let s = sp.spacing();
+    particle_estimate(start, s)?;
     let (pts, volume) = particles_for_turned(start, s, scn.lattice_turn_deg.to_radians());
     if pts.is_empty() {
         return Err(SolverError::NoParticles.into());
     }
     let limit = DIVERGED_SPEED_FACTOR * scn.pin.speed;
     let step = |sim: &mut Sim, dt: f64| -> Result<(), TryError> {
+        if sim.stats.steps >= max_steps {
+            return Err(TryError::Other(TransitionError::TooLong {
+                what: format!(
+                    "took {} steps by t = {:.3} s (steps of {:.2e} s)",
+                    sim.stats.steps, sim.time, dt
+                ),
+                limit: max_steps,
+            }));
+        }
         sim.step_dt(dt)?;
         let p90 = sim.speed_quantile(0.9);
         if p90 > limit {
@@ -567,11 +685,36 @@ fn try_pass(
         velocity: V3::new(0.0, 0.0, -u),
         spin: 0.0,
     };
-    let mass = volume * sp.density;
-    let mut sim = Sim::new(sp.clone(), pts.clone(), mass, vec![plate, pin])?;
     // Descent: straight down at the pin speed until the pin's lowest line is at the height
     // (none at all when [`skips_descent`]).
     let skip_descent = skips_descent(scn, sp, top, action.height);
+    // The pass ends where the planned path ends: past the front edge the dough had before the
+    // action (the robot follows a path planned on the observed state; it does not chase dough
+    // that piles up ahead of the pin).
+    let end_t = front0 + r + scn.pin.margin;
+    // No step is longer than `dt_max`: the fewest steps the pin's travel and the rest can take.
+    let descent = if skip_descent {
+        0.0
+    } else {
+        descend_from - axis_z
+    };
+    let fewest = ((descent + (end_t - start_t).max(0.0)) / (u * sp.dt_max)).ceil()
+        + (scn.pin.rest_time / sp.dt_max).ceil();
+    if fewest.is_nan() || fewest > max_steps as f64 {
+        return Err(TryError::Other(TransitionError::TooLong {
+            what: format!(
+                "would take at least {fewest:.3e} steps ({:.3} m of pin travel at {} m/s and \
+                 {} s of rest, steps of at most {} s)",
+                descent + (end_t - start_t).max(0.0),
+                u,
+                scn.pin.rest_time,
+                sp.dt_max
+            ),
+            limit: max_steps,
+        }));
+    }
+    let mass = volume * sp.density;
+    let mut sim = Sim::new(sp.clone(), pts.clone(), mass, vec![plate, pin])?;
     loop {
         let remaining = match &sim.walls[1] {
             Wall::Cylinder { center, .. } => center.z - axis_z,
@@ -594,10 +737,6 @@ fn try_pass(
         *velocity = dir * u;
         *spin = if scn.pin.rolling { u / r } else { 0.0 };
     }
-    // The pass ends where the planned path ends: past the front edge the dough had before the
-    // action (the robot follows a path planned on the observed state; it does not chase dough
-    // that piles up ahead of the pin).
-    let end_t = front0 + r + scn.pin.margin;
     let pin_t = |sim: &Sim| -> f64 {
         match &sim.walls[1] {
             Wall::Cylinder { center, .. } => (center - c0).dot(&dir),
@@ -962,6 +1101,185 @@ mod tests {
     fn a_non_positive_pin_height_is_refused() {
         let e = pass_over_ball(&Scenario::default(), 1e-6, 0.0);
         assert!(matches!(e, Err(TransitionError::BadAction(_))));
+    }
+
+    /// `f` run on its own thread; a panic naming `what` if it takes more than `secs` (what
+    /// used to hang fails instead of holding the test suite).
+    fn within<T: Send + 'static>(
+        secs: u64,
+        what: &str,
+        f: impl FnOnce() -> T + Send + 'static,
+    ) -> T {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(f());
+        });
+        rx.recv_timeout(std::time::Duration::from_secs(secs))
+            .unwrap_or_else(|_| panic!("{what}: no answer within {secs} s"))
+    }
+
+    /// The lutgen tests' tiny scenario: a 20 cm^3 ball in 3 mm particles, no rest.
+    fn tiny() -> Scenario {
+        let mut s = Scenario::default();
+        s.solver.particle_radius = 0.003;
+        s.pin.rest_time = 0.0;
+        s.pin.speed = 0.3;
+        s
+    }
+
+    const TINY_BALL: InitialShape = InitialShape::Ball { volume: 20e-6 };
+
+    #[test]
+    fn a_nan_angle_is_refused_in_the_action_and_in_the_scenario_instead_of_never_ending() {
+        let scn = tiny();
+        let e = within(60, "a NaN action angle", move || {
+            simulate_transition(
+                &scn,
+                &TINY_BALL,
+                Action {
+                    height: 0.008,
+                    angle: f64::NAN,
+                },
+            )
+            .map(|o| o.sim_time)
+        });
+        assert!(
+            matches!(e, Err(TransitionError::BadAngle(a)) if a.is_nan()),
+            "{e:?}"
+        );
+        // A scenario built in code, not read from a file, is checked by the transition.
+        let mut scn = tiny();
+        scn.lut.angles_deg = vec![0.0, f64::NAN];
+        let e = within(60, "a NaN grid angle", move || {
+            let a = crate::lutgen::action_of(&scn, 1);
+            simulate_transition(&scn, &TINY_BALL, a).map(|o| o.sim_time)
+        });
+        let msg = format!("{}", e.unwrap_err());
+        assert!(msg.contains("lut.angles_deg"), "{msg}");
+    }
+
+    #[test]
+    fn a_pass_that_cannot_finish_within_the_step_limit_is_refused_before_it_starts() {
+        // Valid numbers each, hopeless together: a 2 s rest in steps of at most 10 us is 200 000
+        // steps; a pass of some 8 cm at 1 mm/s in steps of at most 0.1 ms, 780 000.
+        let mut rest = tiny();
+        rest.solver.dt_max = 1e-5;
+        rest.pin.rest_time = 2.0;
+        let mut creep = tiny();
+        creep.solver.dt_max = 1e-4;
+        creep.pin.speed = 1e-3;
+        for (name, scn) in [("rest", rest), ("creep", creep)] {
+            let t0 = Instant::now();
+            let e = within(60, name, move || {
+                pass_over_ball(&scn, 20e-6, 0.008).map(|o| o.sim_time)
+            });
+            match e {
+                Err(TransitionError::TooLong { what, limit }) => {
+                    assert_eq!(limit, MAX_TRANSITION_STEPS);
+                    assert!(what.contains("would take at least"), "{name}: {what}");
+                }
+                other => panic!("{name}: expected TooLong, got {other:?}"),
+            }
+            assert!(
+                t0.elapsed().as_secs_f64() < 5.0,
+                "{name} was not refused at once"
+            );
+        }
+    }
+
+    #[test]
+    fn a_pass_that_reaches_the_step_limit_is_stopped_there() {
+        let scn = tiny();
+        let pass = Action {
+            height: 0.008,
+            angle: 0.0,
+        };
+        let full = simulate_transition(&scn, &TINY_BALL, pass).unwrap();
+        assert_eq!(full.step_retries, 0);
+        let n = full.stats.steps;
+        // Exactly its steps is enough; one fewer stops it in the loop (the pin's travel and the
+        // rest alone need fewer steps of dt_max, so it is not refused at the start).
+        let same = simulate_transition_capped(&scn, &TINY_BALL, pass, n).unwrap();
+        assert_eq!(same.result, full.result);
+        match simulate_transition_capped(&scn, &TINY_BALL, pass, n - 1) {
+            Err(TransitionError::TooLong { what, limit }) => {
+                assert_eq!(limit, n - 1);
+                assert!(what.contains(&format!("took {} steps", n - 1)), "{what}");
+            }
+            other => panic!("expected TooLong, got {:?}", other.map(|o| o.stats.steps)),
+        }
+    }
+
+    #[test]
+    fn too_many_particles_are_refused_before_sampling_naming_the_estimate() {
+        // 0.2 mm particles (spacing 0.4 mm) in the 300 cm^3 ball: 300e-6 / 0.4e-3^3 = 4.69e6.
+        let ball = InitialShape::Ball { volume: 300e-6 };
+        match particle_estimate(&ball, 4e-4) {
+            Err(SolverError::TooManyParticles {
+                estimate, limit, ..
+            }) => {
+                assert!((estimate - 300e-6 / 6.4e-11).abs() < 1.0, "{estimate}");
+                assert_eq!(limit, MAX_PARTICLES);
+            }
+            other => panic!("expected TooManyParticles, got {other:?}"),
+        }
+        // Within the limit the estimate is what the sampler makes, to the lattice's edge.
+        let est = particle_estimate(&ball, 0.006).unwrap();
+        let (pts, _) = particles_for(&ball, 0.006);
+        assert!(
+            (pts.len() as f64 / est - 1.0).abs() < 0.05,
+            "{} vs {est}",
+            pts.len()
+        );
+        // 1e-300 used to overflow the lattice's index (`as i64 + 1`) into "no particles".
+        assert!(matches!(
+            particle_estimate(&ball, 2e-300),
+            Err(SolverError::TooManyParticles { .. })
+        ));
+        let b = ball.clone();
+        assert!(within(10, "sampling at 2e-300", move || particles_for(
+            &b, 2e-300
+        )
+        .0
+        .is_empty()));
+        for bad in [0.0, -0.006, f64::NAN, f64::INFINITY] {
+            assert!(
+                matches!(
+                    particle_estimate(&ball, bad),
+                    Err(SolverError::BadParam { .. })
+                ),
+                "spacing {bad}"
+            );
+        }
+        // A star with one 500 m spike has little volume and a box of 3e10 lattice cells.
+        let mut spike = DoughShape::disk([0.0, 0.0], 0.05, 36, 0.01);
+        spike.radii[0] = 500.0;
+        let spike = InitialShape::State { state: spike };
+        assert!(spike.volume() / 0.006f64.powi(3) < MAX_PARTICLES as f64);
+        let e = particle_estimate(&spike, 0.006).unwrap_err().to_string();
+        assert!(e.contains("sampling box"), "{e}");
+        // The transition refuses a start state too big for its resolution with the reason, not
+        // with "the dough has no particles".
+        let sheet = InitialShape::Disk {
+            radius: 20.0,
+            thickness: 0.01,
+        };
+        let e = simulate_transition(
+            &tiny(),
+            &sheet,
+            Action {
+                height: 0.008,
+                angle: 0.0,
+            },
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                TransitionError::Solver(SolverError::TooManyParticles { .. })
+            ),
+            "{e}"
+        );
     }
 
     #[test]

@@ -4,7 +4,9 @@
 //! - `volume`: a rolling-pin pass on a thick disk, then the pin lifted and the scenario's rest
 //!   time, as in a transition; the volume from the median particle density at the end against
 //!   the dough's volume (incompressibility, limit 1 %), with the largest deviation during the
-//!   pass and the colour-field volume's change beside it;
+//!   pass beside it, and the colour-field volume's change over the run, a geometric estimate
+//!   independent of the densities the pressure solve drives to rho0 (limit
+//!   [`COLOUR_VOLUME_LIMIT`], set by that estimate's resolution);
 //! - `stefan_squeeze`: a disk squeezed between the plate and a parallel plate moving down at a
 //!   constant speed, no gravity; the force on the moving plate against lubrication theory
 //!   `F = 3 pi mu R^4 (-dh/dt) / (2 h^3)` with `R = sqrt(V / (pi h))` (limit 10 %);
@@ -68,7 +70,29 @@ pub struct CaseResult {
     /// comparison with the density-based `measured`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub colour_rel_error: Option<f64>,
+    /// Volume case: largest |`colour_rel_error`| accepted; `passed` needs both limits.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub colour_limit: Option<f64>,
 }
+
+/// Largest change of the colour-field volume ([`Sim::colour_volume`]) the `volume` case
+/// accepts over its run. The colour field is the independent check: a kernel sum evaluated at
+/// voxels and thresholded at one half, i.e. where the particles are, not the particle densities
+/// IISPH drives to rho0 by construction (a body that lost particles through a wall, or whose
+/// particles piled into one another while the density sums read rho0, shows here). It is a
+/// coarse one, and the limit is its resolution, not a tuning:
+/// - its c = 1/2 level on a disordered free surface lies a few hundredths of a spacing from
+///   where it lay on the start lattice, and the rested sheet has about 100 m^2 of free surface
+///   per m^3 (top 1 / 19 mm, rim 2 / 45 mm; the plate face is bounded by the wall): 0.1 spacing
+///   would be 4 % at the coarse 4 mm. Measured at the end of the run: -2.6 % (split) and
+///   +3.6 % (coupled) coarse, -2.0 % and +1.8 % fine;
+/// - it sees 70 to 85 % of a real uniform compression of a block (sph.rs:
+///   `the_colour_volume_sees_a_lattice_compressed_or_expanded_by_its_geometry`), less on
+///   thinner bodies.
+///
+/// So 5 % flags a gain or loss of some 6 to 10 % of the dough that the density would not show;
+/// the 1 % judgement stays with the density.
+pub const COLOUR_VOLUME_LIMIT: f64 = 0.05;
 
 /// Names of the cases, in order.
 pub const CASES: [&str; 4] = [
@@ -107,6 +131,7 @@ fn result(
         wall_seconds: t0.elapsed().as_secs_f64(),
         peak_rel_error: None,
         colour_rel_error: None,
+        colour_limit: None,
     }
 }
 
@@ -190,10 +215,14 @@ fn volume(level: Level, base: &SolverParams) -> Result<CaseResult, SolverError> 
     peak = peak.max((measured / vol - 1.0).abs());
     let mut r = result("volume", measured, vol, 0.01, &sim, t0);
     r.peak_rel_error = Some(peak);
-    // The colour-field volume beside it, calibrated on the start as before (its voxel and
-    // kernel discretisation cancel there): it depends on how the rough surface lies, not only
-    // on the volume, and drifts by percents during the rest at a constant density.
-    r.colour_rel_error = Some(sim.colour_volume(voxel) / colour_start - 1.0);
+    // The colour-field volume, calibrated on the start (its voxel and kernel discretisation
+    // cancel there): geometry, independent of the densities, judged at its own resolution
+    // ([`COLOUR_VOLUME_LIMIT`]: it depends on how the rough surface lies, not only on the
+    // volume, and drifts by percents during the rest at a constant density).
+    let colour = sim.colour_volume(voxel) / colour_start - 1.0;
+    r.colour_rel_error = Some(colour);
+    r.colour_limit = Some(COLOUR_VOLUME_LIMIT);
+    r.passed = r.passed && colour.abs() <= COLOUR_VOLUME_LIMIT;
     Ok(r)
 }
 

@@ -2,7 +2,7 @@
 //! `dough_sim::validate`: each case must be within its limit (volume 1 %, flows 10 %).
 
 use dough_sim::sph::SolverParams;
-use dough_sim::validate::{run_case, run_case_with, CaseResult, Level};
+use dough_sim::validate::{run_case, run_case_with, CaseResult, Level, COLOUR_VOLUME_LIMIT};
 
 /// Case `name` at the coarse level with the split solver (viscosity, then IISPH: the defaults,
 /// which the first shipped LUT was made with; the baseline of the coupled solve).
@@ -45,23 +45,33 @@ fn assert_within(r: &CaseResult) {
 // The volume is judged as the LUT stores a transition: after the pass and the rest, from the
 // median particle density (sph.rs tests that estimator on lattices). During the pass the
 // stretched dough does expand (IISPH clamps pressure at zero, nothing resists tension); the case
-// reports that transient as `peak_rel_error`, and the colour-field volume's change beside it,
-// which drifts with the rough surface at a constant density and is not the judge.
+// reports that transient as `peak_rel_error`. The median density is what IISPH drives to rho0,
+// so the volume is also judged from geometry: the colour-field volume, at that estimate's
+// resolution (`COLOUR_VOLUME_LIMIT` says why 5 %).
 #[test]
 fn a_rolling_pin_pass_keeps_the_dough_volume_within_one_percent() {
     let r = case("volume");
     let peak = r.peak_rel_error.expect("the volume case tracks its peak");
-    let colour = r
-        .colour_rel_error
-        .expect("the volume case reports the colour volume");
-    eprintln!(
-        "volume: peak during the run {:.2} %, colour-field change {:+.2} %",
-        100.0 * peak,
-        100.0 * colour
-    );
     // The peak includes the end state, so it cannot be below the final error.
     assert!(peak >= r.rel_error && peak.is_finite());
     assert_within(&r);
+    assert_colour_volume_within(&r);
+}
+
+/// The volume case's independent, geometric check.
+fn assert_colour_volume_within(r: &CaseResult) {
+    let colour = r
+        .colour_rel_error
+        .expect("the volume case reports the colour volume");
+    eprintln!("volume: colour-field change {:+.2} %", 100.0 * colour);
+    assert_eq!(r.colour_limit, Some(COLOUR_VOLUME_LIMIT));
+    assert!(
+        colour.abs() <= COLOUR_VOLUME_LIMIT,
+        "colour-field volume changed by {:+.2} % (limit {:.0} %)",
+        100.0 * colour,
+        100.0 * COLOUR_VOLUME_LIMIT
+    );
+    assert!(r.passed);
 }
 
 // The split solver puts pressure after viscosity, and its projection does not see the viscous
@@ -110,6 +120,7 @@ fn coupled_a_rolling_pin_pass_keeps_the_volume_within_one_percent_even_during_th
         peak <= r.limit,
         "largest volume error during the run {peak}"
     );
+    assert_colour_volume_within(&r);
 }
 
 #[test]

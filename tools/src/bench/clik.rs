@@ -45,10 +45,7 @@ pub fn run(args: &[String]) -> Result<()> {
     if a.samples == 0 {
         anyhow::bail!("--samples must be at least 1");
     }
-    let map = match &a.map {
-        Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
-        None => HardwareMap::default_map(),
-    };
+    let map = HardwareMap::load_validated(a.map.as_deref()).context("hardware map")?;
     let robot = map.robot().context("robot model")?;
     // Measure as the loop runs: SCHED_FIFO and locked memory where permitted, so that the
     // figures are the computation and not the other processes of a shared machine.

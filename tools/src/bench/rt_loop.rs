@@ -760,10 +760,7 @@ pub fn run(args: &[String]) -> Result<()> {
         bail!("--seconds must be in (0, 3600], got {}", a.seconds);
     }
     let transport = Transport::parse(&a.transport)?;
-    let map = match &a.map {
-        Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
-        None => HardwareMap::default_map(),
-    };
+    let map = HardwareMap::load_validated(a.map.as_deref()).context("hardware map")?;
     let priority = a.priority.unwrap_or(map.rt.priority);
     if !(0..=99).contains(&priority) {
         bail!("--priority must be 0..=99, got {priority}");

@@ -84,10 +84,7 @@ pub fn commands(bus: &BusSpec, vcan: bool, txqueuelen: u32) -> Result<Vec<Vec<St
 /// Entry point.
 pub fn run(args: &[String]) -> Result<()> {
     let a: Args = crate::cli::parse("can-up", args)?;
-    let map = match &a.map {
-        Some(p) => hw_config::map::HardwareMap::load(p)?,
-        None => hw_config::map::HardwareMap::default_map(),
-    };
+    let map = hw_config::map::HardwareMap::load_validated(a.map.as_deref())?;
     for b in &map.buses {
         let spec = BusSpec {
             interface: b.interface.clone(),

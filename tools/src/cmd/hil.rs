@@ -332,10 +332,7 @@ pub fn run(args: &[String]) -> Result<()> {
     if a.command.is_empty() {
         bail!("no command given: rodyman hil [OPTIONS] -- CMD ARGS...");
     }
-    let map = match &a.map {
-        Some(p) => HardwareMap::load(p)?,
-        None => HardwareMap::default_map(),
-    };
+    let map = HardwareMap::load_validated(a.map.as_deref())?;
     let code = if std::env::var_os(IN_VM_ENV).is_some() {
         let _ = quiet(Command::new("modprobe").arg("vcan"));
         let _ = quiet(Command::new("modprobe").arg("can-raw"));

@@ -121,15 +121,19 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
     }
 }
 
-/// The planner's table of a shard's output.
+/// The planner's table of a shard's output. Its simulator parameters are the scenario as the
+/// table was made: `lut.states` is the number of states the run used (`--states` overrides the
+/// scenario's), so that the table regenerates from its own header.
 pub fn to_lut(scn: &Scenario, out: &ShardOutput) -> anyhow::Result<Lut> {
+    let mut made = scn.clone();
+    made.lut.states = out.states.len();
     let header = LutHeader {
         n_radii: scn.n_radii,
         grid: ActionGrid {
             heights_m: scn.lut.heights_m.clone(),
             angles_deg: scn.lut.angles_deg.clone(),
         },
-        sim_params: scn.to_toml(),
+        sim_params: made.to_toml(),
     };
     let mut b = LutBuilder::new(header).context("LUT header")?;
     for s in &out.states {
@@ -181,10 +185,12 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     // indicatif draws nothing when stderr is not a terminal (batch logs): print a plain line
-    // with the rate and ETA every tenth of the work instead.
+    // with the rate and ETA instead ([`dough_sim::lutgen::ProgressLog`] says when).
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut phase = true;
-    let mut last_line = 0usize;
+    // A plain line every few passes or every minute, whichever first: a tenth of a shard at the
+    // shipped resolution is hours.
+    let mut log = dough_sim::lutgen::ProgressLog::new(std::time::Instant::now());
     // Transitions simulated when the shard phase began, and when: the rate counts only what this
     // run simulates (indicatif's, and `done`, count the jump over a checkpoint's entries).
     let mut resumed: Option<(usize, std::time::Instant)> = None;
@@ -212,7 +218,6 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             phase = p.discovering;
             bar.set_length(p.total as u64);
             bar.reset_eta();
-            last_line = 0;
         }
         bar.set_message(if p.discovering {
             "discovering"
@@ -220,9 +225,9 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             "shard"
         });
         bar.set_position(p.done as u64);
-        // Discovery has no known end (the states found decide it): a line every 5 expansions.
-        if !tty && p.discovering && p.done >= last_line + 5 {
-            last_line = p.done;
+        let line_due = !tty && log.due(&p, std::time::Instant::now());
+        // Discovery has no known end (the states found decide it): no ETA.
+        if line_due && p.discovering {
             eprintln!(
                 "lutgen: discovering the states: {} expansion passes simulated, {:.0} s elapsed",
                 p.done,
@@ -232,9 +237,7 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
         if !p.discovering && resumed.is_none() {
             resumed = Some((p.simulated, std::time::Instant::now()));
         }
-        let step = (p.total / 10).max(1);
-        if !tty && !p.discovering && (p.done >= last_line + step || p.done == p.total) {
-            last_line = p.done;
+        if line_due && !p.discovering {
             let el = t0.elapsed().as_secs_f64();
             let (sim0, since) = resumed.unwrap_or((p.simulated, std::time::Instant::now()));
             let secs = since.elapsed().as_secs_f64();
@@ -271,7 +274,7 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
         write_figures(&scn, &out, dir)?;
     }
     let sim_seconds: f64 = out.entries.iter().map(|e| e.wall_seconds).sum();
-    println!(
+    crate::outln!(
         "{}",
         serde_json::json!({
             "out": a.out.display().to_string(),
@@ -291,7 +294,7 @@ fn generate(a: GenArgs) -> anyhow::Result<()> {
             "transition_seconds_sum": sim_seconds,
             "particle_radius": scn.solver.particle_radius,
         })
-    );
+    )?;
     Ok(())
 }
 
@@ -325,7 +328,7 @@ fn merge(a: MergeArgs) -> anyhow::Result<()> {
         .collect::<anyhow::Result<_>>()?;
     let lut = Lut::merge(&parts)?;
     lut.write(&a.out)?;
-    println!(
+    crate::outln!(
         "{}",
         serde_json::json!({
             "out": a.out.display().to_string(),
@@ -333,7 +336,7 @@ fn merge(a: MergeArgs) -> anyhow::Result<()> {
             "states": lut.states.len(),
             "transitions": lut.transitions.len(),
         })
-    );
+    )?;
     Ok(())
 }
 
@@ -381,7 +384,7 @@ pub fn info_json(lut: &Lut) -> serde_json::Value {
 fn info(a: InfoArgs) -> anyhow::Result<()> {
     let _ = a.json;
     let lut = Lut::read(&a.file)?;
-    println!("{}", info_json(&lut));
+    crate::outln!("{}", info_json(&lut))?;
     Ok(())
 }
 
@@ -442,7 +445,7 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
         }
         cases.push(r);
     }
-    println!(
+    crate::outln!(
         "{}",
         serde_json::json!({
             "cases": cases,
@@ -451,9 +454,39 @@ fn validate(a: ValidateArgs) -> anyhow::Result<()> {
             "wall_pressure_factor": base.wall_pressure_factor,
             "viscosity_tolerance": base.viscosity_tolerance,
         })
-    );
+    )?;
     if !failed.is_empty() {
         bail!("validation failed: {}", failed.join(", "));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hw_config::dough::DoughShape;
+
+    #[test]
+    fn the_lut_header_records_the_state_count_the_run_used_not_the_scenarios() {
+        // `--states 2` on a scenario of 10: the header says 2, so the table regenerates from it.
+        let scn = Scenario::default();
+        assert_eq!(scn.lut.states, 10);
+        let n = scn.n_radii;
+        let out = ShardOutput {
+            states: vec![
+                DoughShape::ball(300e-6, n),
+                DoughShape::ellipse([0.0, 0.0], 0.09, 0.06, 0.0, n, 0.012),
+            ],
+            entries: Vec::new(),
+            diverged: Vec::new(),
+            simulated: 0,
+        };
+        let lut = to_lut(&scn, &out).unwrap();
+        let made = Scenario::from_toml_str(&lut.header.sim_params, "header").unwrap();
+        assert_eq!(made.lut.states, 2);
+        // Everything else is the scenario as given.
+        let mut back = made.clone();
+        back.lut.states = scn.lut.states;
+        assert_eq!(back, scn);
+    }
 }

@@ -50,10 +50,7 @@ pub(crate) fn load_setup(
     map: Option<&PathBuf>,
     config: Option<&PathBuf>,
 ) -> anyhow::Result<(HardwareMap, PlannerConfig)> {
-    let map = match map {
-        Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
-        None => HardwareMap::default_map(),
-    };
+    let map = HardwareMap::load_validated(map.map(PathBuf::as_path)).context("hardware map")?;
     let cfg = match config {
         Some(p) => PlannerConfig::load(p)?,
         None => PlannerConfig::default(),

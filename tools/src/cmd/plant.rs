@@ -251,10 +251,7 @@ pub fn run(args: &[String]) -> Result<()> {
     if unsafe { libc::nice(10) } == -1 {
         eprintln!("[plant] warning: could not lower its own priority (nice 10)");
     }
-    let map = match &a.map {
-        Some(p) => HardwareMap::load(p)?,
-        None => HardwareMap::default_map(),
-    };
+    let map = HardwareMap::load_validated(a.map.as_deref())?;
     let (mut scenario, source) = match &a.scenario {
         Some(p) => (Scenario::from_file(p)?, p.display().to_string()),
         None => {

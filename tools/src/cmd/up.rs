@@ -166,11 +166,8 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
     );
     let camera = Camera::parse(&a.camera)?;
     crate::demo::parse_target(&a.target)?;
-    let map = match &a.map {
-        Some(p) => hw_config::map::HardwareMap::load(p)
-            .with_context(|| format!("hardware map {}", p.display()))?,
-        None => hw_config::map::HardwareMap::default_map(),
-    };
+    let map =
+        hw_config::map::HardwareMap::load_validated(a.map.as_deref()).context("hardware map")?;
     let lut = match &a.lut {
         Some(l) => {
             anyhow::ensure!(l.is_file(), "--lut {}: no such file", l.display());

@@ -80,10 +80,7 @@ fn ts_ns(ts: &libc::timespec) -> i128 {
 
 fn run() -> Result<i32> {
     let a = Args::parse();
-    let map = match &a.map {
-        Some(p) => HardwareMap::load(p)?,
-        None => HardwareMap::default_map(),
-    };
+    let map = HardwareMap::load_validated(a.map.as_deref())?;
     let kind: TransportKind = a
         .transport
         .parse()
