@@ -143,7 +143,9 @@ pub mod planner_world {
         pub dough: DoughShape,
     }
 
-    fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
+    /// rt_control holding still with the pin at `pin`, reporting path `path_id` (0: none) at
+    /// sample `index`, healthy, stamped now.
+    pub fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
         let pose = Pose {
             position: pin,
             orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
