@@ -324,6 +324,39 @@ pub struct RobotState {
     pub feedback_lag: u32,
 }
 
+impl RobotState {
+    /// A healthy rt_control in `mode` with the robot still and the pin at `pin`, reporting
+    /// path `path_id` (0: none) at sample `index`, stamped now: what stand-ins for rt_control
+    /// (the planner's tests, the tests crate's worlds) start from.
+    pub fn still_at(mode: RtMode, pin: [f64; 3], path_id: u64, index: u64) -> RobotState {
+        let pose = Pose {
+            position: pin,
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        };
+        RobotState {
+            version: SCHEMA_VERSION,
+            mode: mode.code(),
+            cycle: 0,
+            timestamp_ns: monotonic_ns(),
+            q: [0.0; ROBOT_JOINTS],
+            dq: [0.0; ROBOT_JOINTS],
+            q_cmd: [0.0; ROBOT_JOINTS],
+            pin_measured: pose,
+            pin_reference: pose,
+            pin_position_error: 0.0,
+            pin_orientation_error: 0.0,
+            hands_relative_error: 0.0,
+            path_id,
+            tool_path_index: index,
+            tool_path_buffered: 0,
+            phase: 0,
+            fault: 0,
+            fault_index: u32::MAX,
+            feedback_lag: 0,
+        }
+    }
+}
+
 /// Percentiles over a statistics window, microseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::Percentiles")]

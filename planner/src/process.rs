@@ -892,35 +892,11 @@ mod tests {
     use super::*;
     use crate::state::Action;
     use hw_config::dough::DoughShape;
-    use ipc_schema::{Pose, MAX_RADII};
+    use ipc_schema::MAX_RADII;
     use std::sync::mpsc;
 
     fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
-        let pose = Pose {
-            position: pin,
-            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
-        };
-        RobotState {
-            version: ipc_schema::SCHEMA_VERSION,
-            mode: RtMode::Holding as u32,
-            cycle: 0,
-            timestamp_ns: ipc_schema::monotonic_ns(),
-            q: [0.0; 18],
-            dq: [0.0; 18],
-            q_cmd: [0.0; 18],
-            pin_measured: pose,
-            pin_reference: pose,
-            pin_position_error: 0.0,
-            pin_orientation_error: 0.0,
-            hands_relative_error: 0.0,
-            path_id,
-            tool_path_index: index,
-            tool_path_buffered: 0,
-            phase: 0,
-            fault: 0,
-            fault_index: u32::MAX,
-            feedback_lag: 0,
-        }
+        RobotState::still_at(RtMode::Holding, pin, path_id, index)
     }
 
     /// What the fake rt_control does with the paths it is sent.

@@ -31,16 +31,21 @@ fn run(c: &mut Controller<EmulatedRig>, cycles: usize) {
     }
 }
 
-fn holding() -> (HardwareMap, Controller<EmulatedRig>) {
-    let (map, mut c) = controller();
-    for _ in 0..3000 {
-        run(&mut c, 1);
-        if c.mode() == RtMode::Holding {
+/// Runs until `mode` or `cycles` have passed; the mode reached.
+fn run_until(c: &mut Controller<EmulatedRig>, mode: RtMode, cycles: usize) -> RtMode {
+    for _ in 0..cycles {
+        if c.mode() == mode {
             break;
         }
+        run(c, 1);
     }
+    c.mode()
+}
+
+fn holding() -> (HardwareMap, Controller<EmulatedRig>) {
+    let (map, mut c) = controller();
     assert_eq!(
-        c.mode(),
+        run_until(&mut c, RtMode::Holding, 3000),
         RtMode::Holding,
         "drives did not come up: {:?}",
         c.fault()
@@ -457,17 +462,6 @@ fn malformed_gapped_and_foreign_tool_path_chunks_are_refused_with_the_reason() {
     run(&mut c, 1);
     assert_eq!(c.robot_state().tool_path_buffered, 249);
     assert_eq!(c.fault(), FaultCode::None);
-}
-
-/// Runs until `mode` or `cycles` have passed; the mode reached.
-fn run_until(c: &mut Controller<EmulatedRig>, mode: RtMode, cycles: usize) -> RtMode {
-    for _ in 0..cycles {
-        if c.mode() == mode {
-            break;
-        }
-        run(c, 1);
-    }
-    c.mode()
 }
 
 #[test]

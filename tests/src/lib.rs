@@ -91,7 +91,7 @@ pub mod planner_world {
 
     use hw_config::dough::DoughShape;
     use ipc_schema::ports;
-    use ipc_schema::{service, DoughState, PlanStatus, Pose, RobotState, ToolPath, MAX_RADII};
+    use ipc_schema::{service, DoughState, PlanStatus, RobotState, ToolPath, MAX_RADII};
     use planner::lut::ActionGrid;
     use planner::process::{run, Outcome, ProcessOptions};
     use planner::state::{extend, local_angle};
@@ -143,34 +143,10 @@ pub mod planner_world {
         pub dough: DoughShape,
     }
 
-    /// rt_control holding still with the pin at `pin`, reporting path `path_id` (0: none) at
+    /// rt_control in Tracking with the pin at `pin`, reporting path `path_id` (0: none) at
     /// sample `index`, healthy, stamped now.
     pub fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
-        let pose = Pose {
-            position: pin,
-            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
-        };
-        RobotState {
-            version: ipc_schema::SCHEMA_VERSION,
-            mode: 2,
-            cycle: 0,
-            timestamp_ns: ipc_schema::monotonic_ns(),
-            q: [0.0; 18],
-            dq: [0.0; 18],
-            q_cmd: [0.0; 18],
-            pin_measured: pose,
-            pin_reference: pose,
-            pin_position_error: 0.0,
-            pin_orientation_error: 0.0,
-            hands_relative_error: 0.0,
-            path_id,
-            tool_path_index: index,
-            tool_path_buffered: 0,
-            phase: 0,
-            fault: 0,
-            fault_index: u32::MAX,
-            feedback_lag: 0,
-        }
+        RobotState::still_at(ipc_schema::RtMode::Tracking, pin, path_id, index)
     }
 
     /// Runs the planner (`opts`) against a world that starts with `dough`: perception publishes

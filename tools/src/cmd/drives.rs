@@ -210,15 +210,10 @@ pub fn emulator_fifo_permitted() -> bool {
 
 pub fn run(args: &[String]) -> Result<()> {
     let a: Args = crate::cli::parse("drives", args)?;
-    let map = match &a.map {
-        Some(p) => HardwareMap::load(p)?,
-        None => HardwareMap::default_map(),
-    };
     // As rt_control does: the emulator indexes the stack's joint arrays by each drive's joint,
     // which only a validated map guarantees to be one of JOINT_NAMES (and the DBC of an invalid
     // map would describe a bus that cannot run).
-    let robot = map.robot().context("robot model of the hardware map")?;
-    map.validate(&robot)?;
+    let map = HardwareMap::load_validated(a.map.as_deref())?;
     if let Some(path) = &a.write_dbc {
         std::fs::write(path, rt_control::can::dbc::render(&map))
             .with_context(|| format!("cannot write {}", path.display()))?;
