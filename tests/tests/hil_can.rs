@@ -291,3 +291,59 @@ fn on_vcan_every_injected_drive_fault_is_detected_by_the_master() {
         "{n}"
     );
 }
+
+#[test]
+fn on_vcan_each_bus_gets_the_mtu_of_its_frame_format_and_check_system_reads_it_as_virtual() {
+    let _one_at_a_time = VM.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(mode) = hil_mode() else {
+        return;
+    };
+    let out = tempfile::tempdir().unwrap();
+    let dir = out.path().to_str().unwrap().to_owned();
+    // The shipped map's FD buses and one classical bus without drives (a spare line, say).
+    let mut map = hw_config::map::HardwareMap::default_map();
+    map.buses.push(hw_config::map::BusConfig {
+        name: "spare".into(),
+        interface: "can9".into(),
+        bitrate: 1_000_000,
+        fd: false,
+        data_bitrate: None,
+    });
+    map.validate(&map.robot().unwrap())
+        .expect("the map with a spare classical bus is valid");
+    let map_path = out.path().join("map.toml");
+    std::fs::write(&map_path, map.to_toml_string()).unwrap();
+    let report = out.path().join("check.json");
+    let script = format!(
+        "'{rodyman}' check-system --map '{map}' --json > '{report}'; true",
+        rodyman = bin("rodyman").display(),
+        map = map_path.display(),
+        report = report.display()
+    );
+    let status = Command::new(bin("rodyman"))
+        .current_dir(root())
+        .args(["hil", "--map", map_path.to_str().unwrap(), "--rwdir", &dir])
+        .args(["--", "bash", "-c", &script])
+        .status()
+        .unwrap();
+    assert!(status.success(), "rodyman hil ({mode}) failed: {status}");
+    let checks: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap())
+        .expect("check-system --json");
+    for b in &map.buses {
+        let c = checks
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["name"] == format!("CAN {}", b.interface))
+            .unwrap_or_else(|| panic!("no check of {}: {checks}", b.interface));
+        let mtu = if b.fd { "MTU 72" } else { "MTU 16" };
+        assert_eq!(c["level"], "ok", "{} ({mode}): {c}", b.interface);
+        let found = c["found"].as_str().unwrap();
+        assert!(found.contains(mtu), "{}: {found}", b.interface);
+        assert!(
+            found.contains("virtual CAN (no bitrate)"),
+            "{}: {found}",
+            b.interface
+        );
+    }
+}

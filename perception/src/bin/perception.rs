@@ -115,6 +115,9 @@ enum ArgError {
         "--rate must be a finite frame rate in Hz > 0 whose period 1/rate fits a duration, got {0}"
     )]
     Rate(f64),
+    /// `--stale-after` gives no usable time.
+    #[error("--stale-after must be a finite time in seconds > 0 that fits a duration, got {0}")]
+    StaleAfter(f64),
 }
 
 /// The frame period of `--rate`. A rate that is positive but so small that 1/rate overflows (or
@@ -124,6 +127,15 @@ fn frame_period(rate: f64) -> Result<Duration, ArgError> {
         return Err(ArgError::Rate(rate));
     }
     Duration::try_from_secs_f64(1.0 / rate).map_err(|_| ArgError::Rate(rate))
+}
+
+/// The time of `--stale-after`. Zero is refused too: every 2 ms poll without a frame would count
+/// as a lost source.
+fn stale_after(secs: f64) -> Result<Duration, ArgError> {
+    if !(secs.is_finite() && secs > 0.0) {
+        return Err(ArgError::StaleAfter(secs));
+    }
+    Duration::try_from_secs_f64(secs).map_err(|_| ArgError::StaleAfter(secs))
 }
 
 fn parse_intrinsics(s: &str) -> anyhow::Result<[f64; 4]> {
@@ -163,6 +175,7 @@ fn run() -> anyhow::Result<()> {
     let a = Args::parse();
     // Before anything else runs or prints: a bad value gets its one line.
     let period = frame_period(a.rate)?;
+    let stale = stale_after(a.stale_after)?;
     if !perception::keep_heap() {
         eprintln!(
             "perception: warning: the allocator settings were refused (page faults per frame)"
@@ -202,8 +215,8 @@ fn run() -> anyhow::Result<()> {
                     break;
                 }
                 let Some(sample) = ports::receive_latest(&sub)? else {
-                    if !warned && last_frame.elapsed().as_secs_f64() > a.stale_after {
-                        eprintln!("perception: no frame for {:.1} s", a.stale_after);
+                    if !warned && last_frame.elapsed() > stale {
+                        eprintln!("perception: no frame for {:.1} s", stale.as_secs_f64());
                         warned = true;
                     }
                     continue;
@@ -334,9 +347,33 @@ mod tests {
         // 5e-324 is positive and finite, but 1/rate is infinite; 1e-300 overflows a Duration.
         for bad in [0.0, -0.0, -5.0, f64::NAN, f64::INFINITY, 5e-324, 1e-300] {
             let e = frame_period(bad).unwrap_err();
-            let ArgError::Rate(got) = e.clone();
+            let ArgError::Rate(got) = e.clone() else {
+                panic!("{e:?} is not a rate error");
+            };
             assert_eq!(got.to_bits(), bad.to_bits());
             assert!(e.to_string().starts_with("--rate must be"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_stale_after_that_is_no_usable_time_is_refused_and_a_usual_one_is_kept() {
+        assert_eq!(stale_after(2.0), Ok(Duration::from_secs(2)));
+        assert_eq!(stale_after(0.25), Ok(Duration::from_millis(250)));
+        for bad in [
+            0.0,
+            -0.0,
+            -2.0,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            1e300,
+        ] {
+            let e = stale_after(bad).unwrap_err();
+            let ArgError::StaleAfter(got) = e.clone() else {
+                panic!("{e:?} is not a stale-after error");
+            };
+            assert_eq!(got.to_bits(), bad.to_bits());
+            assert!(e.to_string().starts_with("--stale-after must be"), "{e}");
         }
     }
 }

@@ -292,6 +292,24 @@ pub fn check_all(
             _ => format!("{bitrate} bit/s"),
         };
         let format = if *fd { "CAN FD" } else { "classical" };
+        // The bitrates are netlink attributes, not in sysfs: `ip -details -json` reads them.
+        let timing = match link_details(root, iface) {
+            Some(json) => match parse_link_timing(&json) {
+                Ok(t) => t.judge(*bitrate, *fd, *dbitrate),
+                Err(e) => Err(format!("`ip -details -json link show` unreadable: {e}")),
+            },
+            None => Ok(format!(
+                "bitrate not read (`ip -details -json link show {iface}` failed), the map \
+                 expects {want}"
+            )),
+        };
+        let timing = match timing {
+            Ok(found) => found,
+            Err(problem) => {
+                problems.push(problem);
+                String::new()
+            }
+        };
         out.push(check(
             &name,
             if problems.is_empty() {
@@ -300,11 +318,7 @@ pub fn check_all(
                 Level::Fail
             },
             if problems.is_empty() {
-                // sysfs has no bitrate (it is a netlink attribute), so it is not checked here.
-                format!(
-                    "up, txqueuelen {txq}, MTU {want_mtu} ({format}); bitrate not read, the map \
-                     expects {want} (see `ip -details link show {iface}`)"
-                )
+                format!("up, txqueuelen {txq}, MTU {want_mtu} ({format}); {timing}")
             } else {
                 problems.join(", ")
             },
@@ -325,6 +339,120 @@ pub fn check_all(
         "plug in the head RGB-D camera or pass --camera /dev/videoN",
     ));
     out
+}
+
+/// The JSON of `ip -details -json link show dev IFACE`: from `ip` on the real file system, from
+/// `ip-details/IFACE.json` under a fake root (tests), None when neither answers.
+fn link_details(root: &Path, iface: &str) -> Option<String> {
+    if root != Path::new("/") {
+        return read(root, &format!("ip-details/{iface}.json"));
+    }
+    let out = std::process::Command::new("ip")
+        .args(["-details", "-json", "link", "show", "dev", iface])
+        .stderr(std::process::Stdio::null())
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// What the kernel says of a CAN interface's timing (iproute2's `linkinfo`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkTiming {
+    /// `info_kind`: "can" for a controller, "vcan" for a virtual bus, None when absent.
+    pub kind: Option<String>,
+    /// Nominal bitrate (`info_data.bittiming.bitrate`), once set.
+    pub bitrate: Option<u64>,
+    /// CAN FD data bitrate (`info_data.data_bittiming.bitrate`), once set.
+    pub data_bitrate: Option<u64>,
+    /// Whether the controller mode includes FD (`info_data.ctrlmode`).
+    pub fd_mode: bool,
+}
+
+/// Reads [`LinkTiming`] from the output of `ip -details -json link show dev IFACE`: an array of
+/// one link object.
+pub fn parse_link_timing(json: &str) -> Result<LinkTiming, String> {
+    let v: serde_json::Value = serde_json::from_str(json).map_err(|e| e.to_string())?;
+    let link = v
+        .as_array()
+        .and_then(|a| a.first())
+        .ok_or_else(|| "not an array of links".to_string())?;
+    let info = link.get("linkinfo");
+    let kind = info
+        .and_then(|i| i.get("info_kind"))
+        .and_then(|k| k.as_str())
+        .map(str::to_string);
+    let data = info.and_then(|i| i.get("info_data"));
+    let rate = |key: &str| {
+        data.and_then(|d| d.get(key))
+            .and_then(|t| t.get("bitrate"))
+            .and_then(|b| b.as_u64())
+    };
+    let fd_mode = data
+        .and_then(|d| d.get("ctrlmode"))
+        .and_then(|m| m.as_array())
+        .is_some_and(|m| m.iter().any(|x| x.as_str() == Some("FD")));
+    Ok(LinkTiming {
+        kind,
+        bitrate: rate("bittiming"),
+        data_bitrate: rate("data_bittiming"),
+        fd_mode,
+    })
+}
+
+impl LinkTiming {
+    /// What was found, or the problem, against the map's bus (`bitrate`, `fd`, `data_bitrate`).
+    /// A virtual bus has no bitrate and passes; a controller must run the map's bitrates, or
+    /// every drive on the bus sees only error frames.
+    pub fn judge(
+        &self,
+        bitrate: u32,
+        fd: bool,
+        data_bitrate: Option<u32>,
+    ) -> Result<String, String> {
+        match self.kind.as_deref() {
+            Some("vcan") => return Ok("virtual CAN (no bitrate)".into()),
+            Some("can") => {}
+            other => {
+                return Err(format!(
+                    "link kind {}, not a CAN controller",
+                    other.unwrap_or("unknown")
+                ))
+            }
+        }
+        let Some(got) = self.bitrate else {
+            return Err(format!("bitrate not set (the map's is {bitrate} bit/s)"));
+        };
+        let mut problems = Vec::new();
+        if got != u64::from(bitrate) {
+            problems.push(format!("bitrate {got} bit/s, the map's is {bitrate} bit/s"));
+        }
+        if fd {
+            if !self.fd_mode {
+                problems.push("controller not in FD mode".to_string());
+            }
+            match (self.data_bitrate, data_bitrate) {
+                (Some(g), Some(w)) if g != u64::from(w) => {
+                    problems.push(format!("FD data bitrate {g} bit/s, the map's is {w} bit/s"))
+                }
+                (None, Some(w)) => {
+                    problems.push(format!("FD data bitrate not set (the map's is {w} bit/s)"))
+                }
+                _ => {}
+            }
+        } else if self.fd_mode {
+            problems.push("controller in FD mode, the map's bus is classical".to_string());
+        }
+        if problems.is_empty() {
+            Ok(match (fd, self.data_bitrate) {
+                (true, Some(d)) => format!("bitrate {got} bit/s, FD data {d} bit/s"),
+                _ => format!("bitrate {got} bit/s"),
+            })
+        } else {
+            Err(problems.join(", "))
+        }
+    }
 }
 
 /// MTU of a CAN interface that carries CAN FD frames (`CANFD_MTU`, linux/can.h).
@@ -483,6 +611,103 @@ mod tests {
                 assert!(got.found.contains(needle), "{iface}: {}", got.found);
                 assert!(got.fix.contains("rodyman can-up"), "{iface}: {}", got.fix);
             }
+        }
+    }
+
+    /// `ip -details -json link show dev IFACE` of a CAN controller, in iproute2 6.1's layout.
+    fn can_link(iface: &str, ctrlmode: &str, bitrate: u32, dbitrate: Option<u32>) -> String {
+        let data = dbitrate
+            .map(|d| {
+                format!(r#","data_bittiming":{{"bitrate":{d},"sample_point":"0.750","tq":25}}"#)
+            })
+            .unwrap_or_default();
+        format!(
+            r#"[{{"ifindex":4,"ifname":"{iface}","flags":["NOARP","UP","LOWER_UP"],"mtu":72,
+            "linkinfo":{{"info_kind":"can","info_data":{{"ctrlmode":[{ctrlmode}],
+            "state":"ERROR-ACTIVE","restart_ms":0,
+            "bittiming":{{"bitrate":{bitrate},"sample_point":"0.800","tq":25}}{data}}}}}}}]"#
+        )
+    }
+
+    #[test]
+    fn a_controller_whose_bitrates_are_not_the_maps_fails_and_a_virtual_bus_passes() {
+        let d = tempfile::tempdir().unwrap();
+        let r = d.path();
+        // (interface, map says FD, ip's JSON, what the report must say, fails)
+        let cases: Vec<(&str, bool, String, &str, bool)> = vec![
+            (
+                "can0",
+                true,
+                can_link("can0", r#""FD""#, 1_000_000, Some(5_000_000)),
+                "bitrate 1000000 bit/s, FD data 5000000 bit/s",
+                false,
+            ),
+            (
+                "can1",
+                true,
+                can_link("can1", r#""FD""#, 500_000, Some(5_000_000)),
+                "bitrate 500000 bit/s, the map's is 1000000 bit/s",
+                true,
+            ),
+            (
+                "can2",
+                true,
+                can_link("can2", r#""FD""#, 1_000_000, Some(2_000_000)),
+                "FD data bitrate 2000000 bit/s, the map's is 5000000 bit/s",
+                true,
+            ),
+            (
+                "can3",
+                true,
+                can_link("can3", "", 1_000_000, None),
+                "controller not in FD mode, FD data bitrate not set",
+                true,
+            ),
+            (
+                "can4",
+                false,
+                can_link("can4", r#""FD""#, 1_000_000, Some(5_000_000)),
+                "controller in FD mode, the map's bus is classical",
+                true,
+            ),
+            (
+                "can5",
+                false,
+                r#"[{"ifname":"can5","linkinfo":{"info_kind":"can","info_data":{"ctrlmode":[],"state":"STOPPED"}}}]"#.into(),
+                "bitrate not set (the map's is 1000000 bit/s)",
+                true,
+            ),
+            (
+                "vcan0",
+                true,
+                r#"[{"ifindex":3,"ifname":"vcan0","mtu":72,"linkinfo":{"info_kind":"vcan"}}]"#.into(),
+                "virtual CAN (no bitrate)",
+                false,
+            ),
+            (
+                "eth9",
+                false,
+                r#"[{"ifname":"eth9","linkinfo":{"info_kind":"dummy"}}]"#.into(),
+                "link kind dummy, not a CAN controller",
+                true,
+            ),
+            ("can6", false, "{truncated".into(), "unreadable", true),
+        ];
+        let mut buses = Vec::new();
+        for (iface, fd, json, _, _) in &cases {
+            write(r, &format!("sys/class/net/{iface}/operstate"), "up\n");
+            write(r, &format!("sys/class/net/{iface}/tx_queue_len"), "1000\n");
+            let mtu = if *fd { "72\n" } else { "16\n" };
+            write(r, &format!("sys/class/net/{iface}/mtu"), mtu);
+            write(r, &format!("ip-details/{iface}.json"), json);
+            buses.push((iface.to_string(), 1_000_000, *fd, fd.then_some(5_000_000)));
+        }
+        let c = check_all(r, &buses, "/dev/video0", 256);
+        for (iface, _, _, needle, fails) in &cases {
+            let got = c.iter().find(|x| x.name == format!("CAN {iface}")).unwrap();
+            let want = if *fails { Level::Fail } else { Level::Ok };
+            assert_eq!(got.level, want, "{iface}: {}", got.found);
+            assert!(got.found.contains(needle), "{iface}: {}", got.found);
         }
     }
 

@@ -3,8 +3,8 @@
 //!
 //! * Natively when this kernel can create vcan interfaces (`modprobe vcan`, then a probe
 //!   `ip link add ... type vcan`): one vcan per bus of the map, named by the map's `interface`,
-//!   MTU 72 on FD buses, `txqueuelen` 1000, up; CMD runs; the interfaces this command created are
-//!   deleted afterwards.
+//!   MTU 72 on FD buses and 16 on classical ones, `txqueuelen` 1000, up; CMD runs; the
+//!   interfaces this command created are deleted afterwards.
 //! * Otherwise inside a VM: `vng --disable-kvm` (virtme-ng + qemu TCG + the newest
 //!   `/boot/vmlinuz-*` whose modules have vcan), which boots in tens of seconds and sees this
 //!   machine's file system read-only (the working directory included). Inside, the same
@@ -109,9 +109,14 @@ fn create_interfaces(map: &HardwareMap) -> Result<Vec<String>> {
         }
         ip(&["link", "add", "dev", &b.interface, "type", "vcan"])?;
         created.push(b.interface.clone());
-        if b.fd {
-            ip(&["link", "set", "dev", &b.interface, "mtu", "72"])?;
-        }
+        // vcan starts at CANFD_MTU; a classical bus is set to CAN_MTU so that the interface
+        // refuses FD frames as the map's controller would (and `check-system` agrees).
+        let mtu = if b.fd {
+            super::check_system::CANFD_MTU
+        } else {
+            super::check_system::CAN_MTU
+        };
+        ip(&["link", "set", "dev", &b.interface, "mtu", &mtu.to_string()])?;
         ip(&["link", "set", "dev", &b.interface, "txqueuelen", "1000"])?;
         ip(&["link", "set", "dev", &b.interface, "up"])?;
     }
