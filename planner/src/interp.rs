@@ -143,6 +143,15 @@ pub fn wendland(s: f64, h: f64) -> f64 {
     (1.0 - q).powi(4) * (4.0 * q + 1.0)
 }
 
+/// Action-kernel weights at or below this (the kernel's peak is 1) count as zero. An action one
+/// grid step from an on-grid query sits just inside `h_a` (the range is the step times 1.0001),
+/// where the kernel is about 5e-16, not 0. Kept, that dust would stand in for a state's missing
+/// transition of the queried action: eq. 9.14 divides by the state's weight sum, so the state's
+/// neighbouring actions (45 degrees or 2 mm off) would enter eq. 9.13 at the state's full
+/// similarity weight. The shipped table lacks two transitions of state 7. A weight of 1e-9 is
+/// reached 0.4 % of the range from its edge, so no real blend between grid actions is lost.
+pub const ACTION_WEIGHT_FLOOR: f64 = 1e-9;
+
 /// Eq. 9.11 (reading in the module docs).
 pub fn sim_x(a: &DoughShape, b: &DoughShape, beta: f64) -> f64 {
     let r2: f64 = a
@@ -281,7 +290,7 @@ impl Predictor {
                 );
                 (a, w)
             })
-            .filter(|&(_, w)| w > 0.0)
+            .filter(|&(_, w)| w > ACTION_WEIGHT_FLOOR)
             .collect();
         let mut acc = vec![0.0; n];
         for &(s, wy) in &nb.states {
@@ -527,6 +536,49 @@ mod tests {
             out.radii[3]
         );
         assert!((out.center[0] - 0.0).abs() < 1e-12 && (out.center[1] - 0.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_missing_transition_is_not_filled_in_by_the_states_neighbouring_actions() {
+        // Two equally near states. s0 has only the action one angle step from the query's,
+        // s1 has the query's own. An on-grid query must take s1's result alone: s0 has no
+        // transition of that action, and its neighbour's weight is dust at the kernel's edge.
+        let grid = ActionGrid::default();
+        let (own, beside) = (grid.index(2, 1), grid.index(2, 2));
+        let build = |with_s1: bool| {
+            let mut b = LutBuilder::new(header(36)).unwrap();
+            let s0 = b
+                .add_state(&DoughShape::disk([0.0, 0.0], 0.050, 36, 0.03))
+                .unwrap();
+            b.add_transition(s0, beside, &DoughShape::disk([0.0, 0.0], 0.09, 36, 0.02))
+                .unwrap();
+            if with_s1 {
+                let s1 = b
+                    .add_state(&DoughShape::disk([0.0, 0.0], 0.056, 36, 0.03))
+                    .unwrap();
+                b.add_transition(s1, own, &DoughShape::disk([0.0, 0.0], 0.07, 36, 0.02))
+                    .unwrap();
+            }
+            Predictor::new(b.build(), InterpConfig::default())
+        };
+        let (height, angle) = (grid.heights_m[2], grid.angles_deg[1].to_radians());
+        let query = DoughShape::disk([0.0, 0.0], 0.053, 36, 0.03);
+        let p = build(true);
+        let nb = p.neighbours(&query).unwrap();
+        assert_eq!(nb.states.len(), 2, "both states are neighbours");
+        let out = p.predict_local(&nb, height, angle).unwrap();
+        for r in &out.radii {
+            assert!((r - 0.07).abs() < 1e-12, "{r}: s0's 0.09 m leaked in");
+        }
+        // With s0 alone, the action has no transition near it: an error, not s0's neighbour.
+        let p = build(false);
+        let nb = p.neighbours(&query).unwrap();
+        let e = p.predict_local(&nb, height, angle).unwrap_err();
+        assert!(matches!(e, InterpError::NoTransition { .. }), "{e}");
+        // Between the two grid actions s0's transition is a real neighbour and is used.
+        let half = (grid.angles_deg[1] + grid.angles_deg[2]) / 2.0;
+        let out = p.predict_local(&nb, height, half.to_radians()).unwrap();
+        assert!((out.radii[0] - 0.09).abs() < 1e-12, "{}", out.radii[0]);
     }
 
     #[test]

@@ -243,6 +243,23 @@ pub fn plan(
         velocity: [0.0; 3],
         yaw_rate: 0.0,
     });
+    // A pin stopped mid-action (a restarted planner) may rest on or in the dough: it first rises
+    // straight up to the clearance height, turning nowhere, so that the approach does not drag
+    // it across the dough (the chapter's routine starts from above, at the ready pose).
+    if from.is_some() && at.0[2] < z_above {
+        let rise: Waypoint = ([at.0[0], at.0[1], z_above], at.1);
+        t0 = segment(
+            params,
+            "rise",
+            PathPhase::Connecting,
+            at,
+            rise,
+            false,
+            t0,
+            &mut points,
+        )?;
+        at = rise;
+    }
     for (name, phase, to, primitive) in moves {
         t0 = segment(params, name, phase, at, to, primitive, t0, &mut points)?;
         at = to;
@@ -336,14 +353,17 @@ impl PinPath {
         self.points.last().map(|p| p.t).unwrap_or(0.0)
     }
 
-    /// The two holding points (left = +axis/2, right = -axis/2) of sample `i`, in D.
+    /// The two holding points (left, right) of sample `i`, in D. The pin frame's x runs from the
+    /// left holding point to the right one (rt_control's `clik` convention), so left is at
+    /// -axis/2 and right at +axis/2. The path's yaw is folded into (-pi/2, pi/2] about D's x,
+    /// which the shipped plate puts along the robot's right (base -y): left is the robot's left.
     pub fn holding_points(&self, i: usize) -> ([f64; 3], [f64; 3]) {
         let p = &self.points[i];
         let h = 0.5 * self.grip_separation;
         let (s, c) = p.yaw.sin_cos();
         (
-            [p.position[0] + h * c, p.position[1] + h * s, p.position[2]],
             [p.position[0] - h * c, p.position[1] - h * s, p.position[2]],
+            [p.position[0] + h * c, p.position[1] + h * s, p.position[2]],
         )
     }
 
@@ -510,15 +530,48 @@ mod tests {
             None,
         )
         .unwrap();
+        // Every sample against the plate transform written out by hand: params() puts D at
+        // (0.6, 0, 0.8) in the base, turned 0.3 rad about z. Samples that move and turn (the
+        // approach) are among them.
+        let (sn, cs) = 0.3f64.sin_cos();
+        let turn = |v: [f64; 3]| [cs * v[0] - sn * v[1], sn * v[0] + cs * v[1], v[2]];
+        let mut moving = 0;
+        for (i, q) in path.points.iter().enumerate() {
+            let s = path.pin_sample(i);
+            let r = turn(q.position);
+            let want = [0.6 + r[0], r[1], 0.8 + r[2]];
+            for k in 0..3 {
+                assert!((s.pose.position[k] - want[k]).abs() < 1e-12, "sample {i}");
+            }
+            let v = turn(q.velocity);
+            for k in 0..3 {
+                assert!((s.linear_velocity[k] - v[k]).abs() < 1e-12, "sample {i}");
+            }
+            assert_eq!(s.angular_velocity[..2], [0.0, 0.0]);
+            assert!((s.angular_velocity[2] - q.yaw_rate).abs() < 1e-12);
+            // A turn about z by 0.3 + yaw: quaternion (0, 0, sin, cos) of half of it, up to sign.
+            let half = 0.5 * (0.3 + q.yaw);
+            let o = s.pose.orientation_xyzw;
+            let dot = o[2] * half.sin() + o[3] * half.cos();
+            assert!(
+                o[0].abs() < 1e-12 && o[1].abs() < 1e-12,
+                "sample {i}: {o:?}"
+            );
+            assert!((dot.abs() - 1.0).abs() < 1e-12, "sample {i}: {o:?}");
+            if q.yaw_rate.abs() > 1e-3 && q.velocity.iter().any(|x| x.abs() > 1e-3) {
+                moving += 1;
+            }
+        }
+        assert!(moving > 10, "no sample both moves and turns");
+        // Holding points are grip_separation apart along the axis, right minus left along the
+        // pin frame's x (rt_control's convention: from the left holding point to the right one).
         let i = path.points.len() / 2;
-        let s = path.pin_sample(i);
-        let expect = p.plate_in_base * Point3::from(path.points[i].position);
-        assert!((s.pose.position[0] - expect.x).abs() < 1e-12);
-        assert!((s.pose.position[2] - expect.z).abs() < 1e-12);
-        // Holding points are grip_separation apart along the axis.
         let (l, r) = path.holding_points(i);
         let d = ((l[0] - r[0]).powi(2) + (l[1] - r[1]).powi(2) + (l[2] - r[2]).powi(2)).sqrt();
         assert!((d - 0.3).abs() < 1e-12);
+        let yaw = path.points[i].yaw;
+        assert!((r[0] - l[0] - 0.3 * yaw.cos()).abs() < 1e-12);
+        assert!((r[1] - l[1] - 0.3 * yaw.sin()).abs() < 1e-12);
         // Chunks cover the path without gaps.
         let mut tp = Box::new(empty_tool_path());
         let mut total = 0;
@@ -528,6 +581,179 @@ mod tests {
             total += tp.n_samples as usize;
         }
         assert_eq!(total, path.points.len());
+    }
+
+    /// Largest |first|, |second| and |third| finite difference of `f` over consecutive samples.
+    fn difference_peaks(pts: &[PathPoint], f: impl Fn(&PathPoint) -> [f64; 3]) -> [f64; 3] {
+        let dt = 0.001;
+        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        let diff =
+            |a: [f64; 3], b: [f64; 3]| [(b[0] - a[0]) / dt, (b[1] - a[1]) / dt, (b[2] - a[2]) / dt];
+        let x: Vec<[f64; 3]> = pts.iter().map(f).collect();
+        let v: Vec<[f64; 3]> = x.windows(2).map(|w| diff(w[0], w[1])).collect();
+        let a: Vec<[f64; 3]> = v.windows(2).map(|w| diff(w[0], w[1])).collect();
+        let j: Vec<[f64; 3]> = a.windows(2).map(|w| diff(w[0], w[1])).collect();
+        let peak = |s: &[[f64; 3]]| s.iter().map(|&q| norm(q)).fold(0.0, f64::max);
+        [peak(&v), peak(&a), peak(&j)]
+    }
+
+    #[test]
+    fn the_sampled_path_keeps_the_jerk_and_every_angular_limit() {
+        // A move along a line is jerk-limited in s, so each difference of the samples (a mean of
+        // the derivative over one to three periods) stays within its limit. The actions turn
+        // the pin between 0 and 90 degrees from the ready pose's yaw, so the yaw limits bind.
+        let p = params();
+        for deg in [0.0, 45.0, 90.0, 135.0, 200.0, 300.0f64] {
+            let a = Action {
+                height: 0.01,
+                angle: deg.to_radians(),
+            };
+            let path = plan(&p, &dough(), a, None).unwrap();
+            let [v, acc, jerk] = difference_peaks(&path.points, |q| q.position);
+            assert!(v <= p.max_velocity[0] * 1.001, "{deg}: speed {v}");
+            assert!(
+                acc <= p.max_acceleration[0] * 1.001,
+                "{deg}: acceleration {acc}"
+            );
+            assert!(jerk <= p.max_jerk[0] * 1.001, "{deg}: jerk {jerk}");
+            let [w, dw, ddw] = difference_peaks(&path.points, |q| [q.yaw, 0.0, 0.0]);
+            assert!(w <= p.max_velocity[1] * 1.001, "{deg}: yaw rate {w}");
+            assert!(
+                dw <= p.max_acceleration[1] * 1.001,
+                "{deg}: yaw acceleration {dw}"
+            );
+            assert!(ddw <= p.max_jerk[1] * 1.001, "{deg}: yaw jerk {ddw}");
+            // The limits are not met by standing still: some move reaches most of them.
+            assert!(
+                v > 0.5 * p.max_velocity[0] && jerk > 0.5 * p.max_jerk[0],
+                "{deg}"
+            );
+            if deg % 180.0 != 90.0 {
+                assert!(
+                    w > 0.5 * p.max_velocity[1],
+                    "{deg}: the pin never turned ({w})"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn after_the_lift_the_pin_goes_to_the_final_pose_and_then_back_to_the_ready_pose() {
+        let mut p = params();
+        p.final_pose = [0.05, -0.15, 0.10];
+        let a = Action {
+            height: 0.012,
+            angle: 30f64.to_radians(),
+        };
+        let path = plan(&p, &dough(), a, None).unwrap();
+        let pts = &path.points;
+        // The last sample at a waypoint is the move's end, at rest.
+        let at = |w: [f64; 3]| {
+            pts.iter()
+                .rposition(|q| (0..3).all(|k| (q.position[k] - w[k]).abs() < 1e-9))
+        };
+        let last_primitive = pts
+            .iter()
+            .rposition(|q| q.phase == PathPhase::Primitive)
+            .unwrap();
+        let at_final = at(p.final_pose).expect("the path passes the final pose");
+        assert!(
+            at_final > last_primitive,
+            "final pose before the primitive ended"
+        );
+        assert!(pts[at_final].velocity.iter().all(|v| v.abs() < 1e-9));
+        assert_eq!(pts[at_final].yaw, 0.0);
+        let end = pts.last().unwrap();
+        assert!((0..3).all(|k| (end.position[k] - p.ready[k]).abs() < 1e-9));
+        assert!(
+            pts.len() - 1 > at_final + 100,
+            "no move from the final pose to ready"
+        );
+        // From the final pose on, the pin goes straight to the ready pose.
+        let dir = [p.ready[0] - p.final_pose[0], p.ready[1] - p.final_pose[1]];
+        for q in &pts[at_final..] {
+            let d = [
+                q.position[0] - p.final_pose[0],
+                q.position[1] - p.final_pose[1],
+            ];
+            assert!((d[0] * dir[1] - d[1] * dir[0]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_path_from_a_pin_resting_in_the_dough_first_rises_straight_up() {
+        // A planner restarted after the pin stopped mid-pass: the pin is at rolling height on the
+        // dough, away from the centre. It must not be dragged across the dough to the approach.
+        let p = params();
+        let y = dough();
+        let from: Waypoint = ([y.center[0] + 0.05, y.center[1], 0.012 + p.pin_radius], 0.2);
+        let a = Action {
+            height: 0.012,
+            angle: 1.0,
+        };
+        let path = plan(&p, &y, a, Some(from)).unwrap();
+        let z_above = y.thickness + p.clearance + p.pin_radius;
+        let up_to = path
+            .points
+            .iter()
+            .position(|q| q.position[2] >= z_above - 1e-9)
+            .expect("the pin reaches the clearance height");
+        assert!(up_to > 10);
+        for q in &path.points[..=up_to] {
+            assert!((q.position[0] - from.0[0]).abs() < 1e-12);
+            assert!((q.position[1] - from.0[1]).abs() < 1e-12);
+            assert!((q.yaw - from.1).abs() < 1e-12);
+        }
+        // From above, the routine goes on as from the ready pose: over the centre, then down.
+        let prim = path
+            .points
+            .iter()
+            .find(|q| q.phase == PathPhase::Primitive)
+            .unwrap();
+        assert!((prim.position[0] - y.center[0]).hypot(prim.position[1] - y.center[1]) < 1e-3);
+        // From the ready pose, above the dough already, there is no rise.
+        let ready = plan(&p, &y, a, Some((p.ready, 0.0))).unwrap();
+        let plain = plan(&p, &y, a, None).unwrap();
+        assert_eq!(ready.points.len(), plain.points.len());
+    }
+
+    #[test]
+    fn the_left_holding_point_is_on_the_robots_left_for_every_action() {
+        // With the shipped plate, base y is the robot's left (REP 103). The CLIK's left hand
+        // holds the end the pin frame's x starts from.
+        let map = HardwareMap::default_map();
+        let p = PinPathParams::from_map(&map);
+        let iso = p.plate_in_base;
+        for deg in [0.0, 30.0, 60.0, 120.0, 150.0, 210.0, 240.0, 300.0, 330.0f64] {
+            let a = Action {
+                height: 0.01,
+                angle: deg.to_radians(),
+            };
+            let path = plan(&p, &dough(), a, None).unwrap();
+            for i in (0..path.points.len()).step_by(97) {
+                let (l, r) = path.holding_points(i);
+                let (l, r) = (iso * Point3::from(l), iso * Point3::from(r));
+                // A pin pointing straight ahead (travel across the robot) is at the fold of the
+                // yaw: there the left hand is the nearer one, as the CLIK keeps a reference
+                // whose axis is square to the hands' (dot product zero) as given.
+                let lateral = l.y - r.y;
+                assert!(
+                    lateral > 1e-9 || (lateral.abs() <= 1e-9 && l.x < r.x),
+                    "{deg} deg, sample {i}: left {l} right {r}"
+                );
+                // And along the pin frame's x of the sample rt_control receives.
+                let s = path.pin_sample(i);
+                let o = s.pose.orientation_xyzw;
+                let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    o[3], o[0], o[1], o[2],
+                ));
+                let x = q * Vector3::x();
+                assert!(
+                    ((r - l) / p.grip_separation - x).norm() < 1e-9,
+                    "{deg} deg, sample {i}"
+                );
+            }
+        }
     }
 
     #[test]
