@@ -540,12 +540,12 @@ mod tests {
             let s = path.pin_sample(i);
             let r = turn(q.position);
             let want = [0.6 + r[0], r[1], 0.8 + r[2]];
-            for k in 0..3 {
-                assert!((s.pose.position[k] - want[k]).abs() < 1e-12, "sample {i}");
+            for (got, want) in s.pose.position.iter().zip(want) {
+                assert!((got - want).abs() < 1e-12, "sample {i}");
             }
             let v = turn(q.velocity);
-            for k in 0..3 {
-                assert!((s.linear_velocity[k] - v[k]).abs() < 1e-12, "sample {i}");
+            for (got, want) in s.linear_velocity.iter().zip(v) {
+                assert!((got - want).abs() < 1e-12, "sample {i}");
             }
             assert_eq!(s.angular_velocity[..2], [0.0, 0.0]);
             assert!((s.angular_velocity[2] - q.yaw_rate).abs() < 1e-12);
