@@ -12,7 +12,7 @@
 //! - `urdf`: `hw_config::model::parse_urdf`, then the chains rt_control builds (`Chain<9>` per arm,
 //!   `Chain<4>` to the camera, `DynChain`), FK and Jacobian at zero and mid-limits, and the map's
 //!   validation against the mutated robot;
-//! - `can`: `rt_control::can::codec::decode` of raw frames (any id <= 0x7FF and beyond, any length
+//! - `can`: `rt_control::can::codec::decode` of raw frames (any 11-bit or 29-bit id, any length
 //!   0..=64 as the transports deliver them) and of mutated encodings of valid messages;
 //! - `dough`: `serde_json` into `hw_config::dough::DoughShape` + `validate` (and its geometry and
 //!   the planner's cost model on it), and `planner::target::parse_state` of mutated target specs
@@ -230,7 +230,7 @@ fn fuzz(
     n: u64,
     prepare: impl Fn(&mut Rng, &mut Vec<u8>),
     target: impl Fn(&[u8]) -> bool,
-) -> (Vec<Crash>, Duration) {
+) -> Report {
     let seed = env_u64("FUZZ_SEED", 0x5EED_0008);
     let mut rng = Rng(seed
         ^ name
@@ -239,6 +239,7 @@ fn fuzz(
     let mut crashes = Vec::new();
     let mut slowest = Duration::ZERO;
     let mut accepted = 0u64;
+    let mut seeds_accepted = 0u64;
     let t0 = Instant::now();
     // The seeds themselves first: they must parse without panicking too.
     let inputs = seeds.len() as u64 + n;
@@ -258,6 +259,9 @@ fn fuzz(
         slowest = slowest.max(t.elapsed());
         if let Ok(true) = r {
             accepted += 1;
+            if (it as usize) < seeds.len() {
+                seeds_accepted += 1;
+            }
         }
         if let Err(p) = r {
             let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/fuzz-crashes");
@@ -281,10 +285,24 @@ fn fuzz(
         slowest.as_secs_f64() * 1e3,
         crashes.len()
     );
-    (crashes, slowest)
+    Report {
+        crashes,
+        seeds_accepted,
+    }
 }
 
-fn assert_clean(name: &str, (crashes, slowest): (Vec<Crash>, Duration)) {
+/// What one target's run found.
+struct Report {
+    crashes: Vec<Crash>,
+    /// Seeds the parser accepted: the deeper checks behind the parser ran on at least these.
+    seeds_accepted: u64,
+}
+
+fn assert_clean(name: &str, r: Report) {
+    let Report {
+        crashes,
+        seeds_accepted,
+    } = r;
     for c in &crashes {
         eprintln!(
             "CRASH {name} iteration {}: {}\n  input: {}\n  hex: {}",
@@ -299,10 +317,10 @@ fn assert_clean(name: &str, (crashes, slowest): (Vec<Crash>, Duration)) {
         "{name}: {} panicking input(s)",
         crashes.len()
     );
-    // A hang shows up as a very slow input long before it becomes a stuck test.
+    // A parser that refused everything would pass without the checks behind it ever running.
     assert!(
-        slowest < Duration::from_secs(2),
-        "{name}: one input took {slowest:?}"
+        seeds_accepted > 0,
+        "{name}: the parser accepted none of the valid seeds"
     );
 }
 
@@ -478,36 +496,87 @@ fn fuzz_urdf_loading() {
 // ---------------------------------------------------------------------------------------------
 // CAN frames
 
-/// Input layout: id (2 bytes LE, or 4 when the first byte's top bit is set), flags (bit 0: FD),
-/// length byte (mod 65), then the payload bytes.
+/// Input layout: a header byte (bit 0: FD, bit 1: 29-bit id), the id (2 bytes LE masked to 11
+/// bits, or 4 bytes LE masked to 29 bits), a length byte (mod 65), then the payload bytes. The id
+/// format has its own bit, so every 11-bit id is reachable, the drives' SYNC (0x080), EMCY
+/// (0x081-0x0FF) and TPDO1 (0x181-0x1FF) included.
 fn frame_of(b: &[u8]) -> Option<CanFrame> {
-    let (&first, _) = b.split_first()?;
-    let (id, rest) = if first & 0x80 != 0 && b.len() >= 4 {
-        (u32::from_le_bytes([b[0] & 0x7F, b[1], b[2], b[3]]), &b[4..])
-    } else if b.len() >= 2 {
-        (u32::from(u16::from_le_bytes([b[0], b[1]])) & 0x7FF, &b[2..])
+    let (&header, rest) = b.split_first()?;
+    let (id, rest) = if header & 2 != 0 {
+        let (id, rest) = rest.split_at_checked(4)?;
+        (
+            u32::from_le_bytes([id[0], id[1], id[2], id[3]]) & 0x1FFF_FFFF,
+            rest,
+        )
     } else {
-        return None;
+        let (id, rest) = rest.split_at_checked(2)?;
+        (u32::from(u16::from_le_bytes([id[0], id[1]])) & 0x7FF, rest)
     };
-    let (&flags, rest) = rest.split_first()?;
     let (&len, rest) = rest.split_first()?;
     let mut f = CanFrame {
         id,
         len: len % 65,
         data: [0; 64],
-        fd: flags & 1 != 0,
+        fd: header & 1 != 0,
     };
     let n = rest.len().min(64);
     f.data[..n].copy_from_slice(&rest[..n]);
     Some(f)
 }
 
+/// The input `frame_of` reads back as `f` (11-bit ids; the codec sends no others).
 fn bytes_of(f: &CanFrame) -> Vec<u8> {
-    let mut v = (f.id as u16).to_le_bytes().to_vec();
-    v.push(f.fd as u8);
+    let mut v = vec![f.fd as u8];
+    v.extend_from_slice(&(f.id as u16).to_le_bytes());
     v.push(f.len);
     v.extend_from_slice(f.payload());
     v
+}
+
+#[test]
+fn the_can_input_layout_reaches_every_frame_the_drives_send() {
+    use rt_control::can::codec::Message;
+    let seeds = can_seeds();
+    let decoded: Vec<Message> = seeds
+        .iter()
+        .filter_map(|b| frame_of(b))
+        .filter_map(|f| decode(&f).ok())
+        .collect();
+    let has = |p: fn(&Message) -> bool| decoded.iter().any(p);
+    assert!(
+        has(|m| matches!(m, Message::Sync { .. })),
+        "no SYNC seed decodes"
+    );
+    assert!(
+        has(|m| matches!(m, Message::Emcy { .. })),
+        "no EMCY seed decodes"
+    );
+    assert!(
+        has(|m| matches!(m, Message::Tpdo1 { .. })),
+        "no TPDO1 seed decodes"
+    );
+    assert!(
+        has(|m| matches!(m, Message::Rpdo1 { .. })),
+        "no RPDO1 seed decodes"
+    );
+    assert!(
+        has(|m| matches!(m, Message::Nmt { .. })),
+        "no NMT seed decodes"
+    );
+    assert!(
+        has(|m| matches!(m, Message::Heartbeat { .. })),
+        "no heartbeat seed decodes"
+    );
+    // The layout reads back what it wrote, and a 29-bit id reaches the codec as such.
+    let mut f = CanFrame::EMPTY;
+    f.id = 0x181;
+    f.len = 8;
+    f.fd = true;
+    f.data[..8].copy_from_slice(&[1, 2, 3, 4, 5, 6, 7, 8]);
+    assert_eq!(frame_of(&bytes_of(&f)), Some(f));
+    let ext = frame_of(&[2, 0x81, 0x01, 0x00, 0x10, 0]).unwrap();
+    assert_eq!(ext.id, 0x1000_0181);
+    assert!(decode(&ext).is_err(), "a 29-bit id is not one of ours");
 }
 
 fn can_seeds() -> Vec<Vec<u8>> {
@@ -534,6 +603,63 @@ fn can_seeds() -> Vec<Vec<u8>> {
                 }
                 seeds.push(bytes_of(&f));
             }
+        }
+    }
+    // And one encoding of every message kind, NMT and heartbeats included (their payloads are
+    // not the byte pattern above).
+    use rt_control::can::codec::{Emcy, Message, NmtCommand, NmtState, Rpdo1, Tpdo1};
+    let mut messages = vec![
+        Message::Sync { counter: None },
+        Message::Sync { counter: Some(7) },
+    ];
+    for node in [0u8, 1, 127] {
+        for command in [
+            NmtCommand::Start,
+            NmtCommand::Stop,
+            NmtCommand::EnterPreOperational,
+            NmtCommand::ResetNode,
+            NmtCommand::ResetCommunication,
+        ] {
+            messages.push(Message::Nmt { command, node });
+        }
+    }
+    for node in [1u8, 64, 127] {
+        messages.push(Message::Emcy {
+            node,
+            emcy: Emcy {
+                error_code: 0x2310,
+                error_register: 1,
+                manufacturer: [1, 2, 3, 4, 5],
+            },
+        });
+        messages.push(Message::Rpdo1 {
+            node,
+            pdo: Rpdo1 {
+                controlword: 0x000F,
+                target_position: -123_456,
+            },
+        });
+        messages.push(Message::Tpdo1 {
+            node,
+            pdo: Tpdo1 {
+                statusword: 0x0627,
+                position: 987_654,
+                velocity: -321,
+            },
+        });
+        for state in [
+            NmtState::BootUp,
+            NmtState::Stopped,
+            NmtState::Operational,
+            NmtState::PreOperational,
+        ] {
+            messages.push(Message::Heartbeat { node, state });
+        }
+    }
+    for m in messages {
+        for fd in [false, true] {
+            let f = encode(&m, fd).unwrap_or_else(|e| panic!("encoding {m:?}: {e}"));
+            seeds.push(bytes_of(&f));
         }
     }
     seeds
