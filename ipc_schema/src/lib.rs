@@ -632,3 +632,39 @@ const _: () = {
     assert!(core::mem::size_of::<EStop>() == 24);
     assert!(core::mem::size_of::<RtCommand>() == 16);
 };
+
+#[cfg(test)]
+mod wire_code_tests {
+    use super::*;
+
+    /// Codes `0..n` name the variants in order; `n`, `n + 1` and `u32::MAX` are refused with the
+    /// enum's name and the code, for every wire enum.
+    fn codes_beyond_the_last_variant_are_refused<T>(kind: &'static str, all: &[T])
+    where
+        T: TryFrom<u32, Error = UnknownCode> + PartialEq + core::fmt::Debug + Copy,
+    {
+        for (i, v) in all.iter().enumerate() {
+            assert_eq!(T::try_from(i as u32), Ok(*v), "{kind} code {i}");
+        }
+        let n = all.len() as u32;
+        for code in [n, n + 1, u32::MAX] {
+            let e = T::try_from(code).unwrap_err();
+            assert_eq!(e, UnknownCode { kind, code });
+            let text = e.to_string();
+            assert!(
+                text.contains(kind) && text.contains(&code.to_string()),
+                "{text}"
+            );
+        }
+    }
+
+    #[test]
+    fn an_unknown_wire_code_is_refused_naming_its_enum_and_code() {
+        codes_beyond_the_last_variant_are_refused("PerceptionStatus", PerceptionStatus::ALL);
+        codes_beyond_the_last_variant_are_refused("PathPhase", PathPhase::ALL);
+        codes_beyond_the_last_variant_are_refused("RtMode", RtMode::ALL);
+        codes_beyond_the_last_variant_are_refused("FaultCode", FaultCode::ALL);
+        codes_beyond_the_last_variant_are_refused("RtCommandKind", RtCommandKind::ALL);
+        codes_beyond_the_last_variant_are_refused("PlanPhase", PlanPhase::ALL);
+    }
+}
