@@ -1059,59 +1059,8 @@ impl HardwareMap {
         }
 
         // Plate (perception, the renderer, the planner's bounds).
-        let pl = &self.plate;
-        for (key, v) in [
-            ("width", pl.width),
-            ("height", pl.height),
-            ("marker_size", pl.marker_size),
-            ("top_view_resolution", pl.top_view_resolution),
-        ] {
-            if !positive(v) {
-                bad(
-                    "plate",
-                    key,
-                    format!("must be positive and finite, not {v}"),
-                );
-            }
-        }
-        if !non_negative(pl.edge_margin) {
-            bad(
-                "plate",
-                "edge_margin",
-                format!("must be a finite length >= 0 m, not {}", pl.edge_margin),
-            );
-        }
-        if positive(pl.width) && positive(pl.height) && positive(pl.marker_size) {
-            let (hx, hy, h) = (0.5 * pl.width, 0.5 * pl.height, 0.5 * pl.marker_size);
-            for m in &pl.markers {
-                let [x, y] = m.center;
-                let inside = x.is_finite()
-                    && y.is_finite()
-                    && x.abs() + h <= hx + 1e-12
-                    && y.abs() + h <= hy + 1e-12;
-                if !inside {
-                    bad(
-                        "plate",
-                        "markers",
-                        format!(
-                            "marker {} at {:?} (side {} m) is not on the {} x {} m plate",
-                            m.id, m.center, pl.marker_size, pl.width, pl.height
-                        ),
-                    );
-                }
-            }
-        }
-        let hsv = &pl.dough_hsv;
-        if (0..3).any(|c| hsv.low[c] > hsv.high[c]) || hsv.high[0] > 180 {
-            bad(
-                "plate.dough_hsv",
-                "low",
-                format!(
-                    "needs low <= high in every channel and H <= 180 (OpenCV), not low {:?} \
-                     high {:?}",
-                    hsv.low, hsv.high
-                ),
-            );
+        for (table, key, message) in self.plate.problems() {
+            bad(table, key, message);
         }
 
         // Camera (renderer and perception).

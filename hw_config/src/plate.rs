@@ -93,6 +93,121 @@ impl PlateConfig {
         toml::from_str(s)
     }
 
+    /// What is wrong with the plate, as (table, key, message) with the table `plate` or
+    /// `plate.dough_hsv`: sizes that are not positive lengths, markers off the plate or sharing
+    /// an id, a segmentation range that selects nothing. Perception and the renderer trust these
+    /// values; a negative marker size, say, gives a state off by millimetres instead of an error.
+    /// The hardware map's validation and [`PlateConfig::load`] both report them.
+    pub fn problems(&self) -> Vec<(&'static str, &'static str, String)> {
+        let mut out = Vec::new();
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        for (key, v) in [
+            ("width", self.width),
+            ("height", self.height),
+            ("marker_size", self.marker_size),
+            ("top_view_resolution", self.top_view_resolution),
+        ] {
+            if !positive(v) {
+                out.push((
+                    "plate",
+                    key,
+                    format!("must be positive and finite, not {v}"),
+                ));
+            }
+        }
+        if !(self.edge_margin.is_finite() && self.edge_margin >= 0.0) {
+            out.push((
+                "plate",
+                "edge_margin",
+                format!("must be a finite length >= 0 m, not {}", self.edge_margin),
+            ));
+        }
+        if self.markers.is_empty() {
+            out.push(("plate", "markers", "lists no marker".to_string()));
+        }
+        for (i, m) in self.markers.iter().enumerate() {
+            if self.markers[..i].iter().any(|o| o.id == m.id) {
+                out.push((
+                    "plate",
+                    "markers",
+                    format!(
+                        "marker id {} appears twice: the plate corners would be ambiguous",
+                        m.id
+                    ),
+                ));
+            }
+        }
+        if positive(self.width) && positive(self.height) && positive(self.marker_size) {
+            let (hx, hy, h) = (0.5 * self.width, 0.5 * self.height, 0.5 * self.marker_size);
+            for m in &self.markers {
+                let [x, y] = m.center;
+                let inside = x.is_finite()
+                    && y.is_finite()
+                    && x.abs() + h <= hx + 1e-12
+                    && y.abs() + h <= hy + 1e-12;
+                if !inside {
+                    out.push((
+                        "plate",
+                        "markers",
+                        format!(
+                            "marker {} at {:?} (side {} m) is not on the {} x {} m plate",
+                            m.id, m.center, self.marker_size, self.width, self.height
+                        ),
+                    ));
+                }
+            }
+        }
+        let hsv = &self.dough_hsv;
+        if (0..3).any(|c| hsv.low[c] > hsv.high[c]) || hsv.high[0] > 180 {
+            out.push((
+                "plate.dough_hsv",
+                "low",
+                format!(
+                    "needs low <= high in every channel and H <= 180 (OpenCV), not low {:?} \
+                     high {:?}",
+                    hsv.low, hsv.high
+                ),
+            ));
+        }
+        out
+    }
+
+    /// Reads and validates a plate file (the `[plate]` table of a hardware map on its own, e.g.
+    /// `hw_config/config/plate.toml`). Every error is one line naming the file, the line and the
+    /// key.
+    pub fn load(path: &std::path::Path) -> Result<Self, crate::error::ConfigError> {
+        use crate::error::{one_line, ConfigError};
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let origin = path.display().to_string();
+        let line_of = |offset: usize| text[..offset.min(text.len())].matches('\n').count() + 1;
+        let plate: PlateConfig =
+            toml::from_str(&text).map_err(|e: toml::de::Error| ConfigError::Toml {
+                origin: origin.clone(),
+                line: e.span().map(|s| line_of(s.start)).unwrap_or(0),
+                message: one_line(e.message()),
+            })?;
+        let problems = plate.problems();
+        if let Some((table, key, message)) = problems.first() {
+            // The first line that sets the key, else none (a key left out cannot be: every field
+            // is required).
+            let line = text
+                .lines()
+                .position(|l| l.split('=').next().map(str::trim) == Some(*key))
+                .map(|i| i + 1);
+            return Err(ConfigError::Invalid {
+                origin,
+                line,
+                entry: format!("{table}.{key}"),
+                message: message.clone(),
+                others: problems.len() - 1,
+            });
+        }
+        Ok(plate)
+    }
+
     /// The four corners (D) of marker `m`, in ArUco order: top-left, top-right, bottom-right,
     /// bottom-left with "top" toward +y.
     pub fn marker_corners(&self, m: &Marker) -> [[f64; 2]; 4] {
@@ -188,6 +303,104 @@ mod tests {
         assert!((c[0][0] + 0.19).abs() < 1e-12 && (c[0][1] - 0.14).abs() < 1e-12);
         let d = DoughConfig::default();
         assert!((d.ball_radius() - 0.0415).abs() < 2e-4);
+    }
+
+    fn load_text(text: &str) -> Result<PlateConfig, crate::error::ConfigError> {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("plate.toml");
+        std::fs::write(&p, text).unwrap();
+        PlateConfig::load(&p)
+    }
+
+    #[test]
+    fn the_shipped_plate_file_is_the_default_plate() {
+        let p = PlateConfig::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/plate.toml"),
+        )
+        .unwrap();
+        assert_eq!(p, PlateConfig::default());
+    }
+
+    #[test]
+    fn a_plate_file_with_a_bad_value_is_refused_on_one_line_naming_its_key_and_line() {
+        let good = toml::to_string(&PlateConfig::default()).unwrap();
+        let line_of = |key: &str| {
+            good.lines()
+                .position(|l| l.split('=').next().map(str::trim) == Some(key))
+                .unwrap()
+                + 1
+        };
+        for (key, from, to, says) in [
+            (
+                "marker_size",
+                "marker_size = 0.04",
+                "marker_size = -0.04",
+                "positive",
+            ),
+            (
+                "marker_size",
+                "marker_size = 0.04",
+                "marker_size = 0.0",
+                "positive",
+            ),
+            (
+                "marker_size",
+                "marker_size = 0.04",
+                "marker_size = nan",
+                "positive",
+            ),
+            ("width", "width = 0.4", "width = inf", "positive"),
+            (
+                "edge_margin",
+                "edge_margin = 0.003",
+                "edge_margin = -1.0",
+                ">= 0",
+            ),
+            (
+                "top_view_resolution",
+                "top_view_resolution = 0.0005",
+                "top_view_resolution = 0.0",
+                "positive",
+            ),
+        ] {
+            assert!(good.contains(from), "{from} not in\n{good}");
+            let text = good.replace(from, to);
+            let e = load_text(&text).unwrap_err().to_string();
+            let want = format!(":{}: plate.{key}: ", line_of(key));
+            assert!(e.contains(&want) && e.contains(says), "{to}: {e}");
+            assert_eq!(e.lines().count(), 1, "{e}");
+        }
+        // Markers: off the plate, twice the same id.
+        let off = good.replacen("center = [0.17, 0.12]", "center = [0.19, 0.12]", 1);
+        assert_ne!(off, good);
+        let e = load_text(&off).unwrap_err().to_string();
+        assert!(
+            e.contains("plate.markers") && e.contains("is not on the"),
+            "{e}"
+        );
+        let twice = good.replacen("id = 1", "id = 0", 1);
+        assert_ne!(twice, good);
+        let e = load_text(&twice).unwrap_err().to_string();
+        assert!(e.contains("appears twice"), "{e}");
+        // A segmentation range that selects nothing.
+        let mut p = PlateConfig::default();
+        p.dough_hsv.low[1] = 255;
+        p.dough_hsv.high[1] = 10;
+        let e = load_text(&toml::to_string(&p).unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("plate.dough_hsv.low"), "{e}");
+        // Malformed TOML: one line with the line number, not the parser's caret drawing.
+        let e = load_text("width = 0.4\nheight = = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("plate.toml:2: "), "{e}");
+        assert_eq!(e.lines().count(), 1, "{e}");
+        let e = PlateConfig::load(std::path::Path::new("/nonexistent/plate.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cannot read /nonexistent/plate.toml"), "{e}");
+        assert!(load_text(&good).is_ok());
     }
 
     #[test]
