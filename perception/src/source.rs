@@ -122,6 +122,27 @@ fn readable(path: &str) -> Result<(), SourceError> {
     }
 }
 
+/// A `--intrinsics` value that is not a usable pinhole camera.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("--intrinsics `{0}` must be four finite numbers fx,fy,cx,cy with fx, fy > 0")]
+pub struct BadIntrinsics(pub String);
+
+/// Parses `fx,fy,cx,cy` (pixels) of a file, video or V4L2 source: four finite numbers with
+/// positive focal lengths (a zero or negative one would flip or collapse the back-projection).
+pub fn parse_intrinsics(s: &str) -> Result<[f64; 4], BadIntrinsics> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| BadIntrinsics(s.to_string()))?;
+    match v[..] {
+        [fx, fy, cx, cy] if v.iter().all(|x| x.is_finite()) && fx > 0.0 && fy > 0.0 => {
+            Ok([fx, fy, cx, cy])
+        }
+        _ => Err(BadIntrinsics(s.to_string())),
+    }
+}
+
 /// Reads an 8-bit colour image (PNG, JPEG, ...) as BGR.
 pub fn read_image(path: &str) -> Result<OwnedFrame, SourceError> {
     readable(path)?;
@@ -203,6 +224,30 @@ impl Capture {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn intrinsics_are_four_finite_numbers_with_positive_focal_lengths() {
+        assert_eq!(
+            parse_intrinsics("1060, 1060,640,480"),
+            Ok([1060.0, 1060.0, 640.0, 480.0])
+        );
+        assert_eq!(parse_intrinsics("1,2,-3,-4"), Ok([1.0, 2.0, -3.0, -4.0]));
+        for bad in [
+            "",
+            "1060,1060,640",
+            "1060,1060,640,480,1",
+            "a,b,c,d",
+            "nan,1060,640,480",
+            "1060,inf,640,480",
+            "0,1060,640,480",
+            "1060,-1,640,480",
+            "1060,1060,nan,480",
+        ] {
+            let e = parse_intrinsics(bad).unwrap_err();
+            assert_eq!(e, BadIntrinsics(bad.to_string()));
+            assert!(e.to_string().starts_with("--intrinsics `"), "{e}");
+        }
+    }
 
     #[test]
     fn source_strings_parse_and_unknown_ones_are_refused() {

@@ -129,6 +129,28 @@ macro_rules! out {
     };
 }
 
+/// The calibrated hardware map `install.sh` puts in place (ROBOT.md section 7).
+pub const INSTALLED_MAP: &str = "/etc/rodyman/rodyman.toml";
+
+/// The hardware map of a command that works on the robot itself (`up --hardware`, `can-up`,
+/// `check-system`): `--map` when given, else the installed calibration under `root` when there
+/// is one, else None (the map built into the binary). Says on stderr which one, as `command`.
+pub fn robot_map(
+    command: &str,
+    explicit: Option<&std::path::Path>,
+    root: &std::path::Path,
+) -> Option<std::path::PathBuf> {
+    let installed = root.join(INSTALLED_MAP.trim_start_matches('/'));
+    let chosen = explicit
+        .map(std::path::Path::to_path_buf)
+        .or_else(|| installed.is_file().then_some(installed));
+    match &chosen {
+        Some(p) => eprintln!("rodyman {command}: hardware map {}", p.display()),
+        None => eprintln!("rodyman {command}: the shipped hardware map (no {INSTALLED_MAP})"),
+    }
+    chosen
+}
+
 /// Parses `args` with clap for subcommand `name`; `--help` prints and exits 0.
 pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> {
     let argv = std::iter::once(format!("rodyman {name}")).chain(args.iter().cloned());

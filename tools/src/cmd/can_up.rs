@@ -12,7 +12,7 @@ use anyhow::{Context, Result};
 #[derive(clap::Parser, Debug)]
 #[command(about = "Bring the hardware map's CAN buses up (bitrate, FD, txqueuelen)")]
 struct Args {
-    /// Hardware map (default: the shipped map).
+    /// Hardware map (default: /etc/rodyman/rodyman.toml when installed, else the shipped map).
     #[arg(long)]
     map: Option<std::path::PathBuf>,
     /// Print the commands instead of running them.
@@ -21,10 +21,14 @@ struct Args {
     /// Create virtual CAN (vcan) interfaces with the map's names instead of configuring real ones.
     #[arg(long)]
     vcan: bool,
-    /// Transmit queue length.
+    /// Transmit queue length (at least 100: a 1 kHz cycle queues a frame per drive, and a
+    /// short queue makes writes fail with ENOBUFS).
     #[arg(long, default_value_t = 1000)]
     txqueuelen: u32,
 }
+
+/// The shortest transmit queue `rodyman check-system` accepts.
+pub const MIN_TXQUEUELEN: u32 = 100;
 
 /// One bus to bring up.
 #[derive(Debug, Clone, PartialEq)]
@@ -84,7 +88,14 @@ pub fn commands(bus: &BusSpec, vcan: bool, txqueuelen: u32) -> Result<Vec<Vec<St
 /// Entry point.
 pub fn run(args: &[String]) -> Result<()> {
     let a: Args = crate::cli::parse("can-up", args)?;
-    let map = hw_config::map::HardwareMap::load_validated(a.map.as_deref())?;
+    anyhow::ensure!(
+        a.txqueuelen >= MIN_TXQUEUELEN,
+        "--txqueuelen {} is below {MIN_TXQUEUELEN}: writes at 1 kHz would fail with ENOBUFS \
+         (and `rodyman check-system` would fail the bus)",
+        a.txqueuelen
+    );
+    let map_path = crate::cli::robot_map("can-up", a.map.as_deref(), std::path::Path::new("/"));
+    let map = hw_config::map::HardwareMap::load_validated(map_path.as_deref())?;
     for b in &map.buses {
         let spec = BusSpec {
             interface: b.interface.clone(),
@@ -118,6 +129,21 @@ pub fn run(args: &[String]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_transmit_queue_shorter_than_check_system_accepts_is_refused_before_any_command() {
+        for q in ["0", "10", "99"] {
+            let args: Vec<String> = ["--dry-run", "--txqueuelen", q]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
+            let e = run(&args).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("--txqueuelen {q} is below 100")) && e.contains("ENOBUFS"),
+                "{e}"
+            );
+        }
+    }
 
     #[test]
     fn an_fd_bus_gets_both_bitrates_and_a_long_queue() {

@@ -34,7 +34,8 @@ pub struct Check {
 #[derive(clap::Parser, Debug)]
 #[command(about = "Report what this machine offers against what the stack needs")]
 struct Args {
-    /// Hardware map whose CAN buses are checked (default: the shipped map).
+    /// Hardware map whose CAN buses are checked (default: /etc/rodyman/rodyman.toml when
+    /// installed, else the shipped map).
     #[arg(long)]
     map: Option<std::path::PathBuf>,
     /// Print JSON instead of a table.
@@ -54,10 +55,8 @@ struct Args {
 /// Entry point.
 pub fn run(args: &[String]) -> anyhow::Result<()> {
     let a: Args = crate::cli::parse("check-system", args)?;
-    let map = match &a.map {
-        Some(p) => hw_config::map::HardwareMap::load(p)?,
-        None => hw_config::map::HardwareMap::default_map(),
-    };
+    let map_path = crate::cli::robot_map("check-system", a.map.as_deref(), &a.root);
+    let map = hw_config::map::HardwareMap::load_validated(map_path.as_deref())?;
     let buses: Vec<(String, u32, bool, Option<u32>)> = map
         .buses
         .iter()
@@ -270,8 +269,11 @@ pub fn check_all(
         if up != "up" && up != "unknown" {
             problems.push(format!("state {up}"));
         }
-        if txq < 100 {
-            problems.push(format!("txqueuelen {txq} < 100 (writes fail at once)"));
+        if txq < u64::from(super::can_up::MIN_TXQUEUELEN) {
+            problems.push(format!(
+                "txqueuelen {txq} < {} (writes fail at once)",
+                super::can_up::MIN_TXQUEUELEN
+            ));
         }
         match mtu {
             Some(m) if m == want_mtu => {}
@@ -327,18 +329,37 @@ pub fn check_all(
     }
 
     // Camera.
-    let cam = root.join(camera.trim_start_matches('/'));
-    out.push(check(
-        "camera",
-        if cam.exists() { Level::Ok } else { Level::Warn },
-        if cam.exists() {
-            camera.to_string()
-        } else {
-            format!("{camera} missing")
-        },
-        "plug in the head RGB-D camera or pass --camera /dev/videoN",
-    ));
+    out.push(camera_check(root, camera));
     out
+}
+
+/// The V4L2 camera, given as a device path or as `rodyman up`'s `v4l2:N` / `v4l2:/dev/...`: it
+/// must be a character device (under a fake root, tests, a plain file stands in for one).
+fn camera_check(root: &Path, camera: &str) -> Check {
+    use std::os::unix::fs::FileTypeExt;
+    let fix = "plug in the head RGB-D camera or pass --camera /dev/videoN";
+    let device = match camera.strip_prefix("v4l2:") {
+        Some(n) if !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()) => {
+            format!("/dev/video{n}")
+        }
+        Some(p) => p.to_string(),
+        None => camera.to_string(),
+    };
+    if device.is_empty() {
+        return check("camera", Level::Warn, "no camera given".into(), fix);
+    }
+    let path = root.join(device.trim_start_matches('/'));
+    let (level, found) = match std::fs::metadata(&path) {
+        Err(_) => (Level::Warn, format!("{device} missing")),
+        Ok(m) if m.file_type().is_char_device() || (root != Path::new("/") && m.is_file()) => {
+            (Level::Ok, device)
+        }
+        Ok(_) => (
+            Level::Warn,
+            format!("{device} is not a character device (not a camera)"),
+        ),
+    };
+    check("camera", level, found, fix)
 }
 
 /// The JSON of `ip -details -json link show dev IFACE`: from `ip` on the real file system, from
@@ -734,6 +755,32 @@ mod tests {
         assert_eq!(shm.level, Level::Fail);
         assert!(shm.found.starts_with("64 MiB"), "{}", shm.found);
         assert_eq!(by("camera").level, Level::Warn);
+    }
+
+    #[test]
+    fn the_camera_is_a_character_device_given_as_a_path_or_as_v4l2_n() {
+        let d = tempfile::tempdir().unwrap();
+        let r = d.path();
+        write(r, "dev/video0", "");
+        std::fs::create_dir_all(r.join("dev/video3")).unwrap();
+        for (spec, level, says) in [
+            ("/dev/video0", Level::Ok, "/dev/video0"),
+            ("v4l2:0", Level::Ok, "/dev/video0"),
+            ("v4l2:/dev/video0", Level::Ok, "/dev/video0"),
+            ("v4l2:2", Level::Warn, "/dev/video2 missing"),
+            ("/dev/video3", Level::Warn, "not a character device"),
+            ("", Level::Warn, "no camera given"),
+        ] {
+            let c = camera_check(r, spec);
+            assert_eq!(c.level, level, "{spec}: {}", c.found);
+            assert!(c.found.contains(says), "{spec}: {}", c.found);
+        }
+        // On the real file system a regular file is no camera; /dev/null is a character device.
+        let real = Path::new("/");
+        let c = camera_check(real, "/etc/passwd");
+        assert_eq!(c.level, Level::Warn, "{}", c.found);
+        assert!(c.found.contains("not a character device"), "{}", c.found);
+        assert_eq!(camera_check(real, "/dev/null").level, Level::Ok);
     }
 
     #[test]

@@ -91,7 +91,10 @@ fn sibling(name: &str) -> Result<PathBuf> {
 /// (`--cpu`). Without it the loop thread shares both cores of this machine with the SPH plant's
 /// rayon workers and perception, whose kernel time (page faults, munmap of frame buffers) delays
 /// its wake-up even at SCHED_FIFO on a kernel without PREEMPT_RT.
-fn reserve_rt_cpu(spec: &str) -> Result<Option<usize>> {
+///
+/// This is the choice: the CPU `--rt-cpu` asks for and the CPUs left to the rest, checked against this process's
+/// CPU set; None for `none`, or `auto` on one CPU. Nothing is changed yet ([`reserve_rt_cpu`]).
+fn choose_rt_cpu(spec: &str) -> Result<Option<(usize, Vec<usize>)>> {
     let allowed = rt_control::rt::allowed_cpus().context("reading this process's CPU set")?;
     let cpu = match spec {
         "none" => return Ok(None),
@@ -117,6 +120,15 @@ fn reserve_rt_cpu(spec: &str) -> Result<Option<usize>> {
         }
     };
     let rest: Vec<usize> = allowed.iter().copied().filter(|&c| c != cpu).collect();
+    Ok(Some((cpu, rest)))
+}
+
+/// Reserves the chosen CPU: this process, and so every child it starts, is restricted to the
+/// others.
+fn reserve_rt_cpu(choice: Option<(usize, Vec<usize>)>) -> Result<Option<usize>> {
+    let Some((cpu, rest)) = choice else {
+        return Ok(None);
+    };
     rt_control::rt::restrict_to(&rest).context("restricting the demo to the other CPUs")?;
     eprintln!("[demo] CPU {cpu} reserved for the rt_control loop; the other processes on {rest:?}");
     Ok(Some(cpu))
@@ -221,8 +233,28 @@ fn choose_can(requested: &str) -> Result<(String, String)> {
 }
 
 fn run_demo(a: &Args) -> Result<()> {
-    // Checked before anything is started: the loop below is past the point of no return.
+    // Every argument and file is checked before anything is created, cleaned, restricted or
+    // started: the loop below is past the point of no return, and a refused run leaves nothing.
     let deadline = crate::cli::duration_arg("--timeout", a.timeout)?;
+    let rt_cpu_choice = choose_rt_cpu(&a.rt_cpu)?;
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let (overruns, feedback_timeout, overrun_note) =
+        overrun_fault_after(&a.overrun_fault_after, &cpuinfo)?;
+    let (transport, can_note) = choose_can(&a.can)?;
+    let target = crate::demo::parse_target(&a.target)?;
+    let lut = match &a.lut {
+        Some(l) => l.clone(),
+        None => crate::demo::default_lut_path()?,
+    };
+    // What the planner and the plant would refuse once the stack runs: the map, the settings,
+    // the table against both, and the target on the map's plate.
+    let (map, cfg) = crate::cmd::plan::load_setup(a.map.as_ref(), a.planner_config.as_ref())?;
+    let table =
+        planner::lut::Lut::read(&lut).with_context(|| format!("--lut {}", lut.display()))?;
+    let target_on_map =
+        planner::target::parse_state(&a.target, map.dough.n_radii, map.dough.volume, 0.01)
+            .with_context(|| format!("bad --target `{}`", a.target))?;
+    planner::Planner::new(table, &target_on_map, &map, cfg).context("planner")?;
     install_stop_handler();
     let t0 = Instant::now();
     let out = a.out.clone();
@@ -242,7 +274,7 @@ fn run_demo(a: &Args) -> Result<()> {
             cleaned.removed
         );
     }
-    let rt_cpu = reserve_rt_cpu(&a.rt_cpu)?;
+    let rt_cpu = reserve_rt_cpu(rt_cpu_choice)?;
     // Unbound kernel work off the reserved CPU for the run (demo::kernel_work); put back on drop.
     let _kernel_work = rt_cpu.and_then(keep_kernel_work_off);
     // Host steal on the loop's CPU, to tell the VM's stalls from the stack's (demo::steal).
@@ -253,27 +285,18 @@ fn run_demo(a: &Args) -> Result<()> {
             None
         }
     });
-    let (transport, can_note) = choose_can(&a.can)?;
     eprintln!("[demo] CAN: {can_note}");
-    let target = crate::demo::parse_target(&a.target)?;
     let map_args: Vec<String> = a
         .map
         .as_ref()
         .map(|m| vec!["--map".into(), m.display().to_string()])
         .unwrap_or_default();
-    let lut = match &a.lut {
-        Some(l) => l.clone(),
-        None => crate::demo::default_lut_path()?,
-    };
     let rodyman = std::env::current_exe()?;
     let mut plan = crate::demo::ChildPlan::new(a, &map_args, &transport, &lut, &out)?;
     if let Some(cpu) = rt_cpu {
         plan.rt_control
             .extend(["--cpu".to_string(), cpu.to_string()]);
     }
-    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let (overruns, feedback_timeout, overrun_note) =
-        overrun_fault_after(&a.overrun_fault_after, &cpuinfo)?;
     if let Some(n) = overruns {
         plan.rt_control
             .extend(["--max-consecutive-overruns".to_string(), n.to_string()]);
@@ -442,7 +465,8 @@ fn break_with_log(out: &Path, name: &str) {
 #[cfg(test)]
 mod tests {
     use super::{
-        overrun_fault_after, reserve_rt_cpu, VM_FEEDBACK_TIMEOUT_CYCLES, VM_OVERRUN_FAULT_AFTER,
+        choose_rt_cpu, overrun_fault_after, reserve_rt_cpu, VM_FEEDBACK_TIMEOUT_CYCLES,
+        VM_OVERRUN_FAULT_AFTER,
     };
 
     #[test]
@@ -472,6 +496,49 @@ mod tests {
     }
 
     #[test]
+    fn every_bad_argument_or_file_is_refused_before_the_report_directory_exists() {
+        let d = tempfile::tempdir().unwrap();
+        let out = d.path().join("demo");
+        let corrupt = d.path().join("corrupt.lut");
+        let mut bytes = std::fs::read(crate::demo::default_lut_path().unwrap()).unwrap();
+        let mid = bytes.len() / 2;
+        bytes[mid] ^= 0xFF;
+        std::fs::write(&corrupt, bytes).unwrap();
+        let bad_map = d.path().join("map.toml");
+        std::fs::write(
+            &bad_map,
+            hw_config::map::DEFAULT_MAP_TOML.replacen("period_us = 1000", "period_us = 0", 1),
+        )
+        .unwrap();
+        let bad_config = d.path().join("planner.toml");
+        std::fs::write(&bad_config, "[search]\nbeam = = 3\n").unwrap();
+        for (args, says) in [
+            (vec!["--rt-cpu", "fast"], "--rt-cpu"),
+            (vec!["--rt-cpu", "4095"], "--rt-cpu 4095"),
+            (vec!["--can", "bogus"], "--can"),
+            (vec!["--target", "square:0.2"], "bad --target"),
+            (vec!["--target", "circle:0.5"], "planner"),
+            (vec!["--overrun-fault-after", "0"], "--overrun-fault-after"),
+            (vec!["--lut", corrupt.to_str().unwrap()], "--lut"),
+            (vec!["--lut", "/nonexistent.lut"], "/nonexistent.lut"),
+            (vec!["--map", bad_map.to_str().unwrap()], "map.toml"),
+            (
+                vec!["--planner-config", bad_config.to_str().unwrap()],
+                "planner.toml",
+            ),
+        ] {
+            let mut v: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+            v.extend(["--out".to_string(), out.display().to_string()]);
+            let e = format!("{:#}", super::run(&v).unwrap_err());
+            assert!(e.contains(says), "{args:?}: {e}");
+            assert!(
+                !out.exists(),
+                "{args:?}: the report directory was made first"
+            );
+        }
+    }
+
+    #[test]
     fn a_timeout_no_duration_holds_is_refused_before_anything_starts() {
         let d = tempfile::tempdir().unwrap();
         let out = d.path().join("demo");
@@ -489,14 +556,14 @@ mod tests {
 
     #[test]
     fn a_bad_rt_cpu_is_refused_naming_what_it_takes() {
-        let e = reserve_rt_cpu("fast").unwrap_err().to_string();
+        let e = choose_rt_cpu("fast").unwrap_err().to_string();
         assert!(e.contains("auto, none or a CPU number"), "{e}");
-        let e = reserve_rt_cpu("4095").unwrap_err().to_string();
+        let e = choose_rt_cpu("4095").unwrap_err().to_string();
         assert!(
             e.contains("--rt-cpu 4095") && e.contains("may run on CPUs"),
             "{e}"
         );
-        assert_eq!(reserve_rt_cpu("none").unwrap(), None);
+        assert_eq!(choose_rt_cpu("none").unwrap(), None);
     }
 
     #[test]
@@ -504,14 +571,16 @@ mod tests {
         // On this thread only (sched_setaffinity on pid 0 is per thread), so the other tests
         // keep their CPUs.
         let before = rt_control::rt::allowed_cpus().unwrap();
-        std::thread::spawn(move || match reserve_rt_cpu("auto").unwrap() {
-            Some(cpu) => {
-                let now = rt_control::rt::allowed_cpus().unwrap();
-                assert!(!now.contains(&cpu));
-                assert_eq!(now.len(), before.len() - 1);
-            }
-            None => assert_eq!(before.len(), 1),
-        })
+        std::thread::spawn(
+            move || match reserve_rt_cpu(choose_rt_cpu("auto").unwrap()).unwrap() {
+                Some(cpu) => {
+                    let now = rt_control::rt::allowed_cpus().unwrap();
+                    assert!(!now.contains(&cpu));
+                    assert_eq!(now.len(), before.len() - 1);
+                }
+                None => assert_eq!(before.len(), 1),
+            },
+        )
         .join()
         .unwrap();
     }

@@ -57,30 +57,17 @@ pub struct Output {
     pub area: f64,
 }
 
-fn parse_intrinsics(s: &str) -> anyhow::Result<[f64; 4]> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| anyhow::anyhow!("--intrinsics `{s}` is not four numbers fx,fy,cx,cy"))?;
-    anyhow::ensure!(
-        v.len() == 4 && v.iter().all(|x| x.is_finite()) && v[0] > 0.0 && v[1] > 0.0,
-        "--intrinsics `{s}` must be four finite numbers fx,fy,cx,cy with fx, fy > 0"
-    );
-    Ok([v[0], v[1], v[2], v[3]])
-}
-
 /// Runs the command on parsed arguments.
 pub fn perceive(a: &Args) -> anyhow::Result<Output> {
     let plate = match &a.plate {
-        Some(p) => {
-            let s =
-                std::fs::read_to_string(p).with_context(|| format!("reading plate file `{p}`"))?;
-            PlateConfig::from_toml_str(&s).with_context(|| format!("plate file `{p}`"))?
-        }
+        Some(p) => PlateConfig::load(std::path::Path::new(p))?,
         None => PlateConfig::default(),
     };
-    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
+    let intrinsics = a
+        .intrinsics
+        .as_deref()
+        .map(perception::source::parse_intrinsics)
+        .transpose()?;
     let img = perception::source::read_image(&a.image)?;
     let depth = match &a.depth {
         Some(d) => Some(perception::source::read_depth_png(
@@ -295,7 +282,9 @@ mod tests {
         std::fs::write(&plate, "width = 0.4\nhieght = 0.3\n").unwrap();
         let e = perceive(&args(&["--image", img, "--plate", plate.to_str().unwrap()]).unwrap())
             .unwrap_err();
-        assert!(format!("{e:#}").contains("plate file"), "{e:#}");
+        let e = format!("{e:#}");
+        assert!(e.contains("plate.toml:2: ") && e.contains("hieght"), "{e}");
+        assert_eq!(e.lines().count(), 1, "{e}");
         std::fs::remove_dir_all(&d).ok();
     }
 }

@@ -49,9 +49,9 @@ struct Args {
     /// Output directory.
     #[arg(long)]
     out: PathBuf,
-    /// LUT file.
-    #[arg(long, default_value = "planner/data/default.lut")]
-    lut: PathBuf,
+    /// LUT file (default: the shipped table, wherever the command runs from).
+    #[arg(long)]
+    lut: Option<PathBuf>,
     /// Start: `ball` or a STATE.json.
     #[arg(long, default_value = "ball")]
     start: String,
@@ -61,13 +61,15 @@ struct Args {
     /// Most actions.
     #[arg(long, default_value_t = 12)]
     max_actions: usize,
-    /// Plant particle radius, m; default 5/6 of the LUT scenario's (2.5 mm for the shipped 3 mm
-    /// table): another resolution than the LUT (DESIGN.md section 1), and a finer one, because
-    /// the plant stands in for the real dough and must resolve the thinnest sheet the action
-    /// grid makes (8 mm) at least as well as the table did.
+    /// Plant particle radius, m; default: with the LUT's own scenario, 5/6 of its particle
+    /// radius (2.5 mm for the shipped 3 mm table): another resolution than the LUT (DESIGN.md
+    /// section 1), and a finer one, because the plant stands in for the real dough and must
+    /// resolve the thinnest sheet the action grid makes (8 mm) at least as well as the table
+    /// did. With --plant-scenario, that file's particle radius as it is.
     #[arg(long)]
     plant_particle_radius: Option<f64>,
-    /// Plant scenario (TOML); default: the LUT's own simulator parameters.
+    /// Plant scenario (TOML, used as it is, its particle radius included); default: the LUT's
+    /// own simulator parameters at 5/6 of their particle radius.
     #[arg(long)]
     plant_scenario: Option<PathBuf>,
     /// Hardware map (TOML).
@@ -103,15 +105,24 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
     let start_spec = parse_state(&a.start, n, map.dough.volume, 0.01).context("--start")?;
     expect_radii("--start", &start_spec, n)?;
     crate::cmd::plan::check_start_on_plate(&start_spec, &map.plate)?;
-    let lut = Lut::read(&a.lut)?;
+    let lut_path = match &a.lut {
+        Some(p) => p.clone(),
+        None => crate::demo::default_lut_path()?,
+    };
+    let lut = Lut::read(&lut_path)?;
     let mut scn = match &a.plant_scenario {
         Some(p) => Scenario::from_file(p)?,
-        None => Scenario::from_toml_str(&lut.header.sim_params, "the LUT's simulator parameters")
-            .context("the LUT does not carry a dough_sim scenario; pass --plant-scenario")?,
+        None => {
+            let mut s =
+                Scenario::from_toml_str(&lut.header.sim_params, "the LUT's simulator parameters")
+                    .context("the LUT does not carry a dough_sim scenario; pass --plant-scenario")?;
+            s.solver.particle_radius *= PLANT_RESOLUTION;
+            s
+        }
     };
-    scn.solver.particle_radius = a
-        .plant_particle_radius
-        .unwrap_or(PLANT_RESOLUTION * scn.solver.particle_radius);
+    if let Some(r) = a.plant_particle_radius {
+        scn.solver.particle_radius = r;
+    }
     scn.n_radii = n;
     scn.validate()?;
     let planner = Planner::new(lut, &target, &map, cfg.clone())?;
@@ -513,4 +524,54 @@ pub fn batch_markdown(rows: &[BatchRow]) -> String {
         rows.len()
     );
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `stretch` with no action: only the set-up and DIR/summary.json.
+    fn set_up_only(extra: &[&str]) -> serde_json::Value {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        let mut a: Vec<String> = ["--target", "circle:0.16", "--max-actions", "0", "--out"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        a.push(out.display().to_string());
+        a.extend(extra.iter().map(|s| s.to_string()));
+        stretch(&a).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn a_given_plant_scenario_keeps_its_particle_radius_and_the_lut_defaults_to_the_shipped_one() {
+        // No --lut: the shipped table, found from anywhere (not relative to the working
+        // directory). Its own scenario runs the plant at 5/6 of the table's resolution.
+        let from_lut = set_up_only(&[]);
+        let lut = Lut::read(crate::demo::default_lut_path().unwrap()).unwrap();
+        let table = Scenario::from_toml_str(&lut.header.sim_params, "LUT").unwrap();
+        let r = from_lut["plant_particle_radius"].as_f64().unwrap();
+        assert!(
+            (r - table.solver.particle_radius * PLANT_RESOLUTION).abs() < 1e-12,
+            "{r}"
+        );
+        // A scenario file is the researcher's choice, its resolution included.
+        let file =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/default_lut.toml");
+        let given = Scenario::from_file(&file).unwrap();
+        let s = set_up_only(&["--plant-scenario", file.to_str().unwrap()]);
+        assert_eq!(
+            s["plant_particle_radius"].as_f64().unwrap(),
+            given.solver.particle_radius
+        );
+        // And --plant-particle-radius overrides either.
+        let s = set_up_only(&[
+            "--plant-scenario",
+            file.to_str().unwrap(),
+            "--plant-particle-radius",
+            "0.004",
+        ]);
+        assert_eq!(s["plant_particle_radius"].as_f64().unwrap(), 0.004);
+    }
 }

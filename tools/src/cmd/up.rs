@@ -43,10 +43,10 @@ pub struct Args {
     /// Target shape: STATE.json, circle:D (diameter, m) or ellipse:LxW@DEG.
     #[arg(long, default_value = crate::demo::DEFAULT_TARGET)]
     pub target: String,
-    /// LUT (default: the shipped one).
+    /// LUT (default: /usr/local/share/rodyman/default.lut when installed, else the shipped one).
     #[arg(long)]
     pub lut: Option<PathBuf>,
-    /// Hardware map (default: the shipped one).
+    /// Hardware map (default: /etc/rodyman/rodyman.toml when installed, else the shipped one).
     #[arg(long)]
     pub map: Option<PathBuf>,
     /// Action budget.
@@ -142,6 +142,10 @@ pub struct ChildLine {
 /// What `up` would do: the checks and the command lines, in start order.
 #[derive(Debug, Clone, Serialize)]
 pub struct UpPlan {
+    /// The hardware map every child gets.
+    pub map: String,
+    /// The LUT the planner gets.
+    pub lut: PathBuf,
     /// The checks that are fatal on hardware (CAN buses, /dev/shm, a V4L2 camera).
     pub checks: Vec<Check>,
     /// Whether those checks refuse the start.
@@ -165,18 +169,34 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
         "only `rodyman up --hardware` exists; the simulated stack is `rodyman demo`"
     );
     let camera = Camera::parse(&a.camera)?;
-    crate::demo::parse_target(&a.target)?;
+    // On the robot the calibration is the installed one (install.sh, ROBOT.md section 7), not the
+    // map and table built into the binary: a calibrated sign or offset left out would show only
+    // on the first motion.
+    let map_path = crate::cli::robot_map("up", a.map.as_deref(), &a.root);
     let map =
-        hw_config::map::HardwareMap::load_validated(a.map.as_deref()).context("hardware map")?;
+        hw_config::map::HardwareMap::load_validated(map_path.as_deref()).context("hardware map")?;
     let lut = match &a.lut {
-        Some(l) => {
-            anyhow::ensure!(l.is_file(), "--lut {}: no such file", l.display());
-            l.clone()
-        }
-        None => crate::demo::default_lut_path()?,
+        Some(l) => l.clone(),
+        None => match installed(&a.root, INSTALLED_LUT) {
+            Some(l) => l,
+            None => crate::demo::default_lut_path()?,
+        },
     };
-    let map_args: Vec<String> = a
-        .map
+    // Everything the children would refuse, refused here, before rt_control enables the drives:
+    // the table (and that it fits the map), the target on this plate, the intrinsics, the plate.
+    let table =
+        planner::lut::Lut::read(&lut).with_context(|| format!("--lut {}", lut.display()))?;
+    let target = planner::target::parse_state(&a.target, map.dough.n_radii, map.dough.volume, 0.01)
+        .with_context(|| format!("bad --target `{}`", a.target))?;
+    planner::Planner::new(table, &target, &map, planner::PlannerConfig::default())
+        .context("planner")?;
+    if let Some(i) = &a.intrinsics {
+        perception::source::parse_intrinsics(i)?;
+    }
+    if let Some(p) = &a.plate {
+        hw_config::plate::PlateConfig::load(p)?;
+    }
+    let map_args: Vec<String> = map_path
         .as_ref()
         .map(|m| vec!["--map".into(), m.display().to_string()])
         .unwrap_or_default();
@@ -209,7 +229,12 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<String>>();
     let mut rt = s(&["--transport", "socketcan", "--hold"]);
     rt.extend(map_args.iter().cloned());
-    let mut perception = s(&["--source", &camera.source()]);
+    let mut perception = s(&[
+        "--source",
+        &camera.source(),
+        "--bins",
+        &map.dough.n_radii.to_string(),
+    ]);
     if let Some(i) = &a.intrinsics {
         perception.extend(s(&["--intrinsics", i]));
     }
@@ -237,10 +262,23 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
         },
     ];
     Ok(UpPlan {
+        map: map_path
+            .map(|m| m.display().to_string())
+            .unwrap_or_else(|| format!("the shipped map (no {})", crate::cli::INSTALLED_MAP)),
+        lut,
         checks,
         refused,
         children,
     })
+}
+
+/// The table `install.sh` puts in place (ROBOT.md: a table generated for this robot goes there).
+pub const INSTALLED_LUT: &str = "/usr/local/share/rodyman/default.lut";
+
+/// `path` under the inspected root, when it is a file.
+fn installed(root: &std::path::Path, path: &str) -> Option<PathBuf> {
+    let p = root.join(path.trim_start_matches('/'));
+    p.is_file().then_some(p)
 }
 
 /// The one-line refusal naming every failed check and its fix.
@@ -367,6 +405,7 @@ fn run_up(a: &Args, p: &UpPlan) -> Result<()> {
             cleaned.removed
         );
     }
+    eprintln!("[up] hardware map: {}; LUT: {}", p.map, p.lut.display());
     let target = crate::demo::parse_target(&a.target)?;
     let mut sup = Supervisor::new(&a.out.join("logs"))?;
     let mut monitor = Monitor::open(&target)?;
@@ -474,7 +513,10 @@ mod tests {
             "{rt:?}"
         );
         assert!(rt.contains(&"--hold".to_string()), "{rt:?}");
-        assert_eq!(p.children[1].args, ["--source", "v4l2:/dev/video0"]);
+        assert_eq!(
+            p.children[1].args,
+            ["--source", "v4l2:/dev/video0", "--bins", "36"]
+        );
         let pl = &p.children[2].args;
         assert!(
             pl.windows(2).any(|w| w == ["--target", "circle:0.18"]),
@@ -489,6 +531,96 @@ mod tests {
         let json = serde_json::to_value(&p).unwrap();
         assert_eq!(json["children"][0]["name"], "rt_control");
         assert!(json["checks"].as_array().unwrap().len() >= 2);
+    }
+
+    #[test]
+    fn the_installed_map_and_table_are_used_on_the_robot_unless_others_are_given() {
+        let root = fake_root(true);
+        let r = root.path();
+        let shipped = crate::demo::default_lut_path().unwrap();
+        std::fs::create_dir_all(r.join("etc/rodyman")).unwrap();
+        std::fs::create_dir_all(r.join("usr/local/share/rodyman")).unwrap();
+        let map = r.join("etc/rodyman/rodyman.toml");
+        std::fs::write(&map, hw_config::map::DEFAULT_MAP_TOML).unwrap();
+        let lut = r.join("usr/local/share/rodyman/default.lut");
+        std::fs::copy(&shipped, &lut).unwrap();
+        let root_arg = r.to_str().unwrap();
+        let p = plan(&args(&["--hardware", "--root", root_arg]).unwrap()).unwrap();
+        assert_eq!(p.map, map.display().to_string());
+        assert_eq!(p.lut, lut);
+        let map_arg = ["--map".to_string(), map.display().to_string()];
+        for c in ["rt_control", "planner"] {
+            let args = &p.children.iter().find(|x| x.name == c).unwrap().args;
+            assert!(args.windows(2).any(|w| w == map_arg), "{c}: {args:?}");
+        }
+        let pl = &p.children[2].args;
+        assert!(pl
+            .windows(2)
+            .any(|w| w == ["--lut".to_string(), lut.display().to_string()]));
+        // Given ones win.
+        let mine = r.join("mine.toml");
+        std::fs::write(&mine, hw_config::map::DEFAULT_MAP_TOML).unwrap();
+        let p = plan(
+            &args(&[
+                "--hardware",
+                "--root",
+                root_arg,
+                "--map",
+                mine.to_str().unwrap(),
+                "--lut",
+                shipped.to_str().unwrap(),
+            ])
+            .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(p.map, mine.display().to_string());
+        assert_eq!(p.lut, shipped);
+        // None installed: the shipped ones, said so.
+        let bare = fake_root(true);
+        let p =
+            plan(&args(&["--hardware", "--root", bare.path().to_str().unwrap()]).unwrap()).unwrap();
+        assert!(p.map.contains("shipped"), "{}", p.map);
+        assert!(!p.children[0].args.contains(&"--map".to_string()));
+    }
+
+    #[test]
+    fn what_a_child_would_refuse_is_refused_before_anything_starts() {
+        let root = fake_root(true);
+        let r = root.path();
+        let corrupt = r.join("corrupt.lut");
+        let mut bytes = std::fs::read(crate::demo::default_lut_path().unwrap()).unwrap();
+        let mid = bytes.len() / 2;
+        bytes[mid] ^= 0xFF;
+        std::fs::write(&corrupt, bytes).unwrap();
+        let bad_plate = r.join("plate.toml");
+        std::fs::write(
+            &bad_plate,
+            std::fs::read_to_string(
+                std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("../hw_config/config/plate.toml"),
+            )
+            .unwrap()
+            .replace("marker_size = 0.04", "marker_size = -0.04"),
+        )
+        .unwrap();
+        let root_arg = r.to_str().unwrap().to_string();
+        for (extra, says) in [
+            (vec!["--lut", corrupt.to_str().unwrap()], "--lut"),
+            (vec!["--lut", "/nonexistent.lut"], "/nonexistent.lut"),
+            (vec!["--target", "circle:0.5"], "planner"),
+            (vec!["--target", "square:0.2"], "bad --target"),
+            (vec!["--intrinsics", "garbage"], "--intrinsics `garbage`"),
+            (
+                vec!["--plate", bad_plate.to_str().unwrap()],
+                "plate.marker_size",
+            ),
+        ] {
+            let mut v = vec!["--hardware", "--dry-run", "--root", root_arg.as_str()];
+            v.extend(extra.iter().copied());
+            let e = format!("{:#}", plan(&args(&v).unwrap()).unwrap_err());
+            assert!(e.contains(says), "{extra:?}: {e}");
+            assert!(!e.contains('\n'), "{extra:?}: {e}");
+        }
     }
 
     #[test]
