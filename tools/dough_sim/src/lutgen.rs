@@ -868,10 +868,8 @@ mod tests {
     #[test]
     fn an_interrupted_shard_resumes_from_its_checkpoint_with_the_same_bits() {
         let scn = tiny();
-        let dir = std::env::temp_dir().join(format!("lutgen_ck_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = TestDir::new("ck");
         let ck = dir.join("a.ckpt");
-        let _ = std::fs::remove_file(&ck);
         let spec = ShardSpec {
             shards: 2,
             shard: 1,
@@ -917,7 +915,6 @@ mod tests {
         other.pin.speed = 0.2;
         let e = run_shard(&other, spec, 2, &ck, &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("another scenario"), "{e}");
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -931,7 +928,7 @@ mod tests {
         let sheet = DoughShape::ellipse([0.03, -0.02], 0.05, 0.03, 0.7, scn.n_radii, 0.008);
         scn.lut.seeds = vec![sheet];
         scn.lut.seeds_after_expansion = true;
-        let dir = tempfile_dir("ck_states");
+        let dir = TestDir::new("ck_states");
         let ck = dir.join("c.ckpt");
         // Shard 0 of 8: transition (0, 0) only; 2 states need no expansion pass.
         let spec = ShardSpec {
@@ -991,7 +988,151 @@ mod tests {
             msg.contains("older generator") && msg.contains("delete it"),
             "{msg}"
         );
-        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_complete_line_that_is_not_a_record_amid_the_checkpoint_is_refused_naming_its_line() {
+        use hw_config::dough::DoughShape;
+        // A torn last line is what a killed write leaves, and is dropped. A complete line that
+        // is not a record, with records after it, is damage: the run stops and says where,
+        // rather than skipping it (its transition silently simulated again) or cutting the file
+        // there (the records after it lost).
+        let scn = tiny();
+        let spec = ShardSpec::ALL;
+        let dir = TestDir::new("ck_corrupt");
+        let good = dir.join("good.ckpt");
+        {
+            let mut ck = Checkpoint::open(&good, &scn, 2, spec).unwrap();
+            ck.record(&Entry {
+                state: 0,
+                action: 0,
+                result: DoughShape::disk([0.0, 0.0], 0.05, scn.n_radii, 0.01),
+                wall_seconds: 1.0,
+                particle_steps: 10,
+            })
+            .unwrap();
+            for action in [1, 2] {
+                ck.record_diverged(&DivergedPass {
+                    state: 0,
+                    action,
+                    message: "the pass diverged".into(),
+                })
+                .unwrap();
+            }
+        }
+        let text = std::fs::read_to_string(&good).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 4, "{text}");
+        // Without the bad line the same records open (the header and the records are sound, so
+        // only the inserted line can be what is refused below).
+        let ck = Checkpoint::open(&good, &scn, 2, spec).unwrap();
+        assert_eq!((ck.done.len(), ck.diverged.len()), (1, 2));
+        drop(ck);
+        // Line 4, after the header, a record and a diverged record; one record follows it.
+        for (name, bad) in [
+            ("text", "state,action,radii".to_string()),
+            ("empty", String::new()),
+            (
+                "a record without its pose",
+                lines[1].replace("\"pose\"", "\"p\""),
+            ),
+            (
+                "radii not as bits",
+                lines[1].replace("\"radii\":[\"", "\"radii\":[\"zz"),
+            ),
+            (
+                "a diverged record without its message",
+                r#"{"state":0,"action":3}"#.into(),
+            ),
+        ] {
+            let ck = dir.join("bad.ckpt");
+            let text = format!(
+                "{}\n{}\n{}\n{bad}\n{}\n",
+                lines[0], lines[1], lines[2], lines[3]
+            );
+            std::fs::write(&ck, &text).unwrap();
+            match run_shard(&scn, spec, 2, &ck, &mut |_| {}) {
+                Err(LutgenError::Checkpoint { path, message }) => {
+                    assert_eq!(message, "line 4 is not a transition record", "{name}");
+                    assert_eq!(path, ck.display().to_string(), "{name}");
+                }
+                other => panic!(
+                    "{name}: expected a checkpoint error, got {:?}",
+                    other.map(|o| o.simulated)
+                ),
+            }
+            assert_eq!(
+                std::fs::read_to_string(&ck).unwrap(),
+                text,
+                "{name}: a refused checkpoint is left as it was"
+            );
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_header_of_another_layout_or_version_or_none_at_all_is_refused_saying_so() {
+        let scn = tiny();
+        let spec = ShardSpec::ALL;
+        let dir = TestDir::new("ck_layout");
+        let ours: serde_json::Value = serde_json::from_str(&header_line(&scn, 2, spec)).unwrap();
+        // Every field this run checks agrees, but the line is not the one it writes (a field
+        // another generator added): its records may mean something else, so it is not trusted.
+        let mut extra = ours.clone();
+        extra["written_by"] = "another generator".into();
+        let mut v3 = ours.clone();
+        v3["rodyman_lutgen_checkpoint"] = 3.into();
+        let without = |key: &str| {
+            let mut v = ours.clone();
+            v.as_object_mut().unwrap().remove(key);
+            v.to_string()
+        };
+        for (name, first, says) in [
+            (
+                "extra field",
+                extra.to_string(),
+                "has a header in another layout (delete it".to_string(),
+            ),
+            (
+                "not a header",
+                "state,action,radii".to_string(),
+                "its first line is not a checkpoint header (delete the checkpoint".to_string(),
+            ),
+            (
+                "version 3",
+                v3.to_string(),
+                format!("this generator writes {CHECKPOINT_VERSION} (delete the checkpoint"),
+            ),
+            (
+                "no state count",
+                without("states"),
+                "written for an unknown number of states".to_string(),
+            ),
+            (
+                "no shard split",
+                without("shard"),
+                "written for an unknown shard split".to_string(),
+            ),
+        ] {
+            let ck = dir.join("h.ckpt");
+            let text = format!("{first}\n");
+            std::fs::write(&ck, &text).unwrap();
+            match run_shard(&scn, spec, 2, &ck, &mut |_| {}) {
+                Err(LutgenError::Checkpoint { path, message }) => {
+                    assert!(message.contains(&says), "{name}: {message}");
+                    assert_eq!(path, ck.display().to_string(), "{name}");
+                }
+                other => panic!(
+                    "{name}: expected a checkpoint error, got {:?}",
+                    other.map(|o| o.simulated)
+                ),
+            }
+            assert_eq!(std::fs::read_to_string(&ck).unwrap(), text, "{name}");
+        }
+        // This run's own header, read back the same way, opens: the refusals above are the
+        // layout's, not of any header that went through serde_json.
+        let ck = dir.join("ours.ckpt");
+        std::fs::write(&ck, format!("{ours}\n")).unwrap();
+        assert!(Checkpoint::open(&ck, &scn, 2, spec).is_ok());
     }
 
     #[test]
@@ -1001,10 +1142,8 @@ mod tests {
         scn.lut.angles_deg = vec![0.0];
         scn.lut.states = 1;
         scn.lut.lattice_turns_deg = vec![0.0, 45.0];
-        let dir = std::env::temp_dir().join(format!("lutgen_turns_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = TestDir::new("turns");
         let ck = dir.join("t.ckpt");
-        let _ = std::fs::remove_file(&ck);
         let out = run_shard(&scn, ShardSpec::ALL, 1, &ck, &mut |_| {}).unwrap();
         assert_eq!(out.entries.len(), 1);
         let runs: Vec<_> = [0.0, 45.0]
@@ -1026,7 +1165,6 @@ mod tests {
             out.entries[0].particle_steps,
             runs.iter().map(|r| r.stats.particle_steps).sum::<u64>()
         );
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -1047,7 +1185,7 @@ mod tests {
         // The seeds travel in the scenario's TOML, i.e. in the LUT header.
         let back = Scenario::from_toml_str(&scn.to_toml(), "round trip").unwrap();
         assert_eq!(back.lut.seeds, scn.lut.seeds);
-        let dir = tempfile_dir("seeds");
+        let dir = TestDir::new("seeds");
         // One transition of the 12 (state 0, action 0): discovery needs no simulation here.
         let spec = ShardSpec {
             shards: 12,
@@ -1058,7 +1196,6 @@ mod tests {
         assert_eq!(out.states[1], sheet.local());
         assert_eq!(out.states[2], disk.local());
         assert_eq!(out.simulated, 1);
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -1067,7 +1204,7 @@ mod tests {
         let mut scn = tiny();
         scn.lut.min_similarity = 0.005;
         let n = scn.n_radii;
-        let dir = tempfile_dir("seeds_after");
+        let dir = TestDir::new("seeds_after");
         // The plain table of 2 states: the ball and its first expansion result.
         let mut plain = scn.clone();
         plain.lut.states = 2;
@@ -1110,7 +1247,6 @@ mod tests {
         )
         .unwrap();
         assert_eq!(dup.states[2], second.result.local());
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -1120,7 +1256,7 @@ mod tests {
         let mut scn = tiny();
         scn.pin.speed = 1e-3;
         scn.lut.states = 1;
-        let dir = tempfile_dir("diverged");
+        let dir = TestDir::new("diverged");
         let ck = dir.join("d.ckpt");
         let out = run_shard(&scn, ShardSpec::ALL, 1, &ck, &mut |_| {}).unwrap();
         assert!(out.entries.is_empty());
@@ -1146,7 +1282,6 @@ mod tests {
             ),
             "{e}"
         );
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -1168,10 +1303,34 @@ mod tests {
         assert!(e.contains("lut.seeds[0]"), "{e}");
     }
 
-    fn tempfile_dir(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("lutgen_{name}_{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
+    /// A fresh directory for one test's files, removed when the test ends, passed or failed
+    /// (removing it at the end of the test body left a failed test's files in the temp dir).
+    /// Named by the test and the process, so parallel tests and concurrent runs never share
+    /// one. (tempfile is not a dependency of this crate.)
+    struct TestDir(std::path::PathBuf);
+
+    impl TestDir {
+        fn new(name: &str) -> TestDir {
+            let dir = std::env::temp_dir().join(format!("lutgen_{name}_{}", std::process::id()));
+            // What a killed run left under a pid that has come round again.
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).unwrap();
+            TestDir(dir)
+        }
+    }
+
+    impl std::ops::Deref for TestDir {
+        type Target = std::path::Path;
+
+        fn deref(&self) -> &std::path::Path {
+            &self.0
+        }
+    }
+
+    impl Drop for TestDir {
+        fn drop(&mut self) {
+            // Runs while a failed test unwinds too.
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
     }
 }

@@ -577,6 +577,45 @@ mod tests {
         let seed = "n_radii = 3\n[[lut.seeds]]\ncenter = [nan, 0.0]\ntheta = 0.0\n\
                     thickness = 0.01\nradii = [0.05, 0.05, 0.05]\n";
         refused(seed, "lut.seeds[0]");
+        // A state needs 3 rays to have an area, and hw_config's states hold at most MAX_RADII.
+        refused("n_radii = 2\n", "n_radii");
+        refused(
+            &format!("n_radii = {}\n", hw_config::dough::MAX_RADII + 1),
+            "n_radii",
+        );
+        // An empty action grid has no action to index (lutgen.rs's action_of divides by the
+        // number of angles and indexes the heights); each list is checked on its own.
+        refused("[lut]\nheights_m = []\n", "lut.heights_m");
+        refused("[lut]\nangles_deg = []\n", "lut.angles_deg");
+        // A pin at or below the plate, or at no height at all.
+        refused("[lut]\nheights_m = [0.008, 0.0]\n", "lut.heights_m");
+        refused("[lut]\nheights_m = [-0.01]\n", "lut.heights_m");
+        refused("[lut]\nheights_m = [nan]\n", "lut.heights_m");
+        // A table of no states cannot even hold the ball.
+        refused("[lut]\nstates = 0\n", "lut.states");
+        // beta weighs the thickness in eq. 9.11: zero or negative ignores or rewards a thickness
+        // difference; a NaN threshold makes every comparison false, so no state is ever new.
+        refused("[lut]\nbeta = 0.0\n", "lut.beta");
+        refused("[lut]\nbeta = -10.0\n", "lut.beta");
+        refused("[lut]\nbeta = nan\n", "lut.beta");
+        // An infinite beta makes eq. 9.11 infinite for any thickness difference and NaN (inf x 0)
+        // for none.
+        refused("[lut]\nbeta = inf\n", "lut.beta");
+        refused("[lut]\nmin_similarity = nan\n", "lut.min_similarity");
+        refused("[lut]\nmin_similarity = inf\n", "lut.min_similarity");
+        // More states than the ball and nothing to find them with: discovery could never end.
+        refused("[lut]\nexpansion = []\n", "lut.expansion");
+        // The same empty expansion is fine when the ball is the only state, or when seeds fill
+        // the table (the branch's own bounds, so the checks above are not refusing everything).
+        Scenario::from_toml_str("[lut]\nstates = 1\nexpansion = []\n", "t").unwrap();
+        Scenario::from_toml_str(
+            "n_radii = 3\n[lut]\nstates = 2\nexpansion = []\n[[lut.seeds]]\ncenter = [0.0, 0.0]\n\
+             theta = 0.0\nthickness = 0.01\nradii = [0.05, 0.05, 0.05]\n",
+            "t",
+        )
+        .unwrap();
+        Scenario::from_toml_str(&format!("n_radii = {}\n", hw_config::dough::MAX_RADII), "t")
+            .unwrap();
         // The range ends themselves are accepted (the divergence tests run a pin at 1 mm/s).
         let edge = format!(
             "[pin]\nspeed = {}\nrest_time = {REST_TIME_MAX}\n",

@@ -1168,22 +1168,38 @@ mod tests {
         let mut creep = tiny();
         creep.solver.dt_max = 1e-4;
         creep.pin.speed = 1e-3;
-        for (name, scn) in [("rest", rest), ("creep", creep)] {
-            let t0 = Instant::now();
+        // The fewest steps each must take, from the scenario alone: the rest in steps of
+        // dt_max; the pin, which rolls from the centroid to pin.radius + pin.margin past the
+        // dough's front edge, at least that far at pin.speed in steps of dt_max.
+        let rest_steps = rest.pin.rest_time / rest.solver.dt_max;
+        let creep_steps =
+            (creep.pin.radius + creep.pin.margin) / (creep.pin.speed * creep.solver.dt_max);
+        for (name, scn, fewest) in [("rest", rest, rest_steps), ("creep", creep, creep_steps)] {
+            assert!(fewest > MAX_TRANSITION_STEPS as f64, "{name}: {fewest}");
             let e = within(60, name, move || {
                 pass_over_ball(&scn, 20e-6, 0.008).map(|o| o.sim_time)
             });
+            // Refused before it starts, not stopped at the limit: a pass stopped in its loop
+            // says "took N steps by t = ..." (the next test), one refused at the start says how
+            // many it would take, an estimate made before the first step, which is at least the
+            // count above. (Not a wall-clock bound: "refused at once" is this branch, not a time.)
             match e {
                 Err(TransitionError::TooLong { what, limit }) => {
                     assert_eq!(limit, MAX_TRANSITION_STEPS);
-                    assert!(what.contains("would take at least"), "{name}: {what}");
+                    assert!(!what.contains("took"), "{name}: {what}");
+                    let estimate: f64 = what
+                        .strip_prefix("would take at least ")
+                        .and_then(|tail| tail.split_whitespace().next())
+                        .and_then(|n| n.parse().ok())
+                        .unwrap_or_else(|| panic!("{name}: no estimate in {what:?}"));
+                    // The message rounds the estimate to 4 digits.
+                    assert!(
+                        estimate >= fewest * (1.0 - 1e-3),
+                        "{name}: {estimate} < {fewest}"
+                    );
                 }
                 other => panic!("{name}: expected TooLong, got {other:?}"),
             }
-            assert!(
-                t0.elapsed().as_secs_f64() < 5.0,
-                "{name} was not refused at once"
-            );
         }
     }
 
