@@ -12,6 +12,24 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
+/// `cmd` as a child that gets SIGTERM when the thread that starts it ends. A test that is
+/// killed (a CI timeout, a SIGKILL) runs no Drop guard; without this its long-running children
+/// (perception, the plant) would live on holding their iceoryx2 publishers, and every later test
+/// that publishes on the same services would fail to open them.
+pub fn dies_with_test(cmd: &mut Command) -> &mut Command {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: prctl(PR_SET_PDEATHSIG) is async-signal-safe and touches only the child's own
+    // process attributes, as pre_exec requires.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        })
+    }
+}
+
 /// A release binary of the workspace; panics with the command to build it when missing.
 pub fn bin(name: &str) -> PathBuf {
     let p = root().join("target/release").join(name);
@@ -354,5 +372,26 @@ mod outcome_tests {
             std::fs::write(d.path().join("summary.json"), text).unwrap();
             assert_eq!(demo_ended_in_overrun_fault(d.path()), stall, "{text}");
         }
+    }
+}
+
+#[cfg(test)]
+mod child_tests {
+    use super::*;
+
+    #[test]
+    fn a_child_started_with_dies_with_test_ends_when_its_starting_thread_ends() {
+        // The thread starts `sleep 60` and ends at once; the child must then get SIGTERM.
+        let mut child = std::thread::spawn(|| {
+            dies_with_test(&mut Command::new("sleep"))
+                .arg("60")
+                .spawn()
+                .unwrap()
+        })
+        .join()
+        .unwrap();
+        let status = child.wait().unwrap();
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(status.signal(), Some(libc::SIGTERM), "{status}");
     }
 }

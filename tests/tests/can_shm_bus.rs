@@ -63,7 +63,7 @@ fn drives_in_another_process_are_enabled_and_hold_over_the_shared_memory_stand_i
         .collect();
     let mut ds = DriveSet::new(&map, transports).unwrap();
     let _drives = Child(
-        Command::new(rodyman())
+        tests::dies_with_test(&mut Command::new(rodyman()))
             .args(["drives", "--transport", "shm", "--duration", "30", "--map"])
             .arg(&map_path)
             .stdout(Stdio::null())

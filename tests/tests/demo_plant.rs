@@ -51,7 +51,7 @@ fn a_pin_rolled_through_the_ball_along_x_flattens_and_stretches_it_along_x_as_pe
     let dough = ports::subscriber::<DoughState>(&node, service::DOUGH_STATE).unwrap();
     let quiet = || Stdio::from(std::fs::File::create(out.path().join("log.txt")).unwrap());
     let _plant = Kill(
-        Command::new(&rodyman)
+        tests::dies_with_test(&mut Command::new(&rodyman))
             .args(["plant", "--duration", "120", "--out"])
             .arg(out.path())
             .stdout(Stdio::null())
@@ -60,8 +60,9 @@ fn a_pin_rolled_through_the_ball_along_x_flattens_and_stretches_it_along_x_as_pe
             .unwrap(),
     );
     let _perception = Kill(
-        Command::new(&perception)
-            .args(["--source", "iceoryx2"])
+        // At most two minutes of frames at the camera's 15 Hz, the plant's own duration.
+        tests::dies_with_test(&mut Command::new(&perception))
+            .args(["--source", "iceoryx2", "--max-frames", "1800"])
             .stdout(Stdio::null())
             .stderr(Stdio::from(
                 std::fs::File::create(out.path().join("perception.txt")).unwrap(),
