@@ -54,8 +54,17 @@ pub fn snapshot_bin(name: &str, dir: &Path) -> PathBuf {
 /// that another test thread forked meanwhile: the child holds the descriptor until its own exec
 /// closes it, a window of microseconds to milliseconds.
 pub fn spawn_when_not_busy(cmd: &mut Command) -> std::io::Result<std::process::Child> {
+    spawn_counting_attempts(cmd, &mut 0)
+}
+
+/// [`spawn_when_not_busy`], counting the spawn attempts in `attempts`.
+fn spawn_counting_attempts(
+    cmd: &mut Command,
+    attempts: &mut u32,
+) -> std::io::Result<std::process::Child> {
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
     loop {
+        *attempts += 1;
         match cmd.spawn() {
             Err(e)
                 if e.kind() == std::io::ErrorKind::ExecutableFileBusy
@@ -344,10 +353,14 @@ mod spawn_tests {
 
     #[test]
     fn other_spawn_errors_are_returned_at_once() {
-        let t0 = std::time::Instant::now();
-        let e = spawn_when_not_busy(&mut Command::new("/nonexistent/rodyman")).unwrap_err();
+        let mut attempts = 0;
+        let e = crate::spawn_counting_attempts(
+            &mut Command::new("/nonexistent/rodyman"),
+            &mut attempts,
+        )
+        .unwrap_err();
         assert_eq!(e.kind(), std::io::ErrorKind::NotFound);
-        assert!(t0.elapsed() < std::time::Duration::from_secs(1));
+        assert_eq!(attempts, 1, "a missing executable was tried again");
     }
 }
 

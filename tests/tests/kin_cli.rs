@@ -251,13 +251,23 @@ fn hwmap_refuses_an_overloaded_map_naming_the_bus_and_its_line() {
     let out = rodyman(&["hwmap", "--map", map.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
+    // The error names the line of the overloaded bus's table: the second `[[buses]]` header.
     let line = out_lines
         .iter()
-        .filter(|l| l.starts_with("[[buses]]"))
-        .count();
-    assert!(line == 5);
+        .enumerate()
+        .filter(|(_, l)| l.starts_with("[[buses]]"))
+        .nth(1)
+        .map(|(i, _)| i + 1)
+        .expect("a second bus");
     assert!(
-        err.contains("overloaded.toml:")
+        out_lines[line..]
+            .iter()
+            .take_while(|l| !l.starts_with('['))
+            .any(|l| l.contains("\"left_shoulder\"")),
+        "line {line} is not the left_shoulder bus"
+    );
+    assert!(
+        err.contains(&format!("overloaded.toml:{line}: "))
             && err.contains("buses[1] (left_shoulder)")
             && err.contains("exceeds 70 %"),
         "{err}"
