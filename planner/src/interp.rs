@@ -95,9 +95,22 @@ impl InterpConfig {
     /// Refuses a weight or kernel range that is not finite and > 0: a NaN range or weight makes
     /// every query "outside the LUT's support" (or a NaN similarity), far from the setting that
     /// caused it.
+    /// beta and gamma must also be > 1, as eq. 9.11/9.12 have them: the thickness (a few
+    /// millimetres, against radii of centimetres) and the height (steps of 2 mm, against angle
+    /// steps of 0.8 rad) weigh more than their raw numbers, never less.
     pub fn validate(&self) -> Result<(), crate::BadSetting> {
-        crate::finite_positive("interp.beta", self.beta)?;
-        crate::finite_positive("interp.gamma", self.gamma)?;
+        for (field, value, eq) in [
+            ("interp.beta", self.beta, "eq. 9.11"),
+            ("interp.gamma", self.gamma, "eq. 9.12"),
+        ] {
+            if !(value.is_finite() && value > 1.0) {
+                return Err(crate::BadSetting {
+                    field,
+                    rule: format!("finite and > 1 ({eq})").into(),
+                    value,
+                });
+            }
+        }
         crate::finite_positive("interp.h_y", self.h_y)?;
         crate::finite_positive("interp.h_a", self.h_a)
     }
@@ -579,6 +592,27 @@ mod tests {
         let half = (grid.angles_deg[1] + grid.angles_deg[2]) / 2.0;
         let out = p.predict_local(&nb, height, half.to_radians()).unwrap();
         assert!((out.radii[0] - 0.09).abs() < 1e-12, "{}", out.radii[0]);
+    }
+
+    #[test]
+    fn beta_and_gamma_are_refused_unless_above_one_as_the_chapter_has_them() {
+        assert!(InterpConfig::default().validate().is_ok());
+        for (beta, gamma, field) in [
+            (1.0, 100.0, "interp.beta"),
+            (0.5, 100.0, "interp.beta"),
+            (f64::NAN, 100.0, "interp.beta"),
+            (10.0, 1.0, "interp.gamma"),
+            (10.0, f64::INFINITY, "interp.gamma"),
+        ] {
+            let c = InterpConfig {
+                beta,
+                gamma,
+                ..InterpConfig::default()
+            };
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.field, field);
+            assert!(e.rule.contains("> 1 (eq. 9.1"), "{}", e.rule);
+        }
     }
 
     #[test]
