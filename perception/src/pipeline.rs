@@ -2275,6 +2275,82 @@ mod tests {
             .contains("depth buffer"));
     }
 
+    /// A grey frame of `w` x `h` with every buffer complete, so that only the checked property
+    /// (size or intrinsics) can make it a bad frame; one that passes the checks has no plate.
+    fn grey_frame(p: &mut Perception, w: usize, h: usize, k: Option<[f64; 4]>) -> PerceptionError {
+        let color = vec![128u8; w * h * 3];
+        let depth = vec![0u16; w * h];
+        p.process(&FrameView {
+            width: w,
+            height: h,
+            color: &color,
+            order: ChannelOrder::Rgb,
+            depth_mm: Some(&depth),
+            intrinsics: k,
+        })
+        .unwrap_err()
+    }
+
+    #[test]
+    fn a_frame_smaller_than_16_or_larger_than_16384_pixels_a_side_is_a_bad_frame() {
+        let mut p = Perception::new(PerceptionConfig::default()).unwrap();
+        for (w, h) in [(8, 8), (15, 64), (64, 15), (0, 0), (16385, 16), (16, 16385)] {
+            let e = grey_frame(&mut p, w, h, None);
+            assert_eq!(
+                e.status(),
+                ipc_schema::PerceptionStatus::BadFrame,
+                "{w}x{h}: {e}"
+            );
+            assert!(
+                e.to_string().contains(&format!("image size {w}x{h}")),
+                "{e}"
+            );
+        }
+        // The limits themselves are usable sizes: the grey frame gets as far as the markers.
+        for (w, h) in [(16, 16), (16384, 16), (16, 16384)] {
+            let e = grey_frame(&mut p, w, h, None);
+            assert!(matches!(e, PerceptionError::NoPlate), "{w}x{h}: {e}");
+        }
+    }
+
+    #[test]
+    fn intrinsics_with_a_non_finite_value_or_a_focal_length_not_above_zero_are_a_bad_frame() {
+        let mut p = Perception::new(PerceptionConfig::default()).unwrap();
+        let good = [1060.0, 1060.0, 640.0, 480.0];
+        for i in 0..4 {
+            for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                let mut k = good;
+                k[i] = v;
+                let e = grey_frame(&mut p, 64, 48, Some(k));
+                assert_eq!(
+                    e.status(),
+                    ipc_schema::PerceptionStatus::BadFrame,
+                    "{k:?}: {e}"
+                );
+                assert!(e.to_string().contains("intrinsics"), "{e}");
+            }
+        }
+        for k in [
+            [0.0, 1060.0, 640.0, 480.0],
+            [-1060.0, 1060.0, 640.0, 480.0],
+            [1060.0, 0.0, 640.0, 480.0],
+            [1060.0, -1.0, 640.0, 480.0],
+        ] {
+            let e = grey_frame(&mut p, 64, 48, Some(k));
+            assert_eq!(
+                e.status(),
+                ipc_schema::PerceptionStatus::BadFrame,
+                "{k:?}: {e}"
+            );
+            assert!(e.to_string().contains(&format!("intrinsics {k:?}")), "{e}");
+        }
+        // A principal point off the image (or negative) is a usable camera, not a bad frame.
+        for k in [good, [1060.0, 1060.0, -5.0, 1e6]] {
+            let e = grey_frame(&mut p, 64, 48, Some(k));
+            assert!(matches!(e, PerceptionError::NoPlate), "{k:?}: {e}");
+        }
+    }
+
     #[test]
     fn a_blank_frame_has_no_plate() {
         let mut p = Perception::new(PerceptionConfig::default()).unwrap();

@@ -124,8 +124,14 @@ fn readable(path: &str) -> Result<(), SourceError> {
 
 /// A `--intrinsics` value that is not a usable pinhole camera.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("--intrinsics `{0}` must be four finite numbers fx,fy,cx,cy with fx, fy > 0")]
-pub struct BadIntrinsics(pub String);
+pub enum BadIntrinsics {
+    /// Some comma-separated field is not a number.
+    #[error("--intrinsics `{0}` is not four numbers fx,fy,cx,cy")]
+    NotNumbers(String),
+    /// Numbers, but not four, or not finite, or a focal length not above zero.
+    #[error("--intrinsics `{0}` must be four finite numbers fx,fy,cx,cy with fx, fy > 0")]
+    Unusable(String),
+}
 
 /// Parses `fx,fy,cx,cy` (pixels) of a file, video or V4L2 source: four finite numbers with
 /// positive focal lengths (a zero or negative one would flip or collapse the back-projection).
@@ -134,12 +140,12 @@ pub fn parse_intrinsics(s: &str) -> Result<[f64; 4], BadIntrinsics> {
         .split(',')
         .map(|x| x.trim().parse::<f64>())
         .collect::<Result<_, _>>()
-        .map_err(|_| BadIntrinsics(s.to_string()))?;
+        .map_err(|_| BadIntrinsics::NotNumbers(s.to_string()))?;
     match v[..] {
         [fx, fy, cx, cy] if v.iter().all(|x| x.is_finite()) && fx > 0.0 && fy > 0.0 => {
             Ok([fx, fy, cx, cy])
         }
-        _ => Err(BadIntrinsics(s.to_string())),
+        _ => Err(BadIntrinsics::Unusable(s.to_string())),
     }
 }
 
@@ -232,11 +238,15 @@ mod tests {
             Ok([1060.0, 1060.0, 640.0, 480.0])
         );
         assert_eq!(parse_intrinsics("1,2,-3,-4"), Ok([1.0, 2.0, -3.0, -4.0]));
+        for bad in ["", "a,b,c,d", "1060;1060;640;480", "1060,1060,640,x"] {
+            assert_eq!(
+                parse_intrinsics(bad),
+                Err(BadIntrinsics::NotNumbers(bad.to_string()))
+            );
+        }
         for bad in [
-            "",
             "1060,1060,640",
             "1060,1060,640,480,1",
-            "a,b,c,d",
             "nan,1060,640,480",
             "1060,inf,640,480",
             "0,1060,640,480",
@@ -244,7 +254,7 @@ mod tests {
             "1060,1060,nan,480",
         ] {
             let e = parse_intrinsics(bad).unwrap_err();
-            assert_eq!(e, BadIntrinsics(bad.to_string()));
+            assert_eq!(e, BadIntrinsics::Unusable(bad.to_string()));
             assert!(e.to_string().starts_with("--intrinsics `"), "{e}");
         }
     }

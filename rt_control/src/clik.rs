@@ -16,7 +16,14 @@
 //!   and the two hands' pin frames held equal (the grasp is rigid).
 //!
 //! J_abs = (J_L + J_R) / 2 and J_rel = J_R - J_L with each arm's Jacobian spread over the 16
-//! columns. The step is damped least squares with a damping that rises only near singularities
+//! columns. J_abs's angular rows are exact only where the two hands' pin frames coincide: the pin
+//! turns at w_M = (w_L + w_R) / 2 - tan(theta / 4) / 2 * n x (w_R - w_L), theta n the rotation
+//! from the left hand's pin frame to the right one's, so the mean is off by at most
+//! tan(theta / 4) / 2 |w_R - w_L| (`tests/clik.rs` checks both against central differences). The
+//! relative task holds theta near zero (a grasp held to 1 mrad leaves 1.3e-4 of |w_R - w_L|), and
+//! the feedback on the pin's orientation error absorbs the rest.
+//!
+//! The step is damped least squares with a damping that rises only near singularities
 //! (Nakamura/Maciejewski: lambda^2 = (1 - (s_min/eps)^2) lambda_max^2 below eps), where s_min is
 //! tracked by inverse iteration on J J^T (the Cholesky factor is needed anyway, and the vector of
 //! the previous cycle is an excellent start, so three triangular solves replace an SVD). The

@@ -21,7 +21,8 @@ use crate::neck::NeckPointer;
 use hw_config::kinematics::Chain;
 use hw_config::map::HardwareMap;
 use hw_config::model::{
-    BASE_LINK, CAMERA_OPTICAL_LINK, JOINT_NAMES, LEFT_GRASP_LINK, RIGHT_GRASP_LINK,
+    BASE_LINK, CAMERA_OPTICAL_LINK, JOINT_NAMES, LEFT_ARM_JOINTS, LEFT_GRASP_LINK, NECK_JOINTS,
+    RIGHT_ARM_JOINTS, RIGHT_GRASP_LINK, TORSO_JOINTS,
 };
 use ipc_schema::{
     FaultCode, FaultReport, PathPhase, PinSample, Pose, RobotState, RtCommandKind, RtMode,
@@ -45,6 +46,26 @@ pub enum ControllerError {
         tip: &'static str,
         /// Why (boxed: the chain error is large and this is a cold path).
         source: Box<hw_config::kinematics::ChainError>,
+    },
+    /// A chain's joints are not those its columns stand for in the CLIK and the neck pointer
+    /// (torso then one arm, or torso then neck, in `JOINT_NAMES` order): the URDF is another
+    /// tree or names or orders its joints otherwise, and its columns would drive the wrong
+    /// joints.
+    #[error(
+        "kinematic chain {base} -> {tip}: variable {position} is joint `{found}`, expected \
+         `{expected}` (hw_config::model::JOINT_NAMES order)"
+    )]
+    JointMismatch {
+        /// Base link.
+        base: &'static str,
+        /// Tip link.
+        tip: &'static str,
+        /// 0-based index of the first mismatching variable of the chain.
+        position: usize,
+        /// The joint JOINT_NAMES puts there.
+        expected: &'static str,
+        /// The joint the URDF's chain has there.
+        found: String,
     },
     /// The hardware map does not give a drive for a joint.
     #[error("the hardware map has no drive for joint {0}")]
@@ -309,6 +330,28 @@ impl Kinematics {
                     source: Box::new(source),
                 }
             })?;
+        // The CLIK spreads each arm chain's Jacobian over fixed columns (crate::clik:
+        // torso 0-1, left arm 2-8, right arm 9-15) and the neck pointer reads torso and neck at
+        // fixed indices; only a chain with exactly those joints, in that order, may be used.
+        let torso = &JOINT_NAMES[TORSO_JOINTS];
+        expect_joints(
+            left.joint_names(),
+            LEFT_GRASP_LINK,
+            torso,
+            &JOINT_NAMES[LEFT_ARM_JOINTS],
+        )?;
+        expect_joints(
+            right.joint_names(),
+            RIGHT_GRASP_LINK,
+            torso,
+            &JOINT_NAMES[RIGHT_ARM_JOINTS],
+        )?;
+        expect_joints(
+            camera.joint_names(),
+            CAMERA_OPTICAL_LINK,
+            torso,
+            &JOINT_NAMES[NECK_JOINTS],
+        )?;
         let settings = ControllerSettings::from_map(map);
         let mut lower = [0.0; DRIVES];
         let mut upper = [0.0; DRIVES];
@@ -402,6 +445,40 @@ impl Kinematics {
         })
     }
 }
+
+/// Checks that the chain `BASE_LINK -> tip` has the joints `first` then `then`, in order; the
+/// error names the first that differs. The lengths agree by construction (`Chain<N>` holds
+/// exactly N variables, and the const assertions below tie N to `JOINT_NAMES`' ranges).
+fn expect_joints(
+    chain: &[String],
+    tip: &'static str,
+    first: &[&'static str],
+    then: &[&'static str],
+) -> Result<(), ControllerError> {
+    let expected = first.iter().chain(then).copied();
+    match chain
+        .iter()
+        .zip(expected)
+        .enumerate()
+        .find(|(_, (f, e))| f != e)
+    {
+        Some((position, (found, expected))) => Err(ControllerError::JointMismatch {
+            base: BASE_LINK,
+            tip,
+            position,
+            expected,
+            found: found.clone(),
+        }),
+        None => Ok(()),
+    }
+}
+
+const _: () = {
+    let torso = TORSO_JOINTS.end - TORSO_JOINTS.start;
+    assert!(torso + LEFT_ARM_JOINTS.end - LEFT_ARM_JOINTS.start == crate::clik::ARM_CHAIN_JOINTS);
+    assert!(torso + RIGHT_ARM_JOINTS.end - RIGHT_ARM_JOINTS.start == crate::clik::ARM_CHAIN_JOINTS);
+    assert!(torso + NECK_JOINTS.end - NECK_JOINTS.start == 4);
+};
 
 /// The controller. Generic over the drives so that the same code runs on CAN and in tests.
 #[derive(Debug)]

@@ -4,8 +4,12 @@
 //! single-consumer ring ([`crate::ring`]) allocated once at start; a non-real-time thread drains it and formats
 //! the records to stderr. A full ring drops the record and counts it (reported in RtStats) rather
 //! than blocking the loop.
+//!
+//! Formatting ([`LogRecord`]'s `Display`) happens only on the draining thread, never on the loop
+//! thread, which only copies records into the ring.
 
 use crate::ring::{ring, RingConsumer, RingProducer};
+use ipc_schema::RtMode;
 
 /// What a log record reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,13 +61,34 @@ impl LogRecord {
     };
 }
 
+/// A mode code carried in a record's `f64` field, printed by name: the operator's bring-up
+/// checks read the log for `Holding` (docs/ROBOT.md), not for its wire code.
+struct ModeName(f64);
+
+impl core::fmt::Display for ModeName {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let code = self.0;
+        let mode = (code.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&code))
+            .then(|| RtMode::try_from(code as u32).ok())
+            .flatten();
+        match mode {
+            Some(m) => write!(f, "{m:?}"),
+            // Not a mode of this build: print the code rather than hide the record.
+            None => write!(f, "mode code {code}"),
+        }
+    }
+}
+
 impl core::fmt::Display for LogRecord {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(f, "cycle {} {:?}", self.cycle, self.event)?;
         if self.index != u32::MAX {
             write!(f, " index {}", self.index)?;
         }
-        write!(f, " {} {}", self.a, self.b)
+        match self.event {
+            LogEvent::Mode => write!(f, " {} -> {}", ModeName(self.a), ModeName(self.b)),
+            _ => write!(f, " {} {}", self.a, self.b),
+        }
     }
 }
 
@@ -94,5 +119,59 @@ mod tests {
         assert_eq!(p.dropped(), 2);
         let got: Vec<u64> = std::iter::from_fn(|| c.pop()).map(|r| r.cycle).collect();
         assert_eq!(got, vec![0, 1, 2, 3]);
+    }
+
+    #[test]
+    fn a_mode_record_prints_the_old_and_new_mode_by_name() {
+        let r = LogRecord {
+            cycle: 1461,
+            a: 0.0,
+            b: 1.0,
+            ..LogRecord::EMPTY
+        };
+        assert_eq!(r.to_string(), "cycle 1461 Mode Init -> Holding");
+        // Every mode by its wire code (ipc_schema's numbering), as the operator reads it.
+        let names = [
+            "Init", "Holding", "Tracking", "Stopping", "Fault", "Disabled",
+        ];
+        for (code, name) in names.iter().enumerate() {
+            let r = LogRecord {
+                cycle: 7,
+                a: code as f64,
+                b: 5.0,
+                ..LogRecord::EMPTY
+            };
+            assert_eq!(r.to_string(), format!("cycle 7 Mode {name} -> Disabled"));
+        }
+    }
+
+    #[test]
+    fn a_mode_record_with_a_code_of_no_mode_prints_the_code() {
+        let r = LogRecord {
+            cycle: 3,
+            a: 1.0,
+            b: 42.0,
+            ..LogRecord::EMPTY
+        };
+        assert_eq!(r.to_string(), "cycle 3 Mode Holding -> mode code 42");
+        let r = LogRecord {
+            a: 1.5,
+            b: -1.0,
+            ..LogRecord::EMPTY
+        };
+        assert_eq!(r.to_string(), "cycle 0 Mode mode code 1.5 -> mode code -1");
+    }
+
+    #[test]
+    fn records_other_than_mode_changes_keep_their_two_numbers() {
+        let r = LogRecord {
+            cycle: 12,
+            event: LogEvent::Fault,
+            index: 5,
+            a: 2.0,
+            b: 0.0,
+            ..LogRecord::EMPTY
+        };
+        assert_eq!(r.to_string(), "cycle 12 Fault index 5 2 0");
     }
 }

@@ -8,7 +8,7 @@
 //! lock-free ring, because an iceoryx2 0.10 loan allocates. [`run_loop`] is what the binary
 //! runs on the real-time thread.
 
-use crate::controller::Controller;
+use crate::controller::{Controller, PathRefusal};
 use crate::hardware::Drives;
 use crate::ring::{RingConsumer, RingProducer};
 use crate::rt::Ticker;
@@ -82,13 +82,19 @@ impl InputPorts {
     }
 
     /// Hands everything received since the last cycle to the controller. Never blocks.
-    /// Returns how many messages could not be read or had a wrong version.
+    /// Returns how many messages could not be read, had a wrong version or (RtCommand) an
+    /// unknown kind; such a command is dropped, while an e-stop of any version still stops.
     pub fn poll_inputs<D: Drives>(&self, c: &mut Controller<D>) -> u32 {
         let mut bad = 0;
         // E-stop first: it wins over anything else that arrived in the same cycle.
         loop {
             match self.estop.receive() {
-                Ok(Some(_)) => c.estop(),
+                Ok(Some(m)) => {
+                    // Whoever sent it wants the robot stopped, whatever schema it was built
+                    // from: stopping is the safe reading. A foreign one is still counted.
+                    c.estop();
+                    bad += u32::from(m.payload().version != SCHEMA_VERSION);
+                }
                 Ok(None) => break,
                 Err(_) => {
                     // Unreadable e-stop channel: stop anyway, it is the safe reading.
@@ -114,8 +120,12 @@ impl InputPorts {
         loop {
             match self.tool_path.receive() {
                 Ok(Some(chunk)) => {
-                    // Refusals are logged and reflected in RobotState by the controller.
-                    let _ = c.push_tool_path(chunk.payload());
+                    // Refusals are logged and reflected in RobotState by the controller; a chunk
+                    // of another schema version is also a foreign input, counted as the
+                    // RtCommands above are.
+                    if let Err(PathRefusal::Version(_)) = c.push_tool_path(chunk.payload()) {
+                        bad += 1;
+                    }
                 }
                 Ok(None) => break,
                 Err(_) => {

@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use hw_config::map::HardwareMap;
-use ipc_schema::{FaultCode, RtMode, ToolPath, SCHEMA_VERSION};
+use ipc_schema::{FaultCode, RobotState, RtMode, ToolPath, SCHEMA_VERSION};
 use nalgebra::{Isometry3, Vector3};
 use rt_control::can::emulator::InjectedFault;
 use rt_control::controller::{Controller, PathRefusal};
@@ -76,10 +76,15 @@ fn pin_now(c: &Controller<EmulatedRig>) -> Isometry3<f64> {
     )
 }
 
-/// Feeds chunks as the planner would, keeping about 500 samples ahead of consumption.
-fn track(c: &mut Controller<EmulatedRig>, chunks: &[Box<ToolPath>], cycles: usize) -> Vec<f64> {
+/// Feeds chunks as the planner would, keeping about 500 samples ahead of consumption; the
+/// RobotState of every cycle.
+fn track(
+    c: &mut Controller<EmulatedRig>,
+    chunks: &[Box<ToolPath>],
+    cycles: usize,
+) -> Vec<RobotState> {
     let mut next = 0;
-    let mut errors = Vec::new();
+    let mut states = Vec::new();
     for _ in 0..cycles {
         // One chunk per cycle at most: RobotState's count is refreshed by update().
         if next < chunks.len() && (c.robot_state().tool_path_buffered as usize) < 500 {
@@ -87,10 +92,9 @@ fn track(c: &mut Controller<EmulatedRig>, chunks: &[Box<ToolPath>], cycles: usiz
             next += 1;
         }
         run(c, 1);
-        let s = c.robot_state();
-        errors.push(s.pin_position_error);
+        states.push(*c.robot_state());
     }
-    errors
+    states
 }
 
 #[test]
@@ -131,15 +135,47 @@ fn drives_come_up_through_the_cia402_state_machine_and_the_robot_holds_still() {
 
 #[test]
 fn a_rolling_pin_path_is_tracked_within_a_millimetre_with_the_hands_on_the_grasp() {
-    let (_map, mut c) = holding();
+    let (map, mut c) = holding();
     let start = pin_now(&c);
     // A primitive action: 8 cm along the plate at 5 cm/s, fixed height and angle, then still.
-    let chunks = line_path(7, &start, Vector3::new(0.05, 0.03, 0.0), 1600, 400);
-    let errors = track(&mut c, &chunks, 2100);
+    let (velocity, moving) = (Vector3::new(0.05, 0.03, 0.0), 1600);
+    let chunks = line_path(7, &start, velocity, moving, 400);
+    let states = track(&mut c, &chunks, 2100);
     assert_eq!(c.fault(), FaultCode::None, "fault during tracking");
     // After the start-up transient (200 ms).
-    let worst = errors[200..].iter().cloned().fold(0.0, f64::max);
+    let worst = states[200..]
+        .iter()
+        .map(|s| s.pin_position_error)
+        .fold(0.0, f64::max);
     assert!(worst <= 1e-3, "pin tracking error {worst} m");
+    // The same from outside the controller: the measured joints through hw_config's forward
+    // kinematics against the path as planned, sample i at start + velocity * min(i, moving) ms.
+    // `tool_path_index` is the next sample to consume, so this cycle's is the one before.
+    let fk = HandFk::new();
+    let axis = start.rotation * Vector3::x();
+    let (mut worst_middle, mut worst_axis, mut worst_grip) = (0.0_f64, 0.0_f64, 0.0_f64);
+    for s in &states[200..] {
+        assert_eq!(s.path_id, 7);
+        let i = s.tool_path_index.checked_sub(1).expect("tracking started") as usize;
+        let planned = start.translation.vector + velocity * (i.min(moving) as f64 * 1e-3);
+        let pin = fk.pin(&s.q);
+        worst_middle = worst_middle.max((pin.middle - planned).norm());
+        worst_axis = worst_axis.max(angle_between(&pin.axis, &axis));
+        worst_grip = worst_grip.max((pin.separation - map.rolling_pin.grip_separation).abs());
+    }
+    // The bounds the controller's own figures are held to here and below.
+    assert!(
+        worst_middle <= 1e-3,
+        "pin {worst_middle} m off the planned path"
+    );
+    assert!(
+        worst_axis <= 0.5f64.to_radians(),
+        "pin axis {worst_axis} rad off"
+    );
+    assert!(
+        worst_grip <= 0.5e-3,
+        "holding points {worst_grip} m off the grip"
+    );
     let s = c.robot_state();
     assert!(s.pin_orientation_error <= 0.5f64.to_radians());
     assert!(
@@ -557,4 +593,108 @@ fn a_drive_that_stops_on_its_own_stops_every_axis_with_a_drive_fault() {
     c.command(ipc_schema::RtCommandKind::ResetFault);
     assert_eq!(run_until(&mut c, RtMode::Holding, 3000), RtMode::Holding);
     assert_eq!(c.fault(), FaultCode::None);
+}
+
+/// The embedded URDF with joint names replaced as `renames` says (each `from` -> `to` at once,
+/// so two names can be swapped).
+fn urdf_with_joints_renamed(renames: &[(&str, &str)]) -> String {
+    let mut text = hw_config::model::RODYMAN_URDF.to_owned();
+    for (k, (from, _)) in renames.iter().enumerate() {
+        let quoted = format!("\"{from}\"");
+        assert_eq!(text.matches(&quoted).count(), 1, "{from} named once");
+        text = text.replace(&quoted, &format!("\"@{k}@\""));
+    }
+    for (k, (_, to)) in renames.iter().enumerate() {
+        text = text.replace(&format!("\"@{k}@\""), &format!("\"{to}\""));
+    }
+    text
+}
+
+#[test]
+fn a_urdf_whose_arm_or_neck_joints_come_in_another_order_is_refused_naming_the_first_mismatch() {
+    use hw_config::model::{CAMERA_OPTICAL_LINK, LEFT_GRASP_LINK};
+    use rt_control::controller::{ControllerError, Kinematics};
+    let map = HardwareMap::default_map();
+    // Two joints swapped: each chain keeps its number of revolute joints, but the left arm's
+    // columns 4 and 5 (or the neck pointer's two neck joints) would move each other's joint.
+    // Torso 2, then the joints before the swap agree; the first swapped one is reported.
+    for (a, b, tip, position) in [
+        ("arm_left_3_joint", "arm_left_4_joint", LEFT_GRASP_LINK, 4),
+        ("neck_1_joint", "neck_2_joint", CAMERA_OPTICAL_LINK, 2),
+    ] {
+        let text = urdf_with_joints_renamed(&[(a, b), (b, a)]);
+        let robot = hw_config::model::parse_urdf(&text, "<swapped>").expect("URDF parses");
+        match Kinematics::from_map(&map, &robot) {
+            Err(ControllerError::JointMismatch {
+                tip: t,
+                position: p,
+                expected,
+                found,
+                ..
+            }) => {
+                assert_eq!((t, p), (tip, position), "{a} <-> {b}");
+                assert_eq!((expected, found.as_str()), (a, b));
+            }
+            other => panic!("{a} <-> {b}: accepted or refused for another reason: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_map_whose_urdf_renames_two_arm_joints_is_refused_naming_the_first_of_them() {
+    use rt_control::controller::ControllerError;
+    // Through the map's `urdf` key, as on the robot: a calibrated model from another tree.
+    let text = urdf_with_joints_renamed(&[
+        ("arm_right_2_joint", "arm_right_shoulder_joint"),
+        ("arm_right_6_joint", "arm_right_wrist_joint"),
+    ]);
+    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("controller_renamed_{}.urdf", std::process::id()));
+    std::fs::write(&path, text).expect("URDF written");
+    let mut map = HardwareMap::default_map();
+    map.urdf = Some(path.clone());
+    let robot = map.robot();
+    std::fs::remove_file(&path).expect("URDF removed");
+    let robot = robot.expect("the map's URDF loads");
+    let rig = EmulatedRig::new(&map).expect("rig");
+    let e = Controller::from_map(&map, &robot, rig).expect_err("a renamed tree was accepted");
+    match &e {
+        ControllerError::JointMismatch {
+            tip,
+            position,
+            expected,
+            found,
+            ..
+        } => {
+            assert_eq!(*tip, hw_config::model::RIGHT_GRASP_LINK);
+            assert_eq!(*position, 3);
+            assert_eq!(*expected, "arm_right_2_joint");
+            assert_eq!(found, "arm_right_shoulder_joint");
+        }
+        other => panic!("refused for another reason: {other}"),
+    }
+    // The message names both, for the operator.
+    let text = e.to_string();
+    assert!(
+        text.contains("`arm_right_shoulder_joint`") && text.contains("`arm_right_2_joint`"),
+        "{text}"
+    );
+}
+
+#[test]
+fn the_log_says_by_name_that_the_controller_reached_holding() {
+    let map = HardwareMap::default_map();
+    let robot = hw_config::model::rodyman_urdf();
+    let rig = EmulatedRig::at(&map, &grasp_posture()).expect("rig");
+    let mut c = Controller::from_map(&map, &robot, rig).expect("controller");
+    let (producer, mut consumer) = rt_control::log::log_ring(1 << 10);
+    c.set_log(producer);
+    c.start();
+    assert_eq!(run_until(&mut c, RtMode::Holding, 3000), RtMode::Holding);
+    let lines: Vec<String> = std::iter::from_fn(|| consumer.pop())
+        .map(|r| r.to_string())
+        .collect();
+    // What docs/ROBOT.md's bring-up tells the operator to look for.
+    let reached = format!("cycle {} Mode Init -> Holding", c.cycle());
+    assert!(lines.contains(&reached), "{lines:?}");
 }

@@ -2,13 +2,17 @@
 //! truth (issue 6 targets: centre <= 1 mm, radius RMS <= 1 mm at absolute angles, area <= 2 %,
 //! thickness <= 1 mm with depth).
 //!
-//! Each truth slab holds the default 300 cm^3, so without depth the volume / area thickness is
-//! held to the same 1 mm.
+//! Without depth the thickness is specified as the configured dough volume over the perceived
+//! area (`PerceptionConfig::dough`): that formula is checked on its own, and, since each truth
+//! slab below holds the default 300 cm^3, it meets the same 1 mm. With depth the thickness is
+//! measured: it is checked against the slab's own thickness, and on a slab of another volume,
+//! where the configured volume over the area would be millimetres off.
 
 mod perception_common;
 
 use hw_config::dough::{DoughShape, ScalarGrid};
 use hw_config::plate::DoughConfig;
+use perception::{Observation, PerceptionConfig};
 use perception_common::*;
 use sim_camera::{Dough, Lighting, Occluder};
 
@@ -65,7 +69,13 @@ const POSES: [[f64; 3]; 5] = [
     [0.10, -0.45, 0.42],
 ];
 
-fn check(truth: &DoughShape, e: &Errors, with_depth: bool, what: &str) {
+/// The dough volume the pipeline of `perceive` assumes when it has no depth, m^3.
+fn configured_volume() -> f64 {
+    PerceptionConfig::default().dough.volume
+}
+
+fn check(truth: &DoughShape, o: &Observation, with_depth: bool, what: &str) {
+    let e = errors(o, truth);
     eprintln!(
         "{what}: centre {:.3} mm, radius rms {:.3} mm, area {:.2} %, thickness {:.3} mm",
         e.center / MM,
@@ -88,7 +98,20 @@ fn check(truth: &DoughShape, e: &Errors, with_depth: bool, what: &str) {
         "{what}: area error {:.2} %",
         100.0 * e.area_rel
     );
-    let _ = (truth, with_depth);
+    assert_eq!(o.quality.thickness_from_depth, with_depth, "{what}");
+    if !with_depth {
+        // Without depth nothing measures the thickness: it is the configured volume spread over
+        // the perceived area, computed here from the observation's own area. Against the truth
+        // (below) this adds nothing to the area check, the truth holding the same volume.
+        let want = configured_volume() / o.area;
+        assert!(
+            (o.shape.thickness - want).abs() <= 1e-9 * want,
+            "{what}: thickness {} m, configured volume / area {want} m",
+            o.shape.thickness
+        );
+    }
+    // Against the slab's true thickness (the renderer draws it): measured with depth, implied by
+    // the area without.
     assert!(
         e.thickness <= 1.0 * MM,
         "{what}: thickness error {:.3} mm",
@@ -105,17 +128,52 @@ fn thin_and_thick_dough_meet_the_targets_from_five_tilted_views_with_and_without
             for with_depth in [true, false] {
                 let o = perceive(&r, with_depth).unwrap_or_else(|e| panic!("{name} pose {i}: {e}"));
                 assert_eq!(o.quality.markers_used, 4);
-                assert_eq!(o.quality.thickness_from_depth, with_depth);
                 assert!(o.quality.reprojection_error_px < 1.0, "{:?}", o.quality);
                 assert!(o.quality.convexity > 0.97, "{:?}", o.quality);
                 check(
                     &truth,
-                    &errors(&o, &truth),
+                    &o,
                     with_depth,
                     &format!("{name} pose {i} depth {with_depth}"),
                 );
             }
         }
+    }
+}
+
+#[test]
+fn with_depth_the_thickness_is_the_slabs_own_and_without_it_the_configured_volume_over_the_area() {
+    // 15 mm over a 7 cm radius: 231 cm^3, not the configured 300, whose thickness over this area
+    // would be 19.5 mm. The thin and thick slabs above hold the configured volume, so on them a
+    // depth path that fell back to volume / area would pass unnoticed; here it is 4.5 mm off.
+    let truth = DoughShape::disk([0.01, -0.005], 0.07, 36, 0.015);
+    let spread = configured_volume() / truth.area();
+    assert!((spread - truth.thickness).abs() > 4.0 * MM, "{spread}");
+    let sc = scene(vec![Dough::Slab(truth.clone())]);
+    for (i, pos) in POSES[..3].iter().enumerate() {
+        let r = shoot(&sc, &camera_at(*pos, [0.0; 3]), 71 + i as u64);
+        let what = format!("231 cm^3 slab pose {i}");
+        let o = perceive(&r, true).unwrap_or_else(|e| panic!("{what}: {e}"));
+        check(&truth, &o, true, &format!("{what} depth true"));
+        // Without depth the pipeline cannot know this dough is lighter: it reports the
+        // configured volume over the area it sees. That area is itself off (the outline is
+        // corrected for the parallax of the wrong height, 6 % small from the corner pose), so
+        // the formula is checked on the observation's area, and the result is only required to
+        // be the wrong dough's thickness, clearly above the slab's.
+        let o = perceive(&r, false).unwrap_or_else(|e| panic!("{what}: {e}"));
+        assert!(!o.quality.thickness_from_depth, "{what}");
+        let want = configured_volume() / o.area;
+        assert!(
+            (o.shape.thickness - want).abs() <= 1e-9 * want,
+            "{what} depth false: thickness {} m, configured volume / area {want} m",
+            o.shape.thickness
+        );
+        assert!(
+            o.shape.thickness - truth.thickness > 3.0 * MM,
+            "{what} depth false: thickness {} m, slab {} m",
+            o.shape.thickness,
+            truth.thickness
+        );
     }
 }
 
@@ -150,7 +208,7 @@ fn a_lopsided_dough_is_described_clockwise_from_its_longest_ray_and_meets_the_ta
         let what = format!("lopsided pose {i}");
         // `errors` compares each ray with the truth along the same absolute angle, ray k at
         // theta - k 2pi/N (eq. 9.1, clockwise).
-        check(&truth, &errors(&o, &truth), true, &what);
+        check(&truth, &o, true, &what);
         let s = &o.shape;
         let dt = 2.0 * std::f64::consts::PI / s.n() as f64;
         let d = hw_config::dough::wrap_angle(s.theta - truth.theta).abs();
@@ -188,7 +246,7 @@ fn a_partly_occluded_marker_leaves_three_and_the_targets_hold() {
     let r = shoot(&sc, &camera_at(POSES[0], [0.0; 3]), 21);
     let o = perceive(&r, true).unwrap();
     assert_eq!(o.quality.marker_ids, vec![0, 2, 3]);
-    check(&truth, &errors(&o, &truth), true, "occluded marker 1");
+    check(&truth, &o, true, "occluded marker 1");
 }
 
 #[test]
@@ -205,7 +263,7 @@ fn uneven_light_dim_exposure_and_vignetting_keep_the_targets() {
     };
     let r = shoot(&sc, &camera_at(POSES[2], [0.02, 0.01, 0.0]), 31);
     let o = perceive(&r, true).unwrap();
-    check(&truth, &errors(&o, &truth), true, "uneven light");
+    check(&truth, &o, true, "uneven light");
 }
 
 #[test]

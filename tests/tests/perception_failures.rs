@@ -1,12 +1,13 @@
 //! Every perception failure is typed and becomes its status code, never a guessed state (issue 6):
 //! no plate, too few markers, no dough, several blobs, dough touching the plate edge, overexposed
-//! frame, bad frame. Each is rendered by the simulated camera so that it is what a camera shows.
+//! frame, bad frame. Each is rendered by the simulated camera so that it is what a camera shows
+//! (the bad frames: a rendered frame delivered with short buffers, no size or no calibration).
 
 mod perception_common;
 
 use hw_config::dough::DoughShape;
 use ipc_schema::{DoughState, PerceptionStatus};
-use perception::PerceptionError;
+use perception::{ChannelOrder, FrameView, Perception, PerceptionConfig, PerceptionError};
 use perception_common::*;
 use sim_camera::{Dough, Occluder};
 
@@ -189,6 +190,77 @@ fn a_failure_publishes_only_its_status_with_the_shape_zeroed() {
     assert_eq!(st.status, PerceptionStatus::Ok.code());
     assert_eq!((st.n_radii, st.markers_used), (36, 4));
     assert!((st.radii[0] - 0.07).abs() < 1e-3 && st.convexity > 0.97 && st.area > 0.0);
+}
+
+#[test]
+fn a_frame_with_short_buffers_no_size_or_no_calibration_is_a_bad_frame_and_the_next_is_read() {
+    let sc = scene(vec![sheet([0.01, 0.0], 0.07)]);
+    let r = shoot(&sc, &camera_at(HEAD, [0.0; 3]), 13);
+    let (w, h) = (r.camera.width, r.camera.height);
+    let whole = FrameView {
+        width: w,
+        height: h,
+        color: &r.rgb,
+        order: ChannelOrder::Rgb,
+        depth_mm: Some(&r.depth),
+        intrinsics: Some(r.camera.intrinsics),
+    };
+    let mut k = r.camera.intrinsics;
+    k[0] = 0.0;
+    // One pipeline for all, as the process has: a refused frame must not leave it unable to read
+    // the next.
+    let mut p = Perception::new(PerceptionConfig::default()).unwrap();
+    for (what, f, says) in [
+        (
+            "colour one row short",
+            FrameView {
+                color: &r.rgb[..(w * h - w) * 3],
+                ..whole
+            },
+            "colour buffer has",
+        ),
+        (
+            "depth one sample short",
+            FrameView {
+                depth_mm: Some(&r.depth[..w * h - 1]),
+                ..whole
+            },
+            "depth buffer has",
+        ),
+        (
+            "no size",
+            FrameView {
+                width: 0,
+                height: 0,
+                ..whole
+            },
+            "image size 0x0",
+        ),
+        (
+            "zero focal length",
+            FrameView {
+                intrinsics: Some(k),
+                ..whole
+            },
+            "intrinsics",
+        ),
+    ] {
+        let (s, msg) = status_of(p.process(&f));
+        assert_eq!(s, PerceptionStatus::BadFrame, "{what}: {msg}");
+        assert!(
+            msg.starts_with("bad frame: ") && msg.contains(says),
+            "{what}: {msg}"
+        );
+        // Published as the BadFrame status with the shape zeroed, like every failure.
+        let mut st = zeroed_state();
+        st.radii[0] = 9.0;
+        perception::fill_dough_state(&mut st, &p.process(&f), 1, 2);
+        assert_eq!(st.status, PerceptionStatus::BadFrame.code(), "{what}");
+        assert_eq!((st.n_radii, st.radii[0]), (0, 0.0), "{what}");
+    }
+    // The same frame whole is a dough, to the pipeline that refused its broken copies.
+    let o = p.process(&whole).expect("the whole frame is a dough");
+    assert!((o.shape.radii[0] - 0.07).abs() < 1e-3, "{:?}", o.shape);
 }
 
 /// A DoughState with every field zero, built field by field (the payload has no Default).

@@ -13,7 +13,6 @@
 //! Statistics (frames, states, failures by status, processing time p50/p99/max) go to stderr every
 //! few seconds; Ctrl-C or SIGTERM ends it.
 
-use anyhow::Context;
 use clap::Parser;
 use hw_config::plate::{CameraConfig, PlateConfig};
 use ipc_schema::{ports, service, DoughState, PerceptionStatus, RgbdFrame};
@@ -27,12 +26,17 @@ struct Args {
     /// iceoryx2 | file:PATH | video:PATH | v4l2:/dev/videoN
     #[arg(long, default_value = "iceoryx2")]
     source: SourceSpec,
-    /// Plate description (TOML); default: the DESIGN.md plate.
+    /// Hardware map (TOML): perception takes its plate and its descriptor's radius count
+    /// (`[plate]`, `[dough] n_radii`), as the planner does; `--plate` and `--bins` override.
+    #[arg(long)]
+    map: Option<std::path::PathBuf>,
+    /// Plate description (TOML, the layout of hw_config/config/plate.toml); default: the map's
+    /// plate, else the DESIGN.md plate.
     #[arg(long)]
     plate: Option<String>,
-    /// Number of radii N.
-    #[arg(long, default_value_t = hw_config::dough::DEFAULT_RADII)]
-    bins: usize,
+    /// Number of radii N; default: the map's `[dough] n_radii`, else 36.
+    #[arg(long)]
+    bins: Option<usize>,
     /// Frame rate of file and video sources (a camera sets its own), Hz.
     #[arg(long, default_value_t = CameraConfig::default().fps)]
     rate: f64,
@@ -138,17 +142,30 @@ fn stale_after(secs: f64) -> Result<Duration, ArgError> {
     Duration::try_from_secs_f64(secs).map_err(|_| ArgError::StaleAfter(secs))
 }
 
-fn parse_intrinsics(s: &str) -> anyhow::Result<[f64; 4]> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| anyhow::anyhow!("--intrinsics `{s}` is not four numbers fx,fy,cx,cy"))?;
-    anyhow::ensure!(
-        v.len() == 4 && v.iter().all(|x| x.is_finite()) && v[0] > 0.0 && v[1] > 0.0,
-        "--intrinsics `{s}` must be four finite numbers fx,fy,cx,cy with fx, fy > 0"
-    );
-    Ok([v[0], v[1], v[2], v[3]])
+/// The image size of an iceoryx2 `RgbdFrame` from its header, or why the frame cannot be read: a
+/// frame of another schema version may lay its fields out differently, and a size beyond the
+/// payload's arrays would slice past them (a panic, not a status). Any size within them goes to
+/// the pipeline, which refuses what it cannot use with its own reason.
+fn frame_size(
+    version: u32,
+    width: u32,
+    height: u32,
+) -> Result<(usize, usize), perception::PerceptionError> {
+    if version != ipc_schema::SCHEMA_VERSION {
+        return Err(perception::PerceptionError::BadFrame(format!(
+            "RgbdFrame schema version {version} (this build reads {})",
+            ipc_schema::SCHEMA_VERSION
+        )));
+    }
+    let (w, h) = (width as usize, height as usize);
+    if w > ipc_schema::MAX_IMAGE_WIDTH || h > ipc_schema::MAX_IMAGE_HEIGHT {
+        return Err(perception::PerceptionError::BadFrame(format!(
+            "RgbdFrame of {width}x{height} exceeds the {}x{} payload",
+            ipc_schema::MAX_IMAGE_WIDTH,
+            ipc_schema::MAX_IMAGE_HEIGHT
+        )));
+    }
+    Ok((w, h))
 }
 
 /// Publishes the result of one frame.
@@ -176,23 +193,33 @@ fn run() -> anyhow::Result<()> {
     // Before anything else runs or prints: a bad value gets its one line.
     let period = frame_period(a.rate)?;
     let stale = stale_after(a.stale_after)?;
+    let map = a
+        .map
+        .as_deref()
+        .map(|m| hw_config::map::HardwareMap::load_validated(Some(m)))
+        .transpose()?;
+    let plate = match (&a.plate, &map) {
+        (Some(p), _) => PlateConfig::load(std::path::Path::new(p))?,
+        (None, Some(m)) => m.plate.clone(),
+        (None, None) => PlateConfig::default(),
+    };
+    let bins = a
+        .bins
+        .or(map.as_ref().map(|m| m.dough.n_radii))
+        .unwrap_or(hw_config::dough::DEFAULT_RADII);
+    let intrinsics = a
+        .intrinsics
+        .as_deref()
+        .map(perception::source::parse_intrinsics)
+        .transpose()?;
     if !perception::keep_heap() {
         eprintln!(
             "perception: warning: the allocator settings were refused (page faults per frame)"
         );
     }
-    let plate = match &a.plate {
-        Some(p) => {
-            let s =
-                std::fs::read_to_string(p).with_context(|| format!("reading plate file `{p}`"))?;
-            PlateConfig::from_toml_str(&s).with_context(|| format!("plate file `{p}`"))?
-        }
-        None => PlateConfig::default(),
-    };
-    let intrinsics = a.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let mut p = Perception::new(PerceptionConfig {
         plate,
-        n_radii: a.bins,
+        n_radii: bins,
         ..PerceptionConfig::default()
     })?;
     let node = ports::open_node("perception")?;
@@ -225,24 +252,7 @@ fn run() -> anyhow::Result<()> {
                 warned = false;
                 let f: &RgbdFrame = sample.payload();
                 let t0 = Instant::now();
-                let result = if f.version != ipc_schema::SCHEMA_VERSION {
-                    Err(perception::PerceptionError::BadFrame(format!(
-                        "RgbdFrame schema version {} (this build reads {})",
-                        f.version,
-                        ipc_schema::SCHEMA_VERSION
-                    )))
-                } else if f.width as usize > ipc_schema::MAX_IMAGE_WIDTH
-                    || f.height as usize > ipc_schema::MAX_IMAGE_HEIGHT
-                {
-                    Err(perception::PerceptionError::BadFrame(format!(
-                        "RgbdFrame of {}x{} exceeds the {}x{} payload",
-                        f.width,
-                        f.height,
-                        ipc_schema::MAX_IMAGE_WIDTH,
-                        ipc_schema::MAX_IMAGE_HEIGHT
-                    )))
-                } else {
-                    let (w, h) = (f.width as usize, f.height as usize);
+                let result = frame_size(f.version, f.width, f.height).and_then(|(w, h)| {
                     p.process(&FrameView {
                         width: w,
                         height: h,
@@ -251,7 +261,7 @@ fn run() -> anyhow::Result<()> {
                         depth_mm: (f.has_depth != 0).then(|| &f.depth_mm[..w * h]),
                         intrinsics: Some(f.intrinsics),
                     })
-                };
+                });
                 let status = result
                     .as_ref()
                     .map(|_| PerceptionStatus::Ok)
@@ -375,5 +385,45 @@ mod tests {
             assert_eq!(got.to_bits(), bad.to_bits());
             assert!(e.to_string().starts_with("--stale-after must be"), "{e}");
         }
+    }
+
+    #[test]
+    fn a_frame_of_another_schema_version_is_a_bad_frame_naming_both_versions() {
+        let v = ipc_schema::SCHEMA_VERSION;
+        // Older, newer and the zero of a payload nobody stamped: each is refused, even with a
+        // size that fits, since its fields may not be where this build reads them.
+        for bad in [v - 1, v + 1, 0, u32::MAX] {
+            let e = frame_size(bad, 640, 480).unwrap_err();
+            assert_eq!(e.status(), PerceptionStatus::BadFrame, "{e}");
+            assert!(
+                e.to_string()
+                    .contains(&format!("schema version {bad} (this build reads {v})")),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_frame_larger_than_the_payload_is_a_bad_frame_and_the_largest_that_fits_is_read() {
+        let (mw, mh) = (
+            ipc_schema::MAX_IMAGE_WIDTH as u32,
+            ipc_schema::MAX_IMAGE_HEIGHT as u32,
+        );
+        let v = ipc_schema::SCHEMA_VERSION;
+        // One pixel too wide, one too tall, both, and the widest a u32 holds.
+        for (w, h) in [(mw + 1, mh), (mw, mh + 1), (mw + 1, mh + 1), (u32::MAX, 1)] {
+            let e = frame_size(v, w, h).unwrap_err();
+            assert_eq!(e.status(), PerceptionStatus::BadFrame, "{e}");
+            assert!(
+                e.to_string().contains(&format!(
+                    "RgbdFrame of {w}x{h} exceeds the {mw}x{mh} payload"
+                )),
+                "{e}"
+            );
+        }
+        // The limits themselves are the payload's size and must be read, as must a small frame
+        // (which the pipeline, not this check, refuses as too small).
+        assert_eq!(frame_size(v, mw, mh).unwrap(), (mw as usize, mh as usize));
+        assert_eq!(frame_size(v, 8, 8).unwrap(), (8, 8));
     }
 }

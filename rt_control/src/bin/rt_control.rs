@@ -9,6 +9,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use hw_config::map::HardwareMap;
+use rt_control::can::transport::alternatives;
 use rt_control::can::{AnyTransport, DriveSet, TransportKind};
 use rt_control::controller::Controller;
 use rt_control::hardware::Drives;
@@ -71,6 +72,34 @@ struct Args {
     json: bool,
 }
 
+/// Where the drives are: one of the library's CAN transports, or emulated in this process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Transport {
+    Can(TransportKind),
+    Memory,
+}
+
+impl Transport {
+    /// Every `--transport` value: parsing and the error message both come from this list, so a
+    /// transport cannot be accepted without being named.
+    fn all() -> impl Iterator<Item = (&'static str, Transport)> {
+        TransportKind::ALL
+            .into_iter()
+            .map(|k| (k.name(), Transport::Can(k)))
+            .chain([("memory", Transport::Memory)])
+    }
+
+    fn parse(s: &str) -> Result<Self> {
+        match Transport::all().find(|(name, _)| *name == s) {
+            Some((_, t)) => Ok(t),
+            None => bail!(
+                "--transport: unknown transport `{s}` (expected {})",
+                alternatives(Transport::all().map(|(name, _)| name))
+            ),
+        }
+    }
+}
+
 static SHUTDOWN: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_signal(_: libc::c_int) {
@@ -120,6 +149,8 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = Args::parse();
+    // Before anything is opened, like every other bad option.
+    let transport = Transport::parse(&args.transport)?;
     let mut map = match &args.map {
         Some(p) => HardwareMap::load(p).with_context(|| format!("hardware map {}", p.display()))?,
         None => HardwareMap::default_map(),
@@ -162,7 +193,6 @@ fn run() -> Result<()> {
         let done = done.clone();
         std::thread::spawn(move || drain(consumer, done))
     };
-    let transport = args.transport.clone();
     let startup = Startup {
         hold: args.hold,
         wait_enable: args.wait_enable,
@@ -224,8 +254,8 @@ fn run() -> Result<()> {
             let (_node, ports) =
                 InputPorts::open_with_node("rt_control", &prefix).context("iceoryx2 ports")?;
             let outbox = &mut outbox;
-            match transport.as_str() {
-                "memory" => {
+            match transport {
+                Transport::Memory => {
                     eprintln!("rt_control: transport memory: emulated drives in this process");
                     let rig = EmulatedRig::new(&map).context("emulated drives")?;
                     go(
@@ -238,10 +268,7 @@ fn run() -> Result<()> {
                         producer,
                     )
                 }
-                other => {
-                    let kind: TransportKind = other
-                        .parse()
-                        .map_err(|e: String| anyhow::anyhow!("--transport: {e}"))?;
+                Transport::Can(kind) => {
                     if kind == TransportKind::Shm {
                         eprintln!(
                             "rt_control: transport shm: shared-memory stand-in for CAN \

@@ -248,10 +248,13 @@ impl CanTransport for MemoryEndpoint {
 // ------------------------------------------------------------------------------------------------
 
 /// Why a transport could not be opened (construction time, so it may carry text).
+///
+/// The messages leave the cause out: it is the error's `source()`, and every caller prints the
+/// chain (anyhow's `{:#}`, the binaries' `chain()` loops), which would print it twice.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
     /// The SocketCAN interface could not be opened or configured.
-    #[error("cannot open CAN interface `{interface}`: {source}")]
+    #[error("cannot open CAN interface `{interface}`")]
     SocketCan {
         /// Interface name.
         interface: String,
@@ -259,7 +262,7 @@ pub enum OpenError {
         source: std::io::Error,
     },
     /// The shared-memory stand-in could not be set up.
-    #[error("cannot open the shared-memory CAN stand-in `{bus}`: {source}")]
+    #[error("cannot open the shared-memory CAN stand-in `{bus}`")]
     Shm {
         /// Bus name.
         bus: String,
@@ -583,16 +586,42 @@ pub enum TransportKind {
     Shm,
 }
 
+impl TransportKind {
+    /// Every kind, in the order error messages list them: the one list parsing and messages are
+    /// derived from, so that a new kind cannot be accepted without being named (or the reverse).
+    pub const ALL: [TransportKind; 2] = [TransportKind::SocketCan, TransportKind::Shm];
+
+    /// The name a command line gives it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            TransportKind::SocketCan => "socketcan",
+            TransportKind::Shm => "shm",
+        }
+    }
+}
+
+/// `names` as a message lists alternatives: `a`, `a or b`, `a, b or c`.
+pub fn alternatives<'a>(names: impl IntoIterator<Item = &'a str>) -> String {
+    let names: Vec<&str> = names.into_iter().collect();
+    match names.split_last() {
+        None => String::new(),
+        Some((last, [])) => (*last).to_owned(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+    }
+}
+
 impl core::str::FromStr for TransportKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "socketcan" => Ok(TransportKind::SocketCan),
-            "shm" => Ok(TransportKind::Shm),
-            other => Err(format!(
-                "unknown transport `{other}` (expected socketcan or shm)"
-            )),
-        }
+        TransportKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown transport `{s}` (expected {})",
+                    alternatives(TransportKind::ALL.map(TransportKind::name))
+                )
+            })
     }
 }
 
@@ -776,8 +805,47 @@ mod tests {
     }
 
     #[test]
-    fn an_unknown_transport_name_is_refused() {
-        assert!("carrier-pigeon".parse::<TransportKind>().is_err());
+    fn a_missing_socketcan_interface_prints_its_cause_once_in_the_error_chain() {
+        use std::error::Error as _;
+        let e = SocketCanTransport::open("rdm_no_such0", false).unwrap_err();
+        let cause = e.source().expect("the OS error is the source").to_string();
+        assert!(!cause.is_empty());
+        // As the binaries print it: the error, then each source after `: `.
+        let line = format!("{:#}", anyhow::Error::from(e));
+        assert_eq!(
+            line.matches(cause.as_str()).count(),
+            1,
+            "the cause is not printed exactly once: {line}"
+        );
+        assert_eq!(
+            line,
+            format!("cannot open CAN interface `rdm_no_such0`: {cause}")
+        );
+    }
+
+    #[test]
+    fn an_unknown_transport_name_is_refused_naming_every_transport() {
+        let e = "carrier-pigeon".parse::<TransportKind>().unwrap_err();
+        assert_eq!(
+            e,
+            "unknown transport `carrier-pigeon` (expected socketcan or shm)"
+        );
         assert_eq!("shm".parse::<TransportKind>(), Ok(TransportKind::Shm));
+        assert_eq!(
+            "socketcan".parse::<TransportKind>(),
+            Ok(TransportKind::SocketCan)
+        );
+        // Every listed name parses back to its kind.
+        for k in TransportKind::ALL {
+            assert_eq!(k.name().parse::<TransportKind>(), Ok(k));
+        }
+    }
+
+    #[test]
+    fn alternatives_are_listed_with_commas_and_a_final_or() {
+        assert_eq!(alternatives([]), "");
+        assert_eq!(alternatives(["a"]), "a");
+        assert_eq!(alternatives(["a", "b"]), "a or b");
+        assert_eq!(alternatives(["a", "b", "c"]), "a, b or c");
     }
 }

@@ -1,8 +1,10 @@
 //! Shared fixtures of rt_control's integration tests: the default RoDyMan model and map.
 #![allow(dead_code)]
 
+use hw_config::kinematics::Chain;
 use hw_config::map::HardwareMap;
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use hw_config::model::{BASE_LINK, JOINT_NAMES, LEFT_GRASP_LINK, RIGHT_GRASP_LINK};
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use rt_control::clik::{BimanualClik, Grasp, JointVec, PinReference};
 use rt_control::controller::Kinematics;
 
@@ -118,4 +120,76 @@ pub fn line_path(
         first += len;
     }
     chunks
+}
+
+/// The hands straight from hw_config's chains, each chain variable picked by its joint name from
+/// the robot's joint vector: what the tests check the CLIK's own error measures against, sharing
+/// none of its code (not its column layout, joint split, grasp or pin frame).
+#[derive(Debug)]
+pub struct HandFk {
+    left: Chain<9>,
+    right: Chain<9>,
+    left_joints: [usize; 9],
+    right_joints: [usize; 9],
+}
+
+/// The rolling pin as the two holding points place it.
+#[derive(Debug, Clone, Copy)]
+pub struct PinGeometry {
+    /// Left grasp link.
+    pub left: Isometry3<f64>,
+    /// Right grasp link.
+    pub right: Isometry3<f64>,
+    /// Middle of the two holding points.
+    pub middle: Vector3<f64>,
+    /// Unit axis from the left holding point to the right one.
+    pub axis: Unit<Vector3<f64>>,
+    /// Distance between the holding points.
+    pub separation: f64,
+}
+
+impl HandFk {
+    /// The chains of the embedded RoDyMan model.
+    pub fn new() -> Self {
+        let robot = hw_config::model::rodyman_urdf();
+        let chain = |tip| Chain::<9>::from_urdf(&robot, BASE_LINK, tip).expect("arm chain");
+        let (left, right) = (chain(LEFT_GRASP_LINK), chain(RIGHT_GRASP_LINK));
+        let index = |c: &Chain<9>| -> [usize; 9] {
+            core::array::from_fn(|i| {
+                let name = &c.joint_names()[i];
+                JOINT_NAMES
+                    .iter()
+                    .position(|n| n == name)
+                    .unwrap_or_else(|| panic!("{name} is not in JOINT_NAMES"))
+            })
+        };
+        HandFk {
+            left_joints: index(&left),
+            right_joints: index(&right),
+            left,
+            right,
+        }
+    }
+
+    /// The pin at the joints `q` (JOINT_NAMES order; the 16 CLIK joints are enough).
+    pub fn pin(&self, q: &[f64]) -> PinGeometry {
+        let pick = |idx: &[usize; 9]| nalgebra::SVector::<f64, 9>::from_fn(|i, _| q[idx[i]]);
+        let left = self.left.fk(&pick(&self.left_joints));
+        let right = self.right.fk(&pick(&self.right_joints));
+        let (pl, pr) = (left.translation.vector, right.translation.vector);
+        let (axis, separation) = Unit::new_and_get(pr - pl);
+        PinGeometry {
+            left,
+            right,
+            middle: (pl + pr) * 0.5,
+            axis,
+            separation,
+        }
+    }
+}
+
+/// Angle between two directions, radians; accurate near zero too (where `acos` of the dot
+/// product rounds small angles to 0).
+pub fn angle_between(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.cross(b).norm().atan2(a.dot(b))
 }

@@ -241,6 +241,8 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
     if let Some(p) = &a.plate {
         perception.extend(s(&["--plate", &p.display().to_string()]));
     }
+    // The map's plate and descriptor, as the planner has them.
+    perception.extend(map_args.iter().cloned());
     let mut planner =
         crate::demo::planner_args(&lut, &a.target, a.max_actions, &a.out.join("planner"));
     planner.extend(map_args.iter().cloned());
@@ -549,7 +551,7 @@ mod tests {
         assert_eq!(p.map, map.display().to_string());
         assert_eq!(p.lut, lut);
         let map_arg = ["--map".to_string(), map.display().to_string()];
-        for c in ["rt_control", "planner"] {
+        for c in ["rt_control", "perception", "planner"] {
             let args = &p.children.iter().find(|x| x.name == c).unwrap().args;
             assert!(args.windows(2).any(|w| w == map_arg), "{c}: {args:?}");
         }
