@@ -43,7 +43,7 @@ impl CostConfig {
         if self.cell > 0.05 {
             return Err(crate::BadSetting {
                 field: "cost.cell",
-                rule: "at most 0.05 m",
+                rule: "at most 0.05 m".into(),
                 value: self.cell,
             });
         }
@@ -51,7 +51,7 @@ impl CostConfig {
         if !(self.saturation >= 0.0 && self.saturation < 1.0) {
             return Err(crate::BadSetting {
                 field: "cost.saturation",
-                rule: "in [0, 1)",
+                rule: "in [0, 1)".into(),
                 value: self.saturation,
             });
         }

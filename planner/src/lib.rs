@@ -40,24 +40,30 @@ pub struct PlannerConfig {
     pub monitor: MonitorConfig,
 }
 
-/// Why a planner settings file could not be loaded; both name the file.
+/// Why a planner settings file could not be loaded; both name the file, on one line (DESIGN.md
+/// section 9: a bad input is one clear line on stderr).
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigFileError {
     /// The file could not be read.
-    #[error("planner config {}: {source}", path.display())]
+    #[error("planner config {}: {error}", path.display())]
     Read {
         /// The settings file.
         path: std::path::PathBuf,
-        /// What reading it said.
-        source: std::io::Error,
+        /// What reading it said. Not the error's `source`: the message already says it, and
+        /// `{:#}` would say it twice.
+        error: std::io::Error,
     },
-    /// The file is not planner settings (bad TOML, an unknown key, a wrong type).
-    #[error("planner config {}: {source}", path.display())]
+    /// The file is not planner settings (bad TOML, an unknown key, a wrong type), as `FILE:LINE:
+    /// message` like the hardware map's errors: the TOML parser's own text is a snippet of the
+    /// file over several lines with a caret under the fault.
+    #[error("{}:{line}: {message}", path.display())]
     Parse {
         /// The settings file.
         path: std::path::PathBuf,
-        /// What the TOML parser said.
-        source: toml::de::Error,
+        /// 1-based line of the error (0 when the parser gives no position).
+        line: usize,
+        /// The parser's message, on one line.
+        message: String,
     },
 }
 
@@ -65,13 +71,17 @@ impl PlannerConfig {
     /// The settings of a TOML file (`rodyman plan --config`, the planner process, the
     /// examples); keys left out keep their defaults, unknown keys are refused.
     pub fn load(path: &std::path::Path) -> Result<Self, ConfigFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigFileError::Read {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
-        toml::from_str(&text).map_err(|source| ConfigFileError::Parse {
+        toml::from_str(&text).map_err(|e: toml::de::Error| ConfigFileError::Parse {
             path: path.to_path_buf(),
-            source,
+            line: e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+                .unwrap_or(0),
+            message: one_line(e.message()),
         })
     }
 
@@ -92,10 +102,15 @@ impl PlannerConfig {
 pub struct BadSetting {
     /// Table and key, e.g. `interp.gamma`.
     pub field: &'static str,
-    /// What it must be, e.g. `finite and > 0`.
-    pub rule: &'static str,
+    /// What it must be, e.g. `finite and > 0` (owned when it names a bound's value).
+    pub rule: std::borrow::Cow<'static, str>,
     /// What it is.
     pub value: f64,
+}
+
+/// `s` with every run of whitespace, newlines included, made one space.
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// Refuses `value` unless it is finite and > 0.
@@ -105,7 +120,7 @@ pub(crate) fn finite_positive(field: &'static str, value: f64) -> Result<(), Bad
     } else {
         Err(BadSetting {
             field,
-            rule: "finite and > 0",
+            rule: "finite and > 0".into(),
             value,
         })
     }
@@ -118,7 +133,7 @@ pub(crate) fn finite_non_negative(field: &'static str, value: f64) -> Result<(),
     } else {
         Err(BadSetting {
             field,
-            rule: "finite and >= 0",
+            rule: "finite and >= 0".into(),
             value,
         })
     }
@@ -136,12 +151,16 @@ pub enum SetupError {
     /// The target is infeasible.
     #[error(transparent)]
     Plan(#[from] PlanError),
-    /// A planner setting out of range.
+    /// A planner setting out of range, by field. Not its `source`: the message says it, and
+    /// `{:#}` (the planner process's error line) would say it twice.
     #[error("planner settings: {0}")]
-    Config(String),
-    /// A planner setting out of range, by field.
-    #[error("planner settings: {0}")]
-    Setting(#[from] BadSetting),
+    Setting(BadSetting),
+}
+
+impl From<BadSetting> for SetupError {
+    fn from(b: BadSetting) -> Self {
+        SetupError::Setting(b)
+    }
 }
 
 /// A LUT, a target and the robot's bounds, ready to plan.
@@ -184,32 +203,14 @@ impl Planner {
             map.pin_path.pass_margin,
         );
         bounds.check_target(target, map.dough.volume, config.cost.saturation)?;
-        if config.search.exact_depth > search::MAX_EXACT_DEPTH {
-            return Err(SetupError::Config(format!(
-                "search.exact_depth must be at most {} (every sequence of that many actions is \
-                 predicted, 56 per action: depth 3 is about 180 000 states, 2.5 s), got {}",
-                search::MAX_EXACT_DEPTH,
-                config.search.exact_depth
-            )));
-        }
         if config.search.sheet_floor {
-            // Both lengths come from a settings file: a NaN or infinity is refused by name.
-            let finite = |name: &str, v: f64| {
-                if v.is_finite() {
-                    Ok(v)
-                } else {
-                    Err(SetupError::Config(format!(
-                        "search.{name} must be a finite length in metres, got {v}"
-                    )))
-                }
-            };
-            let m = finite("sheet_floor_margin", config.search.sheet_floor_margin)?;
-            bounds.min_pass_height = map.dough.volume / target.area() - m;
-            let f = finite(
-                "sheet_floor_finish_min_height",
-                config.search.sheet_floor_finish_min_height,
-            )?;
-            bounds.min_finishing_height = config.search.sheet_floor_finish.then_some(f);
+            // Both lengths were checked finite and >= 0 by `validate` above.
+            bounds.min_pass_height =
+                map.dough.volume / target.area() - config.search.sheet_floor_margin;
+            bounds.min_finishing_height = config
+                .search
+                .sheet_floor_finish
+                .then_some(config.search.sheet_floor_finish_min_height);
         }
         let cost = CostModel::new(&map.plate, target, config.cost.clone())?;
         let round = if config.search.round_frame {
@@ -392,7 +393,10 @@ mod tests {
             .err()
             .unwrap()
             .to_string();
-        assert!(e.contains("search.exact_depth must be at most 3"), "{e}");
+        assert!(
+            e.ends_with("search.exact_depth must be an integer from 0 to 3, got 4"),
+            "{e}"
+        );
         let e = toml::from_str::<PlannerConfig>("[search]\nbeam_widht = 3\n")
             .unwrap_err()
             .to_string();
@@ -463,6 +467,57 @@ mod tests {
                 "NaN",
             ),
             ("[monitor]\nbeta = 0.0\n", "monitor.beta", "0"),
+            // 15 meant as degrees: an axis drift (at most pi/2) never exceeds it.
+            (
+                "[monitor]\nmax_angle_drift = 15.0\n",
+                "monitor.max_angle_drift",
+                "15",
+            ),
+            (
+                "[monitor]\nmax_angle_drift = 1.5707963267948966\n",
+                "monitor.max_angle_drift",
+                "1.5707963267948966",
+            ),
+            // Taken as 1 while the plan said "beam", and too wide to reserve.
+            ("[search]\nbeam_width = 0\n", "search.beam_width", "0"),
+            ("[search]\nbeam_width = 57\n", "search.beam_width", "57"),
+            (
+                "[search]\nbeam_width = 1000000000000\n",
+                "search.beam_width",
+                "1000000000000",
+            ),
+            // The 12.5 GB lattice, refused by its first key.
+            (
+                "[search]\nfine_angle_subdivisions = 100000\nfine_height_subdivisions = 100000\n",
+                "search.fine_angle_subdivisions",
+                "100000",
+            ),
+            (
+                "[search]\nfine_height_subdivisions = 9\n",
+                "search.fine_height_subdivisions",
+                "9",
+            ),
+            (
+                "[search]\nfine_angle_subdivisions = 0\n",
+                "search.fine_angle_subdivisions",
+                "0",
+            ),
+            (
+                "[search]\nfine_height_subdivisions = 0\n",
+                "search.fine_height_subdivisions",
+                "0",
+            ),
+            // A floor above the target's sheet, over the grid's top height: no action left.
+            (
+                "[search]\nsheet_floor_margin = -1.0\n",
+                "search.sheet_floor_margin",
+                "-1",
+            ),
+            (
+                "[search]\nsheet_floor_finish_min_height = -0.001\n",
+                "search.sheet_floor_finish_min_height",
+                "-0.001",
+            ),
         ] {
             let cfg: PlannerConfig = toml::from_str(text).unwrap();
             let e = super::Planner::new(lut.clone(), &target, &map, cfg).unwrap_err();
@@ -475,14 +530,89 @@ mod tests {
             assert!(e.ends_with(&format!("got {value}")), "{text}: {e}");
         }
         // The defaults pass, and so do the edges that mean something: no saturation, no kappa,
-        // no least gain, the axis compared on every shape.
-        let edges: PlannerConfig = toml::from_str(
+        // no least gain, the axis compared on every shape and on almost any drift, the
+        // narrowest and widest beam, the deepest exhaustive prefix, the finest lattice, a
+        // floor at the target's sheet and finishing passes at any height.
+        let edges = [
             "[cost]\nsaturation = 0.0\nkappa = 0.0\n[search]\nmin_gain = 0.0\n\
-             [monitor]\nmin_elongation = 0.0\n",
-        )
-        .unwrap();
+             [monitor]\nmin_elongation = 0.0\nmax_angle_drift = 1.5707\n",
+            "[search]\nbeam_width = 1\nexact_depth = 3\nsheet_floor_margin = 0.0\n\
+             sheet_floor_finish_min_height = 0.0\n",
+            "[search]\nbeam_width = 56\nfine_angle_subdivisions = 8\n\
+             fine_height_subdivisions = 8\n",
+        ];
         assert!(PlannerConfig::default().validate().is_ok());
-        assert!(super::Planner::new(lut, &target, &map, edges).is_ok());
+        for text in edges {
+            let cfg: PlannerConfig = toml::from_str(text).unwrap();
+            let p = super::Planner::new(lut.clone(), &target, &map, cfg);
+            assert!(p.is_ok(), "{text}: {:?}", p.err());
+        }
+    }
+
+    #[test]
+    fn the_finest_lattice_allowed_scores_as_many_actions_as_the_exhaustive_searchs_second_depth() {
+        // What MAX_FINE_SUBDIVISIONS is chosen by: 8 x 8 on the chapter's 7 x 8 grid.
+        use hw_config::dough::DoughShape;
+        let ball = DoughShape::ball(300e-6, 36);
+        let map = hw_config::map::HardwareMap::default_map();
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let lut = crate::standin::lut(&ball, 5, &crate::lut::ActionGrid::default());
+        let mut cfg = PlannerConfig::default();
+        cfg.search.fine_angle_subdivisions = crate::search::MAX_FINE_SUBDIVISIONS;
+        cfg.search.fine_height_subdivisions = crate::search::MAX_FINE_SUBDIVISIONS;
+        let p = super::Planner::new(lut, &target, &map, cfg).unwrap();
+        let fine = p.fine_actions.unwrap();
+        assert_eq!((fine.angles_deg.len(), fine.heights_m.len()), (64, 49));
+        assert_eq!(fine.angles_deg.len() * fine.heights_m.len(), 56 * 56);
+        assert!((fine.angles_deg[1] - 5.625).abs() < 1e-9);
+        assert!((fine.heights_m[1] - fine.heights_m[0] - 0.00025).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_malformed_settings_file_is_refused_on_one_line_with_its_file_and_line() {
+        let d = tempfile::tempdir().unwrap();
+        for (name, text, line, says) in [
+            ("broken.toml", "# planner\n[search\n", 2, "unclosed table"),
+            (
+                "typo.toml",
+                "[search]\nbeam_width = 3\nbeam_widht = 3\n",
+                3,
+                "beam_widht",
+            ),
+            (
+                "type.toml",
+                "[monitor]\nbeta = 10.0\n\n[search]\nmax_actions = \"twelve\"\n",
+                5,
+                "invalid type",
+            ),
+        ] {
+            let p = d.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            let e = PlannerConfig::load(&p).unwrap_err();
+            assert!(
+                matches!(&e, ConfigFileError::Parse { line: l, .. } if *l == line),
+                "{name}: {e:?}"
+            );
+            // As the process and `rodyman plan` print it: the error and its causes.
+            let shown = format!("{:#}", anyhow::Error::new(e));
+            assert!(
+                shown.starts_with(&format!("{}:{line}: ", p.display())),
+                "{name}: {shown}"
+            );
+            assert!(shown.contains(says), "{name}: {shown}");
+            assert!(
+                !shown.contains('\n') && !shown.contains('^'),
+                "{name}: {shown}"
+            );
+        }
+        // An unreadable file says why once, on one line.
+        let gone = d.path().join("gone.toml");
+        let shown = format!(
+            "{:#}",
+            anyhow::Error::new(PlannerConfig::load(&gone).unwrap_err())
+        );
+        assert!(shown.starts_with("planner config "), "{shown}");
+        assert_eq!(shown.matches("No such file").count(), 1, "{shown}");
     }
 
     #[test]
@@ -507,8 +637,17 @@ mod tests {
             .to_string();
         assert!(e.contains("search.sheet_floor_finish_min_height"), "{e}");
         assert!(e.contains("inf"), "{e}");
-        // With the floor off the margin is not used, and not checked.
+        // With the floor off neither length is used, and neither is checked.
         cfg.search.sheet_floor = false;
-        assert!(super::Planner::new(lut, &target, &map, cfg).is_ok());
+        assert!(super::Planner::new(lut.clone(), &target, &map, cfg.clone()).is_ok());
+        cfg.search.sheet_floor_margin = -1.0;
+        cfg.search.sheet_floor_finish_min_height = -1.0;
+        assert!(super::Planner::new(lut.clone(), &target, &map, cfg.clone()).is_ok());
+        cfg.search.sheet_floor = true;
+        let e = super::Planner::new(lut, &target, &map, cfg).unwrap_err();
+        assert!(
+            matches!(&e, super::SetupError::Setting(b) if b.field == "search.sheet_floor_margin"),
+            "{e}"
+        );
     }
 }

@@ -58,11 +58,20 @@ impl Default for MonitorConfig {
 
 impl MonitorConfig {
     /// Refuses bounds that cannot be compared with: a NaN bound is never exceeded, so the
-    /// monitor would silently never replan, and a negative one always is.
+    /// monitor would silently never replan, and a negative one always is. The axis drift is
+    /// compared modulo pi, so it is at most pi/2 and a `max_angle_drift` of pi/2 or more never
+    /// fires either (15 meant as degrees would be 860 degrees).
     pub fn validate(&self) -> Result<(), crate::BadSetting> {
         crate::finite_positive("monitor.max_sim_x", self.max_sim_x)?;
         crate::finite_positive("monitor.max_center_drift", self.max_center_drift)?;
         crate::finite_positive("monitor.max_angle_drift", self.max_angle_drift)?;
+        if self.max_angle_drift >= 0.5 * PI {
+            return Err(crate::BadSetting {
+                field: "monitor.max_angle_drift",
+                rule: "below pi/2 radians (the largest drift of an axis)".into(),
+                value: self.max_angle_drift,
+            });
+        }
         // 0 (or anything up to 1, a disk's elongation) compares the axis of every shape.
         crate::finite_non_negative("monitor.min_elongation", self.min_elongation)?;
         crate::finite_positive("monitor.beta", self.beta)

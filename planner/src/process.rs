@@ -139,10 +139,36 @@ struct Ports {
     status: Publisher<PlanStatus>,
 }
 
-fn shape_of(m: &DoughState) -> anyhow::Result<DoughShape> {
+/// Why a received DoughState is not planned on.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+enum Refused {
+    /// Written by a perception built against another schema: its fields may mean other things.
+    #[error(
+        "DoughState of schema {got} (this planner reads schema {})",
+        ipc_schema::SCHEMA_VERSION
+    )]
+    Schema {
+        /// The message's version.
+        got: u32,
+    },
+    /// A status code no PerceptionStatus has: not known to be Ok, so not a state.
+    #[error("DoughState: {0}")]
+    Status(ipc_schema::UnknownCode),
+    /// More radii than the message carries.
+    #[error("DoughState with n_radii {n} (at most {})", ipc_schema::MAX_RADII)]
+    RadiusCount {
+        /// The message's n_radii.
+        n: usize,
+    },
+    /// Not a dough state (a non-finite or negative value, too few radii).
+    #[error("DoughState: {0}")]
+    Shape(hw_config::dough::DoughError),
+}
+
+fn shape_of(m: &DoughState) -> Result<DoughShape, Refused> {
     let n = m.n_radii as usize;
     if n > m.radii.len() {
-        bail!("DoughState with n_radii {n}");
+        return Err(Refused::RadiusCount { n });
     }
     let s = DoughShape {
         center: m.center,
@@ -153,8 +179,43 @@ fn shape_of(m: &DoughState) -> anyhow::Result<DoughShape> {
     // Non-finite values are refused; a finite state in another layout is put in the canonical
     // one (longest ray first, theta in (-pi, pi]) that the search's local frame assumes: a
     // perception build or a replay that starts the rays elsewhere describes the same dough.
-    s.validate().context("DoughState")?;
+    s.validate().map_err(Refused::Shape)?;
     Ok(canonicalize(s))
+}
+
+/// What one received DoughState is to the wait for a fresh observation.
+#[derive(Debug, Clone, PartialEq)]
+enum Received {
+    /// A valid state of a frame taken after the last action ended.
+    Fresh(DoughShape),
+    /// Perception found no valid state in the frame, and says why.
+    Failure(PerceptionStatus),
+    /// A valid state, but of a frame taken before the last action ended (the pin may still
+    /// have been on the dough).
+    Stale,
+    /// Not a state to plan on; said and skipped.
+    Refused(Refused),
+}
+
+/// Sorts one DoughState for [`fresh_observation`]: the checks in the order they must be made
+/// (the schema first, as no other field can be trusted under another one; the status before
+/// the shape, which is only meaningful when perception says Ok).
+fn receive(m: &DoughState, after_ns: u64) -> Received {
+    if m.version != ipc_schema::SCHEMA_VERSION {
+        return Received::Refused(Refused::Schema { got: m.version });
+    }
+    match PerceptionStatus::try_from(m.status) {
+        Ok(PerceptionStatus::Ok) => {}
+        Ok(other) => return Received::Failure(other),
+        Err(e) => return Received::Refused(Refused::Status(e)),
+    }
+    if m.frame_timestamp_ns <= after_ns {
+        return Received::Stale;
+    }
+    match shape_of(m) {
+        Ok(y) => Received::Fresh(y),
+        Err(e) => Received::Refused(e),
+    }
 }
 
 #[derive(Default)]
@@ -206,34 +267,8 @@ fn fresh_observation(
             .map_err(|e| anyhow::anyhow!("DoughState receive: {e:?}"))?
         {
             let m = *s.payload();
-            if m.version != ipc_schema::SCHEMA_VERSION {
-                eprintln!("planner: ignoring DoughState of schema {}", m.version);
-                continue;
-            }
-            match PerceptionStatus::try_from(m.status) {
-                Ok(PerceptionStatus::Ok) => {}
-                Ok(other) => {
-                    let n = match last_failure {
-                        Some((s, n)) if s == other => n + 1,
-                        _ => 1,
-                    };
-                    // A line when the failure starts and every 50 frames after, not per frame.
-                    if n == 1 || n % 50 == 0 {
-                        eprintln!("planner: perception reports {other:?} ({n} frames); waiting");
-                    }
-                    last_failure = Some((other, n));
-                    continue;
-                }
-                Err(e) => {
-                    eprintln!("planner: ignoring DoughState: {e}");
-                    continue;
-                }
-            }
-            if m.frame_timestamp_ns <= after_ns {
-                continue;
-            }
-            match shape_of(&m) {
-                Ok(y) => {
+            match receive(&m, after_ns) {
+                Received::Fresh(y) => {
                     if m.fragments > 0 {
                         // Said, because the dough lost that area: the cost sees only the dough.
                         eprintln!(
@@ -245,7 +280,19 @@ fn fresh_observation(
                     }
                     return Ok(y);
                 }
-                Err(e) => eprintln!("planner: ignoring DoughState: {e:#}"),
+                Received::Failure(other) => {
+                    let n = match last_failure {
+                        Some((s, n)) if s == other => n + 1,
+                        _ => 1,
+                    };
+                    // A line when the failure starts and every 50 frames after, not per frame.
+                    if n == 1 || n % 50 == 0 {
+                        eprintln!("planner: perception reports {other:?} ({n} frames); waiting");
+                    }
+                    last_failure = Some((other, n));
+                }
+                Received::Stale => {}
+                Received::Refused(e) => eprintln!("planner: ignoring {e}"),
             }
         }
         if t0.elapsed() > timeout {
@@ -376,6 +423,28 @@ struct Deadlines {
 /// and rt_control runs on the same one, so ids of one run never meet those of an earlier run.
 fn first_path_id() -> u64 {
     ipc_schema::monotonic_ns()
+}
+
+/// The ids of one run's paths: one more than the last for each action, from [`first_path_id`].
+/// Strictly increasing within a run, and past every id of an earlier run as long as that run
+/// took fewer actions than it ran nanoseconds (an action takes seconds).
+#[derive(Debug)]
+struct PathIds {
+    last: u64,
+}
+
+impl PathIds {
+    fn new() -> Self {
+        PathIds {
+            last: first_path_id(),
+        }
+    }
+
+    /// The id of the next action's path.
+    fn next_id(&mut self) -> u64 {
+        self.last += 1;
+        self.last
+    }
 }
 
 /// How often `execute` says that rt_control holds the path without tracking it.
@@ -693,7 +762,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
     let mut plan: Option<Plan> = None;
     let mut next = 0usize; // index of the next step of `plan`
     let mut after_ns = 0u64;
-    let mut path_id = first_path_id();
+    let mut path_ids = PathIds::new();
     let mut guard = OverworkGuard::new(&cfg.monitor);
     loop {
         let y = match fresh_observation(&ports, after_ns, timeout) {
@@ -842,7 +911,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
                 },
             )?;
         }
-        path_id += 1;
+        let path_id = path_ids.next_id();
         // From where the pin is: after a restart it may have stopped mid-action, far from the
         // ready pose, and a path starting at the ready pose would open with a jump.
         let from = measured_pin(&ports, &map);
@@ -915,7 +984,13 @@ mod tests {
         StrayPin,
         /// Publishes no RobotState at all.
         Silent,
+        /// Consumes up to this sample, then reports a drive fault (FaultCode::DriveFault on
+        /// drive 2) in every RobotState.
+        FaultAt(u64),
     }
+
+    /// The fault [`Behaviour::FaultAt`] reports: drive 2's statusword.
+    const FAULT: (u32, u32) = (ipc_schema::FaultCode::DriveFault as u32, 2);
 
     /// rt_control as the planner sees it: a ring that takes contiguous chunks and a RobotState
     /// per call.
@@ -928,6 +1003,13 @@ mod tests {
         index: u64,
         cleared: bool,
         chunks_sent: usize,
+        /// RobotStates published after the ring was cleared ([`Behaviour::HoldAt`]).
+        states_after_clear: usize,
+        /// RobotStates published with a fault ([`Behaviour::FaultAt`]).
+        states_with_fault: usize,
+        /// When the first chunk came, and the stamps of the RobotStates published after it.
+        first_chunk_ns: Option<u64>,
+        stamps_after_first_chunk: Vec<u64>,
     }
 
     impl FakeRt {
@@ -941,6 +1023,10 @@ mod tests {
                 index: 0,
                 cleared: false,
                 chunks_sent: 0,
+                states_after_clear: 0,
+                states_with_fault: 0,
+                first_chunk_ns: None,
+                stamps_after_first_chunk: Vec::new(),
             }
         }
     }
@@ -949,7 +1035,7 @@ mod tests {
         fn robot(&mut self) -> anyhow::Result<Option<RobotState>> {
             let limit = match self.behaviour {
                 Behaviour::Silent => return Ok(None),
-                Behaviour::HoldAt(k) | Behaviour::StallAt(k) => k,
+                Behaviour::HoldAt(k) | Behaviour::StallAt(k) | Behaviour::FaultAt(k) => k,
                 _ => u64::MAX,
             };
             if let Behaviour::HoldAt(k) = self.behaviour {
@@ -971,7 +1057,21 @@ mod tests {
             } else {
                 [9.0; 3]
             };
-            Ok(Some(robot_state(self.path_id, self.index, pin)))
+            let mut r = robot_state(self.path_id, self.index, pin);
+            if matches!(self.behaviour, Behaviour::FaultAt(k) if self.index >= k) {
+                // What rt_control reports from a drive's fault: Fault mode, the code and the
+                // drive, and the ring left where it stopped.
+                r.mode = RtMode::Fault.code();
+                (r.fault, r.fault_index) = FAULT;
+                self.states_with_fault += 1;
+            }
+            if self.cleared {
+                self.states_after_clear += 1;
+            }
+            if self.first_chunk_ns.is_some() {
+                self.stamps_after_first_chunk.push(r.timestamp_ns);
+            }
+            Ok(Some(r))
         }
 
         fn send_chunk(
@@ -982,6 +1082,8 @@ mod tests {
             _action_index: u32,
         ) -> anyhow::Result<()> {
             self.chunks_sent += 1;
+            self.first_chunk_ns
+                .get_or_insert_with(ipc_schema::monotonic_ns);
             let first = (chunk * TOOL_PATH_CHUNK) as u64;
             let len = path.points.len() as u64;
             // Refused chunks are dropped without a word, as rt_control does: a refused
@@ -1059,15 +1161,25 @@ mod tests {
             "{e}"
         );
         assert!(e.to_string().contains("mode Holding"), "{e}");
-        // After the grace, well before the timeout's "no RobotState" would.
+        // After the grace, and on the first RobotState from a cycle that had the grace to take
+        // the chunk (stamped that long after it went out): not after the grace plus the
+        // timeout, the fallback for a RobotState on another clock, which would be about 200
+        // more of them.
         assert!(took >= TEST_DEADLINES.ack_grace, "{took:?}");
-        assert!(took < Duration::from_secs(5), "{took:?}");
+        let grace_ns = TEST_DEADLINES.ack_grace.as_nanos() as u64;
+        let first = rt.first_chunk_ns.unwrap();
+        let late = rt
+            .stamps_after_first_chunk
+            .iter()
+            .filter(|&&t| t >= first + grace_ns)
+            .count();
+        assert!(late <= 1, "{late} RobotStates after the grace");
         assert!(rt.chunks_sent >= 1);
     }
 
     #[test]
     fn a_path_cleared_by_an_operator_hold_ends_the_action_at_once() {
-        let (r, took, _) = run_against(Behaviour::HoldAt(300));
+        let (r, _, rt) = run_against(Behaviour::HoldAt(300));
         let e = r.unwrap_err();
         assert!(
             matches!(
@@ -1082,7 +1194,9 @@ mod tests {
             ),
             "{e}"
         );
-        assert!(took < TEST_DEADLINES.timeout, "{took:?}");
+        // At once: on the first RobotState that no longer reports the path.
+        assert!(rt.cleared);
+        assert_eq!(rt.states_after_clear, 1);
     }
 
     #[test]
@@ -1093,16 +1207,41 @@ mod tests {
             index,
             len,
             remaining_s,
+            stalled_s,
             ..
         } = e
         else {
             panic!("{e}");
         };
         assert_eq!((index, len), (300, 600));
-        // Half of the 0.6 s path is left: 0.3 s, plus the 0.2 s timeout.
+        // Half of the 0.6 s path is left: 0.3 s, plus the 0.2 s timeout, and it waited that
+        // long since the last progress, not only since the start.
         assert!((remaining_s - 0.3).abs() < 0.01, "{remaining_s}");
+        assert!(
+            stalled_s > remaining_s + TEST_DEADLINES.timeout.as_secs_f64(),
+            "{stalled_s}"
+        );
         assert!(took >= Duration::from_millis(500), "{took:?}");
-        assert!(took < Duration::from_secs(5), "{took:?}");
+    }
+
+    #[test]
+    fn a_fault_reported_during_the_action_ends_it_with_the_code_and_the_drive() {
+        let (r, _, rt) = run_against(Behaviour::FaultAt(300));
+        let e = r.unwrap_err();
+        assert_eq!(
+            e,
+            ExecuteError::Fault {
+                code: FAULT.0,
+                index: FAULT.1
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            format!("rt_control reports fault code {} (index 2)", FAULT.0)
+        );
+        // On the first faulted RobotState, halfway through the path: not after a deadline.
+        assert_eq!(rt.states_with_fault, 1);
+        assert_eq!(rt.index, 300);
     }
 
     #[test]
@@ -1215,18 +1354,21 @@ mod tests {
     }
 
     #[test]
-    fn a_restarted_planner_never_reuses_an_earlier_runs_path_ids() {
-        // An earlier run's ids are its start plus the actions it executed (at most a few
-        // hundred); a later run starts after it on the same clock.
-        let earlier = first_path_id();
-        let earlier_last = earlier + 500;
-        std::thread::sleep(Duration::from_millis(1));
-        let later = first_path_id();
-        assert!(
-            later + 1 > earlier_last,
-            "{earlier} .. {earlier_last} then {later}"
-        );
-        assert!(earlier > 0, "0 is rt_control's \"no path\"");
+    fn path_ids_strictly_increase_over_the_actions_of_a_run_and_over_a_restart() {
+        // The ids `run` gives three actions, then those of a restarted planner's two.
+        let mut earlier = PathIds::new();
+        let first: Vec<u64> = (0..3).map(|_| earlier.next_id()).collect();
+        // A restart comes after the earlier run's last action, and actions take seconds; here
+        // the three took nanoseconds, so the restart waits for the clock to pass their ids.
+        let last = first[2];
+        while ipc_schema::monotonic_ns() <= last {
+            std::hint::spin_loop();
+        }
+        let mut later = PathIds::new();
+        let second: Vec<u64> = (0..2).map(|_| later.next_id()).collect();
+        let all: Vec<u64> = first.iter().chain(&second).copied().collect();
+        assert!(all.windows(2).all(|w| w[0] < w[1]), "{all:?}");
+        assert!(all[0] > 0, "0 is rt_control's \"no path\"");
     }
 
     #[test]
@@ -1290,5 +1432,60 @@ mod tests {
         bad.radii[3] = f64::NAN;
         let e = format!("{:#}", shape_of(&bad).unwrap_err());
         assert!(e.contains("DoughState") && e.contains("radii"), "{e}");
+    }
+
+    #[test]
+    fn a_dough_state_of_another_schema_or_with_an_unknown_status_is_never_planned_on() {
+        let y = DoughShape::ellipse([0.0, 0.0], 0.1, 0.07, 0.3, 36, 0.012);
+        let good = DoughState {
+            frame_timestamp_ns: 10,
+            ..dough_state(&y)
+        };
+        // The same message as it should be: a fresh state, as canonicalised.
+        assert_eq!(receive(&good, 5), Received::Fresh(shape_of(&good).unwrap()));
+        // Another schema's fields may mean other things: refused by its version, whatever
+        // else the message says.
+        let other = DoughState {
+            version: ipc_schema::SCHEMA_VERSION + 1,
+            ..good
+        };
+        let r = receive(&other, 5);
+        assert_eq!(
+            r,
+            Received::Refused(Refused::Schema {
+                got: ipc_schema::SCHEMA_VERSION + 1
+            })
+        );
+        let Received::Refused(e) = r else {
+            unreachable!()
+        };
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "DoughState of schema {} (this planner reads schema {})",
+                ipc_schema::SCHEMA_VERSION + 1,
+                ipc_schema::SCHEMA_VERSION
+            )
+        );
+        // A status no PerceptionStatus has is not Ok, and not a failure perception reported.
+        let unknown = DoughState { status: 99, ..good };
+        let r = receive(&unknown, 5);
+        let Received::Refused(e @ Refused::Status(_)) = &r else {
+            panic!("{r:?}");
+        };
+        assert_eq!(
+            e.to_string(),
+            "DoughState: unknown PerceptionStatus code 99"
+        );
+        // The known cases around them: a reported failure, an old frame.
+        let failed = DoughState {
+            status: PerceptionStatus::NoDough.code(),
+            ..good
+        };
+        assert_eq!(
+            receive(&failed, 5),
+            Received::Failure(PerceptionStatus::NoDough)
+        );
+        assert_eq!(receive(&good, 10), Received::Stale);
     }
 }

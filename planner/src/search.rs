@@ -28,6 +28,16 @@ pub enum PlanError {
     /// A state from outside is malformed.
     #[error("bad state: {0}")]
     BadState(String),
+    /// A search setting out of its range (`Planner::new` refuses these first; a [`Problem`]
+    /// can be given any [`SearchConfig`]). Not its `source`, as for `SetupError::Setting`.
+    #[error("planner settings: {0}")]
+    Setting(crate::BadSetting),
+}
+
+impl From<crate::BadSetting> for PlanError {
+    fn from(b: crate::BadSetting) -> Self {
+        PlanError::Setting(b)
+    }
 }
 
 /// Limits that make an action or a target feasible.
@@ -265,14 +275,76 @@ impl Default for SearchConfig {
     }
 }
 
+/// Widest beam [`SearchConfig::beam_width`] may ask for: as many states as the chapter's grid has
+/// actions. Each depth predicts `beam_width` x 56 states, so at this width a depth predicts as
+/// many (56^2) as the exhaustive search's second depth, which is the tool for looking that wide
+/// ([`SearchConfig::exact_depth`]); the measured plans were found at 6 and 12. Without a bound a
+/// file's `beam_width = 1000000000000` reserved room for that many states (120 TB) and aborted.
+pub const MAX_BEAM_WIDTH: usize = 56;
+
+/// Most actions per grid step [`SearchConfig::fine_angle_subdivisions`] and
+/// [`SearchConfig::fine_height_subdivisions`] may ask for. On the chapter's grid (45 degrees,
+/// 2 mm) 8 is 5.6 degree and 0.25 mm steps: finer than the 10 degrees between the rays of the
+/// 36-ray state the predictions are made on, and a twelfth of the table's 3 mm particle
+/// spacing; between two grid actions every prediction is a kernel mix of the same two grid
+/// transitions, and a finer lattice only samples that mix more densely. At 8 x 8 a
+/// decision scores 64 x 49 = 3136 = 56^2 actions, as many states as the exhaustive search's
+/// second depth; a beam over it from the ball to circle:0.16 on the shipped table plans in
+/// 0.7 s and 15 MB (2026-12-24). Every decision scores (and keeps a table of) every lattice
+/// action, so 100000 x 100000 asked for 5 x 10^11 cells per decision (`rodyman plan` was seen
+/// at 12.5 GB).
+pub const MAX_FINE_SUBDIVISIONS: usize = 8;
+
 impl SearchConfig {
-    /// Refuses a `min_gain` that is not finite and >= 0: with NaN no action ever counts as a
-    /// gain, so greedy silently plans nothing; a negative one takes actions that worsen the cost.
-    /// (`exact_depth` and the sheet floor's lengths are checked by `Planner::new`, which uses
-    /// them.)
+    /// Refuses, by key, settings the search cannot use or would silently use otherwise:
+    /// - `min_gain` not finite and >= 0: with NaN no action ever counts as a gain, so greedy
+    ///   silently plans nothing; a negative one takes actions that worsen the cost (1 or more,
+    ///   which no action can gain, is how tests ask for a run with no action);
+    /// - `beam_width` 0 (no state would be kept; it was taken as 1 while the plan said "beam")
+    ///   or above [`MAX_BEAM_WIDTH`];
+    /// - `exact_depth` above [`MAX_EXACT_DEPTH`];
+    /// - `fine_*_subdivisions` 0 (1 is "no finer search") or above [`MAX_FINE_SUBDIVISIONS`];
+    /// - with the sheet floor on, a `sheet_floor_margin` or `sheet_floor_finish_min_height` that
+    ///   is not a finite length >= 0: a negative margin raises the floor above the target's
+    ///   sheet, and past the grid's top height it excludes every action. With the floor off
+    ///   they are not used, and not checked.
     pub fn validate(&self) -> Result<(), crate::BadSetting> {
-        crate::finite_non_negative("search.min_gain", self.min_gain)
+        crate::finite_non_negative("search.min_gain", self.min_gain)?;
+        in_range("search.beam_width", self.beam_width, 1, MAX_BEAM_WIDTH)?;
+        in_range("search.exact_depth", self.exact_depth, 0, MAX_EXACT_DEPTH)?;
+        for (field, v) in [
+            (
+                "search.fine_angle_subdivisions",
+                self.fine_angle_subdivisions,
+            ),
+            (
+                "search.fine_height_subdivisions",
+                self.fine_height_subdivisions,
+            ),
+        ] {
+            in_range(field, v, 1, MAX_FINE_SUBDIVISIONS)?;
+        }
+        if self.sheet_floor {
+            crate::finite_non_negative("search.sheet_floor_margin", self.sheet_floor_margin)?;
+            crate::finite_non_negative(
+                "search.sheet_floor_finish_min_height",
+                self.sheet_floor_finish_min_height,
+            )?;
+        }
+        Ok(())
     }
+}
+
+/// Refuses a count outside `lo..=hi`.
+fn in_range(field: &'static str, v: usize, lo: usize, hi: usize) -> Result<(), crate::BadSetting> {
+    if (lo..=hi).contains(&v) {
+        return Ok(());
+    }
+    Err(crate::BadSetting {
+        field,
+        rule: format!("an integer from {lo} to {hi}").into(),
+        value: v as f64,
+    })
 }
 
 /// The score table of one decision (Fig. 9.16): predicted cost of every grid action.
@@ -578,6 +650,7 @@ impl Problem<'_> {
     /// The chapter's greedy planner: take the best-scoring action until the target is reached,
     /// no action improves the cost by `min_gain`, or `max_actions` are planned.
     pub fn greedy(&self, start: &DoughShape, cfg: &SearchConfig) -> Result<Plan, PlanError> {
+        cfg.validate()?;
         let start_cost = self.check_start(start)?;
         let mut plan = Plan {
             search: "greedy".into(),
@@ -624,6 +697,8 @@ impl Problem<'_> {
     /// is computed too and returned instead when it is shorter, or cheaper when neither reaches
     /// the target, so the result is never worse than greedy (`search` says which one won).
     pub fn beam(&self, start: &DoughShape, cfg: &SearchConfig) -> Result<Plan, PlanError> {
+        // A beam of width 0 keeps no state; refused here too, not taken as 1.
+        cfg.validate()?;
         let start_cost = self.check_start(start)?;
         let greedy = self.greedy(start, cfg)?;
         #[derive(Clone)]
@@ -654,50 +729,61 @@ impl Problem<'_> {
         let beta = self.predictor.config().beta;
         if start_cost.value > 0.0 && found.is_none() {
             'depth: for _ in 0..cfg.max_actions {
-                let mut next: Vec<Node> = Vec::new();
-                for node in &beam {
+                // The children of a depth refer to their parent and its decision's table by
+                // index; only the few kept become nodes with their steps. Copying the table
+                // and the steps into every child made a depth cost beam_width x actions x
+                // (steps x table): quadratic in the lattice size, 2.4 GB and 8.5 s for four
+                // depths over an 8 x 8 finer lattice from the ball, 15 MB and 0.7 s this way
+                // (the same plan).
+                let mut tables: Vec<ScoreTable> = Vec::with_capacity(beam.len());
+                let mut next: Vec<(usize, usize, Child)> = Vec::new();
+                for (parent, node) in beam.iter().enumerate() {
                     let Ok((children, table)) = self.expand(&node.state, &node.cost) else {
                         continue;
                     };
-                    for ch in children {
-                        let mut steps = node.steps.clone();
-                        steps.push(Step {
-                            action: ch.action,
-                            cell: ch.cell,
-                            predicted: ch.state.clone(),
-                            cost: ch.cost,
-                            table: table.clone(),
-                        });
-                        next.push(Node {
-                            state: ch.state,
-                            cost: ch.cost,
-                            steps,
-                        });
-                    }
+                    let t = tables.len();
+                    tables.push(table);
+                    next.extend(children.into_iter().map(|ch| (parent, t, ch)));
                 }
                 if next.is_empty() {
                     break;
                 }
-                next.sort_by(|a, b| a.cost.raw.total_cmp(&b.cost.raw));
-                if next[0].cost.value == 0.0 {
-                    found = Some(next.swap_remove(0));
+                let node_of = |(parent, t, ch): (usize, usize, Child)| {
+                    let mut steps = beam[parent].steps.clone();
+                    steps.push(Step {
+                        action: ch.action,
+                        cell: ch.cell,
+                        predicted: ch.state.clone(),
+                        cost: ch.cost,
+                        table: tables[t].clone(),
+                    });
+                    Node {
+                        state: ch.state,
+                        cost: ch.cost,
+                        steps,
+                    }
+                };
+                next.sort_by(|a, b| a.2.cost.raw.total_cmp(&b.2.cost.raw));
+                if next[0].2.cost.value == 0.0 {
+                    found = Some(node_of(next.swap_remove(0)));
                     break 'depth;
                 }
-                let mut kept: Vec<Node> = Vec::with_capacity(cfg.beam_width);
+                let mut kept: Vec<(usize, usize, Child)> = Vec::with_capacity(cfg.beam_width);
                 for n in next {
-                    if kept.len() >= cfg.beam_width.max(1) {
+                    if kept.len() >= cfg.beam_width {
                         break;
                     }
                     let dup = kept.iter().any(|k| {
-                        sim_x(&k.state, &n.state, beta) < 0.05
-                            && (k.state.center[0] - n.state.center[0])
-                                .hypot(k.state.center[1] - n.state.center[1])
+                        sim_x(&k.2.state, &n.2.state, beta) < 0.05
+                            && (k.2.state.center[0] - n.2.state.center[0])
+                                .hypot(k.2.state.center[1] - n.2.state.center[1])
                                 < 0.003
                     });
                     if !dup {
                         kept.push(n);
                     }
                 }
+                let kept: Vec<Node> = kept.into_iter().map(node_of).collect();
                 if kept[0].cost.raw < best.cost.raw {
                     best = kept[0].clone();
                 }
@@ -948,6 +1034,37 @@ mod tests {
             y = s.predicted.clone();
         }
         assert!(bm.final_cost().raw <= 0.1);
+    }
+
+    #[test]
+    fn a_beam_of_width_zero_is_refused_by_name_and_not_taken_as_one() {
+        let target = DoughShape::disk([0.0, 0.0], 0.08, 36, 0.01);
+        let s = setup(&target);
+        let pr = problem(&s);
+        let ball = DoughShape::ball(300e-6, 36);
+        let width = |w: usize| SearchConfig {
+            beam_width: w,
+            ..SearchConfig::default()
+        };
+        for w in [0, MAX_BEAM_WIDTH + 1] {
+            let e = pr.beam(&ball, &width(w)).unwrap_err();
+            assert!(
+                matches!(&e, PlanError::Setting(b) if b.field == "search.beam_width"),
+                "{e}"
+            );
+            // Said once: the setting is the message, not also its cause.
+            assert!(std::error::Error::source(&e).is_none(), "{e}");
+        }
+        // Greedy refuses it too: `Planner::plan` runs either with the same settings.
+        assert!(matches!(
+            pr.greedy(&ball, &width(0)),
+            Err(PlanError::Setting(_))
+        ));
+        // The narrowest and the widest beam plan.
+        for w in [1, MAX_BEAM_WIDTH] {
+            let p = pr.beam(&ball, &width(w)).unwrap();
+            assert!(p.reached, "width {w}: {}", p.stop_reason);
+        }
     }
 
     #[test]

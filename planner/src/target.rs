@@ -61,7 +61,7 @@ fn num(form: &'static str, spec: &str, s: &str) -> Result<f64, TargetError> {
 }
 
 /// Parses a target or start: `ball` (the default dough of `ball_volume`), `circle:D` (diameter
-/// D m), `ellipse:LxW@DEG` (full length and width in m, long axis DEG degrees from +x), all
+/// D m), `ellipse:LxW@DEG` (full length and width in m, L >= W, long axis DEG degrees from +x), all
 /// centred on the plate, or a STATE.json path. `n` radii; targets get `thickness`.
 pub fn parse_state(
     spec: &str,
@@ -100,6 +100,15 @@ pub fn parse_state(
         );
         if l <= 0.0 || w <= 0.0 {
             return Err(bad("length and width must be > 0"));
+        }
+        // L is the long axis, the one at DEG (DESIGN.md section 9); a shorter L would put the
+        // long axis 90 degrees away from what the target says.
+        if l < w {
+            return Err(bad(&format!(
+                "the length {l} m is shorter than the width {w} m: L lies along the long axis, \
+                 at DEG (the same ellipse is ellipse:{w}x{l}@{})",
+                deg + 90.0
+            )));
         }
         return Ok(DoughShape::ellipse(
             [0.0, 0.0],
@@ -206,6 +215,33 @@ mod tests {
             parse_state("/nonexistent/state.json", 36, 3e-4, 0.01),
             Err(TargetError::File { .. })
         ));
+    }
+
+    #[test]
+    fn an_ellipse_shorter_than_it_is_wide_is_refused_and_a_round_one_is_not() {
+        // Its long axis would lie at 90 degrees, not at the DEG it names.
+        let e = parse_state("ellipse:0.14x0.2@0", 36, 3e-4, 0.01).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                TargetError::BadNumbers {
+                    form: "ellipse",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let e = e.to_string();
+        assert!(e.contains("`ellipse:0.14x0.2@0`"), "{e}");
+        assert!(e.contains("shorter than the width"), "{e}");
+        assert!(e.contains("ellipse:0.2x0.14@90"), "{e}");
+        // The shape it suggests is the one it would have been, with the long axis at its DEG.
+        let turned = parse_state("ellipse:0.2x0.14@90", 36, 3e-4, 0.01).unwrap();
+        assert!((turned.theta - 90f64.to_radians()).abs() < 1e-12);
+        assert!((turned.radii[0] - 0.1).abs() < 1e-12);
+        // Length equal to width is a disk: any axis is the long one.
+        let round = parse_state("ellipse:0.2x0.2@30", 36, 3e-4, 0.01).unwrap();
+        assert!(round.radii.iter().all(|r| (r - 0.1).abs() < 1e-12));
     }
 
     #[test]

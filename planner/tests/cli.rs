@@ -1,6 +1,7 @@
 //! The `planner` binary's command line: a `--timeout-s` that is not a positive, finite,
-//! representable number of seconds is refused with one line naming the option and a non-zero
-//! exit, before the LUT is read or a port is opened (the LUT here does not exist).
+//! representable number of seconds, and a `--config` file that is not TOML planner settings, are
+//! refused with one line naming the option or the file and line and a non-zero exit, before the
+//! LUT is read or a port is opened (the LUT here does not exist).
 
 use std::process::Command;
 
@@ -27,4 +28,32 @@ fn a_timeout_that_is_not_a_positive_finite_duration_is_refused_in_one_line() {
         assert!(!stderr.contains("panicked"), "{stderr}");
         assert!(out.stdout.is_empty());
     }
+}
+
+#[test]
+fn a_malformed_settings_file_is_refused_in_one_line_naming_the_file_and_line() {
+    // Read before the LUT (which does not exist here) and before a port is opened.
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[search]\nbeam_width = 3\nmax_actions = \"twelve\"\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_planner"))
+        .args([
+            "--lut",
+            "/nonexistent/planner_cli_test.lut",
+            "--target",
+            "circle:0.18",
+            "--config",
+            cfg.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with(&format!("planner: {}:3: ", cfg.display())),
+        "{stderr}"
+    );
+    assert!(stderr.contains("invalid type"), "{stderr}");
+    assert!(out.stdout.is_empty());
 }

@@ -34,7 +34,8 @@ fn plans_from_the_ball_reach_coverable_disks_and_ellipses_within_twelve_actions(
     let dir = tempfile::tempdir().unwrap();
     let lut = fixture_lut(dir.path());
     let lut = lut.to_str().unwrap();
-    let mut beam_better = 0;
+    // Targets on which greedy reached too, so that the beam's length could be compared.
+    let mut compared = 0;
     let targets = [
         "circle:0.16",
         "circle:0.18",
@@ -65,22 +66,21 @@ fn plans_from_the_ball_reach_coverable_disks_and_ellipses_within_twelve_actions(
         let last = actions.last().unwrap();
         assert!(last["predicted_cost_raw"].as_f64().unwrap() <= 0.1);
         assert_eq!(last["predicted_cost"].as_f64().unwrap(), 0.0);
+        // The beam is never longer than greedy (docs/DEVIATIONS.md item 15): where greedy
+        // reaches the target too, in at most as many actions. Not "shorter on most": on most
+        // targets greedy's plan is already as short as plans get. Where greedy stalls, the beam
+        // has reached the target (above), whatever its length.
         let nb = actions.len();
         let ng = g["actions"].as_array().unwrap().len();
         if g["reached"].as_bool().unwrap() {
             assert!(nb <= ng, "{t}: beam {nb} > greedy {ng}");
-            beam_better += (nb < ng) as usize;
-        } else {
-            beam_better += 1;
+            compared += 1;
         }
-        eprintln!(
-            "{t}: greedy {ng} actions (reached {}), beam {nb} actions",
-            g["reached"]
-        );
     }
-    eprintln!(
-        "beam better than greedy (shorter, or reached where greedy stalled) on {beam_better} of {} targets",
-        targets.len()
+    // Not vacuous: greedy reaches 4 of these 5 on the fixture (it stalls on the last ellipse).
+    assert!(
+        compared >= 1,
+        "greedy reached none of the targets: no length was compared"
     );
 }
 
@@ -110,6 +110,17 @@ fn an_unknown_target_syntax_is_refused_with_the_accepted_forms() {
     );
     let e = error_of(&["--lut", lut.to_str().unwrap(), "--target", "ellipse:0.2x@5"]);
     assert!(e.contains("bad ellipse"), "{e}");
+    // L is the long axis at DEG: shorter than W, the long axis would lie 90 degrees off.
+    let e = error_of(&[
+        "--lut",
+        lut.to_str().unwrap(),
+        "--target",
+        "ellipse:0.14x0.2@0",
+    ]);
+    assert!(
+        e.contains("bad ellipse `ellipse:0.14x0.2@0`") && e.contains("shorter than the width"),
+        "{e}"
+    );
     let e = error_of(&[
         "--lut",
         lut.to_str().unwrap(),
@@ -119,6 +130,48 @@ fn an_unknown_target_syntax_is_refused_with_the_accepted_forms() {
         "astar",
     ]);
     assert!(e.contains("unknown search `astar`"), "{e}");
+}
+
+#[test]
+fn a_bad_settings_file_is_refused_in_one_line_by_its_file_and_line_or_by_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let lut = fixture_lut(dir.path());
+    let with = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        let e = error_of(&[
+            "--lut",
+            lut.to_str().unwrap(),
+            "--target",
+            "circle:0.16",
+            "--config",
+            p.to_str().unwrap(),
+        ]);
+        assert!(!e.contains('\n'), "{name}: {e}");
+        (p, e)
+    };
+    // Not TOML: where, not the parser's snippet with a caret.
+    let (p, e) = with("bad.toml", "[search]\nbeam_width = 3\n[monitor\n");
+    assert!(e.starts_with(&format!("{}:3: ", p.display())), "{e}");
+    assert!(!e.contains('^'), "{e}");
+    // TOML, but a value the planner cannot use: by its key.
+    for (text, says) in [
+        (
+            "[search]\nbeam_width = 0\n",
+            "search.beam_width must be an integer from 1 to 56, got 0",
+        ),
+        (
+            "[search]\nfine_angle_subdivisions = 100000\nfine_height_subdivisions = 100000\n",
+            "search.fine_angle_subdivisions must be an integer from 1 to 8, got 100000",
+        ),
+        (
+            "[search]\nsheet_floor_margin = -1.0\n",
+            "search.sheet_floor_margin must be finite and >= 0, got -1",
+        ),
+    ] {
+        let (_, e) = with("range.toml", text);
+        assert!(e.ends_with(&format!("planner settings: {says}")), "{e}");
+    }
 }
 
 #[test]
@@ -577,9 +630,9 @@ fn bench_planner_times_the_settings_it_is_given_and_refuses_a_bad_settings_file(
         (
             "deep.toml",
             "[search]\nexact_depth = 5\n",
-            "exact_depth must be at most 3",
+            "search.exact_depth must be an integer from 0 to 3, got 5",
         ),
-        ("broken.toml", "[search\n", "broken.toml"),
+        ("broken.toml", "[search\n", "broken.toml:1: "),
     ] {
         let p = file(name, text);
         let e = format!("{:#}", bench(&["--config", &p]).unwrap_err());
