@@ -52,6 +52,9 @@ pub struct ProcessOptions {
     pub timeout_s: f64,
     /// iceoryx2 node name.
     pub node_name: String,
+    /// Prefix of every service name (tests and side-by-side runs; empty in production, where
+    /// the services are DESIGN.md's).
+    pub service_prefix: String,
     /// Where each executed decision's score table is written as `decision_NN.json` (Fig. 9.16;
     /// the demo report draws them), and a decision that found no action as
     /// `final_decision.json`. None: not written.
@@ -746,11 +749,12 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
     }
 
     let node = ports::open_node(&a.node_name)?;
+    let name = |service: &str| format!("{}{service}", a.service_prefix);
     let mut ports = Ports {
-        dough: ports::subscriber(&node, service::DOUGH_STATE)?,
-        robot: ports::subscriber(&node, service::ROBOT_STATE)?,
-        path: ports::publisher(&node, service::TOOL_PATH)?,
-        status: ports::publisher(&node, service::PLAN_STATUS)?,
+        dough: ports::subscriber(&node, &name(service::DOUGH_STATE))?,
+        robot: ports::subscriber(&node, &name(service::ROBOT_STATE))?,
+        path: ports::publisher(&node, &name(service::TOOL_PATH))?,
+        status: ports::publisher(&node, &name(service::PLAN_STATUS))?,
         _node: node,
     };
     let mut st = Status {

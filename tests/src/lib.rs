@@ -141,8 +141,16 @@ pub mod planner_world {
             lookahead_ms: 500,
             timeout_s: 20.0,
             node_name: "planner_world_planner".into(),
+            service_prefix: service_prefix("planner_world"),
             log_dir: None,
         }
+    }
+
+    /// A prefix of the services of one test process: its planner and its world never meet
+    /// another test's, nor a stack running on the same machine (the services' DESIGN.md names
+    /// have one publisher each).
+    pub fn service_prefix(test: &str) -> String {
+        format!("test/{test}/{}/", std::process::id())
     }
 
     /// Runs the planner process loop on a thread; the flag turns true when it returns.
@@ -190,12 +198,19 @@ pub mod planner_world {
         mut deform: impl FnMut(&DoughShape, &PlanStatus) -> DoughShape,
     ) -> WorldRun {
         let world_name = format!("{}_world", opts.node_name);
+        let name = |service: &str| format!("{}{service}", opts.service_prefix);
+        let (dough_name, robot_name, path_name, status_name) = (
+            name(service::DOUGH_STATE),
+            name(service::ROBOT_STATE),
+            name(service::TOOL_PATH),
+            name(service::PLAN_STATUS),
+        );
         let (finished, planner) = spawn(opts);
         let node = ports::open_node(&world_name).unwrap();
-        let dough_pub = ports::publisher::<DoughState>(&node, service::DOUGH_STATE).unwrap();
-        let robot_pub = ports::publisher::<RobotState>(&node, service::ROBOT_STATE).unwrap();
-        let path_sub = ports::subscriber::<ToolPath>(&node, service::TOOL_PATH).unwrap();
-        let status_sub = ports::subscriber::<PlanStatus>(&node, service::PLAN_STATUS).unwrap();
+        let dough_pub = ports::publisher::<DoughState>(&node, &dough_name).unwrap();
+        let robot_pub = ports::publisher::<RobotState>(&node, &robot_name).unwrap();
+        let path_sub = ports::subscriber::<ToolPath>(&node, &path_name).unwrap();
+        let status_sub = ports::subscriber::<PlanStatus>(&node, &status_name).unwrap();
 
         let mut seq = 0u64;
         let (mut path_id, mut path_len, mut received, mut consumed) = (0u64, 0u64, 0u64, 0u64);

@@ -24,12 +24,18 @@ fn a_planner_that_sees_only_failed_frames_waits_then_fails_naming_perceptions_re
         node_name: "plan_process_blind_planner".into(),
         ..standin_options(dir.path(), &ball, 100)
     };
+    let name = |service: &str| format!("{}{service}", opts.service_prefix);
+    let (dough_name, path_name, status_name) = (
+        name(service::DOUGH_STATE),
+        name(service::TOOL_PATH),
+        name(service::PLAN_STATUS),
+    );
     let (finished, planner) = spawn(opts);
 
     let node = ports::open_node("plan_process_blind_world").unwrap();
-    let dough_pub = ports::publisher::<DoughState>(&node, service::DOUGH_STATE).unwrap();
-    let path_sub = ports::subscriber::<ToolPath>(&node, service::TOOL_PATH).unwrap();
-    let status_sub = ports::subscriber::<PlanStatus>(&node, service::PLAN_STATUS).unwrap();
+    let dough_pub = ports::publisher::<DoughState>(&node, &dough_name).unwrap();
+    let path_sub = ports::subscriber::<ToolPath>(&node, &path_name).unwrap();
+    let status_sub = ports::subscriber::<PlanStatus>(&node, &status_name).unwrap();
     // Perception sees two blobs on every frame (a torn-off piece): a valid-looking shape with the
     // failure status, which must not be planned from.
     let mut frame = dough_state(&ball, 0, 0);

@@ -32,14 +32,22 @@ fn a_path_rt_control_never_takes_ends_the_run_with_the_reason_and_a_failed_statu
         // Far longer than the grace: the run must end on the refusal, not on a timeout.
         timeout_s: 60.0,
         node_name: "planner_refused_path_test_planner".into(),
+        service_prefix: tests::planner_world::service_prefix("plan_process_refused"),
         log_dir: None,
     };
+    let name = |service: &str| format!("{}{service}", opts.service_prefix);
+    let (dough_name, robot_name, path_name, status_name) = (
+        name(service::DOUGH_STATE),
+        name(service::ROBOT_STATE),
+        name(service::TOOL_PATH),
+        name(service::PLAN_STATUS),
+    );
     let (finished, planner) = spawn(opts);
     let node = ports::open_node("planner_refused_path_test_world").unwrap();
-    let dough_pub = ports::publisher::<DoughState>(&node, service::DOUGH_STATE).unwrap();
-    let robot_pub = ports::publisher::<RobotState>(&node, service::ROBOT_STATE).unwrap();
-    let path_sub = ports::subscriber::<ToolPath>(&node, service::TOOL_PATH).unwrap();
-    let status_sub = ports::subscriber::<PlanStatus>(&node, service::PLAN_STATUS).unwrap();
+    let dough_pub = ports::publisher::<DoughState>(&node, &dough_name).unwrap();
+    let robot_pub = ports::publisher::<RobotState>(&node, &robot_name).unwrap();
+    let path_sub = ports::subscriber::<ToolPath>(&node, &path_name).unwrap();
+    let status_sub = ports::subscriber::<PlanStatus>(&node, &status_name).unwrap();
     let ball = DoughShape::ball(map.dough.volume, map.dough.n_radii);
     let (mut seq, mut chunks, mut executing_since) = (0u64, 0usize, None);
     let mut sent_path = None;

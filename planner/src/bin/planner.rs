@@ -36,6 +36,9 @@ struct Args {
     /// Write each executed decision's score table (Fig. 9.16) here as decision_NN.json.
     #[arg(long)]
     log_dir: Option<PathBuf>,
+    /// Prefix of every service name (tests and side-by-side runs; empty in production).
+    #[arg(long, default_value = "")]
+    service_prefix: String,
 }
 
 fn main() {
@@ -58,6 +61,7 @@ fn main() {
         lookahead_ms: a.lookahead_ms,
         timeout_s: a.timeout_s,
         node_name: "planner".into(),
+        service_prefix: a.service_prefix,
         log_dir: a.log_dir,
     };
     match run(&opts) {
