@@ -18,6 +18,14 @@ use planner::lut::Lut;
 use planner::target::parse_state;
 use planner::{Planner, PlannerConfig};
 
+const USAGE: &str = "\
+usage: fewest_actions [LUT] [--depth N] [--config SETTINGS.toml] [--targets T1,T2,...]
+  LUT        the table (default planner/data/default.lut)
+  --depth    most actions searched exhaustively when the beam does not reach a target (4)
+  --config   planner settings, as `rodyman plan --config`
+  --targets  comma-separated targets (default: the 23 evaluation targets)
+Prints a markdown table: greedy, beam and the fewest actions possible per target.";
+
 /// States predicted at most per target: depth 4 needs about 10 million.
 const MAX_NODES: u64 = 40_000_000;
 
@@ -58,7 +66,11 @@ fn main() {
                     .unwrap_or_else(|e| fail(&e.to_string()));
                 settings = format!("`{path}`");
             }
-            s if s.starts_with("--") => fail(&format!("unknown option {s}")),
+            "--help" | "-h" => {
+                println!("{USAGE}");
+                return;
+            }
+            s if s.starts_with("--") => fail(&format!("unknown option {s} (see --help)")),
             s => lut_path = s.to_string(),
         }
     }

@@ -15,6 +15,13 @@ use std::path::PathBuf;
 
 use tools::cmd::stretch::{batch_markdown, run_batch, BatchRow};
 
+const USAGE: &str = "\
+usage: closed_loop [--out DIR] [--jobs N] [--targets T1,T2,...] [STRETCH OPTION]...
+  --out      where each run and the table go (default out/closed_loop)
+  --jobs     runs at a time (2)
+  --targets  comma-separated targets (default: the 23 evaluation targets)
+Every other option goes to each `rodyman stretch` run (--lut, --search greedy, --config, ...).";
+
 fn fail(what: &str) -> ! {
     eprintln!("closed_loop: {what}");
     std::process::exit(2)
@@ -42,6 +49,10 @@ fn main() {
             }
             "--targets" => targets = value("--targets").split(',').map(str::to_string).collect(),
             "--target" => fail("--target is per run here: use --targets T1,T2,..."),
+            "--help" | "-h" => {
+                println!("{USAGE}");
+                return;
+            }
             _ => common.push(a),
         }
     }

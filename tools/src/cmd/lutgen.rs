@@ -23,7 +23,13 @@ use dough_sim::validate::{run_case_with, Level, CASES};
 use planner::lut::{ActionGrid, Lut, LutBuilder, LutHeader};
 
 #[derive(Parser, Debug)]
-#[command(about = "Generate the transition LUT with the SPH dough simulator (one shard or all)")]
+#[command(
+    about = "Generate the transition LUT with the SPH dough simulator (one shard or all)",
+    after_help = "Other forms (each with its own --help):\n  \
+                  rodyman lutgen merge OUT SHARD...   join shard files into one table\n  \
+                  rodyman lutgen info FILE            states, grid, parameters of a table\n  \
+                  rodyman lutgen validate [--coarse]  the simulator against theory"
+)]
 struct GenArgs {
     /// Scenario TOML (default: the built-in chapter scenario, 1.25 mm particles, coupled solve).
     #[arg(long)]
