@@ -67,8 +67,12 @@ pub struct Bounds {
 }
 
 impl Bounds {
-    /// Bounds from the plate and the pin; the reach defaults to the plate enlarged by 0.25 m on
-    /// each side (hw_config has no reachable-region model; a map can override this).
+    /// Bounds from the plate and the pin. The reach is a box, the plate enlarged by 0.25 m on
+    /// each side, not a kinematic model: hw_config/tests/workspace.rs shows both hands holding
+    /// the pin for passes of every grid direction through the plate's middle and at the ready
+    /// orientation over the whole plate, corners included; a holding point beyond the box is
+    /// refused here, and rt_control refuses a reference its arms cannot reach
+    /// (`UnreachableReference`) at run time.
     pub fn new(plate: &PlateConfig, grip_separation: f64, pass_margin: f64) -> Self {
         let (hx, hy) = (0.5 * plate.width, 0.5 * plate.height);
         Bounds {
