@@ -154,7 +154,13 @@ pub fn robot_map(
 /// Parses `args` with clap for subcommand `name`; `--help` prints and exits 0.
 pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> {
     let argv = std::iter::once(format!("rodyman {name}")).chain(args.iter().cloned());
-    match P::try_parse_from(argv) {
+    // A negative number is a value, not an unknown flag: `--max-actions -1` is then refused as
+    // an invalid value of --max-actions, and `--x -0.1` reaches a flag that takes it.
+    let parsed = P::command()
+        .allow_negative_numbers(true)
+        .try_get_matches_from(argv)
+        .and_then(|mut m| P::from_arg_matches_mut(&mut m));
+    match parsed {
         Ok(p) => Ok(p),
         Err(e)
             if matches!(
@@ -215,6 +221,33 @@ mod tests {
                 "{bad}: {e}"
             );
         }
+    }
+
+    #[derive(clap::Parser, Debug)]
+    struct Numbers {
+        #[arg(long)]
+        count: Option<usize>,
+        #[arg(long)]
+        offset: Option<f64>,
+    }
+
+    #[test]
+    fn a_negative_number_is_a_value_refused_by_its_flag_or_taken_by_one_that_accepts_it() {
+        let args = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let e = parse::<Numbers>("t", &args(&["--count", "-1"]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("invalid value '-1' for '--count <COUNT>'"),
+            "{e}"
+        );
+        let n = parse::<Numbers>("t", &args(&["--offset", "-0.25"])).unwrap();
+        assert_eq!(n.offset, Some(-0.25));
+        // A word that is no number is still an unknown flag.
+        let e = parse::<Numbers>("t", &args(&["--bogus"]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("unexpected argument '--bogus'"), "{e}");
     }
 
     #[test]

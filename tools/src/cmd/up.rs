@@ -94,7 +94,10 @@ impl Camera {
         match kind {
             "v4l2" => {
                 if rest.bytes().all(|b| b.is_ascii_digit()) {
-                    Ok(Camera::V4l2(format!("/dev/video{}", rest.parse::<u32>()?)))
+                    let n: u32 = rest.parse().map_err(|_| {
+                        anyhow::anyhow!("bad --camera `{spec}`: no V4L2 device has number {rest}")
+                    })?;
+                    Ok(Camera::V4l2(format!("/dev/video{n}")))
                 } else if rest.starts_with("/dev/") {
                     Ok(Camera::V4l2(rest.to_string()))
                 } else {
@@ -658,6 +661,7 @@ mod tests {
             "v4l2:abc",
             "usb0",
             "file:/nonexistent/x.png",
+            "v4l2:99999999999",
         ] {
             let e = format!("{:#}", Camera::parse(bad).unwrap_err());
             assert!(e.contains("--camera") && e.contains(bad), "{bad}: {e}");
