@@ -178,43 +178,66 @@ fn counts_and_radians_convert_with_gear_sign_and_offset() {
 
 #[test]
 fn the_emulated_position_loop_matches_the_second_order_frequency_response() {
-    // The bare loop (no feedforward), whose response is the plain second-order one.
+    // The bare loop (no feedforward), whose response is the plain second-order one, from well
+    // below its bandwidth to at it: gain 0.998 at 2 Hz, 0.854 at 20 Hz and 1 / (2 zeta) = 0.556
+    // at 40 Hz, with the phase lag going from 5 to 90 degrees. A drive that copied its target
+    // (gain 1, no lag), or one with another damping, fails above a few hertz.
     let d = DriveDynamics {
         velocity_feedforward: 0.0,
         ..DriveDynamics::default()
     };
-    let f = 2.0;
-    let (measured, rig) = measured_gain(d, f, 0.05, 3000);
-    let r = f / d.bandwidth_hz;
-    let theory = 1.0 / ((1.0 - r * r).powi(2) + (2.0 * d.damping * r).powi(2)).sqrt();
-    assert!(
-        (measured - theory).abs() < 0.01,
-        "gain {measured} vs theory {theory}"
-    );
-    assert_eq!(rig.master.check(rig.cycle), Ok(()));
+    for (f, amp) in [(2.0, 0.05), (10.0, 0.01), (20.0, 0.004), (40.0, 0.002)] {
+        let (gain, lag, rig) = measured_response(d, f, amp, 3000);
+        let r = f / d.bandwidth_hz;
+        let theory = 1.0 / ((1.0 - r * r).powi(2) + (2.0 * d.damping * r).powi(2)).sqrt();
+        // The continuous loop's lag, less half a period: the targets are a staircase held for
+        // the period (a zero-order hold, dt / 2 behind the sine) and the position is read after
+        // the cycle that integrated it (dt ahead of the target's time stamp).
+        let dt = 1e-3;
+        let theory_lag =
+            (2.0 * d.damping * r).atan2(1.0 - r * r) - 2.0 * std::f64::consts::PI * f * dt / 2.0;
+        // Measured 2026-12-24: gains within 0.4 %, lags within 1.5 degrees at 40 Hz (the
+        // integrator's own discretisation, which grows with (w dt)^2).
+        assert!(
+            (gain - theory).abs() < 0.01 * theory,
+            "{f} Hz: gain {gain} vs theory {theory}"
+        );
+        assert!(
+            (lag - theory_lag).abs() < 2f64.to_radians(),
+            "{f} Hz: lag {:.2} vs theory {:.2} degrees",
+            lag.to_degrees(),
+            theory_lag.to_degrees()
+        );
+        assert_eq!(rig.master.check(rig.cycle), Ok(()));
+    }
 }
 
-/// Amplitude gain of the emulated loop of torso_1_joint (0.9 rad/s limit) at `f` Hz for a sine
-/// of the targets of amplitude `amp` rad, over `steps` 1 ms cycles, measured after the first
-/// 1000 (the transient); the rig is returned for further checks.
-fn measured_gain(dynamics: DriveDynamics, f: f64, amp: f64, steps: usize) -> (f64, Rig) {
+/// Gain and phase lag (rad) of the emulated loop of torso_1_joint at `f` Hz, from the first
+/// Fourier coefficients of its position over whole periods after the first second.
+fn measured_response(dynamics: DriveDynamics, f: f64, amp: f64, steps: usize) -> (f64, f64, Rig) {
     let mut rig = Rig::with_dynamics(&HardwareMap::default_map(), dynamics);
     rig.enable();
     let j = 0;
     let base = rig.master.positions();
-    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-    for k in 0..steps {
+    let w = 2.0 * std::f64::consts::PI * f;
+    let per = (1000.0 / f).round() as usize;
+    let first = 1000;
+    let last = first + ((steps - first) / per) * per;
+    let (mut s, mut c) = (0.0, 0.0);
+    for k in 0..last {
         let t = k as f64 * 1e-3;
         let mut q = base;
-        q[j] = base[j] + amp * (2.0 * std::f64::consts::PI * f * t).sin();
+        q[j] = base[j] + amp * (w * t).sin();
         rig.cycle(&q, false);
-        if k > 1000 {
+        if k >= first {
             let y = rig.emulated(j).position() - base[j];
-            lo = lo.min(y);
-            hi = hi.max(y);
+            s += y * (w * t).sin();
+            c += y * (w * t).cos();
         }
     }
-    ((hi - lo) / 2.0 / amp, rig)
+    let n = (last - first) as f64;
+    let (a, b) = (2.0 * s / n, 2.0 * c / n);
+    (a.hypot(b) / amp, (-b).atan2(a), rig)
 }
 
 #[test]
@@ -233,7 +256,7 @@ fn velocity_feedforward_gives_the_gain_of_its_transfer_function() {
         let den = ((1.0 - r * r).powi(2) + (2.0 * d.damping * r).powi(2)).sqrt();
         let theory = num / den;
         // 0.002 rad at 20 Hz stays far below the joint's velocity limit.
-        let (measured, _) = measured_gain(d, f, 0.002, 2000);
+        let (measured, _, _) = measured_response(d, f, 0.002, 2000);
         assert!(
             (measured - theory).abs() < 0.015 * theory,
             "feedforward {c}: gain {measured} vs theory {theory}"
