@@ -89,22 +89,28 @@ pub fn demo_ended_in_overrun_fault(out: &Path) -> bool {
         })
 }
 
+/// Set (to anything) where the HIL tests must run: `cargo xtask test` sets it, since
+/// `cargo xtask setup` installs the VM, so that a machine where the VM broke fails the HIL
+/// tests instead of passing them skipped.
+pub const REQUIRE_HIL: &str = "RODYMAN_REQUIRE_HIL";
+
 /// `Some(mode)` (`native` or `vm`) where `rodyman hil` can run, `None` (reason printed) where
-/// it cannot.
+/// it cannot; a panic where it cannot and [`REQUIRE_HIL`] is set.
 pub fn hil_mode() -> Option<String> {
     let out = Command::new(bin("rodyman"))
         .args(["hil", "--probe"])
         .output()
         .expect("rodyman runs");
     if out.status.success() {
-        Some(String::from_utf8_lossy(&out.stdout).trim().to_owned())
-    } else {
-        eprintln!(
-            "SKIPPED: neither native vcan nor the HIL VM is available: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
-        None
+        return Some(String::from_utf8_lossy(&out.stdout).trim().to_owned());
     }
+    let why = String::from_utf8_lossy(&out.stderr).trim().to_owned();
+    assert!(
+        std::env::var_os(REQUIRE_HIL).is_none(),
+        "{REQUIRE_HIL} is set but neither native vcan nor the HIL VM is available: {why}"
+    );
+    eprintln!("SKIPPED: neither native vcan nor the HIL VM is available: {why}");
+    None
 }
 
 /// The stand-in world of the planner-process tests (plan_process*.rs): a stand-in LUT, the

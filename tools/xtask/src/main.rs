@@ -207,7 +207,10 @@ fn test() -> Result<(), String> {
     step("build (release: tests, benchmarks and the demo share one build)");
     run(cargo().args(["build", "--release", "--workspace", "--bins"]))?;
     step("tests: unit, integration, cross-process and HIL (vcan in a VM where the kernel has no CAN)");
-    run(cargo().args(["test", "--release", "--workspace", "--no-fail-fast"]))?;
+    // Set-up installed the VM: the HIL tests must run, not pass skipped (tests::REQUIRE_HIL).
+    run(cargo()
+        .args(["test", "--release", "--workspace", "--no-fail-fast"])
+        .env("RODYMAN_REQUIRE_HIL", "1"))?;
     step("short demo: the whole stack in simulation with a reduced action budget");
     let short_demo = |out: &Path| {
         let _ = std::fs::remove_dir_all(out);
