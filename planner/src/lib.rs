@@ -92,7 +92,21 @@ impl PlannerConfig {
         self.cost.validate()?;
         self.interp.validate()?;
         self.search.validate()?;
-        self.monitor.validate()
+        self.monitor.validate()?;
+        // One sim_X of eq. 9.11: the monitor's bound max_sim_x is calibrated on the similarity
+        // the interpolation uses, and a beta set in one table only would change its meaning.
+        if self.monitor.beta != self.interp.beta {
+            return Err(BadSetting {
+                field: "monitor.beta",
+                rule: format!(
+                    "equal to interp.beta ({}), one sim_X of eq. 9.11",
+                    self.interp.beta
+                )
+                .into(),
+                value: self.monitor.beta,
+            });
+        }
+        Ok(())
     }
 }
 
@@ -451,6 +465,8 @@ mod tests {
             ("[search]\nmin_gain = nan\n", "search.min_gain", "NaN"),
             ("[search]\nmin_gain = -0.01\n", "search.min_gain", "-0.01"),
             ("[monitor]\nmax_sim_x = nan\n", "monitor.max_sim_x", "NaN"),
+            ("[monitor]\nbeta = 20.0\n", "monitor.beta", "20"),
+            ("[interp]\nbeta = 1.0\n", "interp.beta", "1"),
             (
                 "[monitor]\nmax_center_drift = -0.01\n",
                 "monitor.max_center_drift",
