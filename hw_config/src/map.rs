@@ -848,9 +848,10 @@ impl HardwareMap {
             );
         }
 
-        // Bus load.
+        // Bus load; meaningless without a period (the period's own problem is reported below,
+        // and would otherwise come after every bus at "47940000 % at 1000000 Hz").
         for (i, l) in self.bus_loads().iter().enumerate() {
-            if l.load > MAX_BUS_LOAD {
+            if l.load > MAX_BUS_LOAD && self.rt.period_us > 0 {
                 let (entry, line) = self.bus_entry(i);
                 push(
                     entry,

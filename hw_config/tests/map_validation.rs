@@ -622,3 +622,16 @@ fn load_validated_refuses_a_map_that_parses_but_is_invalid_and_takes_the_default
     assert!(e.contains("stop_deceleration"), "{e}");
     assert!(e.contains("map.toml"), "the file is named: {e}");
 }
+
+#[test]
+fn a_zero_period_is_the_problem_reported_not_the_bus_loads_it_makes_infinite() {
+    let text = DEFAULT_MAP_TOML.replacen("period_us = 1000", "period_us = 0", 1);
+    assert_ne!(text, DEFAULT_MAP_TOML);
+    let (msg, e) = refuse(&text);
+    assert!(
+        msg.contains("rt.period_us: period must be positive"),
+        "{msg}"
+    );
+    assert!(!msg.contains("worst-case load"), "{msg}");
+    assert!(matches!(e, ConfigError::Invalid { others: 0, .. }), "{e:?}");
+}
