@@ -197,12 +197,24 @@ pub struct Capture {
 impl Capture {
     /// Opens a video file.
     pub fn video(path: &str) -> Result<Capture, SourceError> {
+        // Refused here: OpenCV and GStreamer would print half a dozen warning lines of their own
+        // before giving up on a missing file.
+        if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+            return Err(SourceError::CannotOpen(format!(
+                "video `{path}` (no such file)"
+            )));
+        }
         let cap = videoio::VideoCapture::from_file(path, videoio::CAP_ANY)?;
         Capture::checked(cap, format!("video `{path}`"))
     }
 
     /// Opens a V4L2 device (`/dev/videoN`).
     pub fn v4l2(device: &str) -> Result<Capture, SourceError> {
+        if std::fs::metadata(device).is_err() {
+            return Err(SourceError::CannotOpen(format!(
+                "camera `{device}` (V4L2): no such device"
+            )));
+        }
         let cap = videoio::VideoCapture::from_file(device, videoio::CAP_V4L2)?;
         Capture::checked(cap, format!("camera `{device}` (V4L2)"))
     }
@@ -230,6 +242,26 @@ impl Capture {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_missing_video_or_camera_is_refused_before_opencv_opens_it() {
+        let e = Capture::video("/nonexistent/run.mp4")
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("video `/nonexistent/run.mp4` (no such file)"),
+            "{e}"
+        );
+        let e = Capture::v4l2("/dev/video_nonexistent")
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("`/dev/video_nonexistent` (V4L2): no such device"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn intrinsics_are_four_finite_numbers_with_positive_focal_lengths() {

@@ -59,6 +59,20 @@ pub struct Output {
 
 /// Runs the command on parsed arguments.
 pub fn perceive(a: &Args) -> anyhow::Result<Output> {
+    if let Some(path) = &a.debug_image {
+        // Checked first: OpenCV refuses an unknown extension only when writing, after the work,
+        // and in several lines of its own.
+        const WRITABLE: [&str; 8] = ["png", "jpg", "jpeg", "bmp", "tif", "tiff", "ppm", "webp"];
+        let ext = std::path::Path::new(path)
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        anyhow::ensure!(
+            ext.as_deref().is_some_and(|e| WRITABLE.contains(&e)),
+            "--debug-image `{path}`: the picture is written by its extension, one of {}",
+            WRITABLE.join(", ")
+        );
+    }
     let plate = match &a.plate {
         Some(p) => PlateConfig::load(std::path::Path::new(p))?,
         None => PlateConfig::default(),
@@ -278,6 +292,14 @@ mod tests {
         assert!(e.to_string().contains("16-bit"), "{e}");
         let e = perceive(&args(&["--image", img, "--bins", "1"]).unwrap()).unwrap_err();
         assert!(e.to_string().contains("1 radii"), "{e}");
+        let e = perceive(&args(&["--image", img, "--debug-image", "/tmp/dbg.xyz"]).unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("--debug-image `/tmp/dbg.xyz`: the picture is written by its extension")
+                && !e.contains('\n'),
+            "{e}"
+        );
         let plate = d.join("plate.toml");
         std::fs::write(&plate, "width = 0.4\nhieght = 0.3\n").unwrap();
         let e = perceive(&args(&["--image", img, "--plate", plate.to_str().unwrap()]).unwrap())
