@@ -57,3 +57,24 @@ fn a_malformed_settings_file_is_refused_in_one_line_naming_the_file_and_line() {
     assert!(stderr.contains("invalid type"), "{stderr}");
     assert!(out.stdout.is_empty());
 }
+
+#[test]
+fn an_unknown_search_is_refused_in_one_line_with_exit_code_1() {
+    let out = Command::new(env!("CARGO_BIN_EXE_planner"))
+        .args([
+            "--lut",
+            "/nonexistent/planner_cli_test.lut",
+            "--target",
+            "circle:0.18",
+            "--search",
+            "astar",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(
+        stderr.trim_end(),
+        "planner: unknown search `astar`: expected greedy or beam"
+    );
+}

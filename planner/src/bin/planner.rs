@@ -47,8 +47,10 @@ fn main() {
         "greedy" => false,
         "beam" => true,
         other => {
+            // Exit 1 like every other bad input of this process (2 is clap's, for a malformed
+            // command line).
             eprintln!("planner: unknown search `{other}`: expected greedy or beam");
-            std::process::exit(2);
+            std::process::exit(1);
         }
     };
     let opts = ProcessOptions {
