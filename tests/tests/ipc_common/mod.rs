@@ -27,12 +27,34 @@ impl Peer {
             .spawn()
             .expect("ipc_peer starts");
         let stdout = BufReader::new(child.stdout.take().expect("stdout is piped"));
+        // A peer that hangs before `ready` would block read_line for ever: after PATIENCE a
+        // watchdog kills it, read_line sees the end of the pipe and the assert says so.
+        let ready = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let watchdog = {
+            let (ready, pid) = (ready.clone(), child.id() as libc::pid_t);
+            std::thread::spawn(move || {
+                let t0 = Instant::now();
+                while t0.elapsed() < PATIENCE {
+                    if ready.load(std::sync::atomic::Ordering::SeqCst) {
+                        return;
+                    }
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                // SAFETY: kill(2) on our own child's pid, not yet reaped (Peer owns the Child).
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+            })
+        };
         let mut peer = Peer { child, stdout };
         let mut line = String::new();
-        peer.stdout
-            .read_line(&mut line)
-            .expect("ipc_peer stdout is readable");
-        assert_eq!(line.trim(), "ready", "ipc_peer {args:?} did not come up");
+        let read = peer.stdout.read_line(&mut line);
+        ready.store(true, std::sync::atomic::Ordering::SeqCst);
+        watchdog.join().expect("the watchdog does not panic");
+        read.expect("ipc_peer stdout is readable");
+        assert_eq!(
+            line.trim(),
+            "ready",
+            "ipc_peer {args:?} did not come up within {PATIENCE:?}"
+        );
         peer
     }
 
