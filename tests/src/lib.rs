@@ -190,6 +190,37 @@ pub mod planner_world {
         RobotState::still_at(ipc_schema::RtMode::Tracking, pin, path_id, index)
     }
 
+    /// The world's side of the planner's services under `prefix`: perception's and
+    /// rt_control's publishers, the subscribers of what the planner sends.
+    #[allow(missing_debug_implementations)] // iceoryx2's ports have no Debug
+    pub struct WorldPorts {
+        /// The world's node (the ports live as long as it).
+        pub node: ports::IpcNode,
+        /// DoughState, as perception publishes it.
+        pub dough_pub: ports::Publisher<DoughState>,
+        /// RobotState, as rt_control publishes it.
+        pub robot_pub: ports::Publisher<RobotState>,
+        /// The planner's ToolPath chunks.
+        pub path_sub: ports::Subscriber<ToolPath>,
+        /// The planner's PlanStatus.
+        pub status_sub: ports::Subscriber<PlanStatus>,
+    }
+
+    impl WorldPorts {
+        /// Opens node `name` and its ports on the services under `prefix`.
+        pub fn open(name: &str, prefix: &str) -> WorldPorts {
+            let node = ports::open_node(name).unwrap();
+            let service = |s: &str| format!("{prefix}{s}");
+            WorldPorts {
+                dough_pub: ports::publisher(&node, &service(service::DOUGH_STATE)).unwrap(),
+                robot_pub: ports::publisher(&node, &service(service::ROBOT_STATE)).unwrap(),
+                path_sub: ports::subscriber(&node, &service(service::TOOL_PATH)).unwrap(),
+                status_sub: ports::subscriber(&node, &service(service::PLAN_STATUS)).unwrap(),
+                node,
+            }
+        }
+    }
+
     /// Runs the planner (`opts`) against a world that starts with `dough`: perception publishes
     /// the dough state, rt_control consumes the ToolPath chunks (50 samples per millisecond) and
     /// reports its progress in RobotState, and when a path is consumed `deform(dough, status)`
@@ -204,19 +235,15 @@ pub mod planner_world {
         mut deform: impl FnMut(&DoughShape, &PlanStatus) -> DoughShape,
     ) -> WorldRun {
         let world_name = format!("{}_world", opts.node_name);
-        let name = |service: &str| format!("{}{service}", opts.service_prefix);
-        let (dough_name, robot_name, path_name, status_name) = (
-            name(service::DOUGH_STATE),
-            name(service::ROBOT_STATE),
-            name(service::TOOL_PATH),
-            name(service::PLAN_STATUS),
-        );
+        let prefix = opts.service_prefix.clone();
         let (finished, planner) = spawn(opts);
-        let node = ports::open_node(&world_name).unwrap();
-        let dough_pub = ports::publisher::<DoughState>(&node, &dough_name).unwrap();
-        let robot_pub = ports::publisher::<RobotState>(&node, &robot_name).unwrap();
-        let path_sub = ports::subscriber::<ToolPath>(&node, &path_name).unwrap();
-        let status_sub = ports::subscriber::<PlanStatus>(&node, &status_name).unwrap();
+        let WorldPorts {
+            node: _node,
+            dough_pub,
+            robot_pub,
+            path_sub,
+            status_sub,
+        } = WorldPorts::open(&world_name, &prefix);
 
         let mut seq = 0u64;
         let (mut path_id, mut path_len, mut received, mut consumed) = (0u64, 0u64, 0u64, 0u64);

@@ -9,10 +9,9 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use hw_config::dough::DoughShape;
-use ipc_schema::ports;
-use ipc_schema::{service, DoughState, PerceptionStatus, PlanPhase, PlanStatus, ToolPath};
+use ipc_schema::{PerceptionStatus, PlanPhase, PlanStatus};
 use planner::process::ProcessOptions;
-use tests::planner_world::{dough_state, spawn, standin_options};
+use tests::planner_world::{dough_state, spawn, standin_options, WorldPorts};
 
 #[test]
 fn a_planner_that_sees_only_failed_frames_waits_then_fails_naming_perceptions_report() {
@@ -24,18 +23,16 @@ fn a_planner_that_sees_only_failed_frames_waits_then_fails_naming_perceptions_re
         node_name: "plan_process_blind_planner".into(),
         ..standin_options(dir.path(), &ball, 100)
     };
-    let name = |service: &str| format!("{}{service}", opts.service_prefix);
-    let (dough_name, path_name, status_name) = (
-        name(service::DOUGH_STATE),
-        name(service::TOOL_PATH),
-        name(service::PLAN_STATUS),
-    );
+    let prefix = opts.service_prefix.clone();
     let (finished, planner) = spawn(opts);
-
-    let node = ports::open_node("plan_process_blind_world").unwrap();
-    let dough_pub = ports::publisher::<DoughState>(&node, &dough_name).unwrap();
-    let path_sub = ports::subscriber::<ToolPath>(&node, &path_name).unwrap();
-    let status_sub = ports::subscriber::<PlanStatus>(&node, &status_name).unwrap();
+    // The world without rt_control: its RobotState publisher stays silent.
+    let WorldPorts {
+        node,
+        dough_pub,
+        path_sub,
+        status_sub,
+        ..
+    } = WorldPorts::open("plan_process_blind_world", &prefix);
     // Perception sees two blobs on every frame (a torn-off piece): a valid-looking shape with the
     // failure status, which must not be planned from.
     let mut frame = dough_state(&ball, 0, 0);

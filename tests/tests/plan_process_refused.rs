@@ -8,11 +8,10 @@ use std::time::{Duration, Instant};
 
 use hw_config::dough::DoughShape;
 use hw_config::map::HardwareMap;
-use ipc_schema::ports;
-use ipc_schema::{service, DoughState, PlanPhase, PlanStatus, RobotState, ToolPath};
+use ipc_schema::{PlanPhase, PlanStatus};
 use planner::pinpath::PinPathParams;
 use planner::process::{ExecuteError, ProcessOptions, ACK_GRACE};
-use tests::planner_world::{dough_state, robot_state, spawn};
+use tests::planner_world::{dough_state, robot_state, spawn, WorldPorts};
 
 #[test]
 fn a_path_rt_control_never_takes_ends_the_run_with_the_reason_and_a_failed_status() {
@@ -35,19 +34,15 @@ fn a_path_rt_control_never_takes_ends_the_run_with_the_reason_and_a_failed_statu
         service_prefix: tests::planner_world::service_prefix("plan_process_refused"),
         log_dir: None,
     };
-    let name = |service: &str| format!("{}{service}", opts.service_prefix);
-    let (dough_name, robot_name, path_name, status_name) = (
-        name(service::DOUGH_STATE),
-        name(service::ROBOT_STATE),
-        name(service::TOOL_PATH),
-        name(service::PLAN_STATUS),
-    );
+    let prefix = opts.service_prefix.clone();
     let (finished, planner) = spawn(opts);
-    let node = ports::open_node("planner_refused_path_test_world").unwrap();
-    let dough_pub = ports::publisher::<DoughState>(&node, &dough_name).unwrap();
-    let robot_pub = ports::publisher::<RobotState>(&node, &robot_name).unwrap();
-    let path_sub = ports::subscriber::<ToolPath>(&node, &path_name).unwrap();
-    let status_sub = ports::subscriber::<PlanStatus>(&node, &status_name).unwrap();
+    let WorldPorts {
+        node: _node,
+        dough_pub,
+        robot_pub,
+        path_sub,
+        status_sub,
+    } = WorldPorts::open("planner_refused_path_test_world", &prefix);
     let ball = DoughShape::ball(map.dough.volume, map.dough.n_radii);
     let (mut seq, mut chunks, mut executing_since) = (0u64, 0usize, None);
     let mut sent_path = None;
