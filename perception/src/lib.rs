@@ -56,6 +56,23 @@ pub enum PerceptionError {
         /// Markers needed.
         need: usize,
     },
+    /// The markers found do not lie where the plate puts them: their homography misses the
+    /// corners by more than the bound, with all of them and with any one left out (a marker
+    /// misread, moved, or a second plate in view). Published as TooFewMarkers: too few markers
+    /// that agree.
+    #[error(
+        "plate markers disagree: their homography misses the corners by {rms_px:.1} px RMS \
+         (bound {bound_px:.1} px), and by more than the bound with any one of the {found} \
+         left out"
+    )]
+    MarkersDisagree {
+        /// RMS reprojection error of all markers, pixels.
+        rms_px: f64,
+        /// `PerceptionConfig::max_reprojection_px`.
+        bound_px: f64,
+        /// Markers found.
+        found: usize,
+    },
     /// No dough-coloured blob of plausible size on the plate.
     #[error("no dough: no dough-coloured blob of at least {min_area_cm2:.1} cm^2 on the plate")]
     NoDough {
@@ -103,7 +120,9 @@ impl PerceptionError {
     pub fn status(&self) -> PerceptionStatus {
         match self {
             PerceptionError::NoPlate => PerceptionStatus::NoPlate,
-            PerceptionError::TooFewMarkers { .. } => PerceptionStatus::TooFewMarkers,
+            PerceptionError::TooFewMarkers { .. } | PerceptionError::MarkersDisagree { .. } => {
+                PerceptionStatus::TooFewMarkers
+            }
             PerceptionError::NoDough { .. } => PerceptionStatus::NoDough,
             PerceptionError::SeveralBlobs { .. } => PerceptionStatus::SeveralBlobs,
             PerceptionError::TouchesEdge { .. } => PerceptionStatus::TouchesEdge,

@@ -105,6 +105,11 @@ pub struct PerceptionConfig {
     /// Largest reprojection error of a tracked frame's homography, pixels; above it the frame is
     /// searched whole (a marker found in its window but displaced, or a wrong fit).
     pub track_max_reprojection_px: f64,
+    /// Largest reprojection error of a whole-frame homography, pixels. Above it the fit leaves
+    /// out, in turn, each marker (while `min_markers` remain) and keeps the best subset within
+    /// the bound; with none, the frame is refused ([`PerceptionError::MarkersDisagree`]) instead
+    /// of warped through a wrong plate.
+    pub max_reprojection_px: f64,
 }
 
 impl Default for PerceptionConfig {
@@ -134,6 +139,12 @@ impl Default for PerceptionConfig {
             track_margin_px: 64.0,
             // The accuracy scenes fit at 0.1-0.4 px; a full search of a sound view stays below 1.
             track_max_reprojection_px: 1.0,
+            // The tracked frames' bound: a full search of a sound view fits below 1 px (the
+            // accuracy scenes at 0.1-0.4 px). Four markers absorb less of one marker's error
+            // than three: one marker 1 cm off gives 4.3 px with four, while with three fitted
+            // another marker 1.2 cm off still gives only 1.7 px (and radii 4 mm off), which a
+            // bound of 2 px would have let through.
+            max_reprojection_px: 1.0,
         }
     }
 }
@@ -1073,7 +1084,33 @@ impl Perception {
             });
         }
         let (h, e) = self.homography(&markers)?;
-        Ok((markers, h, e))
+        if e <= self.cfg.max_reprojection_px {
+            return Ok((markers, h, e));
+        }
+        // One marker off (misread, moved, another plate's): the best fit without it. A fit
+        // left degenerate by the removal is no candidate.
+        let mut best: Option<(Vec<MarkerCorners>, Matrix3<f64>, f64)> = None;
+        if markers.len() > self.cfg.min_markers {
+            for i in 0..markers.len() {
+                let mut subset = markers.clone();
+                subset.remove(i);
+                if let Ok((h2, e2)) = self.homography(&subset) {
+                    if e2 <= self.cfg.max_reprojection_px && best.as_ref().is_none_or(|b| e2 < b.2)
+                    {
+                        best = Some((subset, h2, e2));
+                    }
+                }
+            }
+        }
+        match best {
+            // The trace keeps every marker detected; the observation's quality names those fitted.
+            Some(b) => Ok(b),
+            None => Err(PerceptionError::MarkersDisagree {
+                rms_px: e,
+                bound_px: self.cfg.max_reprojection_px,
+                found: markers.len(),
+            }),
+        }
     }
 
     /// Search windows on the half-size image: each plate marker's corners by the prior's
@@ -2118,6 +2155,87 @@ mod tests {
             }
         }
         assert!(n > 10_000, "{n} lookups compared");
+    }
+
+    /// The plate's scene with markers `moved` (id, shift in D, metres) from where the plate
+    /// description puts them, rendered by the default head camera with a slab, and perceived
+    /// with the plate description unchanged.
+    fn perceive_with_moved_markers(
+        moved: &[(u32, [f64; 2])],
+        truth: &DoughShape,
+    ) -> (Result<Observation, PerceptionError>, usize) {
+        use hw_config::plate::{CameraConfig, PlateConfig};
+        use sim_camera::{render, Camera, Dough, RenderOptions, Scene};
+        let mut drawn = PlateConfig::default();
+        for (id, d) in moved {
+            let m = drawn.markers.iter_mut().find(|m| m.id == *id).unwrap();
+            m.center = [m.center[0] + d[0], m.center[1] + d[1]];
+        }
+        let cam = Camera::from_config(&CameraConfig::default()).unwrap();
+        let scene = Scene::new(drawn)
+            .unwrap()
+            .with_dough(Dough::Slab(truth.clone()));
+        let (w, h) = (cam.width, cam.height);
+        let (mut rgb, mut depth) = (vec![0u8; w * h * 3], vec![0u16; w * h]);
+        render(
+            &scene,
+            &cam,
+            &RenderOptions::default(),
+            &mut rgb,
+            Some(&mut depth),
+        )
+        .unwrap();
+        let mut p = Perception::new(PerceptionConfig::default()).unwrap();
+        let r = p.process(&FrameView {
+            width: w,
+            height: h,
+            color: &rgb,
+            order: ChannelOrder::Rgb,
+            depth_mm: Some(&depth),
+            intrinsics: Some(cam.intrinsics),
+        });
+        let detected = p.trace().markers.len();
+        (r, detected)
+    }
+
+    #[test]
+    fn a_marker_off_its_place_is_left_out_of_the_fit_and_two_refuse_the_frame() {
+        let truth = DoughShape::disk([0.01, -0.005], 0.08, 36, 0.012);
+        // All in place: every marker in the fit.
+        let (r, detected) = perceive_with_moved_markers(&[], &truth);
+        let o = r.unwrap();
+        assert_eq!((detected, o.quality.marker_ids.len()), (4, 4));
+        assert!(
+            o.quality.reprojection_error_px < 1.0,
+            "{}",
+            o.quality.reprojection_error_px
+        );
+        // Marker 1 one centimetre off (toward the plate's middle, still seen): the fit without
+        // it, and the state as accurate as with a sound plate (the accuracy targets: centre
+        // within 2 mm, radius within 1 mm).
+        let (r, detected) = perceive_with_moved_markers(&[(1, [-0.01, 0.0])], &truth);
+        let o = r.unwrap_or_else(|e| panic!("one marker off: {e}"));
+        assert_eq!(detected, 4, "the moved marker is seen");
+        assert_eq!(o.quality.marker_ids, [0, 2, 3]);
+        assert!(o.quality.reprojection_error_px <= 1.0);
+        let s = &o.shape;
+        assert!(
+            (s.center[0] - 0.01).abs() < 2e-3 && (s.center[1] + 0.005).abs() < 2e-3,
+            "centre {:?}",
+            s.center
+        );
+        assert!((s.radii[0] - 0.08).abs() < 1e-3, "radius {}", s.radii[0]);
+        // Two off: no three markers agree, and the frame is refused, not warped.
+        let (r, detected) =
+            perceive_with_moved_markers(&[(1, [-0.01, 0.0]), (3, [0.0, 0.012])], &truth);
+        assert_eq!(detected, 4);
+        let e = r.unwrap_err();
+        assert!(
+            matches!(e, PerceptionError::MarkersDisagree { found: 4, .. }),
+            "{e}"
+        );
+        assert_eq!(e.status(), ipc_schema::PerceptionStatus::TooFewMarkers);
+        assert!(e.to_string().starts_with("plate markers disagree"), "{e}");
     }
 
     /// The fine view looked at in the band around the coarse outline gives the state of the
