@@ -92,6 +92,35 @@ impl Default for InterpConfig {
 }
 
 impl InterpConfig {
+    /// The defaults fitted to `grid`: gamma makes its smallest height step as far as its
+    /// smallest angle step, and h_a is that step (times 1.0001), so that an action on the grid
+    /// uses its own transition and one between two grid actions blends the two. On the
+    /// chapter's grid this is [`InterpConfig::default`]. A grid with one height or one angle
+    /// keeps the default gamma.
+    pub fn for_grid(grid: &crate::lut::ActionGrid) -> InterpConfig {
+        let smallest = |v: &[f64]| {
+            v.windows(2)
+                .map(|w| (w[1] - w[0]).abs())
+                .filter(|d| *d > 0.0)
+                .fold(f64::INFINITY, f64::min)
+        };
+        let d = InterpConfig::default();
+        let mut angles: Vec<f64> = grid.angles_deg.iter().map(|a| a.to_radians()).collect();
+        // The angles wrap: the step from the last back to the first counts too.
+        if let Some(&first) = angles.first() {
+            angles.push(first + 2.0 * PI);
+        }
+        let (a, h) = (smallest(&angles), smallest(&grid.heights_m));
+        if !(a.is_finite() && h.is_finite()) {
+            return d;
+        }
+        InterpConfig {
+            gamma: (a / h).powi(2),
+            h_a: a.sqrt() * 1.0001,
+            ..d
+        }
+    }
+
     /// Refuses a weight or kernel range that is not finite and > 0: a NaN range or weight makes
     /// every query "outside the LUT's support" (or a NaN similarity), far from the setting that
     /// caused it.
@@ -592,6 +621,34 @@ mod tests {
         let half = (grid.angles_deg[1] + grid.angles_deg[2]) / 2.0;
         let out = p.predict_local(&nb, height, half.to_radians()).unwrap();
         assert!((out.radii[0] - 0.09).abs() < 1e-12, "{}", out.radii[0]);
+    }
+
+    #[test]
+    fn the_kernel_fitted_to_the_chapters_grid_is_the_default_and_follows_another_grid() {
+        let d = InterpConfig::default();
+        let fit = InterpConfig::for_grid(&ActionGrid::default());
+        assert!((fit.gamma - d.gamma).abs() < 1e-9 * d.gamma);
+        assert!((fit.h_a - d.h_a).abs() < 1e-12);
+        // 3 mm and 60 degree steps: an on-grid action's neighbours at the kernel's edge, one
+        // between two at the middle of both.
+        let grid = ActionGrid {
+            heights_m: vec![0.008, 0.011, 0.014],
+            angles_deg: (0..6).map(|i| 60.0 * i as f64).collect(),
+        };
+        let fit = InterpConfig::for_grid(&grid);
+        let step = 60f64.to_radians();
+        assert!((fit.gamma - (step / 0.003).powi(2)).abs() < 1e-6 * fit.gamma);
+        let next_angle = sim_a((0.011, 0.0), (0.011, step), fit.gamma);
+        let next_height = sim_a((0.011, 0.0), (0.014, 0.0), fit.gamma);
+        for s in [next_angle, next_height] {
+            assert!(
+                wendland(s, fit.h_a) < ACTION_WEIGHT_FLOOR,
+                "{s} vs {}",
+                fit.h_a
+            );
+        }
+        let between = sim_a((0.011, 0.0), (0.011, 0.5 * step), fit.gamma);
+        assert!(wendland(between, fit.h_a) > 0.01);
     }
 
     #[test]

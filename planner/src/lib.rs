@@ -75,14 +75,31 @@ impl PlannerConfig {
             path: path.to_path_buf(),
             error,
         })?;
-        toml::from_str(&text).map_err(|e: toml::de::Error| ConfigFileError::Parse {
-            path: path.to_path_buf(),
-            line: e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
-                .unwrap_or(0),
-            message: one_line(e.message()),
-        })
+        let mut config: PlannerConfig =
+            toml::from_str(&text).map_err(|e: toml::de::Error| ConfigFileError::Parse {
+                path: path.to_path_buf(),
+                line: e
+                    .span()
+                    .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+                    .unwrap_or(0),
+                message: one_line(e.message()),
+            })?;
+        // The action kernel's gamma and range follow the grid when the file sets a grid but
+        // not them: their defaults are the chapter's 45 degree and 2 mm steps, and on another
+        // grid they would blend actions that are not neighbours, or none.
+        let table: toml::Table = toml::from_str(&text).unwrap_or_default();
+        let interp = table.get("interp").and_then(|v| v.as_table());
+        let set = |key: &str| interp.is_some_and(|t| t.contains_key(key));
+        if table.contains_key("grid") {
+            let fit = InterpConfig::for_grid(&config.grid);
+            if !set("gamma") {
+                config.interp.gamma = fit.gamma;
+            }
+            if !set("h_a") {
+                config.interp.h_a = fit.h_a;
+            }
+        }
+        Ok(config)
     }
 
     /// Refuses values no part of the planner can use. The file only checks types, and a NaN or
@@ -327,7 +344,7 @@ impl Planner {
 
 #[cfg(test)]
 mod tests {
-    use super::{ConfigFileError, PlannerConfig};
+    use super::{ConfigFileError, InterpConfig, PlannerConfig};
 
     #[test]
     fn a_settings_file_is_loaded_over_the_defaults_and_a_bad_one_is_refused_by_name() {
@@ -444,6 +461,27 @@ mod tests {
                 .to_string();
             assert!(e.contains(typo), "{e}");
         }
+    }
+
+    #[test]
+    fn a_settings_file_with_another_grid_gets_the_action_kernel_of_that_grid_unless_it_sets_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = |name: &str, text: &str| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            PlannerConfig::load(&p).unwrap()
+        };
+        let grid = "[grid]\nheights_m = [0.008, 0.011, 0.014]\nangles_deg = [0.0, 60.0, 120.0, 180.0, 240.0, 300.0]\n";
+        let c = file("grid.toml", grid);
+        let fit = crate::interp::InterpConfig::for_grid(&c.grid);
+        assert_eq!((c.interp.gamma, c.interp.h_a), (fit.gamma, fit.h_a));
+        assert_ne!(c.interp.gamma, InterpConfig::default().gamma);
+        // What the file sets stays as set.
+        let c = file("both.toml", &format!("{grid}[interp]\ngamma = 50.0\n"));
+        assert_eq!((c.interp.gamma, c.interp.h_a), (50.0, fit.h_a));
+        // Without a grid, the defaults.
+        let c = file("none.toml", "[search]\nbeam_width = 4\n");
+        assert_eq!(c.interp, InterpConfig::default());
     }
 
     #[test]
