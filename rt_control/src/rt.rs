@@ -389,8 +389,30 @@ mod tests {
         vec.iter().filter(|&&b| b & 1 == 1).count()
     }
 
+    /// Set in the child process the locking test runs in.
+    const LOCK_CHILD: &str = "RT_CONTROL_LOCK_TEST_CHILD";
+
     #[test]
     fn memory_mapped_after_locking_is_locked_as_touched_not_populated_at_once() {
+        // mlockall holds for the whole process and is never undone: run in a child (this test
+        // binary again, this test only) so that the other tests of the binary run unlocked.
+        if std::env::var_os(LOCK_CHILD).is_none() {
+            let out = std::process::Command::new(std::env::current_exe().unwrap())
+                .args([
+                    "--exact",
+                    "rt::tests::memory_mapped_after_locking_is_locked_as_touched_not_populated_at_once",
+                    "--nocapture",
+                    "--test-threads=1",
+                ])
+                .env(LOCK_CHILD, "1")
+                .output()
+                .unwrap();
+            let text = String::from_utf8_lossy(&out.stdout).into_owned()
+                + &String::from_utf8_lossy(&out.stderr);
+            assert!(out.status.success(), "the locking test failed:\n{text}");
+            assert!(text.contains("1 passed"), "the child ran no test:\n{text}");
+            return;
+        }
         // Where mlockall is refused (no CAP_IPC_LOCK, small RLIMIT_MEMLOCK) there is nothing
         // to check: the loop then runs unlocked and says so.
         if lock_memory().is_err() {
