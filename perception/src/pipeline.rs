@@ -2165,7 +2165,7 @@ mod tests {
         truth: &DoughShape,
     ) -> (Result<Observation, PerceptionError>, usize) {
         use hw_config::plate::{CameraConfig, PlateConfig};
-        use sim_camera::{render, Camera, Dough, RenderOptions, Scene};
+        use sim_camera::{Camera, Dough, RenderOptions, Scene};
         let mut drawn = PlateConfig::default();
         for (id, d) in moved {
             let m = drawn.markers.iter_mut().find(|m| m.id == *id).unwrap();
@@ -2176,15 +2176,10 @@ mod tests {
             .unwrap()
             .with_dough(Dough::Slab(truth.clone()));
         let (w, h) = (cam.width, cam.height);
-        let (mut rgb, mut depth) = (vec![0u8; w * h * 3], vec![0u16; w * h]);
-        render(
-            &scene,
-            &cam,
-            &RenderOptions::default(),
-            &mut rgb,
-            Some(&mut depth),
-        )
-        .unwrap();
+        let sim_camera::RgbdImage {
+            rgb,
+            depth_mm: depth,
+        } = sim_camera::render_owned(&scene, &cam, &RenderOptions::default()).unwrap();
         let mut p = Perception::new(PerceptionConfig::default()).unwrap();
         let r = p.process(&FrameView {
             width: w,

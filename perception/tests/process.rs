@@ -188,15 +188,10 @@ fn a_frame_of_another_schema_version_or_larger_than_the_payload_is_a_bad_frame_a
     let scene = Scene::new(PlateConfig::default())
         .unwrap()
         .with_dough(Dough::Slab(truth));
-    let (mut rgb, mut depth) = (vec![0u8; w * h * 3], vec![0u16; w * h]);
-    render(
-        &scene,
-        &cam,
-        &RenderOptions::default(),
-        &mut rgb,
-        Some(&mut depth),
-    )
-    .unwrap();
+    let sim_camera::RgbdImage {
+        rgb,
+        depth_mm: depth,
+    } = sim_camera::render_owned(&scene, &cam, &RenderOptions::default()).unwrap();
     let good = |f: &mut RgbdFrame| {
         f.width = w as u32;
         f.height = h as u32;

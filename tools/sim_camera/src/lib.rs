@@ -375,6 +375,31 @@ struct Hit {
     normal: Vector3<f64>,
 }
 
+/// A rendered RGB-D image in buffers of its own.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbdImage {
+    /// Row-major RGB, `width * height * 3` bytes.
+    pub rgb: Vec<u8>,
+    /// Depth along the optical axis, millimetres (0 = no surface), `width * height`.
+    pub depth_mm: Vec<u16>,
+}
+
+/// [`render`] into new buffers of the camera's size (tests, tools; the simulated camera
+/// renders into loaned shared memory instead).
+pub fn render_owned(
+    scene: &Scene,
+    camera: &Camera,
+    opts: &RenderOptions,
+) -> Result<RgbdImage, RenderError> {
+    let n = camera.width * camera.height;
+    let mut img = RgbdImage {
+        rgb: vec![0; n * 3],
+        depth_mm: vec![0; n],
+    };
+    render(scene, camera, opts, &mut img.rgb, Some(&mut img.depth_mm))?;
+    Ok(img)
+}
+
 /// Renders `scene` through `camera` into `rgb` (row-major RGB, `width * height * 3` bytes) and,
 /// when given, `depth_mm` (depth along the optical axis in millimetres, 0 = no surface).
 pub fn render(

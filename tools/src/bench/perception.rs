@@ -26,7 +26,7 @@ use hw_config::plate::{CameraConfig, DoughConfig, PlateConfig};
 use opencv::prelude::*;
 use perception::pipeline::PlateSearch;
 use perception::{ChannelOrder, FrameView, Observation, Perception, PerceptionConfig};
-use sim_camera::{render, Camera, Dough, Lighting, RenderOptions, Scene};
+use sim_camera::{Camera, Dough, Lighting, RenderOptions, Scene};
 
 use crate::bench::stats::{summarize, Summary};
 
@@ -115,15 +115,17 @@ fn frame(k: usize, n: usize) -> anyhow::Result<Frame> {
         gradient: [0.3 * s, -0.2 * c],
         ..base
     };
-    let (w, h) = (cam.width, cam.height);
-    let (mut rgb, mut depth) = (vec![0u8; w * h * 3], vec![0u16; w * h]);
     let opts = RenderOptions {
         seed: 1 + k as u64,
         ..RenderOptions::default()
     };
-    render(&scene, &cam, &opts, &mut rgb, Some(&mut depth))
+    let img = sim_camera::render_owned(&scene, &cam, &opts)
         .with_context(|| format!("rendering frame {k}"))?;
-    Ok(Frame { rgb, depth, cam })
+    Ok(Frame {
+        rgb: img.rgb,
+        depth: img.depth_mm,
+        cam,
+    })
 }
 
 /// The stream of `n` frames (see `frame`: the head camera swaying), rendered on both cores

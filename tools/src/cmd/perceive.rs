@@ -157,7 +157,7 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
 mod tests {
     use super::*;
     use hw_config::dough::DoughShape;
-    use sim_camera::{render, Camera, Dough, RenderOptions, Scene};
+    use sim_camera::{Camera, Dough, RenderOptions, Scene};
     use std::path::PathBuf;
 
     fn dir(name: &str) -> PathBuf {
@@ -174,15 +174,10 @@ mod tests {
         scene.doughs.extend(dough);
         scene.depth_noise = 0.0005;
         let (w, h) = (cam.width, cam.height);
-        let (mut rgb, mut depth) = (vec![0u8; w * h * 3], vec![0u16; w * h]);
-        render(
-            &scene,
-            &cam,
-            &RenderOptions::default(),
-            &mut rgb,
-            Some(&mut depth),
-        )
-        .unwrap();
+        let sim_camera::RgbdImage {
+            rgb,
+            depth_mm: depth,
+        } = sim_camera::render_owned(&scene, &cam, &RenderOptions::default()).unwrap();
         sim_camera::write_rgb_png(&d.join("image.png"), w, h, &rgb).unwrap();
         sim_camera::write_depth_png(&d.join("depth.png"), w, h, &depth).unwrap();
         cam
