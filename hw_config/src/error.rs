@@ -58,3 +58,16 @@ pub enum ConfigError {
 pub(crate) fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
+
+/// A TOML parse error of `text` (from `origin`) as [`ConfigError::Toml`]: the line of its span
+/// and the parser's message on one line.
+pub(crate) fn toml_error(origin: &str, text: &str, e: &toml::de::Error) -> ConfigError {
+    ConfigError::Toml {
+        origin: origin.to_string(),
+        line: e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+            .unwrap_or(0),
+        message: one_line(e.message()),
+    }
+}

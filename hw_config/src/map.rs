@@ -37,7 +37,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{one_line, ConfigError};
+use crate::error::{toml_error, ConfigError};
 use crate::plate::{CameraConfig, DoughConfig, PlateConfig};
 
 /// The embedded default map.
@@ -451,17 +451,8 @@ impl HardwareMap {
     }
 
     fn parse(text: &str, origin: &str, dir: Option<PathBuf>) -> Result<Self, ConfigError> {
-        let mut map: HardwareMap = toml::from_str(text).map_err(|e: toml::de::Error| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
-                .unwrap_or(0);
-            ConfigError::Toml {
-                origin: origin.to_string(),
-                line,
-                message: one_line(e.message()),
-            }
-        })?;
+        let mut map: HardwareMap =
+            toml::from_str(text).map_err(|e: toml::de::Error| toml_error(origin, text, &e))?;
         map.source = Source {
             origin: origin.to_string(),
             text: Some(text.to_string()),

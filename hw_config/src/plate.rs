@@ -176,19 +176,14 @@ impl PlateConfig {
     /// `hw_config/config/plate.toml`). Every error is one line naming the file, the line and the
     /// key.
     pub fn load(path: &std::path::Path) -> Result<Self, crate::error::ConfigError> {
-        use crate::error::{one_line, ConfigError};
+        use crate::error::{toml_error, ConfigError};
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             path: path.to_path_buf(),
             source,
         })?;
         let origin = path.display().to_string();
-        let line_of = |offset: usize| text[..offset.min(text.len())].matches('\n').count() + 1;
         let plate: PlateConfig =
-            toml::from_str(&text).map_err(|e: toml::de::Error| ConfigError::Toml {
-                origin: origin.clone(),
-                line: e.span().map(|s| line_of(s.start)).unwrap_or(0),
-                message: one_line(e.message()),
-            })?;
+            toml::from_str(&text).map_err(|e: toml::de::Error| toml_error(&origin, &text, &e))?;
         let problems = plate.problems();
         if let Some((table, key, message)) = problems.first() {
             // The first line that sets the key, else none (a key left out cannot be: every field

@@ -176,6 +176,52 @@ pub struct DoughState {
     pub fragments: u64,
 }
 
+/// The shape of a [`DoughState`]: what a dough looks like in D, whoever describes it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeenShape<'a> {
+    /// Centroid in D, metres.
+    pub center: [f64; 2],
+    /// Angle of the longest ray, rad.
+    pub theta: f64,
+    /// The radii, longest first (at most [`MAX_RADII`]).
+    pub radii: &'a [f64],
+    /// Thickness, metres.
+    pub thickness: f64,
+    /// Area, m^2.
+    pub area: f64,
+}
+
+impl DoughState {
+    /// A valid state of `shape` from the frame taken at `frame_ns`, as perception publishes a
+    /// dough seen cleanly (four markers, no reprojection error, convex, no fragment), stamped
+    /// now: what stand-ins for perception (the planner's tests, the tests crate's worlds) send.
+    /// Radii beyond [`MAX_RADII`] are cut.
+    pub fn seen(shape: SeenShape<'_>, frame_ns: u64, seq: u64) -> DoughState {
+        let n = shape.radii.len().min(MAX_RADII);
+        let mut radii = [0.0; MAX_RADII];
+        radii[..n].copy_from_slice(&shape.radii[..n]);
+        DoughState {
+            version: SCHEMA_VERSION,
+            status: PerceptionStatus::Ok.code(),
+            seq,
+            frame_timestamp_ns: frame_ns,
+            timestamp_ns: monotonic_ns(),
+            n_radii: n as u32,
+            markers_used: 4,
+            radii,
+            center: shape.center,
+            theta: shape.theta,
+            thickness: shape.thickness,
+            area: shape.area,
+            reprojection_error_px: 0.0,
+            mask_area_px: 0.0,
+            convexity: 1.0,
+            fragment_area: 0.0,
+            fragments: 0,
+        }
+    }
+}
+
 /// One 1 kHz reference sample of the rolling pin.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
 #[type_name("rodyman::PinSample")]

@@ -281,10 +281,15 @@ mod tests {
 
     /// Rasterises `s` onto the top view as a 0/255 mask (pixel centre inside).
     fn raster(s: &DoughShape, v: &TopView) -> Vec<u8> {
+        raster_where(v, |p| s.contains(p))
+    }
+
+    /// The mask of the top-view pixels whose centre (in D) is `inside`.
+    fn raster_where(v: &TopView, inside: impl Fn([f64; 2]) -> bool) -> Vec<u8> {
         let mut out = vec![0u8; v.nx * v.ny];
         for j in 0..v.ny {
             for i in 0..v.nx {
-                if s.contains(v.to_plate(i as f64, j as f64)) {
+                if inside(v.to_plate(i as f64, j as f64)) {
                     out[j * v.nx + i] = 255;
                 }
             }
@@ -429,14 +434,7 @@ mod tests {
             let d = [p[0] - p0[0], p[1] - p0[1]];
             d[0].hypot(d[1]) <= r_of(d[1].atan2(d[0]))
         };
-        let mut data = vec![0u8; v.nx * v.ny];
-        for j in 0..v.ny {
-            for i in 0..v.nx {
-                if inside(v.to_plate(i as f64, j as f64)) {
-                    data[j * v.nx + i] = 255;
-                }
-            }
-        }
+        let data = raster_where(&v, inside);
         let mask = MaskView {
             data: &data,
             width: v.nx,

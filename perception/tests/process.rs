@@ -25,6 +25,21 @@ impl Drop for KillOnDrop {
     }
 }
 
+/// The test's node `name` with the frame publisher and the state subscriber under `prefix`.
+fn test_ports(
+    name: &str,
+    prefix: &str,
+) -> (
+    ports::IpcNode,
+    ports::Publisher<RgbdFrame>,
+    ports::Subscriber<DoughState>,
+) {
+    let node = ports::open_node(name).unwrap();
+    let frames = ports::publisher(&node, &format!("{prefix}{}", service::RGBD_FRAME)).unwrap();
+    let states = ports::subscriber(&node, &format!("{prefix}{}", service::DOUGH_STATE)).unwrap();
+    (node, frames, states)
+}
+
 /// Starts `perception` on the iceoryx2 source under `prefix`, stopping after `max_frames`.
 fn spawn_perception(prefix: &str, max_frames: u64) -> KillOnDrop {
     spawn_perception_with(prefix, max_frames, &[])
@@ -54,12 +69,7 @@ fn spawn_perception_with(prefix: &str, max_frames: u64, extra: &[&str]) -> KillO
 fn rgbd_frames_in_give_dough_states_out_with_their_timestamps_and_status() {
     let prefix = format!("test/perception_process/{}/", std::process::id());
     let mut child = spawn_perception(&prefix, 2);
-    let node = ports::open_node("perception_process_test").unwrap();
-    let frames =
-        ports::publisher::<RgbdFrame>(&node, &format!("{prefix}{}", service::RGBD_FRAME)).unwrap();
-    let states =
-        ports::subscriber::<DoughState>(&node, &format!("{prefix}{}", service::DOUGH_STATE))
-            .unwrap();
+    let (_node, frames, states) = test_ports("perception_process_test", &prefix);
     let cam = Camera::from_config(&CameraConfig::default()).unwrap();
     let truth = DoughShape::disk([0.02, -0.01], 0.09, 36, 0.01);
     let with_dough = Scene::new(PlateConfig::default())
@@ -68,40 +78,31 @@ fn rgbd_frames_in_give_dough_states_out_with_their_timestamps_and_status() {
     let empty = Scene::new(PlateConfig::default()).unwrap();
     let mut got = Vec::new();
     for (i, scene) in [&with_dough, &empty].into_iter().enumerate() {
-        let ts = 1_000 + i as u64;
-        let deadline = Instant::now() + Duration::from_secs(60);
-        // The process may connect after the first send (no frame history): resend until answered.
-        'frame: loop {
-            assert!(Instant::now() < deadline, "no DoughState for frame {i}");
-            let mut s = ports::loan_default(&frames).unwrap();
-            let f = s.payload_mut();
-            let (w, h) = (cam.width, cam.height);
-            f.width = w as u32;
-            f.height = h as u32;
-            f.has_depth = 1;
-            f.seq = i as u64;
-            f.timestamp_ns = ts;
-            f.intrinsics = cam.intrinsics;
-            render(
-                scene,
-                &cam,
-                &RenderOptions::default(),
-                &mut f.rgb[..w * h * 3],
-                Some(&mut f.depth_mm[..w * h]),
-            )
-            .unwrap();
-            s.send().unwrap();
-            let wait = Instant::now() + Duration::from_secs(3);
-            while Instant::now() < wait {
-                while let Some(st) = states.receive().unwrap() {
-                    if st.frame_timestamp_ns == ts {
-                        got.push(*st);
-                        break 'frame;
-                    }
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
-        }
+        // The process may connect after the first send (no frame history): resent until
+        // answered.
+        got.push(answer(
+            &mut child,
+            &frames,
+            &states,
+            1_000 + i as u64,
+            true,
+            |f| {
+                let (w, h) = (cam.width, cam.height);
+                f.width = w as u32;
+                f.height = h as u32;
+                f.has_depth = 1;
+                f.seq = i as u64;
+                f.intrinsics = cam.intrinsics;
+                render(
+                    scene,
+                    &cam,
+                    &RenderOptions::default(),
+                    &mut f.rgb[..w * h * 3],
+                    Some(&mut f.depth_mm[..w * h]),
+                )
+                .unwrap();
+            },
+        ));
     }
     let status = child.0.wait().unwrap();
     assert!(status.success(), "perception exited with {status}");
@@ -173,12 +174,7 @@ fn a_frame_of_another_schema_version_or_larger_than_the_payload_is_a_bad_frame_a
 ) {
     let prefix = format!("test/perception_process_bad/{}/", std::process::id());
     let mut child = spawn_perception(&prefix, 4);
-    let node = ports::open_node("perception_process_bad_test").unwrap();
-    let frames =
-        ports::publisher::<RgbdFrame>(&node, &format!("{prefix}{}", service::RGBD_FRAME)).unwrap();
-    let states =
-        ports::subscriber::<DoughState>(&node, &format!("{prefix}{}", service::DOUGH_STATE))
-            .unwrap();
+    let (_node, frames, states) = test_ports("perception_process_bad_test", &prefix);
     let cam = Camera::from_config(&CameraConfig::default()).unwrap();
     let (w, h) = (cam.width, cam.height);
     // Every frame carries the same good image of a dough, so that only its header can make it a
@@ -246,12 +242,7 @@ fn with_a_map_the_plate_and_the_radius_count_are_the_maps() {
     std::fs::write(&map_path, map.to_toml_string()).unwrap();
     let prefix = format!("test/perception_process_map/{}/", std::process::id());
     let mut child = spawn_perception_with(&prefix, 1, &["--map", map_path.to_str().unwrap()]);
-    let node = ports::open_node("perception_process_map_test").unwrap();
-    let frames =
-        ports::publisher::<RgbdFrame>(&node, &format!("{prefix}{}", service::RGBD_FRAME)).unwrap();
-    let states =
-        ports::subscriber::<DoughState>(&node, &format!("{prefix}{}", service::DOUGH_STATE))
-            .unwrap();
+    let (_node, frames, states) = test_ports("perception_process_map_test", &prefix);
     let cam = Camera::from_config(&CameraConfig::default()).unwrap();
     let (w, h) = (cam.width, cam.height);
     let scene = Scene::new(PlateConfig::default())

@@ -965,7 +965,6 @@ mod tests {
     use super::*;
     use crate::state::Action;
     use hw_config::dough::DoughShape;
-    use ipc_schema::MAX_RADII;
     use std::sync::mpsc;
 
     fn robot_state(path_id: u64, index: u64, pin: [f64; 3]) -> RobotState {
@@ -1387,27 +1386,17 @@ mod tests {
     }
 
     fn dough_state(y: &DoughShape) -> DoughState {
-        let mut radii = [0.0; MAX_RADII];
-        radii[..y.radii.len()].copy_from_slice(&y.radii);
-        DoughState {
-            version: ipc_schema::SCHEMA_VERSION,
-            status: 0,
-            seq: 1,
-            frame_timestamp_ns: 1,
-            timestamp_ns: 1,
-            n_radii: y.radii.len() as u32,
-            markers_used: 4,
-            radii,
-            center: y.center,
-            theta: y.theta,
-            thickness: y.thickness,
-            area: y.area(),
-            reprojection_error_px: 0.0,
-            mask_area_px: 0.0,
-            convexity: 1.0,
-            fragment_area: 0.0,
-            fragments: 0,
-        }
+        DoughState::seen(
+            ipc_schema::SeenShape {
+                center: y.center,
+                theta: y.theta,
+                radii: &y.radii,
+                thickness: y.thickness,
+                area: y.area(),
+            },
+            1,
+            1,
+        )
     }
 
     #[test]

@@ -3,21 +3,27 @@
 //! refused with one line naming the option or the file and line and a non-zero exit, before the
 //! LUT is read or a port is opened (the LUT here does not exist).
 
-use std::process::Command;
+use std::process::{Command, Output};
+
+/// The planner binary with `--lut` a file that does not exist and `--target circle:0.18`,
+/// then `extra`: what it refuses is refused before the LUT is read.
+fn planner(extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_planner"))
+        .args([
+            "--lut",
+            "/nonexistent/planner_cli_test.lut",
+            "--target",
+            "circle:0.18",
+        ])
+        .args(extra)
+        .output()
+        .unwrap()
+}
 
 #[test]
 fn a_timeout_that_is_not_a_positive_finite_duration_is_refused_in_one_line() {
     for bad in ["nan", "inf", "-1", "0", "1e300"] {
-        let out = Command::new(env!("CARGO_BIN_EXE_planner"))
-            .args([
-                "--lut",
-                "/nonexistent/planner_cli_test.lut",
-                "--target",
-                "circle:0.18",
-                &format!("--timeout-s={bad}"),
-            ])
-            .output()
-            .unwrap();
+        let out = planner(&[&format!("--timeout-s={bad}")]);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "--timeout-s={bad}: {stderr}");
         assert_eq!(stderr.lines().count(), 1, "--timeout-s={bad}: {stderr}");
@@ -36,17 +42,7 @@ fn a_malformed_settings_file_is_refused_in_one_line_naming_the_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("bad.toml");
     std::fs::write(&cfg, "[search]\nbeam_width = 3\nmax_actions = \"twelve\"\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_planner"))
-        .args([
-            "--lut",
-            "/nonexistent/planner_cli_test.lut",
-            "--target",
-            "circle:0.18",
-            "--config",
-            cfg.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = planner(&["--config", cfg.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
@@ -60,17 +56,7 @@ fn a_malformed_settings_file_is_refused_in_one_line_naming_the_file_and_line() {
 
 #[test]
 fn an_unknown_search_is_refused_in_one_line_with_exit_code_1() {
-    let out = Command::new(env!("CARGO_BIN_EXE_planner"))
-        .args([
-            "--lut",
-            "/nonexistent/planner_cli_test.lut",
-            "--target",
-            "circle:0.18",
-            "--search",
-            "astar",
-        ])
-        .output()
-        .unwrap();
+    let out = planner(&["--search", "astar"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert_eq!(

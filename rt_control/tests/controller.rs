@@ -64,16 +64,7 @@ fn inject(c: &mut Controller<EmulatedRig>, j: usize, fault: InjectedFault) {
 }
 
 fn pin_now(c: &Controller<EmulatedRig>) -> Isometry3<f64> {
-    let p = c.robot_state().pin_measured;
-    Isometry3::from_parts(
-        nalgebra::Translation3::from(Vector3::from(p.position)),
-        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            p.orientation_xyzw[3],
-            p.orientation_xyzw[0],
-            p.orientation_xyzw[1],
-            p.orientation_xyzw[2],
-        )),
-    )
+    pose_iso(&c.robot_state().pin_measured)
 }
 
 /// Feeds chunks as the planner would, keeping about 500 samples ahead of consumption; the

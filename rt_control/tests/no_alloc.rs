@@ -104,18 +104,7 @@ fn ten_thousand_cycles_of_the_loop_thread_and_its_safety_path_allocate_nothing()
         assert!(c.cycle() < 5000, "drives did not come up");
     }
     // A long path (a back-and-forth pass, 12 s), built before counting.
-    let start = {
-        let p = c.robot_state().pin_measured;
-        nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::from(Vector3::from(p.position)),
-            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                p.orientation_xyzw[3],
-                p.orientation_xyzw[0],
-                p.orientation_xyzw[1],
-                p.orientation_xyzw[2],
-            )),
-        )
-    };
+    let start = pose_iso(&c.robot_state().pin_measured);
     let chunks = line_path(1, &start, Vector3::new(0.004, 0.002, 0.0), 11_500, 500);
     let mut next = 0;
     // The planner keeps about 500 samples ahead, one chunk per cycle at most.

@@ -210,16 +210,7 @@ fn a_tool_path_chunk_of_another_schema_version_is_counted_as_bad_and_not_buffere
         c.update((c.cycle() + 1) * PERIOD_NS, PERIOD_NS);
     }
     assert_eq!(c.mode(), RtMode::Holding, "{:?}", c.fault());
-    let p = c.robot_state().pin_measured;
-    let start = nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::from(Vector3::from(p.position)),
-        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            p.orientation_xyzw[3],
-            p.orientation_xyzw[0],
-            p.orientation_xyzw[1],
-            p.orientation_xyzw[2],
-        )),
-    );
+    let start = pose_iso(&c.robot_state().pin_measured);
     let chunks = line_path(11, &start, Vector3::zeros(), 0, 250);
     let mut foreign = chunks[0].clone();
     foreign.version = SCHEMA_VERSION + 1;

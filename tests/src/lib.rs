@@ -124,7 +124,7 @@ pub mod planner_world {
 
     use hw_config::dough::DoughShape;
     use ipc_schema::ports;
-    use ipc_schema::{service, DoughState, PlanStatus, RobotState, ToolPath, MAX_RADII};
+    use ipc_schema::{service, DoughState, PlanStatus, RobotState, ToolPath};
     use planner::lut::ActionGrid;
     use planner::process::{run, Outcome, ProcessOptions};
     use planner::state::{extend, local_angle};
@@ -157,6 +157,21 @@ pub mod planner_world {
     /// have one publisher each).
     pub fn service_prefix(test: &str) -> String {
         format!("test/{test}/{}/", std::process::id())
+    }
+
+    /// The planner on a thread (as [`spawn`]) and the world's ports on its services, node
+    /// `world_name`.
+    pub fn spawn_with_world(
+        opts: ProcessOptions,
+        world_name: &str,
+    ) -> (
+        Arc<AtomicBool>,
+        JoinHandle<anyhow::Result<Outcome>>,
+        WorldPorts,
+    ) {
+        let prefix = opts.service_prefix.clone();
+        let (finished, planner) = spawn(opts);
+        (finished, planner, WorldPorts::open(world_name, &prefix))
     }
 
     /// Runs the planner process loop on a thread; the flag turns true when it returns.
@@ -235,15 +250,14 @@ pub mod planner_world {
         mut deform: impl FnMut(&DoughShape, &PlanStatus) -> DoughShape,
     ) -> WorldRun {
         let world_name = format!("{}_world", opts.node_name);
-        let prefix = opts.service_prefix.clone();
-        let (finished, planner) = spawn(opts);
+        let (finished, planner, world) = spawn_with_world(opts, &world_name);
         let WorldPorts {
             node: _node,
             dough_pub,
             robot_pub,
             path_sub,
             status_sub,
-        } = WorldPorts::open(&world_name, &prefix);
+        } = world;
 
         let mut seq = 0u64;
         let (mut path_id, mut path_len, mut received, mut consumed) = (0u64, 0u64, 0u64, 0u64);
@@ -349,27 +363,17 @@ pub mod planner_world {
 
     /// A valid DoughState of `y` from a frame taken at `frame_ns` (4 markers, convexity 1).
     pub fn dough_state(y: &DoughShape, frame_ns: u64, seq: u64) -> DoughState {
-        let mut radii = [0.0; MAX_RADII];
-        radii[..y.radii.len()].copy_from_slice(&y.radii);
-        DoughState {
-            version: ipc_schema::SCHEMA_VERSION,
-            status: 0,
+        DoughState::seen(
+            ipc_schema::SeenShape {
+                center: y.center,
+                theta: y.theta,
+                radii: &y.radii,
+                thickness: y.thickness,
+                area: y.area(),
+            },
+            frame_ns,
             seq,
-            frame_timestamp_ns: frame_ns,
-            timestamp_ns: ipc_schema::monotonic_ns(),
-            n_radii: y.radii.len() as u32,
-            markers_used: 4,
-            radii,
-            center: y.center,
-            theta: y.theta,
-            thickness: y.thickness,
-            area: y.area(),
-            reprojection_error_px: 0.0,
-            mask_area_px: 0.0,
-            convexity: 1.0,
-            fragment_area: 0.0,
-            fragments: 0,
-        }
+        )
     }
 }
 

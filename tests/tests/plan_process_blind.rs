@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use hw_config::dough::DoughShape;
 use ipc_schema::{PerceptionStatus, PlanPhase, PlanStatus};
 use planner::process::ProcessOptions;
-use tests::planner_world::{dough_state, spawn, standin_options, WorldPorts};
+use tests::planner_world::{dough_state, spawn_with_world, standin_options, WorldPorts};
 
 #[test]
 fn a_planner_that_sees_only_failed_frames_waits_then_fails_naming_perceptions_report() {
@@ -23,8 +23,7 @@ fn a_planner_that_sees_only_failed_frames_waits_then_fails_naming_perceptions_re
         node_name: "plan_process_blind_planner".into(),
         ..standin_options(dir.path(), &ball, 100)
     };
-    let prefix = opts.service_prefix.clone();
-    let (finished, planner) = spawn(opts);
+    let (finished, planner, world) = spawn_with_world(opts, "plan_process_blind_world");
     // The world without rt_control: its RobotState publisher stays silent.
     let WorldPorts {
         node,
@@ -32,7 +31,7 @@ fn a_planner_that_sees_only_failed_frames_waits_then_fails_naming_perceptions_re
         path_sub,
         status_sub,
         ..
-    } = WorldPorts::open("plan_process_blind_world", &prefix);
+    } = world;
     // Perception sees two blobs on every frame (a torn-off piece): a valid-looking shape with the
     // failure status, which must not be planned from.
     let mut frame = dough_state(&ball, 0, 0);

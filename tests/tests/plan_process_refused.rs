@@ -11,7 +11,7 @@ use hw_config::map::HardwareMap;
 use ipc_schema::{PlanPhase, PlanStatus};
 use planner::pinpath::PinPathParams;
 use planner::process::{ExecuteError, ProcessOptions, ACK_GRACE};
-use tests::planner_world::{dough_state, robot_state, spawn, WorldPorts};
+use tests::planner_world::{dough_state, robot_state, spawn_with_world, WorldPorts};
 
 #[test]
 fn a_path_rt_control_never_takes_ends_the_run_with_the_reason_and_a_failed_status() {
@@ -34,15 +34,14 @@ fn a_path_rt_control_never_takes_ends_the_run_with_the_reason_and_a_failed_statu
         service_prefix: tests::planner_world::service_prefix("plan_process_refused"),
         log_dir: None,
     };
-    let prefix = opts.service_prefix.clone();
-    let (finished, planner) = spawn(opts);
+    let (finished, planner, world) = spawn_with_world(opts, "planner_refused_path_test_world");
     let WorldPorts {
         node: _node,
         dough_pub,
         robot_pub,
         path_sub,
         status_sub,
-    } = WorldPorts::open("planner_refused_path_test_world", &prefix);
+    } = world;
     let ball = DoughShape::ball(map.dough.volume, map.dough.n_radii);
     let (mut seq, mut chunks, mut executing_since) = (0u64, 0usize, None);
     let mut sent_path = None;

@@ -131,6 +131,14 @@ macro_rules! out {
 
 /// The calibrated hardware map `install.sh` puts in place (ROBOT.md section 7).
 pub const INSTALLED_MAP: &str = "/etc/rodyman/rodyman.toml";
+/// The table `install.sh` puts in place (ROBOT.md: a table generated for this robot goes there).
+pub const INSTALLED_LUT: &str = "/usr/local/share/rodyman/default.lut";
+
+/// Installed file `path` under the inspected `root`, when it is a file.
+pub fn installed(root: &std::path::Path, path: &str) -> Option<std::path::PathBuf> {
+    let p = root.join(path.trim_start_matches('/'));
+    p.is_file().then_some(p)
+}
 
 /// The hardware map of a command that works on the robot itself (`up --hardware`, `can-up`,
 /// `check-system`): `--map` when given, else the installed calibration under `root` when there
@@ -140,10 +148,9 @@ pub fn robot_map(
     explicit: Option<&std::path::Path>,
     root: &std::path::Path,
 ) -> Option<std::path::PathBuf> {
-    let installed = root.join(INSTALLED_MAP.trim_start_matches('/'));
     let chosen = explicit
         .map(std::path::Path::to_path_buf)
-        .or_else(|| installed.is_file().then_some(installed));
+        .or_else(|| installed(root, INSTALLED_MAP));
     match &chosen {
         Some(p) => eprintln!("rodyman {command}: hardware map {}", p.display()),
         None => eprintln!("rodyman {command}: the shipped hardware map (no {INSTALLED_MAP})"),

@@ -193,3 +193,16 @@ impl HandFk {
 pub fn angle_between(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     a.cross(b).norm().atan2(a.dot(b))
 }
+
+/// The pin pose a RobotState reports as measured, as an isometry (base frame).
+pub fn pose_iso(p: &ipc_schema::Pose) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::from(Vector3::from(p.position)),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            p.orientation_xyzw[3],
+            p.orientation_xyzw[0],
+            p.orientation_xyzw[1],
+            p.orientation_xyzw[2],
+        )),
+    )
+}

@@ -43,6 +43,17 @@ pub struct BusSpec {
     pub data_bitrate: Option<u32>,
 }
 
+impl From<&hw_config::map::BusConfig> for BusSpec {
+    fn from(b: &hw_config::map::BusConfig) -> Self {
+        BusSpec {
+            interface: b.interface.clone(),
+            bitrate: b.bitrate,
+            fd: b.fd,
+            data_bitrate: b.data_bitrate,
+        }
+    }
+}
+
 /// The `ip` command lines that bring `bus` up.
 pub fn commands(bus: &BusSpec, vcan: bool, txqueuelen: u32) -> Result<Vec<Vec<String>>> {
     let i = bus.interface.clone();
@@ -54,8 +65,12 @@ pub fn commands(bus: &BusSpec, vcan: bool, txqueuelen: u32) -> Result<Vec<Vec<St
         // vcan carries FD frames with MTU CANFD_MTU and only classical ones with CAN_MTU; it is
         // created with 72, so a classical bus is set to 16 like a real classical controller
         // (`rodyman check-system` expects the MTU of the map's frame format).
-        let mtu = if bus.fd { "72" } else { "16" };
-        out.push(s(&["ip", "link", "set", &i, "mtu", mtu]));
+        let mtu = if bus.fd {
+            super::check_system::CANFD_MTU
+        } else {
+            super::check_system::CAN_MTU
+        };
+        out.push(s(&["ip", "link", "set", &i, "mtu", &mtu.to_string()]));
     } else {
         out.push(s(&["ip", "link", "set", &i, "down"]));
         let mut c = s(&["ip", "link", "set", &i, "type", "can", "bitrate"]);
@@ -97,12 +112,7 @@ pub fn run(args: &[String]) -> Result<()> {
     let map_path = crate::cli::robot_map("can-up", a.map.as_deref(), std::path::Path::new("/"));
     let map = hw_config::map::HardwareMap::load_validated(map_path.as_deref())?;
     for b in &map.buses {
-        let spec = BusSpec {
-            interface: b.interface.clone(),
-            bitrate: b.bitrate,
-            fd: b.fd,
-            data_bitrate: b.data_bitrate,
-        };
+        let spec = BusSpec::from(b);
         for c in commands(&spec, a.vcan, a.txqueuelen)? {
             if a.dry_run {
                 crate::outln!("{}", c.join(" "))?;

@@ -107,18 +107,18 @@ fn create_interfaces(map: &HardwareMap) -> Result<Vec<String>> {
             );
             continue;
         }
-        ip(&["link", "add", "dev", &b.interface, "type", "vcan"])?;
-        created.push(b.interface.clone());
-        // vcan starts at CANFD_MTU; a classical bus is set to CAN_MTU so that the interface
-        // refuses FD frames as the map's controller would (and `check-system` agrees).
-        let mtu = if b.fd {
-            super::check_system::CANFD_MTU
-        } else {
-            super::check_system::CAN_MTU
-        };
-        ip(&["link", "set", "dev", &b.interface, "mtu", &mtu.to_string()])?;
-        ip(&["link", "set", "dev", &b.interface, "txqueuelen", "1000"])?;
-        ip(&["link", "set", "dev", &b.interface, "up"])?;
+        // The `ip` commands of `rodyman can-up --vcan` (the MTU of the bus's frame format, a
+        // long queue, up); the module is loaded already (`native_vcan_available`, or the VM).
+        let spec = super::can_up::BusSpec::from(b);
+        for c in super::can_up::commands(&spec, true, 1000)? {
+            if c[0] == "ip" {
+                let args: Vec<&str> = c[1..].iter().map(String::as_str).collect();
+                ip(&args)?;
+                if c.get(2).map(String::as_str) == Some("add") {
+                    created.push(b.interface.clone());
+                }
+            }
+        }
     }
     Ok(created)
 }

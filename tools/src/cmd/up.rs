@@ -180,7 +180,7 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
         hw_config::map::HardwareMap::load_validated(map_path.as_deref()).context("hardware map")?;
     let lut = match &a.lut {
         Some(l) => l.clone(),
-        None => match installed(&a.root, INSTALLED_LUT) {
+        None => match crate::cli::installed(&a.root, crate::cli::INSTALLED_LUT) {
             Some(l) => l,
             None => crate::demo::default_lut_path()?,
         },
@@ -275,15 +275,6 @@ pub fn plan(a: &Args) -> Result<UpPlan> {
         refused,
         children,
     })
-}
-
-/// The table `install.sh` puts in place (ROBOT.md: a table generated for this robot goes there).
-pub const INSTALLED_LUT: &str = "/usr/local/share/rodyman/default.lut";
-
-/// `path` under the inspected root, when it is a file.
-fn installed(root: &std::path::Path, path: &str) -> Option<PathBuf> {
-    let p = root.join(path.trim_start_matches('/'));
-    p.is_file().then_some(p)
 }
 
 /// The one-line refusal naming every failed check and its fix.

@@ -99,7 +99,7 @@ pub fn parse_target(spec: &str) -> Result<DoughShape> {
 
 /// The shipped LUT: next to the binary when installed, else in the workspace.
 pub fn default_lut_path() -> Result<PathBuf> {
-    let mut candidates = vec![PathBuf::from("/usr/local/share/rodyman/default.lut")];
+    let mut candidates = vec![PathBuf::from(crate::cli::INSTALLED_LUT)];
     candidates.insert(
         0,
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../planner/data/default.lut"),
