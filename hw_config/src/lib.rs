@@ -10,5 +10,6 @@ pub mod kinematics;
 pub mod map;
 pub mod model;
 pub mod plate;
+pub mod reach;
 
 pub use error::ConfigError;

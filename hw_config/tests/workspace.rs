@@ -300,3 +300,71 @@ fn both_hands_reach_every_rolling_pass_over_the_plate_at_8_to_60_mm() {
         failures.join("\n")
     );
 }
+
+/// The planner's reach model (`hw_config::reach`, bimanual IK inside the commanded joint ranges
+/// less a margin) against this file's IK (more iterations, the drive limits alone): on pin poses
+/// over the plate in every grid direction and both senses, whatever the model reaches the
+/// forward kinematics confirm, and whatever this IK cannot reach the model refuses too.
+#[test]
+fn the_planners_reach_model_is_confirmed_by_forward_kinematics_and_never_more_generous() {
+    use hw_config::reach::PinReach;
+    let map = HardwareMap::default_map();
+    let bi = Bimanual::new(&map);
+    let model = PinReach::new(&map, &rodyman_urdf()).unwrap();
+    let (mut both, mut model_only, mut this_only, mut neither) = (0, 0, 0, 0);
+    let mut wrong = Vec::new();
+    for x in [-0.20, -0.10, 0.0, 0.10, 0.20] {
+        for y in [-0.15, 0.0, 0.15] {
+            for z in [0.037, 0.09] {
+                for deg in [0.0_f64, 45.0, 90.0, -45.0, -90.0, 180.0] {
+                    let yaw = deg.to_radians();
+                    let s = model.solve([x, y, z], yaw);
+                    let (tl, tr) = model.hand_targets([x, y, z], yaw);
+                    let (q, _, _) = bi.reach(&map, &tl, &tr);
+                    let (ep, eo) = bi.pose_error(&q, &tl, &tr);
+                    let this = ep <= 1e-3 && eo <= 1e-2;
+                    if s.reached() {
+                        let (ep, eo) = bi.pose_error(&s.q, &tl, &tr);
+                        if ep > 1e-3 || eo > 1e-2 {
+                            wrong.push(format!("({x},{y},{z}) {deg}: model's joints miss by {ep:.4} m {eo:.4} rad"));
+                        }
+                    }
+                    match (s.reached(), this) {
+                        (true, true) => both += 1,
+                        (true, false) => {
+                            model_only += 1;
+                            wrong.push(format!("({x},{y},{z}) {deg}: model reaches what this IK cannot"));
+                        }
+                        (false, true) => {
+                            this_only += 1;
+                            // Refused for the margin: this IK's joints come within it of a
+                            // drive limit (the model keeps LIMIT_MARGIN plus rt_control's 1 %).
+                            let close = (0..16).any(|i| {
+                                let m = hw_config::reach::LIMIT_MARGIN
+                                    + 0.01 * (bi.upper[i] - bi.lower[i])
+                                    + 1e-6;
+                                q[i] < bi.lower[i] + m || q[i] > bi.upper[i] - m
+                            });
+                            if !close {
+                                wrong.push(format!("({x},{y},{z}) {deg}: refused though this IK's joints clear every limit by the margin"));
+                            }
+                        }
+                        (false, false) => neither += 1,
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "{}\n(both {both}, model only {model_only}, this only {this_only}, neither {neither})",
+        wrong.join("\n")
+    );
+    // Both kinds of answer occur. On the shipped map the margin refused 20 of the 134 poses
+    // this IK reaches (both 114, neither 46), all at the edge of the workspace.
+    assert!(both > 0 && neither > 0, "both {both}, neither {neither}");
+    assert!(
+        this_only * 4 <= both,
+        "margin refuses too much: this only {this_only}, both {both}"
+    );
+}

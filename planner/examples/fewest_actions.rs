@@ -95,6 +95,9 @@ fn main() {
     println!("| target | greedy (actions, cost) | beam | fewest possible (exhaustive) | states predicted | s |");
     println!("| --- | --- | --- | --- | ---: | ---: |");
     let (mut beam_fewer, mut greedy_shortest, mut beam_shortest, mut reached_any) = (0, 0, 0, 0);
+    // The robot's reach over the plans: steps whose pin is held in the other sense
+    // (pinpath::other_sense), and grid actions left out as out of reach by their decisions.
+    let (mut other_sense, mut out_of_reach, mut plan_steps) = (0, 0, 0);
     for (t, target) in &targets {
         let planner = Planner::new(lut.clone(), target, &map, config.clone())
             .unwrap_or_else(|e| fail(&format!("{t}: {e}")));
@@ -158,6 +161,13 @@ fn main() {
         if b.reached && (!g.reached || b.steps.len() < g.steps.len()) {
             beam_fewer += 1;
         }
+        for st in g.steps.iter().chain(&b.steps) {
+            plan_steps += 1;
+            other_sense += usize::from(
+                (st.pin_yaw - planner::pinpath::axis_yaw(st.action.angle)).abs() > 1e-9,
+            );
+            out_of_reach += st.table.excluded.unreachable;
+        }
         if let Some(Some(m)) = fewest {
             reached_any += 1;
             greedy_shortest += usize::from(g.reached && g.steps.len() == m);
@@ -175,5 +185,9 @@ fn main() {
         "{} targets; reachable under the model: {reached_any}; beam fewer than greedy (or greedy not reaching): {beam_fewer}; \
          greedy already as short as possible: {greedy_shortest}; beam as short as possible: {beam_shortest}",
         targets.len()
+    );
+    println!(
+        "robot reach over the greedy and beam plans' {plan_steps} steps: {other_sense} with the pin in \
+         its other sense, {out_of_reach} grid actions out of the arms' reach in their decisions"
     );
 }

@@ -22,7 +22,7 @@ use crate::cost::{CostConfig, CostModel};
 use crate::interp::{InterpConfig, Predictor};
 use crate::lut::{ActionGrid, Lut, LutError};
 use crate::monitor::MonitorConfig;
-use crate::search::{ActionLattice, Bounds, Plan, PlanError, Problem, SearchConfig};
+use crate::search::{ActionLattice, Bounds, Plan, PlanError, Problem, RobotReach, SearchConfig};
 
 /// Every tunable of the planner, with the defaults documented on each part.
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -182,6 +182,9 @@ pub enum SetupError {
     /// The target is infeasible.
     #[error(transparent)]
     Plan(#[from] PlanError),
+    /// The robot's reach model cannot be built from the map.
+    #[error(transparent)]
+    Reach(#[from] hw_config::reach::ReachError),
     /// A planner setting out of range, by field. Not its `source`: the message says it, and
     /// `{:#}` (the planner process's error line) would say it twice.
     #[error("planner settings: {0}")]
@@ -234,6 +237,7 @@ impl Planner {
             map.pin_path.pass_margin,
         );
         bounds.check_target(target, map.dough.volume, config.cost.saturation)?;
+        bounds.robot = Some(RobotReach::new(map, bounds.plate_half)?);
         if config.search.sheet_floor {
             // Both lengths were checked finite and >= 0 by `validate` above.
             bounds.min_pass_height =

@@ -11,7 +11,10 @@
 //! runs in the planner and never in rt_control's 1 kHz loop (DESIGN.md section 3).
 //!
 //! Pin frame: x along the pin axis (horizontal, perpendicular to the travel phi), z up as D's.
-//! The axis direction is chosen in (-90, 90] degrees so that the hands never swap sides.
+//! Of the axis's two senses (the same line, the hands swapped) [`axis_yaw`] gives the one within
+//! 90 degrees of the ready pose's yaw, and the caller may take the other ([`other_sense`]) when
+//! the arms cannot reach the first: the planner chooses by its reach model
+//! (`search::Bounds::pass_yaw`, `hw_config::reach`).
 
 use std::f64::consts::PI;
 
@@ -125,15 +128,27 @@ pub struct PinPath {
     pub grip_separation: f64,
 }
 
-/// The pin axis direction for travel `phi`: perpendicular to it, folded into (-pi/2, pi/2].
+/// The pin axis direction for travel `phi`: perpendicular to it, folded into [-pi/2, pi/2], so
+/// that the pin turns at most 90 degrees from the ready pose's yaw (0). For a travel along D's
+/// x (the two ends of that range) the axis points to the right of the travel: toward the robot
+/// for a pass to the robot's right (+x), so the right hand holds the near end there, and away
+/// from it for a pass to the left; the arms reach those and not the swapped grasps (measured
+/// with `hw_config::reach` on the shipped map: the pin along D's y with the left hand near is
+/// out of reach beyond x = 0.04-0.07 m, and its mirror image beyond x = -0.04 to -0.07 m).
 pub fn axis_yaw(phi: f64) -> f64 {
-    let mut a = wrap_angle(phi + PI / 2.0);
+    let a = wrap_angle(phi - PI / 2.0);
     if a > PI / 2.0 {
-        a -= PI;
-    } else if a <= -PI / 2.0 {
-        a += PI;
+        a - PI
+    } else if a < -PI / 2.0 {
+        a + PI
+    } else {
+        a
     }
-    a
+}
+
+/// The other sense of the pin axis `yaw`: the same line with the hands swapped.
+pub fn other_sense(yaw: f64) -> f64 {
+    wrap_angle(yaw + PI)
 }
 
 /// A pin pose in D: midpoint and axis yaw.
@@ -141,8 +156,8 @@ pub type Waypoint = ([f64; 3], f64);
 
 /// The measured pin pose of a RobotState (base frame: position and orientation as x, y, z, w) as a
 /// waypoint in D: where a new path must start when the pin is not at the ready pose (a planner
-/// restarted after the pin stopped mid-action). The yaw is the pin's x axis folded into
-/// (-pi/2, pi/2], the pin being symmetric.
+/// restarted after the pin stopped mid-action). The yaw is that of the pin's x axis, in the
+/// sense the hands hold it.
 pub fn waypoint_in_plate(
     plate_in_base: &nalgebra::Isometry3<f64>,
     position: [f64; 3],
@@ -156,40 +171,18 @@ pub fn waypoint_in_plate(
         orientation_xyzw[2],
     ));
     let axis = plate_in_base.rotation.inverse() * (q * nalgebra::Vector3::x());
-    let mut yaw = axis.y.atan2(axis.x);
-    if yaw > PI / 2.0 {
-        yaw -= PI;
-    } else if yaw <= -PI / 2.0 {
-        yaw += PI;
-    }
-    ([p.x, p.y, p.z], yaw)
+    // Not folded: the sense the hands hold is the one the path must start from (a pin held at
+    // -95 degrees and taken as +85 would be turned the long way round).
+    ([p.x, p.y, p.z], axis.y.atan2(axis.x))
 }
 
-/// Plans the routine of `action` on the dough `y` (in D), starting from `from` (pin midpoint and
-/// axis yaw in D; the ready pose between actions).
-pub fn plan(
-    params: &PinPathParams,
-    y: &DoughShape,
-    action: Action,
-    from: Option<Waypoint>,
-) -> Result<PinPath, PathError> {
-    let lim = |name: &str, v: [f64; 2]| {
-        if v.iter().all(|x| x.is_finite() && *x > 0.0) {
-            Ok(())
-        } else {
-            Err(PathError::BadLimits(format!("{name} {v:?}")))
-        }
-    };
-    lim("max_velocity", params.max_velocity)?;
-    lim("max_acceleration", params.max_acceleration)?;
-    lim("max_jerk", params.max_jerk)?;
-    if !(params.primitive_speed > 0.0 && params.dt > 0.0) {
-        return Err(PathError::BadLimits(format!(
-            "primitive_speed {} and period {} must be > 0",
-            params.primitive_speed, params.dt
-        )));
-    }
-    let yaw = axis_yaw(action.angle);
+/// A move of the routine: its name, phase, end waypoint and whether it is the primitive.
+pub type Move = (&'static str, PathPhase, Waypoint, bool);
+
+/// The routine's moves for `action` on `y` with the pin axis at `yaw` during the pass, each from
+/// the previous one's end, the first from the ready pose: approach above the centre, descend,
+/// primitive, lift, to the final pose, to the ready pose.
+pub fn routine(params: &PinPathParams, y: &DoughShape, action: Action, yaw: f64) -> [Move; 6] {
     let (sn, cs) = action.angle.sin_cos();
     // The primitive starts at the centroid and rolls outward (as the LUT's transitions were
     // simulated, dough_sim::transition): the pin comes down onto the dough's centre.
@@ -198,8 +191,7 @@ pub fn plan(
     let end = [y.center[0] + fwd * cs, y.center[1] + fwd * sn];
     let z_roll = action.height + params.pin_radius;
     let z_above = y.thickness.max(action.height) + params.clearance + params.pin_radius;
-    let ready: Waypoint = (params.ready, 0.0);
-    let moves: [(&'static str, PathPhase, Waypoint, bool); 6] = [
+    [
         (
             "approach",
             PathPhase::Connecting,
@@ -230,8 +222,47 @@ pub fn plan(
             (params.final_pose, 0.0),
             false,
         ),
-        ("to ready pose", PathPhase::Connecting, ready, false),
-    ];
+        (
+            "to ready pose",
+            PathPhase::Connecting,
+            (params.ready, 0.0),
+            false,
+        ),
+    ]
+}
+
+/// Plans the routine of `action` on the dough `y` (in D) with the pin axis at `yaw` during the
+/// pass ([`axis_yaw`] or its [`other_sense`]), starting from `from` (pin midpoint and axis yaw in
+/// D; the ready pose between actions).
+pub fn plan(
+    params: &PinPathParams,
+    y: &DoughShape,
+    action: Action,
+    yaw: f64,
+    from: Option<Waypoint>,
+) -> Result<PinPath, PathError> {
+    let lim = |name: &str, v: [f64; 2]| {
+        if v.iter().all(|x| x.is_finite() && *x > 0.0) {
+            Ok(())
+        } else {
+            Err(PathError::BadLimits(format!("{name} {v:?}")))
+        }
+    };
+    lim("max_velocity", params.max_velocity)?;
+    lim("max_acceleration", params.max_acceleration)?;
+    lim("max_jerk", params.max_jerk)?;
+    if !(params.primitive_speed > 0.0 && params.dt > 0.0) {
+        return Err(PathError::BadLimits(format!(
+            "primitive_speed {} and period {} must be > 0",
+            params.primitive_speed, params.dt
+        )));
+    }
+    if !yaw.is_finite() {
+        return Err(PathError::BadLimits(format!("pin axis yaw {yaw}")));
+    }
+    let moves = routine(params, y, action, yaw);
+    let z_above = moves[0].2 .0[2];
+    let ready: Waypoint = (params.ready, 0.0);
     let mut points = Vec::new();
     let mut at = from.unwrap_or(ready);
     let mut t0 = 0.0;
@@ -450,7 +481,7 @@ mod tests {
             height: 0.012,
             angle: 60f64.to_radians(),
         };
-        let path = plan(&p, &y, a, None).unwrap();
+        let path = plan(&p, &y, a, axis_yaw(a.angle), None).unwrap();
         let pts = &path.points;
         assert_eq!(pts[0].position, p.ready);
         let last = pts.last().unwrap();
@@ -505,16 +536,55 @@ mod tests {
     }
 
     #[test]
-    fn the_pin_axis_is_perpendicular_to_the_travel_and_the_hands_never_swap() {
-        for deg in [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0f64] {
+    fn the_pin_axis_is_perpendicular_to_the_travel_and_turns_at_most_90_degrees() {
+        for deg in [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0, -1.0, 1.0f64] {
             let phi = deg.to_radians();
             let y = axis_yaw(phi);
-            assert!(y > -PI / 2.0 - 1e-12 && y <= PI / 2.0 + 1e-12);
+            assert!(y >= -PI / 2.0 && y <= PI / 2.0, "{deg}: {y}");
             assert!(
                 (y - phi).cos().abs() < 1e-12,
                 "axis not perpendicular at {deg}"
             );
+            let o = other_sense(y);
+            assert!((o - y).abs() > PI - 1e-12 && (o - y).abs() < PI + 1e-12);
         }
+        // Along D's x the axis points to the right of the travel: toward the robot (-y) for a
+        // pass to +x, away from it for a pass to -x.
+        assert!((axis_yaw(0.0) + PI / 2.0).abs() < 1e-12);
+        assert!((axis_yaw(PI) - PI / 2.0).abs() < 1e-12);
+        assert!((axis_yaw(-PI) - PI / 2.0).abs() < 1e-12);
+        // Away from the robot and toward it: the ready pose's yaw.
+        assert!(axis_yaw(PI / 2.0).abs() < 1e-12);
+        assert!(axis_yaw(-PI / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_path_holds_the_yaw_it_is_given_and_a_bad_yaw_is_refused() {
+        let p = params();
+        let a = Action {
+            height: 0.012,
+            angle: 0.0,
+        };
+        for yaw in [axis_yaw(a.angle), other_sense(axis_yaw(a.angle))] {
+            let path = plan(&p, &dough(), a, yaw, None).unwrap();
+            let prim: Vec<&PathPoint> = path
+                .points
+                .iter()
+                .filter(|q| q.phase == PathPhase::Primitive)
+                .collect();
+            assert!(prim.iter().all(|q| (q.yaw - yaw).abs() < 1e-12));
+            // The turn from the ready pose is the straight one, never the long way round.
+            let turned = path
+                .points
+                .iter()
+                .map(|q| q.yaw.abs())
+                .fold(0.0, f64::max);
+            assert!((turned - yaw.abs()).abs() < 1e-9, "{turned} vs {yaw}");
+        }
+        assert!(matches!(
+            plan(&p, &dough(), a, f64::NAN, None),
+            Err(PathError::BadLimits(_))
+        ));
     }
 
     #[test]
@@ -527,6 +597,7 @@ mod tests {
                 height: 0.01,
                 angle: 0.0,
             },
+            -PI / 2.0,
             None,
         )
         .unwrap();
@@ -608,7 +679,7 @@ mod tests {
                 height: 0.01,
                 angle: deg.to_radians(),
             };
-            let path = plan(&p, &dough(), a, None).unwrap();
+            let path = plan(&p, &dough(), a, axis_yaw(a.angle), None).unwrap();
             let [v, acc, jerk] = difference_peaks(&path.points, |q| q.position);
             assert!(v <= p.max_velocity[0] * 1.001, "{deg}: speed {v}");
             assert!(
@@ -645,7 +716,7 @@ mod tests {
             height: 0.012,
             angle: 30f64.to_radians(),
         };
-        let path = plan(&p, &dough(), a, None).unwrap();
+        let path = plan(&p, &dough(), a, axis_yaw(a.angle), None).unwrap();
         let pts = &path.points;
         // The last sample at a waypoint is the move's end, at rest.
         let at = |w: [f64; 3]| {
@@ -662,7 +733,7 @@ mod tests {
             "final pose before the primitive ended"
         );
         assert!(pts[at_final].velocity.iter().all(|v| v.abs() < 1e-9));
-        assert_eq!(pts[at_final].yaw, 0.0);
+        assert!(pts[at_final].yaw.abs() < 1e-12, "{}", pts[at_final].yaw);
         let end = pts.last().unwrap();
         assert!((0..3).all(|k| (end.position[k] - p.ready[k]).abs() < 1e-9));
         assert!(
@@ -691,7 +762,7 @@ mod tests {
             height: 0.012,
             angle: 1.0,
         };
-        let path = plan(&p, &y, a, Some(from)).unwrap();
+        let path = plan(&p, &y, a, axis_yaw(a.angle), Some(from)).unwrap();
         let z_above = y.thickness + p.clearance + p.pin_radius;
         let up_to = path
             .points
@@ -712,8 +783,8 @@ mod tests {
             .unwrap();
         assert!((prim.position[0] - y.center[0]).hypot(prim.position[1] - y.center[1]) < 1e-3);
         // From the ready pose, above the dough already, there is no rise.
-        let ready = plan(&p, &y, a, Some((p.ready, 0.0))).unwrap();
-        let plain = plan(&p, &y, a, None).unwrap();
+        let ready = plan(&p, &y, a, axis_yaw(a.angle), Some((p.ready, 0.0))).unwrap();
+        let plain = plan(&p, &y, a, axis_yaw(a.angle), None).unwrap();
         assert_eq!(ready.points.len(), plain.points.len());
     }
 
@@ -724,21 +795,27 @@ mod tests {
         let map = HardwareMap::default_map();
         let p = PinPathParams::from_map(&map);
         let iso = p.plate_in_base;
-        for deg in [0.0, 30.0, 60.0, 120.0, 150.0, 210.0, 240.0, 300.0, 330.0f64] {
+        for deg in [0.0, 30.0, 60.0, 120.0, 150.0, 180.0, 210.0, 240.0, 300.0, 330.0f64] {
             let a = Action {
                 height: 0.01,
                 angle: deg.to_radians(),
             };
-            let path = plan(&p, &dough(), a, None).unwrap();
+            let path = plan(&p, &dough(), a, axis_yaw(a.angle), None).unwrap();
             for i in (0..path.points.len()).step_by(97) {
                 let (l, r) = path.holding_points(i);
                 let (l, r) = (iso * Point3::from(l), iso * Point3::from(r));
-                // A pin pointing straight ahead (travel across the robot) is at the fold of the
-                // yaw: there the left hand is the nearer one, as the CLIK keeps a reference
-                // whose axis is square to the hands' (dot product zero) as given.
+                // A pin pointing straight ahead (travel across the robot) is at the end of the
+                // yaw range: there the hand on the side of the travel is the nearer one, the
+                // right hand for a pass to the robot's right (+x of D, base -y), the left hand
+                // for one to its left (axis_yaw).
                 let lateral = l.y - r.y;
+                let near_first = if a.angle.cos() > 0.0 {
+                    r.x < l.x
+                } else {
+                    l.x < r.x
+                };
                 assert!(
-                    lateral > 1e-9 || (lateral.abs() <= 1e-9 && l.x < r.x),
+                    lateral > 1e-9 || (lateral.abs() <= 1e-9 && near_first),
                     "{deg} deg, sample {i}: left {l} right {r}"
                 );
                 // And along the pin frame's x of the sample rt_control receives.
@@ -777,14 +854,15 @@ mod tests {
             assert!((back.0[k] - w.0[k]).abs() < 1e-12);
         }
         assert!((back.1 - w.1).abs() < 1e-12);
-        // The axis reversed is the same pin pose.
+        // The axis reversed (the hands swapped) keeps its sense: a path from there must turn
+        // the pin the way the hands hold it.
         let flipped = q * nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, PI);
         let back = waypoint_in_plate(
             &plate,
             [pose.translation.x, pose.translation.y, pose.translation.z],
             [flipped.i, flipped.j, flipped.k, flipped.w],
         );
-        assert!((back.1 - w.1).abs() < 1e-9, "{}", back.1);
+        assert!((back.1 - other_sense(w.1)).abs() < 1e-9, "{}", back.1);
     }
 
     #[test]
@@ -798,6 +876,7 @@ mod tests {
                 height: 0.01,
                 angle: 0.0,
             },
+            -PI / 2.0,
             None,
         )
         .unwrap_err();
@@ -811,6 +890,7 @@ mod tests {
                 height: 0.01,
                 angle: 0.0
             },
+            -PI / 2.0,
             None
         )
         .is_err());

@@ -919,7 +919,19 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         // From where the pin is: after a restart it may have stopped mid-action, far from the
         // ready pose, and a path starting at the ready pose would open with a jump.
         let from = measured_pin(&ports, &map);
-        let path = match pinpath::plan(&params, &y, step.action, from) {
+        // The plan chose the pin's sense on its predicted state; the pass runs on the observed
+        // one, so the sense is chosen again there. When neither is in reach on it (the monitor
+        // let a small divergence through), the plan's choice stands, and rt_control refuses a
+        // reference its arms cannot follow.
+        let yaw = planner.bounds.pass_yaw(&y, step.action).unwrap_or_else(|| {
+            eprintln!(
+                "planner: action {}: out of the arms' reach on the observed dough; sending the \
+                 planned pin sense",
+                st.done + 1
+            );
+            step.pin_yaw
+        });
+        let path = match pinpath::plan(&params, &y, step.action, yaw, from) {
             Ok(p) => p,
             Err(e) => {
                 eprintln!("planner: action {}: {e}", st.done + 1);
@@ -1110,7 +1122,8 @@ mod tests {
             height: 0.012,
             angle: 0.0,
         };
-        let mut path = pinpath::plan(&params, &ball, action, None).unwrap();
+        let mut path =
+            pinpath::plan(&params, &ball, action, pinpath::axis_yaw(action.angle), None).unwrap();
         path.points.truncate(600);
         let p = map.plate_point_in_base(params.ready);
         (path, [p.x, p.y, p.z])

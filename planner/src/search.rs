@@ -8,12 +8,17 @@
 //! of the pass stay inside the robot's reach; the target itself is checked once (on the plate,
 //! coverable by the dough's volume at the lowest pin height) before any search.
 
+use std::sync::Arc;
+
 use hw_config::dough::{wrap_angle, DoughShape};
+use hw_config::map::HardwareMap;
 use hw_config::plate::PlateConfig;
+use hw_config::reach::{PinReach, ReachError, ReachGrid, ReachMap};
 
 use crate::cost::{Cost, CostModel};
 use crate::interp::{sim_x, InterpError, Predictor};
 use crate::lut::ActionGrid;
+use crate::pinpath::{self, PinPathParams};
 use crate::state::{elongation, resample_smooth, Action};
 
 /// Why no plan could be made.
@@ -64,6 +69,84 @@ pub struct Bounds {
     /// [`SearchConfig::sheet_floor_finish`].
     #[serde(default)]
     pub min_finishing_height: Option<f64>,
+    /// The arms' reach ([`RobotReach`]); `None`: the box [`Bounds::reach`] alone.
+    #[serde(skip)]
+    pub robot: Option<RobotReach>,
+}
+
+/// The robot's reach for the planner: the routine of an action ([`pinpath::routine`]) is
+/// feasible when every pin pose along it, from the ready pose back to the ready pose, is in
+/// the reach map ([`hw_config::reach`]: bimanual IK within the commanded joint ranges, nearest
+/// node of a 2 cm / 1 cm / 15 degree grid).
+#[derive(Clone)]
+pub struct RobotReach {
+    /// The memoised reach, shared by the planner's clones.
+    pub map: Arc<ReachMap>,
+    /// The routine's geometry (ready and final poses, clearance, pin radius, pass margin).
+    pub path: PinPathParams,
+}
+
+impl std::fmt::Debug for RobotReach {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RobotReach")
+            .field("grid", self.map.grid())
+            .field("solved", &self.map.solved())
+            .finish()
+    }
+}
+
+impl PartialEq for RobotReach {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.map, &other.map) && self.path == other.path
+    }
+}
+
+/// Longest step between two poses checked along a move, metres and rad: half the reach grid's
+/// spacing, so no node along the line is skipped.
+const REACH_SAMPLE_STEP: (f64, f64) = (0.01, 5.0 * std::f64::consts::PI / 180.0);
+
+impl RobotReach {
+    /// The reach of the robot of `map` (the shipped URDF), for a plate of half extents
+    /// `plate_half`: nodes over the plate enlarged by 0.3 m, up to 0.25 m above it.
+    pub fn new(map: &HardwareMap, plate_half: [f64; 2]) -> Result<Self, ReachError> {
+        let reach = PinReach::new(map, &hw_config::model::rodyman_urdf())?;
+        let path = PinPathParams::from_map(map);
+        let z_max = path.ready[2].max(path.final_pose[2]).max(0.20) + 0.05;
+        let grid = ReachGrid::around_plate(plate_half, 0.3, z_max);
+        Ok(RobotReach {
+            map: Arc::new(ReachMap::new(reach, grid)),
+            path,
+        })
+    }
+
+    /// Whether the hands can follow the routine of `action` on `s` with the pin axis at `yaw`
+    /// during the pass. Each move is a straight line in (x, y, z, yaw) (pinpath), sampled here.
+    pub fn routine_reachable(&self, s: &DoughShape, action: Action, yaw: f64) -> bool {
+        let mut at: pinpath::Waypoint = (self.path.ready, 0.0);
+        if !self.map.reachable(at.0, at.1) {
+            return false;
+        }
+        for (_, _, to, _) in pinpath::routine(&self.path, s, action, yaw) {
+            let d = (0..3).map(|k| (to.0[k] - at.0[k]).powi(2)).sum::<f64>().sqrt();
+            // The shorter way round, as pinpath turns.
+            let turn = wrap_angle(to.1 - at.1);
+            let n = ((d / REACH_SAMPLE_STEP.0).max(turn.abs() / REACH_SAMPLE_STEP.1).ceil() as usize)
+                .max(1);
+            for k in 1..=n {
+                let f = k as f64 / n as f64;
+                let p = [
+                    at.0[0] + f * (to.0[0] - at.0[0]),
+                    at.0[1] + f * (to.0[1] - at.0[1]),
+                    at.0[2] + f * (to.0[2] - at.0[2]),
+                ];
+                if !self.map.reachable(p, at.1 + f * turn) {
+                    return false;
+                }
+            }
+            at = to;
+        }
+        true
+    }
 }
 
 impl Bounds {
@@ -84,6 +167,7 @@ impl Bounds {
             sheet_thickness: 0.010,
             min_pass_height: 0.0,
             min_finishing_height: None,
+            robot: None,
         }
     }
 
@@ -112,7 +196,25 @@ impl Bounds {
         (s.center, [s.center[0] + fwd * cs, s.center[1] + fwd * sn])
     }
 
-    /// Whether the pin's holding points stay in reach at both ends of the pass.
+    /// The pin axis yaw for the pass of `action` on `s`, `None` when the routine is out of
+    /// reach: the holding points at both ends of the pass inside the box [`Bounds::reach`] and,
+    /// with a [`RobotReach`], the whole routine within the arms' reach, with the pin in the
+    /// sense [`pinpath::axis_yaw`] gives or else in the other ([`pinpath::other_sense`]).
+    pub fn pass_yaw(&self, s: &DoughShape, action: Action) -> Option<f64> {
+        if !self.pass_reachable(s, action) {
+            return None;
+        }
+        let yaw = pinpath::axis_yaw(action.angle);
+        match &self.robot {
+            None => Some(yaw),
+            Some(r) => [yaw, pinpath::other_sense(yaw)]
+                .into_iter()
+                .find(|&w| r.routine_reachable(s, action, w)),
+        }
+    }
+
+    /// Whether the pin's holding points stay in the box [`Bounds::reach`] at both ends of the
+    /// pass.
     pub fn pass_reachable(&self, s: &DoughShape, action: Action) -> bool {
         let (a, b) = self.pass_ends(s, action);
         let (sn, cs) = action.angle.sin_cos();
@@ -439,6 +541,9 @@ impl ScoreTable {
 pub struct Step {
     /// The action in D.
     pub action: Action,
+    /// Yaw of the pin axis in D during the pass: [`pinpath::axis_yaw`] of the action's angle, or
+    /// its other sense when only that one is in the robot's reach ([`Bounds::pass_yaw`]).
+    pub pin_yaw: f64,
     /// Grid indices (height, local angle) of the action.
     pub cell: (usize, usize),
     /// Predicted state after the action, in D.
@@ -541,6 +646,7 @@ impl ActionLattice {
 
 struct Child {
     action: Action,
+    pin_yaw: f64,
     cell: (usize, usize),
     state: DoughShape,
     cost: Cost,
@@ -596,10 +702,6 @@ impl Problem<'_> {
                     table.excluded.below_target_sheet += 1;
                     continue;
                 }
-                if !self.bounds.pass_reachable(y, action) {
-                    table.excluded.unreachable += 1;
-                    continue;
-                }
                 let Ok(l) = self.predictor.predict_local(&nb, height, local) else {
                     table.excluded.no_transition += 1;
                     continue;
@@ -614,9 +716,15 @@ impl Problem<'_> {
                     table.excluded.below_target_sheet += 1;
                     continue;
                 }
+                // Last, as the dearest check: its first query of a reach node solves an IK.
+                let Some(pin_yaw) = self.bounds.pass_yaw(y, action) else {
+                    table.excluded.unreachable += 1;
+                    continue;
+                };
                 table.cost[i][j] = Some(cost.raw);
                 children.push(Child {
                     action,
+                    pin_yaw,
                     cell: (i, j),
                     state,
                     cost,
@@ -643,6 +751,7 @@ impl Problem<'_> {
             .min_by(|a, b| a.cost.raw.total_cmp(&b.cost.raw))
             .map(|ch| Step {
                 action: ch.action,
+                pin_yaw: ch.pin_yaw,
                 cell: ch.cell,
                 predicted: ch.state,
                 cost: ch.cost,
@@ -756,6 +865,7 @@ impl Problem<'_> {
                     let mut steps = beam[parent].steps.clone();
                     steps.push(Step {
                         action: ch.action,
+                        pin_yaw: ch.pin_yaw,
                         cell: ch.cell,
                         predicted: ch.state.clone(),
                         cost: ch.cost,
@@ -864,6 +974,7 @@ impl Problem<'_> {
             y = ch.state.clone();
             steps.push(Step {
                 action: ch.action,
+                pin_yaw: ch.pin_yaw,
                 cell: ch.cell,
                 predicted: ch.state,
                 cost: ch.cost,
@@ -1576,5 +1687,113 @@ mod tests {
         let f = pr.fewest_actions(&ball, 2, exact_node_budget(2)).unwrap();
         assert!(!f.budget_spent, "{} states over budget", f.nodes);
         assert!(f.nodes > per_state && f.nodes <= exact_node_budget(2));
+    }
+
+    fn robot_bounds(map: &HardwareMap) -> Bounds {
+        let mut b = Bounds::new(
+            &map.plate,
+            map.rolling_pin.grip_separation,
+            map.pin_path.pass_margin,
+        );
+        b.robot = Some(RobotReach::new(map, b.plate_half).unwrap());
+        b
+    }
+
+    #[test]
+    fn a_pass_to_the_left_from_the_right_of_the_plate_holds_the_pin_the_other_way_round() {
+        let map = HardwareMap::default_map();
+        let b = robot_bounds(&map);
+        let r = b.robot.as_ref().unwrap();
+        let mut y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
+        y.center = [0.12, 0.0];
+        let a = Action {
+            height: 0.012,
+            angle: PI,
+        };
+        // The first sense puts the left hand near the robot, which the arms cannot keep on the
+        // plate's right (x > 0.07 m, measured in hw_config::reach).
+        let first = pinpath::axis_yaw(a.angle);
+        assert!((first - PI / 2.0).abs() < 1e-12);
+        assert!(!r.routine_reachable(&y, a, first));
+        let yaw = b.pass_yaw(&y, a).expect("in reach with the hands swapped");
+        assert!((yaw - pinpath::other_sense(first)).abs() < 1e-12);
+        // The IK at the start of the primitive, off the grid: forward kinematics of its joints
+        // put the hands on the pin in the swapped grasp and not in the first.
+        let start = [y.center[0], y.center[1], a.height + map.rolling_pin.radius];
+        let ik = r.map.pin_reach();
+        assert!(!ik.solve(start, first).reached());
+        assert!(ik.solve(start, yaw).reached());
+        // The box alone would have sent the first.
+        assert!(b.pass_reachable(&y, a));
+        assert_eq!(Bounds { robot: None, ..b.clone() }.pass_yaw(&y, a), Some(first));
+    }
+
+    #[test]
+    fn a_pass_beyond_the_arms_is_out_of_reach_in_both_senses_though_inside_the_box() {
+        let map = HardwareMap::default_map();
+        let b = robot_bounds(&map);
+        let mut y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
+        // Far side of the plate, rolling away from the robot: the pass ends 0.37 m out.
+        y.center = [0.0, 0.30];
+        let a = Action {
+            height: 0.012,
+            angle: PI / 2.0,
+        };
+        assert!(b.pass_reachable(&y, a), "inside the box");
+        assert_eq!(b.pass_yaw(&y, a), None);
+        let (_, end) = b.pass_ends(&y, a);
+        let z = a.height + map.rolling_pin.radius;
+        let ik = b.robot.as_ref().unwrap().map.pin_reach();
+        for yaw in [0.0, PI] {
+            assert!(!ik.solve([end[0], end[1], z], yaw).reached(), "yaw {yaw}");
+        }
+    }
+
+    #[test]
+    fn a_plate_set_farther_from_the_robot_leaves_passes_out_of_reach_and_the_plan_avoids_them() {
+        let mut map = HardwareMap::default_map();
+        // The plate 0.15 m farther out along base x (D's y, away from the robot).
+        map.plate_in_base.xyz[0] += 0.15;
+        let ball = DoughShape::ball(map.dough.volume, map.dough.n_radii);
+        let lut = crate::standin::lut(&ball, 400, &ActionGrid::default());
+        let target = DoughShape::disk([0.0, 0.0], 0.08, map.dough.n_radii, 0.01);
+        let planner =
+            crate::Planner::new(lut, &target, &map, crate::PlannerConfig::default()).unwrap();
+        let (best, table) = planner.problem().decide(&ball).unwrap();
+        assert!(
+            table.excluded.unreachable > 0,
+            "no pass out of reach: {}",
+            table.excluded
+        );
+        // The box alone leaves none of them out: the arms' reach does.
+        let boxed = Bounds {
+            robot: None,
+            ..planner.bounds.clone()
+        };
+        let (_, t) = Problem {
+            bounds: &boxed,
+            ..planner.problem()
+        }
+        .decide(&ball)
+        .unwrap();
+        assert_eq!(t.excluded.unreachable, 0, "{}", t.excluded);
+        let step = best.expect("some pass is in reach");
+        // The chosen routine, checked pose by pose with the IK itself at its waypoints.
+        let ik = planner.bounds.robot.as_ref().unwrap().map.pin_reach();
+        let params = PinPathParams::from_map(&map);
+        for (name, _, (p, yaw), _) in pinpath::routine(&params, &ball, step.action, step.pin_yaw)
+        {
+            assert!(ik.solve(p, yaw).reached(), "{name} at {p:?} yaw {yaw}");
+        }
+        // The same decision on the shipped plate leaves nothing out of reach.
+        let near = crate::Planner::new(
+            crate::standin::lut(&ball, 400, &ActionGrid::default()),
+            &target,
+            &HardwareMap::default_map(),
+            crate::PlannerConfig::default(),
+        )
+        .unwrap();
+        let (_, t) = near.problem().decide(&ball).unwrap();
+        assert_eq!(t.excluded.unreachable, 0, "{}", t.excluded);
     }
 }

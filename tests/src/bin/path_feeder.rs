@@ -312,7 +312,14 @@ fn run() -> Result<Value> {
         + (from.0[1] - ready[1]).powi(2)
         + (from.0[2] - ready[2]).powi(2))
     .sqrt();
-    let path = pinpath::plan(&params, &dough, action, Some(from)).context("planning the path")?;
+    let path = pinpath::plan(
+        &params,
+        &dough,
+        action,
+        pinpath::axis_yaw(action.angle),
+        Some(from),
+    )
+    .context("planning the path")?;
     let len = path.points.len() as u64;
     let primitive_samples = path
         .points

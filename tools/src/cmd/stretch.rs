@@ -231,7 +231,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
         }
         next += 1;
         // The pin routine the robot would run for this action (Fig. 9.8/9.9), drawn for the record.
-        let pin = planner::pinpath::plan(&pin_params, &y, step.action, None)
+        let pin = planner::pinpath::plan(&pin_params, &y, step.action, step.pin_yaw, None)
             .with_context(|| format!("pin path of action {}", done + 1))?;
         figures::holding_paths(
             &a.out.join(format!("pin_{:02}.png", done + 1)),
