@@ -171,7 +171,8 @@ impl PinReach {
             // rt_control commands 1 % inside the limits; the reach margin comes on top.
             let m = 0.01 * (hi - lo);
             let (lo, hi) = (lo + m + LIMIT_MARGIN, hi - m - LIMIT_MARGIN);
-            if !(lo < hi) {
+            // Refuses NaN limits as well as an empty range.
+            if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
                 return Err(ReachError::NoRange {
                     joint: name,
                     lower: d.lower,
@@ -222,7 +223,12 @@ impl PinReach {
     }
 
     /// Worst position and orientation errors of the hands at `q` against the targets.
-    pub fn hand_errors(&self, q: &Q16, left: &Isometry3<f64>, right: &Isometry3<f64>) -> (f64, f64) {
+    pub fn hand_errors(
+        &self,
+        q: &Q16,
+        left: &Isometry3<f64>,
+        right: &Isometry3<f64>,
+    ) -> (f64, f64) {
         let (ql, qr) = split(q);
         let (l, r) = (self.left.fk(&ql), self.right.fk(&qr));
         let ep = (l.translation.vector - left.translation.vector)
@@ -512,7 +518,10 @@ mod tests {
             let (p, w) = g.node(i);
             assert_eq!(g.nearest(p, w), Some(i));
         }
-        assert_eq!(g.nearest([0.0, 0.0, 0.05], PI - 0.1), g.nearest([0.0, 0.0, 0.05], -PI));
+        assert_eq!(
+            g.nearest([0.0, 0.0, 0.05], PI - 0.1),
+            g.nearest([0.0, 0.0, 0.05], -PI)
+        );
         assert_eq!(g.nearest([0.9, 0.0, 0.0], 0.0), None);
         assert_eq!(g.nearest([0.0, 0.0, -0.02], 0.0), None);
         assert_eq!(g.nearest([0.0, 0.0, 0.05], f64::NAN), None);
@@ -547,8 +556,8 @@ mod tests {
             let (np, nw) = grid.node(grid.nearest(*p, *w).unwrap());
             assert_eq!(*got, a.pin_reach().solve(np, nw).reached(), "{p:?} {w}");
         }
-        assert_eq!(fwd[0], true, "the plate's centre");
-        assert_eq!(fwd[2], false, "0.44 m beyond the plate's centre");
+        assert!(fwd[0], "the plate's centre");
+        assert!(!fwd[2], "0.44 m beyond the plate's centre");
         assert_eq!(a.solved(), 4);
         assert!(!ReachMap::new(reach(), grid).reachable([2.0, 0.0, 0.0], 0.0));
     }

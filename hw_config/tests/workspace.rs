@@ -326,14 +326,18 @@ fn the_planners_reach_model_is_confirmed_by_forward_kinematics_and_never_more_ge
                     if s.reached() {
                         let (ep, eo) = bi.pose_error(&s.q, &tl, &tr);
                         if ep > 1e-3 || eo > 1e-2 {
-                            wrong.push(format!("({x},{y},{z}) {deg}: model's joints miss by {ep:.4} m {eo:.4} rad"));
+                            wrong.push(format!(
+                                "({x},{y},{z}) {deg}: model's joints miss by {ep:.4} m {eo:.4} rad"
+                            ));
                         }
                     }
                     match (s.reached(), this) {
                         (true, true) => both += 1,
                         (true, false) => {
                             model_only += 1;
-                            wrong.push(format!("({x},{y},{z}) {deg}: model reaches what this IK cannot"));
+                            wrong.push(format!(
+                                "({x},{y},{z}) {deg}: model reaches what this IK cannot"
+                            ));
                         }
                         (false, true) => {
                             this_only += 1;

@@ -537,10 +537,12 @@ mod tests {
 
     #[test]
     fn the_pin_axis_is_perpendicular_to_the_travel_and_turns_at_most_90_degrees() {
-        for deg in [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0, -1.0, 1.0f64] {
+        for deg in [
+            0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0, -1.0, 1.0f64,
+        ] {
             let phi = deg.to_radians();
             let y = axis_yaw(phi);
-            assert!(y >= -PI / 2.0 && y <= PI / 2.0, "{deg}: {y}");
+            assert!((-PI / 2.0..=PI / 2.0).contains(&y), "{deg}: {y}");
             assert!(
                 (y - phi).cos().abs() < 1e-12,
                 "axis not perpendicular at {deg}"
@@ -574,11 +576,7 @@ mod tests {
                 .collect();
             assert!(prim.iter().all(|q| (q.yaw - yaw).abs() < 1e-12));
             // The turn from the ready pose is the straight one, never the long way round.
-            let turned = path
-                .points
-                .iter()
-                .map(|q| q.yaw.abs())
-                .fold(0.0, f64::max);
+            let turned = path.points.iter().map(|q| q.yaw.abs()).fold(0.0, f64::max);
             assert!((turned - yaw.abs()).abs() < 1e-9, "{turned} vs {yaw}");
         }
         assert!(matches!(
@@ -795,7 +793,9 @@ mod tests {
         let map = HardwareMap::default_map();
         let p = PinPathParams::from_map(&map);
         let iso = p.plate_in_base;
-        for deg in [0.0, 30.0, 60.0, 120.0, 150.0, 180.0, 210.0, 240.0, 300.0, 330.0f64] {
+        for deg in [
+            0.0, 30.0, 60.0, 120.0, 150.0, 180.0, 210.0, 240.0, 300.0, 330.0f64,
+        ] {
             let a = Action {
                 height: 0.01,
                 angle: deg.to_radians(),

@@ -72,6 +72,10 @@ pub struct DecisionLog {
     pub height_m: f64,
     /// Chosen direction of travel in D, degrees.
     pub angle_deg: f64,
+    /// Yaw of the pin axis in D during the pass, degrees (`search::Step::pin_yaw`, chosen again
+    /// on the observed dough); absent in logs written before it was recorded.
+    #[serde(default)]
+    pub pin_yaw_deg: f64,
     /// Grid cell (height, local angle) of the chosen action.
     pub cell: (usize, usize),
     /// Predicted raw cost after the action.
@@ -900,25 +904,6 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         st.predicted = step.cost.raw;
         st.phase = PlanPhase::Executing.code();
         publish(&ports.status, &st)?;
-        if let Some(dir) = &a.log_dir {
-            write_log(
-                dir,
-                &decision_log_stem(st.done + 1),
-                &DecisionLog {
-                    action_index: st.done + 1,
-                    replans: st.replans,
-                    height_m: step.action.height,
-                    angle_deg: step.action.angle.to_degrees(),
-                    cell: step.cell,
-                    predicted_cost: step.cost.raw,
-                    table: step.table.clone(),
-                },
-            )?;
-        }
-        let path_id = path_ids.next_id();
-        // From where the pin is: after a restart it may have stopped mid-action, far from the
-        // ready pose, and a path starting at the ready pose would open with a jump.
-        let from = measured_pin(&ports, &map);
         // The plan chose the pin's sense on its predicted state; the pass runs on the observed
         // one, so the sense is chosen again there. When neither is in reach on it (the monitor
         // let a small divergence through), the plan's choice stands, and rt_control refuses a
@@ -931,6 +916,26 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             );
             step.pin_yaw
         });
+        if let Some(dir) = &a.log_dir {
+            write_log(
+                dir,
+                &decision_log_stem(st.done + 1),
+                &DecisionLog {
+                    action_index: st.done + 1,
+                    replans: st.replans,
+                    height_m: step.action.height,
+                    angle_deg: step.action.angle.to_degrees(),
+                    pin_yaw_deg: yaw.to_degrees(),
+                    cell: step.cell,
+                    predicted_cost: step.cost.raw,
+                    table: step.table.clone(),
+                },
+            )?;
+        }
+        let path_id = path_ids.next_id();
+        // From where the pin is: after a restart it may have stopped mid-action, far from the
+        // ready pose, and a path starting at the ready pose would open with a jump.
+        let from = measured_pin(&ports, &map);
         let path = match pinpath::plan(&params, &y, step.action, yaw, from) {
             Ok(p) => p,
             Err(e) => {
@@ -941,10 +946,11 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             }
         };
         eprintln!(
-            "planner: action {}: height {:.1} mm, angle {:.1} deg, {:.2} s path",
+            "planner: action {}: height {:.1} mm, angle {:.1} deg, pin axis at {:.1} deg, {:.2} s path",
             st.done + 1,
             step.action.height * 1e3,
             step.action.angle.to_degrees(),
+            yaw.to_degrees(),
             path.duration()
         );
         after_ns = match execute(
@@ -1122,8 +1128,14 @@ mod tests {
             height: 0.012,
             angle: 0.0,
         };
-        let mut path =
-            pinpath::plan(&params, &ball, action, pinpath::axis_yaw(action.angle), None).unwrap();
+        let mut path = pinpath::plan(
+            &params,
+            &ball,
+            action,
+            pinpath::axis_yaw(action.angle),
+            None,
+        )
+        .unwrap();
         path.points.truncate(600);
         let p = map.plate_point_in_base(params.ready);
         (path, [p.x, p.y, p.z])

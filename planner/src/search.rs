@@ -4,9 +4,10 @@
 //!
 //! Candidate actions are the LUT grid's actions in the local frame of the current state (phi =
 //! theta + local angle), so every prediction uses simulated transitions directly. An action is
-//! feasible when its predicted dough stays on the plate and the pin's holding points at both ends
-//! of the pass stay inside the robot's reach; the target itself is checked once (on the plate,
-//! coverable by the dough's volume at the lowest pin height) before any search.
+//! feasible when its predicted dough stays on the plate and the robot's arms can hold the pin
+//! along its whole routine, in one of the pin's two senses ([`Bounds::pass_yaw`]); the target
+//! itself is checked once (on the plate, coverable by the dough's volume at the lowest pin
+//! height) before any search.
 
 use std::sync::Arc;
 
@@ -127,10 +128,15 @@ impl RobotReach {
             return false;
         }
         for (_, _, to, _) in pinpath::routine(&self.path, s, action, yaw) {
-            let d = (0..3).map(|k| (to.0[k] - at.0[k]).powi(2)).sum::<f64>().sqrt();
+            let d = (0..3)
+                .map(|k| (to.0[k] - at.0[k]).powi(2))
+                .sum::<f64>()
+                .sqrt();
             // The shorter way round, as pinpath turns.
             let turn = wrap_angle(to.1 - at.1);
-            let n = ((d / REACH_SAMPLE_STEP.0).max(turn.abs() / REACH_SAMPLE_STEP.1).ceil() as usize)
+            let n = ((d / REACH_SAMPLE_STEP.0)
+                .max(turn.abs() / REACH_SAMPLE_STEP.1)
+                .ceil() as usize)
                 .max(1);
             for k in 1..=n {
                 let f = k as f64 / n as f64;
@@ -150,12 +156,10 @@ impl RobotReach {
 }
 
 impl Bounds {
-    /// Bounds from the plate and the pin. The reach is a box, the plate enlarged by 0.25 m on
-    /// each side, not a kinematic model: hw_config/tests/workspace.rs shows both hands holding
-    /// the pin for passes of every grid direction through the plate's middle and at the ready
-    /// orientation over the whole plate, corners included; a holding point beyond the box is
-    /// refused here, and rt_control refuses a reference its arms cannot reach
-    /// (`UnreachableReference`) at run time.
+    /// Bounds from the plate and the pin, without the robot: the reach is the box alone, the
+    /// plate enlarged by 0.25 m on each side. [`crate::Planner::new`] adds the arms' reach
+    /// ([`Bounds::robot`], [`RobotReach`]), and rt_control still refuses a reference its arms
+    /// cannot follow (`UnreachableReference`) at run time.
     pub fn new(plate: &PlateConfig, grip_separation: f64, pass_margin: f64) -> Self {
         let (hx, hy) = (0.5 * plate.width, 0.5 * plate.height);
         Bounds {
@@ -1725,7 +1729,14 @@ mod tests {
         assert!(ik.solve(start, yaw).reached());
         // The box alone would have sent the first.
         assert!(b.pass_reachable(&y, a));
-        assert_eq!(Bounds { robot: None, ..b.clone() }.pass_yaw(&y, a), Some(first));
+        assert_eq!(
+            Bounds {
+                robot: None,
+                ..b.clone()
+            }
+            .pass_yaw(&y, a),
+            Some(first)
+        );
     }
 
     #[test]
@@ -1781,8 +1792,7 @@ mod tests {
         // The chosen routine, checked pose by pose with the IK itself at its waypoints.
         let ik = planner.bounds.robot.as_ref().unwrap().map.pin_reach();
         let params = PinPathParams::from_map(&map);
-        for (name, _, (p, yaw), _) in pinpath::routine(&params, &ball, step.action, step.pin_yaw)
-        {
+        for (name, _, (p, yaw), _) in pinpath::routine(&params, &ball, step.action, step.pin_yaw) {
             assert!(ik.solve(p, yaw).reached(), "{name} at {p:?} yaw {yaw}");
         }
         // The same decision on the shipped plate leaves nothing out of reach.

@@ -24,6 +24,8 @@ use crate::bench::stats::{summarize, Summary};
 pub const GOAL_GREEDY_P99_MS: f64 = 5.0;
 /// Goal of issue 5 for a multi-step plan, milliseconds (taken at p99).
 pub const GOAL_BEAM_P99_MS: f64 = 200.0;
+/// Timed first decisions, each on a fresh reach map.
+const COLD_DECISIONS: usize = 10;
 
 #[derive(Parser, Debug)]
 #[command(about = "Planner latency on the shipped LUT: greedy decision and beam plan")]
@@ -143,6 +145,23 @@ pub fn report(args: &[String]) -> anyhow::Result<Report> {
     let greedy = summarize(&time_ms(a.decisions / 20, a.decisions, || {
         black_box(pr.decide(black_box(&ball)).ok());
     }));
+    // The first decision of a planner also solves the reach nodes its routines touch
+    // (hw_config::reach); later decisions near the same dough find them solved. Timed on fresh
+    // reach maps, one per sample.
+    let mut fresh = Vec::with_capacity(COLD_DECISIONS);
+    for _ in 0..COLD_DECISIONS {
+        let mut q = p.clone();
+        q.bounds.robot = Some(
+            planner::search::RobotReach::new(&map, q.bounds.plate_half).context("reach model")?,
+        );
+        fresh.push(q);
+    }
+    let mut fresh_iter = fresh.iter();
+    let cold = summarize(&time_ms(0, COLD_DECISIONS, || {
+        let q = fresh_iter.next().expect("one fresh planner per sample");
+        black_box(q.problem().decide(black_box(&ball)).ok());
+    }));
+    let reach_nodes = fresh[0].bounds.robot.as_ref().map_or(0, |r| r.map.solved());
     let beam = summarize(&time_ms(1, a.plans, || {
         black_box(p.plan(black_box(&ball), true).ok());
     }));
@@ -162,6 +181,8 @@ pub fn report(args: &[String]) -> anyhow::Result<Report> {
             "action": step.as_ref().map(|s| serde_json::json!({"height": s.action.height, "angle_deg": s.action.angle.to_degrees()})),
             "stop_reason_if_none": greedy_plan.stop_reason,
         },
+        "first_decision_cold_reach_ms": summary_json(&cold),
+        "first_decision_reach_nodes_solved": reach_nodes,
         "beam_plan_ms": summary_json(&beam),
         "beam_plan": {
             "actions": plan.steps.len(),
@@ -187,6 +208,7 @@ pub fn report(args: &[String]) -> anyhow::Result<Report> {
     };
     line("baseline one cost (9.6)", &cost);
     line("greedy decision", &greedy);
+    line("first decision, cold reach", &cold);
     line("beam plan", &beam);
     let verdict = |valid: bool, ok: bool| match (valid, ok) {
         (false, _) => "not judged (no action chosen)",
@@ -203,6 +225,10 @@ pub fn report(args: &[String]) -> anyhow::Result<Report> {
         plan.start_cost.raw,
         plan.final_cost().raw,
         plan.stop_reason
+    );
+    let _ = writeln!(
+        table,
+        "robot reach: the first decision solves {reach_nodes} reach nodes (IK), later ones find them solved"
     );
     Ok(Report {
         json: out,

@@ -2,7 +2,9 @@
 //!
 //! Prints `{"actions": [{"height": m, "angle": deg, "predicted_cost": c, ...}, ...], ...}`.
 //! `angle` is the direction of travel phi of the pin in the plate frame D, degrees;
-//! `predicted_cost` is eq. 9.6 with the saturation (0 = reached), `predicted_cost_raw` before it.
+//! `predicted_cost` is eq. 9.6 with the saturation (0 = reached), `predicted_cost_raw` before it;
+//! `pin_yaw` is the yaw of the pin axis in D during the pass, degrees: perpendicular to `angle`,
+//! in the sense the robot's arms reach (planner::search::Bounds::pass_yaw).
 
 use std::path::PathBuf;
 
@@ -135,6 +137,7 @@ pub fn plan_json(args: &[String]) -> anyhow::Result<serde_json::Value> {
             let mut v = serde_json::json!({
                 "height": s.action.height,
                 "angle": s.action.angle.to_degrees(),
+                "pin_yaw": s.pin_yaw.to_degrees(),
                 "predicted_cost": s.cost.value,
                 "predicted_cost_raw": s.cost.raw,
                 "predicted_iou": s.cost.iou,
