@@ -386,8 +386,9 @@ impl PinPath {
 
     /// The two holding points (left, right) of sample `i`, in D. The pin frame's x runs from the
     /// left holding point to the right one (rt_control's `clik` convention), so left is at
-    /// -axis/2 and right at +axis/2. The path's yaw is folded into (-pi/2, pi/2] about D's x,
-    /// which the shipped plate puts along the robot's right (base -y): left is the robot's left.
+    /// -axis/2 and right at +axis/2. With [`axis_yaw`]'s sense (yaw within 90 degrees of D's
+    /// x, which the shipped plate puts along the robot's right, base -y) left is the robot's
+    /// left; in the [`other_sense`] the hands are swapped.
     pub fn holding_points(&self, i: usize) -> ([f64; 3], [f64; 3]) {
         let p = &self.points[i];
         let h = 0.5 * self.grip_separation;

@@ -825,6 +825,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         }
         // Monitor: the observation against the prediction of the action just executed.
         let mut replan = true;
+        let mut yaw_on_observation = None;
         if let Some(p) = &plan {
             if next > 0 && next < p.steps.len() {
                 let d = monitor.check(st.done as usize, &p.steps[next - 1].predicted, &y);
@@ -833,6 +834,27 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
                     d.after_action, d.verdict, d.reason
                 );
                 replan = d.verdict == Verdict::Replan;
+                if !replan {
+                    // The plan's next pass was found in reach on its predicted dough; the pass
+                    // runs on the observed one, where the pin's sense is chosen again, and a pass
+                    // out of reach there is replanned rather than sent for rt_control to refuse
+                    // mid-action.
+                    let action = p.steps[next].action;
+                    match planner.bounds.pass_yaw(&y, action) {
+                        Some(w) => yaw_on_observation = Some(w),
+                        None => {
+                            eprintln!(
+                                "planner: decision after action {}: Replan: the next action \
+                                 (height {:.1} mm, angle {:.1} deg) is out of the arms' reach \
+                                 on the observed dough",
+                                d.after_action,
+                                action.height * 1e3,
+                                action.angle.to_degrees()
+                            );
+                            replan = true;
+                        }
+                    }
+                }
             } else if next > 0 {
                 eprintln!(
                     "planner: decision after action {}: Replan: the plan is used up",
@@ -904,18 +926,9 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
         st.predicted = step.cost.raw;
         st.phase = PlanPhase::Executing.code();
         publish(&ports.status, &st)?;
-        // The plan chose the pin's sense on its predicted state; the pass runs on the observed
-        // one, so the sense is chosen again there. When neither is in reach on it (the monitor
-        // let a small divergence through), the plan's choice stands, and rt_control refuses a
-        // reference its arms cannot follow.
-        let yaw = planner.bounds.pass_yaw(&y, step.action).unwrap_or_else(|| {
-            eprintln!(
-                "planner: action {}: out of the arms' reach on the observed dough; sending the \
-                 planned pin sense",
-                st.done + 1
-            );
-            step.pin_yaw
-        });
+        // A continued plan's next step had the pin's sense chosen again on this observation
+        // above; a fresh plan's first step chose it on this observation.
+        let yaw = yaw_on_observation.unwrap_or(step.pin_yaw);
         if let Some(dir) = &a.log_dir {
             write_log(
                 dir,
