@@ -17,6 +17,7 @@ use std::f64::consts::PI;
 use hw_config::dough::{wrap_angle, DoughShape};
 
 use crate::interp::sim_x;
+use crate::search::{Bounds, Plan};
 use crate::state::elongation;
 
 /// Bounds of the monitor.
@@ -267,9 +268,84 @@ impl OverworkGuard {
     }
 }
 
+/// What a closed loop (the `planner` process, `rodyman stretch`) does with its plan on a fresh
+/// observation.
+#[derive(Debug, Clone, PartialEq)]
+pub enum OnObservation {
+    /// There is no plan yet: the first one is made from this observation.
+    NoPlan,
+    /// The plan goes on; its next pass runs with the pin's axis at `yaw` (in D), chosen on the
+    /// observed dough.
+    Continue {
+        /// Yaw of the pin axis in D, radians.
+        yaw: f64,
+        /// The monitor's reason.
+        reason: String,
+    },
+    /// The plan is dropped and a new one made from the observation.
+    Replan {
+        /// Why, in words.
+        reason: String,
+    },
+}
+
+/// The replanning monitor's verdict on the observation after `done` actions, `next` being the
+/// index of the plan's next step, and then the arms' reach: the plan's next pass was found in
+/// reach on its predicted dough, but it runs on the observed one, where the pin's sense is
+/// chosen again. A pass out of reach there is replanned rather than sent for rt_control to
+/// refuse mid-action.
+pub fn on_observation(
+    monitor: &mut Monitor,
+    bounds: &Bounds,
+    plan: Option<&Plan>,
+    next: usize,
+    done: usize,
+    y: &DoughShape,
+) -> OnObservation {
+    let Some(p) = plan else {
+        return OnObservation::NoPlan;
+    };
+    if next == 0 {
+        // A plan is kept only once its first step is sent, so this is not reached; were it,
+        // nothing of the plan has run and it is made again from the observation.
+        return OnObservation::NoPlan;
+    }
+    if next >= p.steps.len() {
+        return OnObservation::Replan {
+            reason: "the plan is used up".to_owned(),
+        };
+    }
+    let d = monitor.check(done, &p.steps[next - 1].predicted, y);
+    if d.verdict == Verdict::Replan {
+        return OnObservation::Replan {
+            reason: d.reason.clone(),
+        };
+    }
+    let action = p.steps[next].action;
+    match bounds.pass_yaw(y, action) {
+        Some(yaw) => OnObservation::Continue {
+            yaw,
+            reason: d.reason.clone(),
+        },
+        None => OnObservation::Replan {
+            reason: format!(
+                "{}, but the next action (height {:.1} mm, angle {:.1} deg) is out of the \
+                 arms' reach on the observed dough",
+                d.reason,
+                action.height * 1e3,
+                action.angle.to_degrees()
+            ),
+        },
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pinpath;
+    use crate::state::Action;
+    use crate::{Planner, PlannerConfig};
+    use hw_config::map::HardwareMap;
 
     fn outcome(before: f64, predicted: f64, observed: f64) -> ActionOutcome {
         ActionOutcome {
@@ -381,5 +457,109 @@ mod tests {
         let d = m.check(2, &round, &turned);
         assert_eq!(d.angle_drift, None);
         assert_eq!(d.verdict, Verdict::Continue);
+    }
+
+    /// A planner on the shipped map (its arms' reach included) and a two-step plan from the
+    /// ball whose first prediction is `seen` and whose second action is `next_action`.
+    fn plan_to_continue(seen: &DoughShape, next_action: Action) -> (Planner, Plan) {
+        let map = HardwareMap::default_map();
+        let ball = DoughShape::ball(map.dough.volume, map.dough.n_radii);
+        let lut = crate::standin::lut(&ball, 400, &crate::lut::ActionGrid::default());
+        let target = DoughShape::disk([0.0, 0.0], 0.08, map.dough.n_radii, 0.01);
+        let planner = Planner::new(lut, &target, &map, PlannerConfig::default()).unwrap();
+        assert!(
+            planner.bounds.robot.is_some(),
+            "the map's arms are in the bounds"
+        );
+        let mut p = planner.plan(&ball, false).unwrap();
+        let first = p.steps[0].clone();
+        p.steps = vec![first.clone(), first];
+        p.steps[0].predicted = seen.clone();
+        p.steps[1].action = next_action;
+        (planner, p)
+    }
+
+    #[test]
+    fn an_observation_as_predicted_continues_with_the_pin_sense_chosen_on_it() {
+        let map = HardwareMap::default_map();
+        let mut y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
+        // Right of the plate, rolling to the left: only the swapped grasp reaches it (the
+        // search's own test of pass_yaw), so the yaw must come from this observation.
+        y.center = [0.12, 0.0];
+        let a = Action {
+            height: 0.012,
+            angle: std::f64::consts::PI,
+        };
+        let (planner, p) = plan_to_continue(&y, a);
+        let mut monitor = Monitor::new(MonitorConfig::default());
+        let d = on_observation(&mut monitor, &planner.bounds, Some(&p), 1, 1, &y);
+        let OnObservation::Continue { yaw, reason } = d else {
+            panic!("{d:?}")
+        };
+        assert_eq!(Some(yaw), planner.bounds.pass_yaw(&y, a));
+        assert!((yaw - pinpath::other_sense(pinpath::axis_yaw(a.angle))).abs() < 1e-12);
+        assert!(reason.contains("matches the prediction"), "{reason}");
+        assert_eq!(monitor.log.len(), 1);
+    }
+
+    #[test]
+    fn an_observation_as_predicted_is_replanned_when_the_next_pass_is_beyond_the_arms() {
+        let map = HardwareMap::default_map();
+        let mut y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
+        // Far side of the plate, rolling away from the robot: inside the plate, beyond the arms
+        // in either sense (search's test of the same pass).
+        y.center = [0.0, 0.30];
+        let a = Action {
+            height: 0.012,
+            angle: std::f64::consts::FRAC_PI_2,
+        };
+        let (planner, p) = plan_to_continue(&y, a);
+        assert!(planner.bounds.pass_reachable(&y, a), "inside the plate");
+        let mut monitor = Monitor::new(MonitorConfig::default());
+        let d = on_observation(&mut monitor, &planner.bounds, Some(&p), 1, 1, &y);
+        let OnObservation::Replan { reason } = d else {
+            panic!("{d:?}")
+        };
+        assert!(reason.contains("matches the prediction"), "{reason}");
+        assert!(reason.contains("out of the arms' reach"), "{reason}");
+        assert!(
+            reason.contains("height 12.0 mm, angle 90.0 deg"),
+            "{reason}"
+        );
+        // The monitor's own verdict was Continue: the reach made it a replan.
+        assert_eq!(monitor.log[0].verdict, Verdict::Continue);
+    }
+
+    #[test]
+    fn a_diverged_observation_a_used_up_plan_and_no_plan_each_plan_again() {
+        let map = HardwareMap::default_map();
+        let y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
+        let a = Action {
+            height: 0.012,
+            angle: 0.0,
+        };
+        let mut predicted = y.clone();
+        predicted.center = [0.05, 0.0];
+        let (planner, p) = plan_to_continue(&predicted, a);
+        let mut monitor = Monitor::new(MonitorConfig::default());
+        let b = &planner.bounds;
+        match on_observation(&mut monitor, b, Some(&p), 1, 1, &y) {
+            OnObservation::Replan { reason } => {
+                assert!(reason.contains("centre drifted 50.0 mm"), "{reason}")
+            }
+            d => panic!("{d:?}"),
+        }
+        assert_eq!(
+            on_observation(&mut monitor, b, Some(&p), 2, 2, &y),
+            OnObservation::Replan {
+                reason: "the plan is used up".to_owned()
+            }
+        );
+        assert_eq!(
+            on_observation(&mut monitor, b, None, 0, 0, &y),
+            OnObservation::NoPlan
+        );
+        // Only the first was the monitor's to judge.
+        assert_eq!(monitor.log.len(), 1);
     }
 }

@@ -16,7 +16,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use crate::lut::Lut;
-use crate::monitor::{ActionOutcome, Monitor, OverworkGuard, Verdict};
+use crate::monitor::{on_observation, ActionOutcome, Monitor, OnObservation, OverworkGuard};
 use crate::pinpath::{self, PinPath, PinPathParams};
 use crate::search::Plan;
 use crate::state::canonicalize;
@@ -824,44 +824,31 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             bail!("{why}");
         }
         // Monitor: the observation against the prediction of the action just executed.
-        let mut replan = true;
-        let mut yaw_on_observation = None;
-        if let Some(p) = &plan {
-            if next > 0 && next < p.steps.len() {
-                let d = monitor.check(st.done as usize, &p.steps[next - 1].predicted, &y);
+        let next_step = on_observation(
+            &mut monitor,
+            &planner.bounds,
+            plan.as_ref(),
+            next,
+            st.done as usize,
+            &y,
+        );
+        let (replan, yaw_on_observation) = match &next_step {
+            OnObservation::NoPlan => (true, None),
+            OnObservation::Continue { yaw, reason } => {
                 eprintln!(
-                    "planner: decision after action {}: {:?}: {}",
-                    d.after_action, d.verdict, d.reason
-                );
-                replan = d.verdict == Verdict::Replan;
-                if !replan {
-                    // The plan's next pass was found in reach on its predicted dough; the pass
-                    // runs on the observed one, where the pin's sense is chosen again, and a pass
-                    // out of reach there is replanned rather than sent for rt_control to refuse
-                    // mid-action.
-                    let action = p.steps[next].action;
-                    match planner.bounds.pass_yaw(&y, action) {
-                        Some(w) => yaw_on_observation = Some(w),
-                        None => {
-                            eprintln!(
-                                "planner: decision after action {}: Replan: the next action \
-                                 (height {:.1} mm, angle {:.1} deg) is out of the arms' reach \
-                                 on the observed dough",
-                                d.after_action,
-                                action.height * 1e3,
-                                action.angle.to_degrees()
-                            );
-                            replan = true;
-                        }
-                    }
-                }
-            } else if next > 0 {
-                eprintln!(
-                    "planner: decision after action {}: Replan: the plan is used up",
+                    "planner: decision after action {}: Continue: {reason}",
                     st.done
                 );
+                (false, Some(*yaw))
             }
-        }
+            OnObservation::Replan { reason } => {
+                eprintln!(
+                    "planner: decision after action {}: Replan: {reason}",
+                    st.done
+                );
+                (true, None)
+            }
+        };
         if replan {
             st.phase = PlanPhase::Planning.code();
             publish(&ports.status, &st)?;

@@ -23,7 +23,7 @@ use clap::Parser;
 use dough_sim::scenario::{InitialShape, Scenario};
 use dough_sim::transition::{simulate_transition, Action as SimAction};
 use planner::lut::Lut;
-use planner::monitor::{ActionOutcome, Monitor, OverworkGuard, Verdict};
+use planner::monitor::{on_observation, ActionOutcome, Monitor, OnObservation, OverworkGuard};
 use planner::search::Plan;
 use planner::target::{expect_radii, parse_state};
 use planner::Planner;
@@ -164,21 +164,21 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
         if done >= a.max_actions {
             break;
         }
-        let mut replan = true;
-        let mut decision = None;
-        if let Some(p) = &plan {
-            if next > 0 && next < p.steps.len() {
-                let d = monitor
-                    .check(done, &p.steps[next - 1].predicted, &y)
-                    .clone();
-                eprintln!(
-                    "stretch: after action {done}: {:?}: {}",
-                    d.verdict, d.reason
-                );
-                replan = d.verdict == Verdict::Replan;
-                decision = Some(d);
-            }
-        }
+        let judged = monitor.log.len();
+        let (replan, yaw_on_observation) =
+            match on_observation(&mut monitor, &planner.bounds, plan.as_ref(), next, done, &y) {
+                OnObservation::NoPlan => (true, None),
+                OnObservation::Continue { yaw, reason } => {
+                    eprintln!("stretch: after action {done}: Continue: {reason}");
+                    (false, Some(yaw))
+                }
+                OnObservation::Replan { reason } => {
+                    eprintln!("stretch: after action {done}: Replan: {reason}");
+                    (true, None)
+                }
+            };
+        // The monitor's record of this observation, when it judged one.
+        let decision = (monitor.log.len() > judged).then(|| monitor.log[judged].clone());
         if replan {
             if plan.is_some() {
                 replans += 1;
@@ -230,8 +230,10 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
             break;
         }
         next += 1;
+        // As the planner process does: a continued plan's pin sense is chosen on the observation.
+        let yaw = yaw_on_observation.unwrap_or(step.pin_yaw);
         // The pin routine the robot would run for this action (Fig. 9.8/9.9), drawn for the record.
-        let pin = planner::pinpath::plan(&pin_params, &y, step.action, step.pin_yaw, None)
+        let pin = planner::pinpath::plan(&pin_params, &y, step.action, yaw, None)
             .with_context(|| format!("pin path of action {}", done + 1))?;
         figures::holding_paths(
             &a.out.join(format!("pin_{:02}.png", done + 1)),
@@ -310,6 +312,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
             "search": p.search,
             "height": step.action.height,
             "angle": step.action.angle.to_degrees(),
+            "pin_yaw": yaw.to_degrees(),
             "predicted_cost": step.cost.raw,
             "cost": ca.raw,
             "iou": ca.iou,
