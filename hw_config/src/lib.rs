@@ -4,6 +4,7 @@
 //! This is the bottom layer of the workspace next to `ipc_schema`: every process reads its
 //! configuration through here, so a value has one definition and one validation.
 
+pub mod cli;
 pub mod dough;
 pub mod error;
 pub mod kinematics;

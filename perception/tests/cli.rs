@@ -257,3 +257,14 @@ fn a_bins_count_that_no_state_holds_is_refused_in_one_line() {
         assert!(line.contains(NO_IMAGE), "--bins {good}: {line}");
     }
 }
+
+#[test]
+fn a_malformed_command_line_is_one_line_with_exit_code_2() {
+    let (code, stderr) = run(&["--frame-rate", "5"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("perception: ") && stderr.contains("--frame-rate"),
+        "{stderr}"
+    );
+}

@@ -64,3 +64,33 @@ fn an_unknown_search_is_refused_in_one_line_with_exit_code_1() {
         "planner: unknown search `astar`: expected greedy or beam"
     );
 }
+
+#[test]
+fn a_malformed_command_line_is_one_line_with_exit_code_2() {
+    // An option the planner does not have, then a required one left out.
+    for (args, names) in [
+        (
+            vec![
+                "--lut",
+                "a.lut",
+                "--target",
+                "circle:0.18",
+                "--beam-width",
+                "3",
+            ],
+            "--beam-width",
+        ),
+        (vec!["--lut", "a.lut"], "--target <TARGET>"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_planner"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.starts_with("planner: "), "{stderr}");
+        assert!(stderr.contains(names), "{stderr}");
+        assert!(out.stdout.is_empty());
+    }
+}

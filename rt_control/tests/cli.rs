@@ -100,3 +100,17 @@ fn a_missing_can_interface_is_one_line_naming_it_with_its_cause_printed_once() {
         left_behind(&prefix)
     );
 }
+
+#[test]
+fn a_malformed_command_line_is_one_line_with_exit_code_2_before_anything_opens() {
+    let prefix = format!("rodyman_test_cli_malformed_{}/", std::process::id());
+    let out = rt_control(&prefix, &["--priority-class", "fifo"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("rt_control: ") && stderr.contains("--priority-class"),
+        "{stderr}"
+    );
+    assert!(left_behind(&prefix).is_empty());
+}

@@ -158,50 +158,18 @@ pub fn robot_map(
     chosen
 }
 
-/// Parses `args` with clap for subcommand `name`; `--help` prints and exits 0.
+/// Parses `args` with clap for subcommand `name` ([`hw_config::cli`]'s convention); `--help`
+/// prints and exits 0, a malformed command line is an error of one line.
 pub fn parse<P: clap::Parser>(name: &str, args: &[String]) -> anyhow::Result<P> {
     let argv = std::iter::once(format!("rodyman {name}")).chain(args.iter().cloned());
-    // A negative number is a value, not an unknown flag: `--max-actions -1` is then refused as
-    // an invalid value of --max-actions, and `--x -0.1` reaches a flag that takes it.
-    let parsed = P::command()
-        .allow_negative_numbers(true)
-        .try_get_matches_from(argv)
-        .and_then(|mut m| P::from_arg_matches_mut(&mut m));
-    match parsed {
+    match hw_config::cli::parse_from(argv) {
         Ok(p) => Ok(p),
-        Err(e)
-            if matches!(
-                e.kind(),
-                clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion
-            ) =>
-        {
+        Err(hw_config::cli::NotParsed::Shown(text)) => {
             // Nothing is left to report if even the help cannot be written.
-            let _ = crate::out!("{e}");
+            let _ = crate::out!("{text}");
             std::process::exit(0);
         }
-        Err(e) => {
-            // One line: clap's first line, plus the indented lines right under it (the names of
-            // missing arguments, which clap puts on their own lines).
-            let msg = e.to_string();
-            let mut lines = msg.lines();
-            let first = lines
-                .next()
-                .unwrap_or("bad arguments")
-                .trim_start_matches("error: ")
-                .trim_end_matches(':');
-            let detail: Vec<&str> = lines
-                .take_while(|l| l.starts_with("  "))
-                .map(str::trim)
-                .collect();
-            if detail.is_empty() {
-                Err(anyhow::anyhow!("{first} (see --help)"))
-            } else {
-                Err(anyhow::anyhow!(
-                    "{first}: {} (see --help)",
-                    detail.join(", ")
-                ))
-            }
-        }
+        Err(hw_config::cli::NotParsed::Malformed(line)) => Err(anyhow::anyhow!("{line}")),
     }
 }
 

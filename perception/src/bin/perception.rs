@@ -189,7 +189,7 @@ fn main() {
 }
 
 fn run() -> anyhow::Result<()> {
-    let a = Args::parse();
+    let a = hw_config::cli::parse_or_exit::<Args>("perception");
     // Before anything else runs or prints: a bad value gets its one line.
     let period = frame_period(a.rate)?;
     let stale = stale_after(a.stale_after)?;

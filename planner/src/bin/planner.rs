@@ -42,7 +42,7 @@ struct Args {
 }
 
 fn main() {
-    let a = Args::parse();
+    let a = hw_config::cli::parse_or_exit::<Args>("planner");
     let beam = match a.search.as_str() {
         "greedy" => false,
         "beam" => true,

@@ -148,7 +148,7 @@ fn main() {
 }
 
 fn run() -> Result<()> {
-    let args = Args::parse();
+    let args = hw_config::cli::parse_or_exit::<Args>("rt_control");
     // Before anything is opened, like every other bad option.
     let transport = Transport::parse(&args.transport)?;
     let mut map = match &args.map {
