@@ -5,6 +5,9 @@
 //!
 //! The check is a plain bimanual damped-least-squares IK written here (not the controller's CLIK),
 //! started from the natural posture, with joint values kept inside the drive limits of the map.
+//! It is kept apart from `hw_config::reach` on purpose, down to the joint split and the
+//! orientation error that read the same: the last test checks the planner's reach model against
+//! it, and a shared helper would let one mistake pass both.
 
 use hw_config::kinematics::Chain;
 use hw_config::map::HardwareMap;
