@@ -151,21 +151,13 @@ pub fn parse_intrinsics(s: &str) -> Result<[f64; 4], BadIntrinsics> {
 
 /// Reads an 8-bit colour image (PNG, JPEG, ...) as BGR.
 pub fn read_image(path: &str) -> Result<OwnedFrame, SourceError> {
-    readable(path)?;
-    let m = imgcodecs::imread(path, imgcodecs::IMREAD_COLOR)?;
-    if m.empty() {
-        return Err(SourceError::Unreadable(path.into()));
-    }
+    let m = decode(path, imgcodecs::IMREAD_COLOR)?;
     mat_to_frame(&m, path)
 }
 
 /// Reads a 16-bit single-channel depth PNG (millimetres) of the expected size.
 pub fn read_depth_png(path: &str, width: usize, height: usize) -> Result<Vec<u16>, SourceError> {
-    readable(path)?;
-    let m = imgcodecs::imread(path, imgcodecs::IMREAD_ANYDEPTH)?;
-    if m.empty() {
-        return Err(SourceError::Unreadable(path.into()));
-    }
+    let m = decode(path, imgcodecs::IMREAD_ANYDEPTH)?;
     if m.typ() != CV_16UC1 {
         return Err(SourceError::Format {
             path: path.into(),
@@ -184,6 +176,83 @@ pub fn read_depth_png(path: &str, width: usize, height: usize) -> Result<Vec<u16
     }
     let m = if m.is_continuous() { m } else { m.try_clone()? };
     Ok(m.data_typed::<u16>()?.to_vec())
+}
+
+/// The file's bytes, checked whole, decoded by OpenCV. The file is read once here, so what is
+/// checked is what is decoded.
+fn decode(path: &str, flags: i32) -> Result<Mat, SourceError> {
+    readable(path)?;
+    let bytes = std::fs::read(path).map_err(|_| SourceError::Unreadable(path.into()))?;
+    complete(&bytes).map_err(|what| SourceError::Format {
+        path: path.into(),
+        what,
+    })?;
+    let m = imgcodecs::imdecode(&Mat::from_slice(&bytes)?, flags)?;
+    if m.empty() {
+        return Err(SourceError::Unreadable(path.into()));
+    }
+    Ok(m)
+}
+
+/// Refuses a PNG or JPEG file that is cut short or damaged, in words. libpng and libjpeg decode
+/// such a file with a line of their own on stderr ("libpng error: Read Error", "Premature end of
+/// JPEG file"), which the one clear line of a bad input cannot take back; the checks here are
+/// the container's own (PNG chunk lengths and CRCs up to IEND, JPEG's end-of-image marker), so
+/// what passes decodes quietly. Other formats are left to OpenCV.
+fn complete(bytes: &[u8]) -> Result<(), String> {
+    const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1a, b'\n'];
+    if bytes.starts_with(&PNG_SIGNATURE) {
+        return png_complete(&bytes[PNG_SIGNATURE.len()..], PNG_SIGNATURE.len());
+    }
+    if bytes.starts_with(&[0xff, 0xd8]) {
+        // The end-of-image marker, allowing the padding some encoders write after it.
+        let end = bytes.len() - bytes.iter().rev().take_while(|b| **b == 0).count();
+        if end < 4 || bytes[end - 2..end] != [0xff, 0xd9] {
+            return Err(format!(
+                "truncated JPEG: no end-of-image marker in its {} bytes",
+                bytes.len()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Walks the chunks of a PNG after its signature (`offset` bytes into the file) up to IEND.
+fn png_complete(mut rest: &[u8], mut offset: usize) -> Result<(), String> {
+    loop {
+        if rest.len() < 12 {
+            let where_ = if rest.is_empty() {
+                "without an IEND chunk"
+            } else {
+                "inside a chunk's length, type or CRC"
+            };
+            return Err(format!(
+                "truncated PNG: the file ends at byte {} {where_}",
+                offset + rest.len()
+            ));
+        }
+        let len = u32::from_be_bytes([rest[0], rest[1], rest[2], rest[3]]) as usize;
+        let kind = String::from_utf8_lossy(&rest[4..8]).into_owned();
+        if len > rest.len() - 12 {
+            return Err(format!(
+                "truncated PNG: chunk {kind} at byte {offset} declares {len} bytes, the file has {} \
+                 left",
+                rest.len() - 12
+            ));
+        }
+        let crc =
+            u32::from_be_bytes([rest[8 + len], rest[9 + len], rest[10 + len], rest[11 + len]]);
+        if crc32fast::hash(&rest[4..8 + len]) != crc {
+            return Err(format!(
+                "damaged PNG: chunk {kind} at byte {offset} fails its CRC"
+            ));
+        }
+        if &rest[4..8] == b"IEND" {
+            return Ok(());
+        }
+        rest = &rest[12 + len..];
+        offset += 12 + len;
+    }
 }
 
 /// Frames from a video file or a V4L2 camera.
@@ -341,6 +410,105 @@ mod tests {
             vec![600u16; 20]
         );
         assert!(Capture::video(dir.join("none.avi").to_str().unwrap()).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A 40x30 colour gradient encoded by OpenCV as `ext` (".png", ".jpg").
+    fn encoded(ext: &str) -> Vec<u8> {
+        let mut m = Mat::new_rows_cols_with_default(30, 40, CV_8UC3, 0.into()).unwrap();
+        for r in 0..30 {
+            for c in 0..40 {
+                *m.at_2d_mut::<opencv::core::Vec3b>(r, c).unwrap() =
+                    [(r * 8) as u8, (c * 6) as u8, 128].into();
+            }
+        }
+        let mut buf = opencv::core::Vector::<u8>::new();
+        assert!(imgcodecs::imencode(ext, &m, &mut buf, &opencv::core::Vector::new()).unwrap());
+        buf.to_vec()
+    }
+
+    #[test]
+    fn a_whole_png_or_jpeg_passes_and_decodes() {
+        for ext in [".png", ".jpg"] {
+            let bytes = encoded(ext);
+            assert_eq!(complete(&bytes), Ok(()), "{ext}");
+            let dir = std::env::temp_dir().join(format!("source_whole_{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let f = dir.join(format!("whole{ext}"));
+            std::fs::write(&f, &bytes).unwrap();
+            let frame = read_image(f.to_str().unwrap()).unwrap();
+            assert_eq!((frame.width, frame.height), (40, 30), "{ext}");
+            std::fs::remove_dir_all(&dir).ok();
+        }
+        // Zero padding after JPEG's end-of-image marker is what some encoders write.
+        let mut padded = encoded(".jpg");
+        padded.extend([0u8; 16]);
+        assert_eq!(complete(&padded), Ok(()));
+        // Not PNG or JPEG: left to OpenCV.
+        assert_eq!(complete(b"BM not checked here"), Ok(()));
+    }
+
+    #[test]
+    fn a_png_cut_anywhere_is_refused_in_words() {
+        let bytes = encoded(".png");
+        // Every cut after the signature: inside every chunk, down to the last byte of IEND's CRC.
+        for cut in 8..bytes.len() {
+            let e = complete(&bytes[..cut]).unwrap_err();
+            assert!(e.starts_with("truncated PNG: "), "cut at {cut}: {e}");
+        }
+        assert_eq!(
+            complete(&bytes[..40]).unwrap_err(),
+            "truncated PNG: the file ends at byte 40 inside a chunk's length, type or CRC"
+        );
+        let e = complete(&bytes[..60]).unwrap_err();
+        assert!(
+            e.starts_with("truncated PNG: chunk IDAT at byte 33 declares "),
+            "{e}"
+        );
+        let iend = bytes.len() - 12;
+        assert_eq!(
+            complete(&bytes[..iend]).unwrap_err(),
+            format!("truncated PNG: the file ends at byte {iend} without an IEND chunk")
+        );
+    }
+
+    #[test]
+    fn a_png_with_a_flipped_byte_fails_the_chunk_crc() {
+        let mut bytes = encoded(".png");
+        // IHDR is 25 bytes from byte 8; the first IDAT chunk starts at byte 33, its data at 41.
+        assert_eq!(&bytes[37..41], b"IDAT");
+        bytes[45] ^= 0x10;
+        assert_eq!(
+            complete(&bytes),
+            Err("damaged PNG: chunk IDAT at byte 33 fails its CRC".to_owned())
+        );
+    }
+
+    #[test]
+    fn a_jpeg_without_its_end_marker_is_refused_and_read_image_says_so() {
+        let bytes = encoded(".jpg");
+        let cut = &bytes[..bytes.len() / 2];
+        let e = complete(cut).unwrap_err();
+        assert_eq!(
+            e,
+            format!(
+                "truncated JPEG: no end-of-image marker in its {} bytes",
+                cut.len()
+            )
+        );
+        let dir = std::env::temp_dir().join(format!("source_cut_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("cut.jpg");
+        std::fs::write(&f, cut).unwrap();
+        let e = read_image(f.to_str().unwrap()).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!(
+                "`{}`: truncated JPEG: no end-of-image marker in its {} bytes",
+                f.display(),
+                cut.len()
+            )
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -268,3 +268,48 @@ fn a_malformed_command_line_is_one_line_with_exit_code_2() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_truncated_png_is_one_line_naming_the_file_without_libpngs_own() {
+    let d = scratch("truncated");
+    // A whole 2x1 RGB PNG written here byte by byte, then cut inside its IDAT chunk.
+    let chunk = |kind: &[u8], data: &[u8]| {
+        let mut c = (data.len() as u32).to_be_bytes().to_vec();
+        c.extend(kind);
+        c.extend(data);
+        let mut h = crc32fast::Hasher::new();
+        h.update(kind);
+        h.update(data);
+        c.extend(h.finalize().to_be_bytes());
+        c
+    };
+    let mut png = vec![0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1a, b'\n'];
+    png.extend(chunk(b"IHDR", &[0, 0, 0, 2, 0, 0, 0, 1, 8, 2, 0, 0, 0]));
+    // zlib stream of one stored block, the one scanline (filter byte 0, a red and a green
+    // pixel), and its Adler-32.
+    png.extend(chunk(
+        b"IDAT",
+        &[
+            0x78, 0x01, 0x01, 0x07, 0x00, 0xf8, 0xff, 0, 255, 0, 0, 0, 255, 0, 0x07, 0xff, 0x01,
+            0xff,
+        ],
+    ));
+    png.extend(chunk(b"IEND", &[]));
+    let img = d.join("cut.png");
+    std::fs::write(&img, &png[..png.len() - 20]).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_perception"))
+        .args(["--source", &format!("file:{}", path_str(&img))])
+        .args(["--max-frames", "1", "--prefix"])
+        .arg(format!("test/perception_cli_cut/{}/", std::process::id()))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains(path_str(&img)) && stderr.contains("truncated PNG: chunk IDAT"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("libpng"), "{stderr}");
+    std::fs::remove_dir_all(&d).ok();
+}
