@@ -61,6 +61,9 @@ pub struct ProcessOptions {
     pub log_dir: Option<PathBuf>,
 }
 
+/// [`DecisionLog::why`] of the first plan's first action.
+pub const FIRST_PLAN: &str = "the first plan, from the first observation";
+
 /// One executed decision as written to the log directory.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DecisionLog {
@@ -76,6 +79,11 @@ pub struct DecisionLog {
     /// on the observed dough); absent in logs written before it was recorded.
     #[serde(default)]
     pub pin_yaw_deg: f64,
+    /// Why this action: the first plan's, or the monitor's verdict on the observation before it
+    /// (`Continue: ...` the plan went on, `Replan: ...` a new plan was made), with its reason;
+    /// empty in logs written before it was recorded.
+    #[serde(default)]
+    pub why: String,
     /// Grid cell (height, local angle) of the chosen action.
     pub cell: (usize, usize),
     /// Predicted raw cost after the action.
@@ -832,23 +840,16 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             st.done as usize,
             &y,
         );
-        let (replan, yaw_on_observation) = match &next_step {
-            OnObservation::NoPlan => (true, None),
+        let (replan, yaw_on_observation, why) = match next_step {
+            OnObservation::NoPlan => (true, None, FIRST_PLAN.to_owned()),
             OnObservation::Continue { yaw, reason } => {
-                eprintln!(
-                    "planner: decision after action {}: Continue: {reason}",
-                    st.done
-                );
-                (false, Some(*yaw))
+                (false, Some(yaw), format!("Continue: {reason}"))
             }
-            OnObservation::Replan { reason } => {
-                eprintln!(
-                    "planner: decision after action {}: Replan: {reason}",
-                    st.done
-                );
-                (true, None)
-            }
+            OnObservation::Replan { reason } => (true, None, format!("Replan: {reason}")),
         };
+        if plan.is_some() {
+            eprintln!("planner: decision after action {}: {why}", st.done);
+        }
         if replan {
             st.phase = PlanPhase::Planning.code();
             publish(&ports.status, &st)?;
@@ -926,6 +927,7 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
                     height_m: step.action.height,
                     angle_deg: step.action.angle.to_degrees(),
                     pin_yaw_deg: yaw.to_degrees(),
+                    why,
                     cell: step.cell,
                     predicted_cost: step.cost.raw,
                     table: step.table.clone(),

@@ -37,6 +37,19 @@ fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches
             std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let d: planner::process::DecisionLog = serde_json::from_str(&text).unwrap();
         assert_eq!(d.action_index, k);
+        // The first action is the first plan's; every later one follows the monitor's verdict
+        // on the observation before it, reason included.
+        if k == 1 {
+            assert_eq!(d.why, planner::process::FIRST_PLAN);
+        } else {
+            assert!(
+                d.why
+                    .starts_with("Continue: observation matches the prediction")
+                    || (d.why.starts_with("Replan: ") && d.why.len() > "Replan: ".len()),
+                "action {k}: {}",
+                d.why
+            );
+        }
         let (i, j) = d.cell;
         assert_eq!(d.table.cost[i][j], Some(d.predicted_cost));
     }

@@ -192,8 +192,13 @@ pub fn all(
                 d.predicted_cost
             );
             crate::figures::score_table(&planner_dir.join(&name), &d.table, Some(d.cell), &title)?;
+            let why = if d.why.is_empty() {
+                String::new()
+            } else {
+                format!(" Why this action: {}.", d.why)
+            };
             fig(figures, &format!("Score table, action {}", d.action_index), &format!("planner/{name}"),
-                "Predicted cost of every (height, angle) action at this decision; the chosen action is circled (Fig. 9.16).");
+                &format!("Predicted cost of every (height, angle) action at this decision; the chosen action is circled (Fig. 9.16). Pin axis at {:.0} deg.{why}", d.pin_yaw_deg));
             tables += 1;
         }
     }
