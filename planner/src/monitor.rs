@@ -289,6 +289,21 @@ pub enum OnObservation {
     },
 }
 
+/// What a decision log says of the first plan's first action (`OnObservation::NoPlan`).
+pub const FIRST_PLAN: &str = "the first plan, from the first observation";
+
+impl OnObservation {
+    /// The decision in words, as the decision logs record it: [`FIRST_PLAN`], `Continue: why`
+    /// or `Replan: why`.
+    pub fn why(&self) -> String {
+        match self {
+            OnObservation::NoPlan => FIRST_PLAN.to_owned(),
+            OnObservation::Continue { reason, .. } => format!("Continue: {reason}"),
+            OnObservation::Replan { reason } => format!("Replan: {reason}"),
+        }
+    }
+}
+
 /// The replanning monitor's verdict on the observation after `done` actions, `next` being the
 /// index of the plan's next step, and then the arms' reach: the plan's next pass was found in
 /// reach on its predicted dough, but it runs on the observed one, where the pin's sense is

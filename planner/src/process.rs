@@ -61,9 +61,6 @@ pub struct ProcessOptions {
     pub log_dir: Option<PathBuf>,
 }
 
-/// [`DecisionLog::why`] of the first plan's first action.
-pub const FIRST_PLAN: &str = "the first plan, from the first observation";
-
 /// One executed decision as written to the log directory.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DecisionLog {
@@ -840,12 +837,10 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             st.done as usize,
             &y,
         );
-        let (replan, yaw_on_observation, why) = match next_step {
-            OnObservation::NoPlan => (true, None, FIRST_PLAN.to_owned()),
-            OnObservation::Continue { yaw, reason } => {
-                (false, Some(yaw), format!("Continue: {reason}"))
-            }
-            OnObservation::Replan { reason } => (true, None, format!("Replan: {reason}")),
+        let why = next_step.why();
+        let (replan, yaw_on_observation) = match next_step {
+            OnObservation::NoPlan | OnObservation::Replan { .. } => (true, None),
+            OnObservation::Continue { yaw, .. } => (false, Some(yaw)),
         };
         if plan.is_some() {
             eprintln!("planner: decision after action {}: {why}", st.done);

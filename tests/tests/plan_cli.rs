@@ -421,6 +421,17 @@ fn stretch_stops_when_a_pass_raised_the_cost_and_missed_by_what_the_next_one_pro
     let cost = |k: usize| actions[k]["cost"].as_f64().unwrap();
     let n = actions.len();
     assert!((2..12).contains(&n), "{n} actions");
+    // Each action says why it was taken: the first plan's, then the decision on the observation
+    // before it (a Continue only where the monitor's own record says so).
+    assert_eq!(actions[0]["why"], planner::monitor::FIRST_PLAN);
+    for a in &actions[1..] {
+        let why = a["why"].as_str().unwrap();
+        if why.starts_with("Continue: ") {
+            assert_eq!(a["monitor"]["verdict"], "Continue", "{why}");
+        } else {
+            assert!(why.starts_with("Replan: "), "{why}");
+        }
+    }
     // The last pass did raise the observed cost, as the reason says, and the run ends on it.
     assert!(
         cost(n - 1) > cost(n - 2),

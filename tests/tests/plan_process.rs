@@ -40,7 +40,7 @@ fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches
         // The first action is the first plan's; every later one follows the monitor's verdict
         // on the observation before it, reason included.
         if k == 1 {
-            assert_eq!(d.why, planner::process::FIRST_PLAN);
+            assert_eq!(d.why, planner::monitor::FIRST_PLAN);
         } else {
             assert!(
                 d.why

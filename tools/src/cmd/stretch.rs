@@ -165,18 +165,16 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
             break;
         }
         let judged = monitor.log.len();
-        let (replan, yaw_on_observation) =
-            match on_observation(&mut monitor, &planner.bounds, plan.as_ref(), next, done, &y) {
-                OnObservation::NoPlan => (true, None),
-                OnObservation::Continue { yaw, reason } => {
-                    eprintln!("stretch: after action {done}: Continue: {reason}");
-                    (false, Some(yaw))
-                }
-                OnObservation::Replan { reason } => {
-                    eprintln!("stretch: after action {done}: Replan: {reason}");
-                    (true, None)
-                }
-            };
+        let next_step =
+            on_observation(&mut monitor, &planner.bounds, plan.as_ref(), next, done, &y);
+        let why = next_step.why();
+        if plan.is_some() {
+            eprintln!("stretch: after action {done}: {why}");
+        }
+        let (replan, yaw_on_observation) = match next_step {
+            OnObservation::NoPlan | OnObservation::Replan { .. } => (true, None),
+            OnObservation::Continue { yaw, .. } => (false, Some(yaw)),
+        };
         // The monitor's record of this observation, when it judged one.
         let decision = (monitor.log.len() > judged).then(|| monitor.log[judged].clone());
         if replan {
@@ -318,6 +316,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
             "iou": ca.iou,
             "predicted_state": step.predicted,
             "state": y,
+            "why": why,
             "monitor": decision,
             "sph_seconds": out.wall_seconds,
             "sph_step_retries": out.step_retries,
