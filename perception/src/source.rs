@@ -114,14 +114,6 @@ fn mat_to_frame(m: &Mat, path: &str) -> Result<OwnedFrame, SourceError> {
     })
 }
 
-/// A missing file is refused here: OpenCV's imread would also print its own warning line.
-fn readable(path: &str) -> Result<(), SourceError> {
-    match std::fs::metadata(path) {
-        Ok(m) if m.is_file() => Ok(()),
-        _ => Err(SourceError::Unreadable(path.into())),
-    }
-}
-
 /// A `--intrinsics` value that is not a usable pinhole camera.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BadIntrinsics {
@@ -179,9 +171,9 @@ pub fn read_depth_png(path: &str, width: usize, height: usize) -> Result<Vec<u16
 }
 
 /// The file's bytes, checked whole, decoded by OpenCV. The file is read once here, so what is
-/// checked is what is decoded.
+/// checked is what is decoded, and a missing file (or a directory) is refused before OpenCV,
+/// which would print a warning line of its own.
 fn decode(path: &str, flags: i32) -> Result<Mat, SourceError> {
-    readable(path)?;
     let bytes = std::fs::read(path).map_err(|_| SourceError::Unreadable(path.into()))?;
     complete(&bytes).map_err(|what| SourceError::Format {
         path: path.into(),

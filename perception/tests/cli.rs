@@ -6,6 +6,7 @@
 //! `--plate` file that is missing, unreadable or not a usable plate, and a `--bins` count that no
 //! state holds.
 
+use opencv::prelude::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -272,29 +273,20 @@ fn a_malformed_command_line_is_one_line_with_exit_code_2() {
 #[test]
 fn a_truncated_png_is_one_line_naming_the_file_without_libpngs_own() {
     let d = scratch("truncated");
-    // A whole 2x1 RGB PNG written here byte by byte, then cut inside its IDAT chunk.
-    let chunk = |kind: &[u8], data: &[u8]| {
-        let mut c = (data.len() as u32).to_be_bytes().to_vec();
-        c.extend(kind);
-        c.extend(data);
-        let mut h = crc32fast::Hasher::new();
-        h.update(kind);
-        h.update(data);
-        c.extend(h.finalize().to_be_bytes());
-        c
-    };
-    let mut png = vec![0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1a, b'\n'];
-    png.extend(chunk(b"IHDR", &[0, 0, 0, 2, 0, 0, 0, 1, 8, 2, 0, 0, 0]));
-    // zlib stream of one stored block, the one scanline (filter byte 0, a red and a green
-    // pixel), and its Adler-32.
-    png.extend(chunk(
-        b"IDAT",
-        &[
-            0x78, 0x01, 0x01, 0x07, 0x00, 0xf8, 0xff, 0, 255, 0, 0, 0, 255, 0, 0x07, 0xff, 0x01,
-            0xff,
-        ],
-    ));
-    png.extend(chunk(b"IEND", &[]));
+    // A whole PNG as OpenCV writes it, then cut inside its IDAT chunk (IEND is the last 12
+    // bytes).
+    let m = opencv::core::Mat::new_rows_cols_with_default(
+        30,
+        40,
+        opencv::core::CV_8UC3,
+        opencv::core::Scalar::new(40.0, 80.0, 200.0, 0.0),
+    )
+    .unwrap();
+    let mut png = opencv::core::Vector::<u8>::new();
+    assert!(
+        opencv::imgcodecs::imencode(".png", &m, &mut png, &opencv::core::Vector::new()).unwrap()
+    );
+    let png = png.to_vec();
     let img = d.join("cut.png");
     std::fs::write(&img, &png[..png.len() - 20]).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_perception"))

@@ -302,6 +302,15 @@ impl OnObservation {
             OnObservation::Replan { reason } => format!("Replan: {reason}"),
         }
     }
+
+    /// The pin's yaw for the plan's next pass when the plan goes on; None when a plan is to be
+    /// made from the observation.
+    pub fn continue_yaw(&self) -> Option<f64> {
+        match self {
+            OnObservation::Continue { yaw, .. } => Some(*yaw),
+            OnObservation::NoPlan | OnObservation::Replan { .. } => None,
+        }
+    }
 }
 
 /// The replanning monitor's verdict on the observation after `done` actions, `next` being the
@@ -317,14 +326,11 @@ pub fn on_observation(
     done: usize,
     y: &DoughShape,
 ) -> OnObservation {
-    let Some(p) = plan else {
+    // A plan is kept only once its first step is sent (next > 0); one with nothing run is
+    // made again from the observation, as no plan is.
+    let Some(p) = plan.filter(|_| next > 0) else {
         return OnObservation::NoPlan;
     };
-    if next == 0 {
-        // A plan is kept only once its first step is sent, so this is not reached; were it,
-        // nothing of the plan has run and it is made again from the observation.
-        return OnObservation::NoPlan;
-    }
     if next >= p.steps.len() {
         return OnObservation::Replan {
             reason: "the plan is used up".to_owned(),

@@ -16,7 +16,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use crate::lut::Lut;
-use crate::monitor::{on_observation, ActionOutcome, Monitor, OnObservation, OverworkGuard};
+use crate::monitor::{on_observation, ActionOutcome, Monitor, OverworkGuard};
 use crate::pinpath::{self, PinPath, PinPathParams};
 use crate::search::Plan;
 use crate::state::canonicalize;
@@ -838,10 +838,8 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
             &y,
         );
         let why = next_step.why();
-        let (replan, yaw_on_observation) = match next_step {
-            OnObservation::NoPlan | OnObservation::Replan { .. } => (true, None),
-            OnObservation::Continue { yaw, .. } => (false, Some(yaw)),
-        };
+        let yaw_on_observation = next_step.continue_yaw();
+        let replan = yaw_on_observation.is_none();
         if plan.is_some() {
             eprintln!("planner: decision after action {}: {why}", st.done);
         }

@@ -23,7 +23,7 @@ use clap::Parser;
 use dough_sim::scenario::{InitialShape, Scenario};
 use dough_sim::transition::{simulate_transition, Action as SimAction};
 use planner::lut::Lut;
-use planner::monitor::{on_observation, ActionOutcome, Monitor, OnObservation, OverworkGuard};
+use planner::monitor::{on_observation, ActionOutcome, Monitor, OverworkGuard};
 use planner::search::Plan;
 use planner::target::{expect_radii, parse_state};
 use planner::Planner;
@@ -171,10 +171,8 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
         if plan.is_some() {
             eprintln!("stretch: after action {done}: {why}");
         }
-        let (replan, yaw_on_observation) = match next_step {
-            OnObservation::NoPlan | OnObservation::Replan { .. } => (true, None),
-            OnObservation::Continue { yaw, .. } => (false, Some(yaw)),
-        };
+        let yaw_on_observation = next_step.continue_yaw();
+        let replan = yaw_on_observation.is_none();
         // The monitor's record of this observation, when it judged one.
         let decision = (monitor.log.len() > judged).then(|| monitor.log[judged].clone());
         if replan {
