@@ -527,15 +527,16 @@ mod tests {
     fn an_observation_as_predicted_is_replanned_when_the_next_pass_is_beyond_the_arms() {
         let map = HardwareMap::default_map();
         let mut y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
-        // Far side of the plate, rolling away from the robot: inside the plate, beyond the arms
-        // in either sense (search's test of the same pass).
+        // Past the plate's far edge (its half-depth is 0.15 m), rolling away from the robot:
+        // inside the reach box, beyond the arms in either sense (search's test of the same
+        // pass). tests/tests/plan_process_beyond_reach.rs has a dough on a plate.
         y.center = [0.0, 0.30];
         let a = Action {
             height: 0.012,
             angle: std::f64::consts::FRAC_PI_2,
         };
         let (planner, p) = plan_to_continue(&y, a);
-        assert!(planner.bounds.pass_reachable(&y, a), "inside the plate");
+        assert!(planner.bounds.pass_reachable(&y, a), "inside the box");
         let mut monitor = Monitor::new(MonitorConfig::default());
         let d = on_observation(&mut monitor, &planner.bounds, Some(&p), 1, 1, &y);
         let OnObservation::Replan { reason } = d else {

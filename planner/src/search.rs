@@ -1744,7 +1744,7 @@ mod tests {
         let map = HardwareMap::default_map();
         let b = robot_bounds(&map);
         let mut y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
-        // Far side of the plate, rolling away from the robot: the pass ends 0.37 m out.
+        // Past the plate's far edge, rolling away from the robot: the pass ends 0.37 m out.
         y.center = [0.0, 0.30];
         let a = Action {
             height: 0.012,

@@ -1,0 +1,168 @@
+//! The planner process when the dough it observes after an action is as predicted in shape but
+//! lies where the plan's next pass is beyond the arms (issue 5's replanning monitor and robot
+//! reach, end to end): the monitor alone would continue the plan, and rt_control would refuse
+//! the pass mid-action. The process must replan from the observation instead, say why in the
+//! decision log, and send a pass that the arms reach there.
+//!
+//! The world is the stand-in world of plan_process.rs. After the first action it moves the dough
+//! to a spot, found here with the planner's own reach map, where the pass the process planned
+//! next is out of the arms' reach in both senses of the pin although the box check passes. The
+//! monitor's centre bound is opened (0.5 m) so that the move alone is no divergence, and the
+//! overwork guard is off, as the move raises the cost.
+
+use hw_config::dough::DoughShape;
+use hw_config::map::HardwareMap;
+use planner::process::{DecisionLog, ProcessOptions};
+use planner::state::Action;
+use planner::{Planner, PlannerConfig};
+use tests::planner_world::{run_world, standin_action, standin_options};
+
+/// The settings both the process and this test's planner run with.
+const SETTINGS: &str = "[monitor]\nmax_center_drift = 0.5\nstop_when_overworked = false\n";
+
+/// Where to move `y` so that `next` is out of the arms' reach but inside the box, and a plan
+/// from there has a first pass: the first such centre on a 2 cm grid over the plate, nearest
+/// first. None when the plate has no such spot.
+fn spot_beyond_reach(planner: &Planner, y: &DoughShape, next: Action) -> Option<DoughShape> {
+    let b = &planner.bounds;
+    let mut spots: Vec<[f64; 2]> = Vec::new();
+    let n = |half: f64| (half / 0.02).floor() as i32;
+    for i in -n(b.plate_half[0])..=n(b.plate_half[0]) {
+        for j in -n(b.plate_half[1])..=n(b.plate_half[1]) {
+            spots.push([f64::from(i) * 0.02, f64::from(j) * 0.02]);
+        }
+    }
+    spots.sort_by(|p, q| p[0].hypot(p[1]).total_cmp(&q[0].hypot(q[1])));
+    spots.into_iter().find_map(|c| {
+        let moved = DoughShape {
+            center: c,
+            ..y.clone()
+        };
+        let beyond = b.pass_reachable(&moved, next) && b.pass_yaw(&moved, next).is_none();
+        let replannable = beyond
+            && planner
+                .plan(&moved, true)
+                .is_ok_and(|p| !p.steps.is_empty());
+        replannable.then_some(moved)
+    })
+}
+
+#[test]
+fn a_next_pass_beyond_the_arms_on_the_observed_dough_is_replanned_not_sent() {
+    let dir = tempfile::tempdir().unwrap();
+    let log_dir = tempfile::tempdir().unwrap();
+    let settings = dir.path().join("settings.toml");
+    std::fs::write(&settings, SETTINGS).unwrap();
+    // The plate 0.15 m farther from the robot than on the shipped map (base x, D's y): its far
+    // side is beyond the arms for some passes (search.rs's test of the same plate), and the
+    // first plan is made in reach.
+    let mut map = HardwareMap::default_map();
+    map.plate_in_base.xyz[0] += 0.15;
+    let map_file = dir.path().join("far_plate.toml");
+    std::fs::write(&map_file, map.to_toml_string()).unwrap();
+    let ball = DoughShape::ball(300e-6, 36);
+    let opts = ProcessOptions {
+        node_name: "plan_process_beyond_reach_planner".into(),
+        service_prefix: tests::planner_world::service_prefix("plan_process_beyond_reach"),
+        map: Some(map_file),
+        config: Some(settings.clone()),
+        max_actions: 4,
+        log_dir: Some(log_dir.path().to_path_buf()),
+        ..standin_options(dir.path(), &ball, 400)
+    };
+
+    // The process's first plan, made here the same way (its LUT, target, map and settings; the
+    // ball as the process receives it, in the canonical layout), for the pass it sends second.
+    let mut cfg = PlannerConfig::load(&settings).unwrap();
+    cfg.search.max_actions = opts.max_actions;
+    let target =
+        planner::target::parse_state(&opts.target, map.dough.n_radii, map.dough.volume, 0.01)
+            .unwrap();
+    let lut = planner::lut::Lut::read(&opts.lut).unwrap();
+    let planner = Planner::new(lut, &target, &map, cfg).unwrap();
+    let first = planner
+        .plan(&planner::state::canonicalize(ball.clone()), true)
+        .unwrap();
+    assert!(
+        first.steps.len() >= 2,
+        "the first plan has a second pass: {:?}",
+        first.steps.len()
+    );
+    let (planned_first, planned_next) = (first.steps[0].action, first.steps[1].action);
+
+    let mut moved_to: Option<DoughShape> = None;
+    let run = run_world(opts, ball.clone(), |y, st| {
+        let after = standin_action(y, st);
+        if moved_to.is_some() {
+            return after;
+        }
+        // The process's first pass is the one planned here: its second is `planned_next`.
+        assert!(
+            (st.action_height - planned_first.height).abs() < 1e-12
+                && (st.action_angle - planned_first.angle).abs() < 1e-12,
+            "the process's first action ({} m, {} rad) is not this test's plan's ({planned_first:?})",
+            st.action_height,
+            st.action_angle
+        );
+        let moved = spot_beyond_reach(&planner, &after, planned_next)
+            .expect("a spot on the plate where the planned second pass is beyond the arms");
+        moved_to = Some(moved.clone());
+        moved
+    });
+    let moved = moved_to.expect("the world executed the first action");
+    assert!(run.actions >= 2, "the process sent a second pass: {run:?}");
+    eprintln!(
+        "moved the dough to ({:.2}, {:.2}) m; the run ended {:?}",
+        moved.center[0],
+        moved.center[1],
+        run.outcome.as_ref().map_err(|e| format!("{e:#}"))
+    );
+
+    let read = |k: usize| -> DecisionLog {
+        let path = log_dir.path().join(format!("decision_{k:02}.json"));
+        let text =
+            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        serde_json::from_str(&text).unwrap()
+    };
+    let second = read(2);
+    // The monitor's verdict was Continue; the reach made it a replan, and the log says both.
+    assert!(
+        second
+            .why
+            .starts_with("Replan: observation matches the prediction"),
+        "{}",
+        second.why
+    );
+    assert!(
+        second
+            .why
+            .contains("out of the arms' reach on the observed dough"),
+        "{}",
+        second.why
+    );
+    assert!(
+        second.why.contains(&format!(
+            "height {:.1} mm, angle {:.1} deg",
+            planned_next.height * 1e3,
+            planned_next.angle.to_degrees()
+        )),
+        "{}",
+        second.why
+    );
+    assert_eq!(second.replans, 1);
+    // What was sent instead is in reach on the dough where it runs, with the pin as logged.
+    let sent = Action {
+        height: second.height_m,
+        angle: second.angle_deg.to_radians(),
+    };
+    let yaw = planner
+        .bounds
+        .pass_yaw(&moved, sent)
+        .expect("the replanned pass is in the arms' reach on the moved dough");
+    assert!(
+        (yaw.to_degrees() - second.pin_yaw_deg).abs() < 1e-6,
+        "pin yaw {} deg logged, {} deg in reach",
+        second.pin_yaw_deg,
+        yaw.to_degrees()
+    );
+}
