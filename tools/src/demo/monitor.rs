@@ -135,6 +135,37 @@ pub struct Monitor {
     pub actions: Vec<ActionRecord>,
     last_progress: Instant,
     progress_printed: bool,
+    /// Whether stderr is a terminal: the progress line is rewritten in place there, and written
+    /// as a line of its own on a pipe or a file ([`ProgressLog`]).
+    progress_tty: bool,
+    progress_log: ProgressLog,
+}
+
+/// When the progress goes to a pipe or a file (a CI log, `2> demo.err`), a carriage return
+/// leaves the whole run on one line of a few hundred kilobytes. There the line is written with
+/// its newline when what it says changes (action, replans, rt mode, planner phase), and at
+/// least every [`ProgressLog::EVERY`] in between.
+#[derive(Debug, Clone, Default)]
+struct ProgressLog {
+    last: Option<(String, Instant)>,
+}
+
+impl ProgressLog {
+    /// The longest a log goes without a progress line.
+    const EVERY: Duration = Duration::from_secs(5);
+
+    /// Whether to write the line whose state (its fields other than the clock and the live
+    /// figures) is `state`, at `now`; records it when so.
+    fn due(&mut self, state: &str, now: Instant) -> bool {
+        let due = match &self.last {
+            None => true,
+            Some((last, at)) => last != state || now.duration_since(*at) >= Self::EVERY,
+        };
+        if due {
+            self.last = Some((state.to_owned(), now));
+        }
+        due
+    }
 }
 
 fn shape_of(d: &DoughState) -> Option<DoughShape> {
@@ -177,6 +208,8 @@ impl Monitor {
             actions: Vec::new(),
             last_progress: Instant::now(),
             progress_printed: false,
+            progress_tty: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            progress_log: ProgressLog::default(),
         })
     }
 
@@ -468,22 +501,29 @@ impl Monitor {
         let phase = p
             .map(|p| format!("{:?}", PlanPhase::try_from(p.phase).ok()))
             .unwrap_or_else(|| "planner starting".into());
+        let mode = mode.replace("Some(", "").replace(')', "");
+        let phase = phase.replace("Some(", "").replace(')', "");
+        let (done, replans) = p.map(|p| (p.actions_done, p.replans)).unwrap_or((0, 0));
+        // The planner's status carries no cost until its first observation: not a cost of 0.
+        let seen =
+            p.filter(|p| p.actions_done > 0 || p.phase != PlanPhase::WaitingObservation.code());
         let line = format!(
-            "[demo] {:>5.1} s | action {}/{} | cost {} | IoU {} | replans {} | jitter p99/max {} | rt {} | {}",
+            "[demo] {:>5.1} s | action {done}/{budget} | cost {} | IoU {} | replans {replans} | jitter p99/max {jitter} | rt {mode} | {phase}",
             self.now(),
-            p.map(|p| p.actions_done).unwrap_or(0),
-            budget,
-            p.map(|p| format!("{:.3}", p.cost)).unwrap_or_else(|| "-".into()),
-            p.map(|p| format!("{:.3}", p.iou)).unwrap_or_else(|| "-".into()),
-            p.map(|p| p.replans).unwrap_or(0),
-            jitter,
-            mode.replace("Some(", "").replace(')', ""),
-            phase.replace("Some(", "").replace(')', ""),
+            seen.map(|p| format!("{:.3}", p.cost)).unwrap_or_else(|| "-".into()),
+            seen.map(|p| format!("{:.3}", p.iou)).unwrap_or_else(|| "-".into()),
         );
-        let mut err = std::io::stderr();
-        let _ = write!(err, "\r{line:<130}");
-        let _ = err.flush();
-        self.progress_printed = true;
+        if self.progress_tty {
+            let mut err = std::io::stderr();
+            let _ = write!(err, "\r{line:<130}");
+            let _ = err.flush();
+            self.progress_printed = true;
+        } else if self
+            .progress_log
+            .due(&format!("{done} {replans} {mode} {phase}"), Instant::now())
+        {
+            eprintln!("{line}");
+        }
     }
 
     /// Ends the progress line.
@@ -577,6 +617,32 @@ pub fn worst_cycle_us<'a>(windows: impl IntoIterator<Item = &'a RtStats>) -> (f6
 mod tests {
     use super::*;
     use ipc_schema::Percentiles;
+
+    #[test]
+    fn a_progress_log_writes_a_line_on_each_change_and_every_five_seconds_between() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let mut log = ProgressLog::default();
+        assert!(
+            log.due("0 0 Holding WaitingObservation", at(0)),
+            "the first line"
+        );
+        assert!(!log.due("0 0 Holding WaitingObservation", at(250)));
+        assert!(log.due("0 0 Tracking Executing", at(500)), "a change");
+        assert!(
+            !log.due("0 0 Tracking Executing", at(5_250)),
+            "4.75 s after the change"
+        );
+        assert!(
+            log.due("0 0 Tracking Executing", at(5_500)),
+            "5 s after the change"
+        );
+        assert!(!log.due("0 0 Tracking Executing", at(6_000)));
+        assert!(
+            log.due("1 0 Holding WaitingObservation", at(6_250)),
+            "the next action"
+        );
+    }
 
     #[test]
     fn the_worst_cycle_is_the_largest_window_maximum_of_each_measure() {
