@@ -149,6 +149,8 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
     let mut records = Vec::new();
     let c0 = planner.cost.cost(&y);
     let (mut costs, mut ious) = (vec![c0.raw], vec![c0.iou]);
+    // The cost predicted for each action from the observation before it.
+    let mut predicted: Vec<f64> = Vec::new();
     figures::shape_over_target(&a.out.join("shape_00.png"), &y, &target, plate, "start")?;
     let mut done = 0usize;
     let mut guard = OverworkGuard::new(&cfg.monitor);
@@ -288,6 +290,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
         );
         costs.push(ca.raw);
         ious.push(ca.iou);
+        predicted.push(step.cost.raw);
         figures::shape_over_target(
             &a.out.join(format!("shape_{done:02}.png")),
             &y,
@@ -324,6 +327,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
             &a.out.join("cost_iou.png"),
             &costs,
             &ious,
+            &predicted,
             cfg.cost.saturation,
         )?;
     }
@@ -332,6 +336,7 @@ pub fn stretch(args: &[String]) -> anyhow::Result<serde_json::Value> {
         &a.out.join("cost_iou.png"),
         &costs,
         &ious,
+        &predicted,
         cfg.cost.saturation,
     )?;
     let summary = serde_json::json!({

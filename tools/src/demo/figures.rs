@@ -125,40 +125,22 @@ pub fn all(
         .map(|c| c.1)
         .chain(m.actions.iter().map(|a| a.iou))
         .collect();
-    crate::figures::cost_iou(&out.join("cost_iou.png"), &cost, &iou, 0.1)?;
+    // The prediction of action k was made from the observation before it (point k - 1); with
+    // no first observation on record the points would be off by one, so none are drawn.
+    let predicted: Vec<f64> = if m.initial_cost.is_some() {
+        m.actions.iter().map(|a| a.predicted_cost).collect()
+    } else {
+        Vec::new()
+    };
+    crate::figures::cost_iou(&out.join("cost_iou.png"), &cost, &iou, &predicted, 0.1)?;
     fig(
         figures,
-        "Cost and IoU per action",
+        "Cost and IoU per action, against the prediction",
         "cost_iou.png",
-        "Observed after each action; the cost saturates to zero below 0.1.",
+        "Observed after each action (0: the first observation); the cost saturates to zero below 0.1 (black). \
+         Dashed green: the cost the LUT predicted for each action from the observation before it; its end's gap to the red \
+         line is the prediction's error in cost (the replanning monitor judges the shapes: chi, centre and angle).",
     );
-    let pred: Vec<(f64, f64)> = m
-        .actions
-        .iter()
-        .map(|a| (a.index as f64, a.predicted_cost))
-        .collect();
-    let obs: Vec<(f64, f64)> = m.actions.iter().map(|a| (a.index as f64, a.cost)).collect();
-    line_plot(
-        &out.join("prediction.png"),
-        "Observed cost against the LUT's prediction",
-        "action",
-        "cost",
-        &[
-            Series {
-                name: "observed".into(),
-                points: obs,
-                reference: false,
-            },
-            Series {
-                name: "predicted (LUT)".into(),
-                points: pred,
-                reference: true,
-            },
-        ],
-        size,
-    )?;
-    fig(figures, "Prediction against observation", "prediction.png",
-        "The gap between what the LUT predicted and what the camera saw is what triggers replanning.");
 
     // Fig. 9.16: the score table of every executed decision, as the planner logged it.
     let planner_dir = out.join("planner");
@@ -340,22 +322,16 @@ pub fn all(
         },
     );
 
-    // Tracking error.
-    let pe: Vec<(f64, f64)> = m
-        .robot_history
-        .iter()
-        .map(|s| (s.t, s.pos_err * 1e3))
-        .collect();
-    let oe: Vec<(f64, f64)> = m
-        .robot_history
+    // Tracking error, while the drives are enabled: in Init the grasp is not captured and the
+    // joints may not have reported yet (q = 0), so the errors there measure nothing and a
+    // 0.5 m "hands relative" spike would flatten the millimetres that matter.
+    let enabled = tracked_samples(&m.robot_history);
+    let pe: Vec<(f64, f64)> = enabled.iter().map(|s| (s.t, s.pos_err * 1e3)).collect();
+    let oe: Vec<(f64, f64)> = enabled
         .iter()
         .map(|s| (s.t, s.ori_err.to_degrees()))
         .collect();
-    let re: Vec<(f64, f64)> = m
-        .robot_history
-        .iter()
-        .map(|s| (s.t, s.rel_err * 1e3))
-        .collect();
+    let re: Vec<(f64, f64)> = enabled.iter().map(|s| (s.t, s.rel_err * 1e3)).collect();
     line_plot(
         &out.join("tracking.png"),
         "Pin tracking error",
@@ -381,7 +357,7 @@ pub fn all(
         size,
     )?;
     fig(figures, "Tracking error", "tracking.png",
-        "Pin pose from the measured joints against the reference of the same cycle; the relative error is the grasp held between the hands.");
+        "Pin pose from the measured joints against the reference of the same cycle; the relative error is the grasp held between the hands. From the drives' enabling on (not in Init, before the grasp is captured).");
 
     // Loop jitter and compute time, from rt_control's own 100 ms windows.
     let st = &m.stats_history;
@@ -466,11 +442,68 @@ pub fn all(
     Ok(())
 }
 
+/// The samples in which rt_control's tracking errors are measured against a reference: from
+/// the first in Holding (the drives enabled and the grasp captured; Init ends there) on, in
+/// Holding, Tracking, Stopping or Fault. A fault raised in Init, Disabled and unknown mode codes
+/// are left out.
+fn tracked_samples(history: &[super::monitor::RobotSample]) -> Vec<&super::monitor::RobotSample> {
+    use ipc_schema::RtMode;
+    history
+        .iter()
+        .skip_while(|s| RtMode::try_from(s.mode) != Ok(RtMode::Holding))
+        .filter(|s| {
+            matches!(
+                RtMode::try_from(s.mode),
+                Ok(RtMode::Holding | RtMode::Tracking | RtMode::Stopping | RtMode::Fault)
+            )
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
-    use super::final_decision;
+    use super::{final_decision, tracked_samples};
+    use crate::demo::monitor::RobotSample;
+    use ipc_schema::RtMode;
     use planner::process::FinalDecisionLog;
     use planner::search::{Excluded, ScoreTable};
+
+    #[test]
+    fn tracking_errors_are_drawn_from_the_grasp_on() {
+        let modes = [
+            RtMode::Init,
+            RtMode::Fault, // raised in Init: no grasp yet
+            RtMode::Init,
+            RtMode::Holding,
+            RtMode::Tracking,
+            RtMode::Stopping,
+            RtMode::Fault,
+            RtMode::Disabled,
+        ];
+        let mut history: Vec<RobotSample> = modes
+            .iter()
+            .enumerate()
+            .map(|(k, m)| RobotSample {
+                t: k as f64,
+                q: [0.0; ipc_schema::ROBOT_JOINTS],
+                pin: [0.0; 3],
+                pin_q: [0.0, 0.0, 0.0, 1.0],
+                pin_ref: [0.0; 3],
+                pos_err: 0.0,
+                ori_err: 0.0,
+                rel_err: 0.0,
+                mode: m.code(),
+                phase: 0,
+            })
+            .collect();
+        history.push(RobotSample {
+            mode: 99,
+            ..history[4].clone()
+        });
+        let t: Vec<f64> = tracked_samples(&history).iter().map(|s| s.t).collect();
+        assert_eq!(t, [3.0, 4.0, 5.0, 6.0]);
+        assert!(tracked_samples(&history[..3]).is_empty(), "never held");
+    }
 
     #[test]
     fn the_decision_that_ended_a_run_is_drawn_and_a_bad_log_of_it_is_named() {

@@ -232,10 +232,20 @@ pub fn score_table(
     Ok(())
 }
 
-/// Cost (eq. 9.6, before saturation) and IoU after each action (0 = the start).
-pub fn cost_iou(path: &Path, cost: &[f64], iou: &[f64], saturation: f64) -> Result<()> {
+/// Cost and IoU per action: point 0 is the first observation, point k the observation after
+/// action k. `predicted[k]` is the cost the planner predicted for action k + 1 from observation
+/// k, drawn as a dashed segment from that observation, so that the gap between the dashed end
+/// and the solid line is the prediction's error in cost. The black line is the saturation below
+/// which the cost counts as zero.
+pub fn cost_iou(
+    path: &Path,
+    cost: &[f64],
+    iou: &[f64],
+    predicted: &[f64],
+    saturation: f64,
+) -> Result<()> {
     let text = font_ok();
-    let n = cost.len().max(iou.len()).max(2);
+    let n = cost.len().max(iou.len()).max(predicted.len() + 1).max(2);
     let root = BitMapBackend::new(path, (640, 400)).into_drawing_area();
     root.fill(&WHITE).context("figure")?;
     let mut b = ChartBuilder::on(&root);
@@ -245,13 +255,18 @@ pub fn cost_iou(path: &Path, cost: &[f64], iou: &[f64], saturation: f64) -> Resu
             .x_label_area_size(30)
             .y_label_area_size(40);
     }
+    let last = (n - 1) as f64;
     let mut chart = b
-        .build_cartesian_2d(0.0..(n - 1) as f64, 0.0..1.0)
+        .build_cartesian_2d(-0.1..last + 0.1, 0.0..1.0)
         .map_err(|e| anyhow::anyhow!("figure {}: {e}", path.display()))?;
     if text {
+        // Actions are whole: a tick per action (at most 13 labels), none between.
         chart
             .configure_mesh()
             .x_desc("actions")
+            .x_labels(n.min(13))
+            .x_label_formatter(&|x| format!("{:.0}", x))
+            .disable_x_mesh()
             .draw()
             .map_err(|e| anyhow::anyhow!("figure: {e}"))?;
     }
@@ -262,23 +277,47 @@ pub fn cost_iou(path: &Path, cost: &[f64], iou: &[f64], saturation: f64) -> Resu
             .map(|(i, &c)| (i as f64, c))
             .collect::<Vec<_>>()
     };
-    let s = chart
-        .draw_series(LineSeries::new(line(cost), RED.stroke_width(2)))
-        .map_err(err)?;
-    if text {
-        s.label("cost")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    for (v, color, name) in [(cost, RED, "cost"), (iou, BLUE, "IoU")] {
+        let s = chart
+            .draw_series(LineSeries::new(line(v), color.stroke_width(2)))
+            .map_err(err)?;
+        if text {
+            s.label(name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        }
+        chart
+            .draw_series(line(v).into_iter().map(|p| Circle::new(p, 3, color.filled())))
+            .map_err(err)?;
     }
-    let s = chart
-        .draw_series(LineSeries::new(line(iou), BLUE.stroke_width(2)))
-        .map_err(err)?;
-    if text {
-        s.label("IoU")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+    let green = RGBColor(0, 140, 0);
+    let mut labelled = false;
+    for (k, &p) in predicted.iter().enumerate() {
+        let Some(&from) = cost.get(k) else { break };
+        let s = chart
+            .draw_series(DashedLineSeries::new(
+                vec![(k as f64, from), ((k + 1) as f64, p)],
+                5,
+                4,
+                green.stroke_width(2),
+            ))
+            .map_err(err)?;
+        if text && !labelled {
+            s.label("predicted cost (LUT)").legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2))
+            });
+            labelled = true;
+        }
+        chart
+            .draw_series(std::iter::once(Cross::new(
+                ((k + 1) as f64, p),
+                4,
+                green.stroke_width(2),
+            )))
+            .map_err(err)?;
     }
     chart
         .draw_series(LineSeries::new(
-            vec![(0.0, saturation), ((n - 1) as f64, saturation)],
+            vec![(-0.1, saturation), (last + 0.1, saturation)],
             BLACK.stroke_width(1),
         ))
         .map_err(err)?;
