@@ -348,7 +348,7 @@ pub struct ReachGrid {
 
 impl ReachGrid {
     /// The grid for a plate of half extents `half` (D): 2 cm over the plate enlarged by
-    /// `margin` on each side, 1 cm in height from the plate up to `z_max`, yaw every 15 degrees
+    /// `margin` on each side, 1 cm in height from the plate up to `z_max`, yaw every 5 degrees
     /// over the whole circle.
     pub fn around_plate(half: [f64; 2], margin: f64, z_max: f64) -> Self {
         let xy_step = 0.02;
@@ -361,7 +361,7 @@ impl ReachGrid {
             z_min: 0.0,
             z_count: (z_max / z_step).ceil() as usize + 1,
             z_step,
-            yaw_count: 24,
+            yaw_count: 72,
         }
     }
 
@@ -519,7 +519,7 @@ mod tests {
             assert_eq!(g.nearest(p, w), Some(i));
         }
         assert_eq!(
-            g.nearest([0.0, 0.0, 0.05], PI - 0.1),
+            g.nearest([0.0, 0.0, 0.05], PI - 0.02),
             g.nearest([0.0, 0.0, 0.05], -PI)
         );
         assert_eq!(g.nearest([0.9, 0.0, 0.0], 0.0), None);

@@ -78,7 +78,7 @@ pub struct Bounds {
 /// The robot's reach for the planner: the routine of an action ([`pinpath::routine`]) is
 /// feasible when every pin pose along it, from the ready pose back to the ready pose, is in
 /// the reach map ([`hw_config::reach`]: bimanual IK within the commanded joint ranges, nearest
-/// node of a 2 cm / 1 cm / 15 degree grid).
+/// node of a 2 cm / 1 cm / 5 degree grid).
 #[derive(Clone)]
 pub struct RobotReach {
     /// The memoised reach, shared by the planner's clones.
@@ -104,7 +104,7 @@ impl PartialEq for RobotReach {
 
 /// Longest step between two poses checked along a move, metres and rad: half the reach grid's
 /// spacing, so no node along the line is skipped.
-const REACH_SAMPLE_STEP: (f64, f64) = (0.01, 5.0 * std::f64::consts::PI / 180.0);
+const REACH_SAMPLE_STEP: (f64, f64) = (0.01, 2.5 * std::f64::consts::PI / 180.0);
 
 impl RobotReach {
     /// The reach of the robot of `map` (the shipped URDF), for a plate of half extents
