@@ -4,9 +4,11 @@
 //! the pass mid-action. The process must replan from the observation instead, say why in the
 //! decision log, and send a pass that the arms reach there.
 //!
-//! The world is the stand-in world of plan_process.rs. After the first action it moves the dough
-//! to a spot, found here with the planner's own reach map, where the pass the process planned
-//! next is out of the arms' reach in both senses of the pin although the box check passes. The
+//! The world is the stand-in world of plan_process.rs, with the plate set farther from the robot
+//! than on the shipped map (there, no spot on the plate puts a planned pass beyond the arms).
+//! After the first action it moves the dough to a spot, found here with the planner's own reach
+//! map, where the pass the process planned next is out of the arms' reach in both senses of the
+//! pin although the box check passes, and a pass in reach is left to replan with. The
 //! monitor's centre bound is opened (0.5 m) so that the move alone is no divergence, and the
 //! overwork guard is off, as the move raises the cost.
 
@@ -26,10 +28,10 @@ const SETTINGS: &str = "[monitor]\nmax_center_drift = 0.5\nstop_when_overworked 
 fn spot_beyond_reach(planner: &Planner, y: &DoughShape, next: Action) -> Option<DoughShape> {
     let b = &planner.bounds;
     let mut spots: Vec<[f64; 2]> = Vec::new();
-    let n = |half: f64| (half / 0.02).floor() as i32;
+    let n = |half: f64| (half / 0.01).floor() as i32;
     for i in -n(b.plate_half[0])..=n(b.plate_half[0]) {
         for j in -n(b.plate_half[1])..=n(b.plate_half[1]) {
-            spots.push([f64::from(i) * 0.02, f64::from(j) * 0.02]);
+            spots.push([f64::from(i) * 0.01, f64::from(j) * 0.01]);
         }
     }
     spots.sort_by(|p, q| p[0].hypot(p[1]).total_cmp(&q[0].hypot(q[1])));
@@ -53,41 +55,50 @@ fn a_next_pass_beyond_the_arms_on_the_observed_dough_is_replanned_not_sent() {
     let log_dir = tempfile::tempdir().unwrap();
     let settings = dir.path().join("settings.toml");
     std::fs::write(&settings, SETTINGS).unwrap();
-    // The plate 0.15 m farther from the robot than on the shipped map (base x, D's y): its far
-    // side is beyond the arms for some passes (search.rs's test of the same plate), and the
-    // first plan is made in reach.
-    let mut map = HardwareMap::default_map();
-    map.plate_in_base.xyz[0] += 0.15;
+    let ball = DoughShape::ball(300e-6, 36);
+    let lut_dir = tempfile::tempdir().unwrap();
+    let standin = standin_options(lut_dir.path(), &ball, 400);
+    let mut cfg = PlannerConfig::load(&settings).unwrap();
+    cfg.search.max_actions = 4;
+    let lut = planner::lut::Lut::read(&standin.lut).unwrap();
+
+    // The plate set farther from the robot than on the shipped map (base x, D's y), so that its
+    // far side is beyond the arms for some passes (search.rs's test of such a plate): the first
+    // distance out of a few at which the first plan (made here as the process makes it: its LUT,
+    // target, map and settings, the ball in the canonical layout) has a second pass that some
+    // spot on the plate puts beyond the arms, with a pass in reach to replan there.
+    let (map, planner, first, spot, farther) = [0.15, 0.12, 0.18, 0.10, 0.20]
+        .into_iter()
+        .find_map(|farther| {
+            let mut map = HardwareMap::default_map();
+            map.plate_in_base.xyz[0] += farther;
+            let target = planner::target::parse_state(
+                &standin.target,
+                map.dough.n_radii,
+                map.dough.volume,
+                0.01,
+            )
+            .unwrap();
+            let planner = Planner::new(lut.clone(), &target, &map, cfg.clone()).unwrap();
+            let first = planner
+                .plan(&planner::state::canonicalize(ball.clone()), true)
+                .unwrap();
+            let next = first.steps.get(1)?.action;
+            let spot = spot_beyond_reach(&planner, &first.steps[0].predicted, next)?;
+            Some((map, planner, first, spot.center, farther))
+        })
+        .expect("a plate distance and a spot on it where the planned second pass is beyond reach");
     let map_file = dir.path().join("far_plate.toml");
     std::fs::write(&map_file, map.to_toml_string()).unwrap();
-    let ball = DoughShape::ball(300e-6, 36);
     let opts = ProcessOptions {
         node_name: "plan_process_beyond_reach_planner".into(),
         service_prefix: tests::planner_world::service_prefix("plan_process_beyond_reach"),
         map: Some(map_file),
         config: Some(settings.clone()),
-        max_actions: 4,
+        max_actions: cfg.search.max_actions,
         log_dir: Some(log_dir.path().to_path_buf()),
-        ..standin_options(dir.path(), &ball, 400)
+        ..standin
     };
-
-    // The process's first plan, made here the same way (its LUT, target, map and settings; the
-    // ball as the process receives it, in the canonical layout), for the pass it sends second.
-    let mut cfg = PlannerConfig::load(&settings).unwrap();
-    cfg.search.max_actions = opts.max_actions;
-    let target =
-        planner::target::parse_state(&opts.target, map.dough.n_radii, map.dough.volume, 0.01)
-            .unwrap();
-    let lut = planner::lut::Lut::read(&opts.lut).unwrap();
-    let planner = Planner::new(lut, &target, &map, cfg).unwrap();
-    let first = planner
-        .plan(&planner::state::canonicalize(ball.clone()), true)
-        .unwrap();
-    assert!(
-        first.steps.len() >= 2,
-        "the first plan has a second pass: {:?}",
-        first.steps.len()
-    );
     let (planned_first, planned_next) = (first.steps[0].action, first.steps[1].action);
 
     let mut moved_to: Option<DoughShape> = None;
@@ -104,15 +115,23 @@ fn a_next_pass_beyond_the_arms_on_the_observed_dough_is_replanned_not_sent() {
             st.action_height,
             st.action_angle
         );
-        let moved = spot_beyond_reach(&planner, &after, planned_next)
-            .expect("a spot on the plate where the planned second pass is beyond the arms");
+        // The world's dough is the stand-in model's, which the prediction the spot was found
+        // on follows; checked again on it.
+        let moved = DoughShape {
+            center: spot,
+            ..after
+        };
+        assert!(
+            planner.bounds.pass_yaw(&moved, planned_next).is_none(),
+            "the planned second pass is in reach at {spot:?} on the world's dough"
+        );
         moved_to = Some(moved.clone());
         moved
     });
     let moved = moved_to.expect("the world executed the first action");
     assert!(run.actions >= 2, "the process sent a second pass: {run:?}");
     eprintln!(
-        "moved the dough to ({:.2}, {:.2}) m; the run ended {:?}",
+        "plate {farther} m farther out; moved the dough to ({:.2}, {:.2}) m; the run ended {:?}",
         moved.center[0],
         moved.center[1],
         run.outcome.as_ref().map_err(|e| format!("{e:#}"))

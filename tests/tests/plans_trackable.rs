@@ -35,9 +35,14 @@ struct Tracked {
 
 /// Plans from `start` to `target` and runs every step's routine through a CLIK that starts at
 /// the natural posture with the grasp captured there, as rt_control's does.
-fn track_plan(map: &HardwareMap, lut: &planner::lut::Lut, target: &str, start: &DoughShape) -> Tracked {
-    let goal = planner::target::parse_state(target, map.dough.n_radii, map.dough.volume, 0.01)
-        .unwrap();
+fn track_plan(
+    map: &HardwareMap,
+    lut: &planner::lut::Lut,
+    target: &str,
+    start: &DoughShape,
+) -> Tracked {
+    let goal =
+        planner::target::parse_state(target, map.dough.n_radii, map.dough.volume, 0.01).unwrap();
     let planner = Planner::new(lut.clone(), &goal, map, PlannerConfig::default()).unwrap();
     let plan = planner.plan(start, true).unwrap();
     let kin = Kinematics::from_map(map, &hw_config::model::rodyman_urdf()).unwrap();
@@ -69,8 +74,10 @@ fn track_plan(map: &HardwareMap, lut: &planner::lut::Lut, target: &str, start: &
                     grasp = grasp.max(s.errors.relative_position);
                 }
                 Err(e) => {
-                    t.faults
-                        .push(format!("step {k}: {e} at sample {i} of {}", path.points.len()));
+                    t.faults.push(format!(
+                        "step {k}: {e} at sample {i} of {}",
+                        path.points.len()
+                    ));
                     return t;
                 }
             }
@@ -96,7 +103,7 @@ fn track_plan(map: &HardwareMap, lut: &planner::lut::Lut, target: &str, start: &
 #[test]
 fn rt_controls_clik_follows_every_routine_the_planner_sends_within_a_millimetre() {
     let map = HardwareMap::default_map();
-    let lut = planner::lut::Lut::read(&tests::root().join("planner/data/default.lut")).unwrap();
+    let lut = planner::lut::Lut::read(tests::root().join("planner/data/default.lut")).unwrap();
     let ball = DoughShape::ball(map.dough.volume, map.dough.n_radii);
     let mut cases: Vec<(String, [f64; 2])> = Vec::new();
     for target in planner::target::evaluation_targets() {
@@ -151,5 +158,8 @@ fn rt_controls_clik_follows_every_routine_the_planner_sends_within_a_millimetre(
         .collect();
     assert!(failed.is_empty(), "{}", failed.join("\n"));
     assert_eq!(results.len(), 23 * 13);
-    assert!(steps >= 2 * results.len(), "every plan has 2 or more passes");
+    assert!(
+        steps >= 2 * results.len(),
+        "every plan has 2 or more passes"
+    );
 }

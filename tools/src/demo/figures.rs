@@ -498,7 +498,7 @@ mod tests {
             .collect();
         history.push(RobotSample {
             mode: 99,
-            ..history[4].clone()
+            ..history[4]
         });
         let t: Vec<f64> = tracked_samples(&history).iter().map(|s| s.t).collect();
         assert_eq!(t, [3.0, 4.0, 5.0, 6.0]);

@@ -286,7 +286,11 @@ pub fn cost_iou(
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
         }
         chart
-            .draw_series(line(v).into_iter().map(|p| Circle::new(p, 3, color.filled())))
+            .draw_series(
+                line(v)
+                    .into_iter()
+                    .map(|p| Circle::new(p, 3, color.filled())),
+            )
             .map_err(err)?;
     }
     let green = RGBColor(0, 140, 0);
