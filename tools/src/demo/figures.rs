@@ -209,7 +209,7 @@ pub fn all(
     let base_to_plate = map.plate_in_base.isometry().inverse();
     let half = 0.5 * map.rolling_pin.grip_separation;
     let (mut prim_l, mut prim_r, mut conn_l, mut conn_r) = (vec![], vec![], vec![], vec![]);
-    for s in &m.robot_history {
+    for s in tracked_samples(&m.robot_history) {
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
             s.pin_q[3], s.pin_q[0], s.pin_q[1], s.pin_q[2],
         ));
@@ -269,8 +269,11 @@ pub fn all(
             reference: true,
         },
     ];
-    let t_end = m.robot_history.last().map(|s| s.t).unwrap_or(1.0);
-    let t_start = m.robot_history.first().map(|s| s.t).unwrap_or(0.0);
+    // From the grasp on, as the tracking errors below: Init's first samples are the joints
+    // before their drives report (zeros), not a posture.
+    let held = tracked_samples(&m.robot_history);
+    let t_end = held.last().map(|s| s.t).unwrap_or(1.0);
+    let t_start = held.first().map(|s| s.t).unwrap_or(0.0);
     jseries[0].points = vec![(t_start, 0.0), (t_end, 0.0)];
     jseries[1].points = vec![(t_start, 1.0), (t_end, 1.0)];
     let mut closest = (f64::INFINITY, "");
@@ -282,8 +285,7 @@ pub fn all(
         if hi - lo <= 0.0 {
             continue;
         }
-        let pts: Vec<(f64, f64)> = m
-            .robot_history
+        let pts: Vec<(f64, f64)> = held
             .iter()
             .map(|s| (s.t, (s.q[j] - lo) / (hi - lo)))
             .collect();
@@ -313,7 +315,7 @@ pub fn all(
         "joints.png",
         &if closest.0.is_finite() {
             format!(
-                "Closest approach to a limit: {:.1} % of the range ({}).",
+                "Measured, from the grasp on. Closest approach to a limit: {:.1} % of the range ({}).",
                 closest.0 * 100.0,
                 closest.1
             )
@@ -322,16 +324,12 @@ pub fn all(
         },
     );
 
-    // Tracking error, while the drives are enabled: in Init the grasp is not captured and the
+    // Tracking error, from the grasp on (`held`): in Init the grasp is not captured and the
     // joints may not have reported yet (q = 0), so the errors there measure nothing and a
     // 0.5 m "hands relative" spike would flatten the millimetres that matter.
-    let enabled = tracked_samples(&m.robot_history);
-    let pe: Vec<(f64, f64)> = enabled.iter().map(|s| (s.t, s.pos_err * 1e3)).collect();
-    let oe: Vec<(f64, f64)> = enabled
-        .iter()
-        .map(|s| (s.t, s.ori_err.to_degrees()))
-        .collect();
-    let re: Vec<(f64, f64)> = enabled.iter().map(|s| (s.t, s.rel_err * 1e3)).collect();
+    let pe: Vec<(f64, f64)> = held.iter().map(|s| (s.t, s.pos_err * 1e3)).collect();
+    let oe: Vec<(f64, f64)> = held.iter().map(|s| (s.t, s.ori_err.to_degrees())).collect();
+    let re: Vec<(f64, f64)> = held.iter().map(|s| (s.t, s.rel_err * 1e3)).collect();
     line_plot(
         &out.join("tracking.png"),
         "Pin tracking error",
