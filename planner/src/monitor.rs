@@ -500,20 +500,32 @@ mod tests {
         (planner, p)
     }
 
-    #[test]
-    fn an_observation_as_predicted_continues_with_the_pin_sense_chosen_on_it() {
+    /// The decision on a ball observed at `center` exactly as the first step predicted it, the
+    /// plan's next pass being 12 mm high at `angle`: the planner, the observation, that pass,
+    /// the monitor and what `on_observation` decided.
+    fn observed_as_predicted_at(
+        center: [f64; 2],
+        angle: f64,
+    ) -> (Planner, DoughShape, Action, Monitor, OnObservation) {
         let map = HardwareMap::default_map();
         let mut y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
-        // Right of the plate, rolling to the left: only the swapped grasp reaches it (the
-        // search's own test of pass_yaw), so the yaw must come from this observation.
-        y.center = [0.12, 0.0];
+        y.center = center;
         let a = Action {
             height: 0.012,
-            angle: std::f64::consts::PI,
+            angle,
         };
         let (planner, p) = plan_to_continue(&y, a);
         let mut monitor = Monitor::new(MonitorConfig::default());
         let d = on_observation(&mut monitor, &planner.bounds, Some(&p), 1, 1, &y);
+        (planner, y, a, monitor, d)
+    }
+
+    #[test]
+    fn an_observation_as_predicted_continues_with_the_pin_sense_chosen_on_it() {
+        // Right of the plate, rolling to the left: only the swapped grasp reaches it (the
+        // search's own test of pass_yaw), so the yaw must come from this observation.
+        let (planner, y, a, monitor, d) =
+            observed_as_predicted_at([0.12, 0.0], std::f64::consts::PI);
         let OnObservation::Continue { yaw, reason } = d else {
             panic!("{d:?}")
         };
@@ -525,20 +537,12 @@ mod tests {
 
     #[test]
     fn an_observation_as_predicted_is_replanned_when_the_next_pass_is_beyond_the_arms() {
-        let map = HardwareMap::default_map();
-        let mut y = DoughShape::ball(map.dough.volume, map.dough.n_radii);
         // Past the plate's far edge (its half-depth is 0.15 m), rolling away from the robot:
         // inside the reach box, beyond the arms in either sense (search's test of the same
         // pass). tests/tests/plan_process_beyond_reach.rs has a dough on a plate.
-        y.center = [0.0, 0.30];
-        let a = Action {
-            height: 0.012,
-            angle: std::f64::consts::FRAC_PI_2,
-        };
-        let (planner, p) = plan_to_continue(&y, a);
+        let (planner, y, a, monitor, d) =
+            observed_as_predicted_at([0.0, 0.30], std::f64::consts::FRAC_PI_2);
         assert!(planner.bounds.pass_reachable(&y, a), "inside the box");
-        let mut monitor = Monitor::new(MonitorConfig::default());
-        let d = on_observation(&mut monitor, &planner.bounds, Some(&p), 1, 1, &y);
         let OnObservation::Replan { reason } = d else {
             panic!("{d:?}")
         };

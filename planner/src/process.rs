@@ -728,11 +728,9 @@ pub fn timeout_from_secs(timeout_s: f64) -> Result<Duration, OptionsError> {
     }
 }
 
-/// Runs the planner until the target is reached (Ok) or it gives up (Err, with the reason).
-pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
-    // Checked first: a bad value is refused before the LUT is read or a port opened.
-    let timeout = timeout_from_secs(a.timeout_s)?;
-    let beam = a.beam;
+/// The hardware map and the planner that [`run`] plans with under `a` (its map, settings with
+/// `a.max_actions`, target and LUT), without opening a port.
+pub fn planner_for(a: &ProcessOptions) -> anyhow::Result<(HardwareMap, Planner)> {
     let map = HardwareMap::load_validated(a.map.as_deref()).context("hardware map")?;
     let mut cfg = match &a.config {
         Some(p) => PlannerConfig::load(p)?,
@@ -742,7 +740,17 @@ pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
     let target =
         parse_state(&a.target, map.dough.n_radii, map.dough.volume, 0.01).context("--target")?;
     let lut = Lut::read(&a.lut)?;
-    let planner = Planner::new(lut, &target, &map, cfg.clone())?;
+    let planner = Planner::new(lut, &target, &map, cfg)?;
+    Ok((map, planner))
+}
+
+/// Runs the planner until the target is reached (Ok) or it gives up (Err, with the reason).
+pub fn run(a: &ProcessOptions) -> anyhow::Result<Outcome> {
+    // Checked first: a bad value is refused before the LUT is read or a port opened.
+    let timeout = timeout_from_secs(a.timeout_s)?;
+    let beam = a.beam;
+    let (map, planner) = planner_for(a)?;
+    let cfg = planner.config.clone();
     let params = PinPathParams::from_map(&map);
     let ready_in_base = {
         let p = map.plate_point_in_base(params.ready);

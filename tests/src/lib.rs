@@ -361,6 +361,14 @@ pub mod planner_world {
         extend(y, &local)
     }
 
+    /// The planner process's decision log of action `k` in `dir` (`decision_KK.json`).
+    pub fn decision_log(dir: &Path, k: u32) -> planner::process::DecisionLog {
+        let path = dir.join(format!("{}.json", planner::process::decision_log_stem(k)));
+        let text =
+            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    }
+
     /// A valid DoughState of `y` from a frame taken at `frame_ns` (4 markers, convexity 1).
     pub fn dough_state(y: &DoughShape, frame_ns: u64, seq: u64) -> DoughState {
         DoughState::seen(

@@ -8,7 +8,9 @@
 use hw_config::dough::DoughShape;
 use ipc_schema::PlanPhase;
 use planner::process::ProcessOptions;
-use tests::planner_world::{run_world, standin_action, standin_options, standin_target_cost};
+use tests::planner_world::{
+    decision_log, run_world, standin_action, standin_options, standin_target_cost,
+};
 
 #[test]
 fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches_the_target() {
@@ -32,10 +34,7 @@ fn the_planner_process_streams_contiguous_paths_ignores_stale_frames_and_reaches
     assert_eq!(run.last_status.unwrap().phase, PlanPhase::Done.code());
     // One score table per executed action, each with the chosen cell filled in.
     for k in 1..=outcome.actions {
-        let path = log_dir.path().join(format!("decision_{k:02}.json"));
-        let text =
-            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let d: planner::process::DecisionLog = serde_json::from_str(&text).unwrap();
+        let d = decision_log(log_dir.path(), k);
         assert_eq!(d.action_index, k);
         // The first action is the first plan's; every later one follows the monitor's verdict
         // on the observation before it, reason included.

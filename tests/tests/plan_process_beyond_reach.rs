@@ -14,10 +14,10 @@
 
 use hw_config::dough::DoughShape;
 use hw_config::map::HardwareMap;
-use planner::process::{DecisionLog, ProcessOptions};
+use planner::process::{planner_for, ProcessOptions};
 use planner::state::Action;
-use planner::{Planner, PlannerConfig};
-use tests::planner_world::{run_world, standin_action, standin_options};
+use planner::Planner;
+use tests::planner_world::{decision_log, run_world, standin_action, standin_options};
 
 /// The settings both the process and this test's planner run with.
 const SETTINGS: &str = "[monitor]\nmax_center_drift = 0.5\nstop_when_overworked = false\n";
@@ -56,49 +56,39 @@ fn a_next_pass_beyond_the_arms_on_the_observed_dough_is_replanned_not_sent() {
     let settings = dir.path().join("settings.toml");
     std::fs::write(&settings, SETTINGS).unwrap();
     let ball = DoughShape::ball(300e-6, 36);
-    let lut_dir = tempfile::tempdir().unwrap();
-    let standin = standin_options(lut_dir.path(), &ball, 400);
-    let mut cfg = PlannerConfig::load(&settings).unwrap();
-    cfg.search.max_actions = 4;
-    let lut = planner::lut::Lut::read(&standin.lut).unwrap();
+    let map_file = dir.path().join("far_plate.toml");
+    let standin = ProcessOptions {
+        node_name: "plan_process_beyond_reach_planner".into(),
+        service_prefix: tests::planner_world::service_prefix("plan_process_beyond_reach"),
+        map: Some(map_file.clone()),
+        config: Some(settings),
+        max_actions: 4,
+        log_dir: Some(log_dir.path().to_path_buf()),
+        ..standin_options(dir.path(), &ball, 400)
+    };
 
     // The plate set farther from the robot than on the shipped map (base x, D's y), so that its
     // far side is beyond the arms for some passes (search.rs's test of such a plate): the first
-    // distance out of a few at which the first plan (made here as the process makes it: its LUT,
-    // target, map and settings, the ball in the canonical layout) has a second pass that some
-    // spot on the plate puts beyond the arms, with a pass in reach to replan there.
-    let (map, planner, first, spot, farther) = [0.15, 0.12, 0.18, 0.10, 0.20]
+    // distance out of a few at which the first plan (made here with the process's own planner,
+    // `planner_for`, from the ball in the canonical layout, as the process receives it) has a
+    // second pass that some spot on the plate puts beyond the arms, with a pass in reach to
+    // replan there. The map file left behind is that distance's.
+    let (planner, first, spot, farther) = [0.15, 0.12, 0.18, 0.10, 0.20]
         .into_iter()
         .find_map(|farther| {
             let mut map = HardwareMap::default_map();
             map.plate_in_base.xyz[0] += farther;
-            let target = planner::target::parse_state(
-                &standin.target,
-                map.dough.n_radii,
-                map.dough.volume,
-                0.01,
-            )
-            .unwrap();
-            let planner = Planner::new(lut.clone(), &target, &map, cfg.clone()).unwrap();
+            std::fs::write(&map_file, map.to_toml_string()).unwrap();
+            let (_, planner) = planner_for(&standin).unwrap();
             let first = planner
                 .plan(&planner::state::canonicalize(ball.clone()), true)
                 .unwrap();
             let next = first.steps.get(1)?.action;
             let spot = spot_beyond_reach(&planner, &first.steps[0].predicted, next)?;
-            Some((map, planner, first, spot.center, farther))
+            Some((planner, first, spot.center, farther))
         })
         .expect("a plate distance and a spot on it where the planned second pass is beyond reach");
-    let map_file = dir.path().join("far_plate.toml");
-    std::fs::write(&map_file, map.to_toml_string()).unwrap();
-    let opts = ProcessOptions {
-        node_name: "plan_process_beyond_reach_planner".into(),
-        service_prefix: tests::planner_world::service_prefix("plan_process_beyond_reach"),
-        map: Some(map_file),
-        config: Some(settings.clone()),
-        max_actions: cfg.search.max_actions,
-        log_dir: Some(log_dir.path().to_path_buf()),
-        ..standin
-    };
+    let opts = standin;
     let (planned_first, planned_next) = (first.steps[0].action, first.steps[1].action);
 
     let mut moved_to: Option<DoughShape> = None;
@@ -137,13 +127,7 @@ fn a_next_pass_beyond_the_arms_on_the_observed_dough_is_replanned_not_sent() {
         run.outcome.as_ref().map_err(|e| format!("{e:#}"))
     );
 
-    let read = |k: usize| -> DecisionLog {
-        let path = log_dir.path().join(format!("decision_{k:02}.json"));
-        let text =
-            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        serde_json::from_str(&text).unwrap()
-    };
-    let second = read(2);
+    let second = decision_log(log_dir.path(), 2);
     // The monitor's verdict was Continue; the reach made it a replan, and the log says both.
     assert!(
         second

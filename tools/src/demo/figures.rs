@@ -208,8 +208,11 @@ pub fn all(
     // Fig. 9.8/9.9: holding points' paths in D, coloured by phase.
     let base_to_plate = map.plate_in_base.isometry().inverse();
     let half = 0.5 * map.rolling_pin.grip_separation;
+    // Every robot figure from the grasp on: Init's first samples are the joints before their
+    // drives report (zeros), not a posture, and measure no tracking error.
+    let held = tracked_samples(&m.robot_history);
     let (mut prim_l, mut prim_r, mut conn_l, mut conn_r) = (vec![], vec![], vec![], vec![]);
-    for s in tracked_samples(&m.robot_history) {
+    for s in &held {
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
             s.pin_q[3], s.pin_q[0], s.pin_q[1], s.pin_q[2],
         ));
@@ -269,9 +272,6 @@ pub fn all(
             reference: true,
         },
     ];
-    // From the grasp on, as the tracking errors below: Init's first samples are the joints
-    // before their drives report (zeros), not a posture.
-    let held = tracked_samples(&m.robot_history);
     let t_end = held.last().map(|s| s.t).unwrap_or(1.0);
     let t_start = held.first().map(|s| s.t).unwrap_or(0.0);
     jseries[0].points = vec![(t_start, 0.0), (t_end, 0.0)];
@@ -324,9 +324,8 @@ pub fn all(
         },
     );
 
-    // Tracking error, from the grasp on (`held`): in Init the grasp is not captured and the
-    // joints may not have reported yet (q = 0), so the errors there measure nothing and a
-    // 0.5 m "hands relative" spike would flatten the millimetres that matter.
+    // Tracking error, from the grasp on (`held`): in Init a 0.5 m "hands relative" spike would
+    // flatten the millimetres that matter.
     let pe: Vec<(f64, f64)> = held.iter().map(|s| (s.t, s.pos_err * 1e3)).collect();
     let oe: Vec<(f64, f64)> = held.iter().map(|s| (s.t, s.ori_err.to_degrees())).collect();
     let re: Vec<(f64, f64)> = held.iter().map(|s| (s.t, s.rel_err * 1e3)).collect();
@@ -355,7 +354,7 @@ pub fn all(
         size,
     )?;
     fig(figures, "Tracking error", "tracking.png",
-        "Pin pose from the measured joints against the reference of the same cycle; the relative error is the grasp held between the hands. From the drives' enabling on (not in Init, before the grasp is captured).");
+        "Pin pose from the measured joints against the reference of the same cycle; the relative error is the grasp held between the hands. From the grasp on (not in Init, before it is captured).");
 
     // Loop jitter and compute time, from rt_control's own 100 ms windows.
     let st = &m.stats_history;
